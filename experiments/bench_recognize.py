@@ -1,0 +1,70 @@
+"""Time one ``TaskLibrary.recognize`` call: 3 tasks x 25 alphas, m = 5 and 50 observations.
+
+Run: ``python experiments/bench_recognize.py`` (and with ``OPENBLAS_NUM_THREADS=1``).
+Prints a markdown table of median and p90 wall-clock times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import blas_threads, markdown_table, time_call  # noqa: E402
+
+import phasefilter as pf  # noqa: E402
+from phasefilter.sim.synthetic import make_toy_dataset, toy_trial  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> str:
+    """Run the benchmark and return the table."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=50)
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(0)
+    library = pf.TaskLibrary.fit(make_toy_dataset(rng), obs_noise=0.005)
+    trial = toy_trial("plate_handover", rng)
+    rows = []
+    for m in (5, 50):
+        idx = np.linspace(0, int(0.5 * trial.n_steps), m).astype(int)
+        t, y = trial.t[idx], trial.human[idx]
+        for rule in ("plugin", "marginal"):
+            times = time_call(
+                lambda t=t, y=y, rule=rule: library.recognize(t, y, rule=rule), args.repeats
+            )
+            rec = library.recognize(t, y, rule=rule)
+            with_pred = time_call(
+                lambda t=t, y=y, rule=rule: library.recognize(t, y, rule=rule).predict(trial.t),
+                args.repeats,
+            )
+            rows.append(
+                [
+                    m,
+                    rule,
+                    f"{np.median(times) * 1e3:.2f}",
+                    f"{np.percentile(times, 90) * 1e3:.2f}",
+                    f"{np.median(with_pred) * 1e3:.2f}",
+                    rec.task,
+                ]
+            )
+    table = markdown_table(
+        [
+            "m obs",
+            "rule",
+            "recognize median [ms]",
+            "p90 [ms]",
+            "+ predict 150 steps median [ms]",
+            "task",
+        ],
+        rows,
+    )
+    print(f"3 tasks x 25 alphas, P=3, Q=7, N=20; BLAS threads: {blas_threads()}")
+    print(table)
+    return table
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,29 @@
+"""phasefilter: Interaction ProMPs with phase estimation for human-robot collaboration.
+
+Recognise which task a person is doing, how far along and how fast they are, from sparse
+and occluded samples, and predict the robot's trajectory by Gaussian conditioning.
+"""
+
+from phasefilter.aligned import TimeAlignedProMP
+from phasefilter.basis import GaussianBasis
+from phasefilter.demos import Demonstration
+from phasefilter.grid import AlphaGrid, PhasePosterior, alpha_grid, phase_posterior
+from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
+from phasefilter.tasks import Recognition, TaskLibrary
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AlphaGrid",
+    "Demonstration",
+    "GaussianBasis",
+    "InteractionProMP",
+    "PhasePosterior",
+    "Recognition",
+    "TaskLibrary",
+    "TimeAlignedProMP",
+    "TrajectoryDistribution",
+    "WeightPosterior",
+    "alpha_grid",
+    "phase_posterior",
+]

@@ -1,0 +1,153 @@
+"""Fast, numerically careful linear algebra shared by the estimators.
+
+Cholesky factors instead of inverses, symmetrised covariance updates, log space.
+Everything here is checked in the tests against the plain reference in ``gaussian.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+class DegenerateCovarianceError(ValueError):
+    """A covariance that must be positive definite is not (numerically)."""
+
+
+def design_matrix(psi: FloatArray, observed: NDArray[np.bool_]) -> FloatArray:
+    """Observation rows on the human weight blocks.
+
+    Parameters
+    ----------
+    psi : array, shape (..., n_obs, n_basis)
+        Bases at the phase of each observation (a leading batch axis, e.g. alphas, allowed).
+    observed : array of bool, shape (n_obs, n_human)
+        True where component d of observation j was seen.
+
+    Returns
+    -------
+    H : array, shape (..., n_observed, n_human * n_basis)
+        Row r is ``psi[j_r]`` placed in block ``d_r``; rows in row-major order of
+        ``observed`` (the same order as :func:`phasefilter.gaussian.observation_matrix`).
+    """
+    n_human = observed.shape[1]
+    n_basis = psi.shape[-1]
+    j_idx, d_idx = np.nonzero(observed)
+    n_rows = j_idx.shape[0]
+    H = np.zeros(psi.shape[:-2] + (n_rows, n_human, n_basis))
+    H[..., np.arange(n_rows), d_idx, :] = psi[..., j_idx, :]
+    return H.reshape(psi.shape[:-2] + (n_rows, n_human * n_basis))
+
+
+def cholesky(S: FloatArray, what: str = "innovation covariance") -> FloatArray:
+    """Lower Cholesky factor of (a batch of) symmetric positive definite matrices."""
+    try:
+        return np.linalg.cholesky(S)
+    except np.linalg.LinAlgError as exc:
+        raise DegenerateCovarianceError(
+            f"The {what} is not positive definite; increase the observation noise "
+            "or the covariance regularisation"
+        ) from exc
+
+
+def gaussian_loglik_batched(residual: FloatArray, S: FloatArray) -> FloatArray:
+    """``log N(residual; 0, S)`` for a batch.
+
+    Parameters
+    ----------
+    residual : array, shape (..., m)
+    S : array, shape (..., m, m)
+
+    Returns
+    -------
+    array, shape (...)
+    """
+    m = residual.shape[-1]
+    if m == 0:
+        return np.zeros(residual.shape[:-1])
+    L = cholesky(S)
+    white = np.linalg.solve(L, residual[..., None])[..., 0]
+    half_logdet = np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(axis=-1)
+    return -0.5 * (white**2).sum(axis=-1) - half_logdet - 0.5 * m * LOG_2PI
+
+
+def lowrank_loglik_batched(residual: FloatArray, G: FloatArray, r_diag: FloatArray) -> FloatArray:
+    """``log N(residual; 0, R + G G^T)`` with diagonal ``R``, without an (m, m) factorisation.
+
+    With ``Gw = R^{-1/2} G`` and ``rw = R^{-1/2} residual`` the determinant lemma and the
+    Woodbury identity give
+
+        log det S = sum log r + log det(I + Gw^T Gw)
+        res^T S^{-1} res = rw^T rw - b^T (I + Gw^T Gw)^{-1} b,   b = Gw^T rw
+
+    where ``I + Gw^T Gw`` is (k, k) and has all eigenvalues >= 1 (well conditioned).
+    Used with ``G = H L``, ``L L^T = Sigma_w``: the cost is linear in the number of
+    observations m instead of cubic.
+
+    Parameters
+    ----------
+    residual : array, shape (..., m)
+    G : array, shape (..., m, k)
+    r_diag : array, shape (m,), positive
+
+    Returns
+    -------
+    array, shape (...)
+    """
+    m = residual.shape[-1]
+    if m == 0:
+        return np.zeros(residual.shape[:-1])
+    scale = 1.0 / np.sqrt(r_diag)
+    Gw = G * scale[:, None]
+    rw = residual * scale
+    k = G.shape[-1]
+    inner = np.swapaxes(Gw, -1, -2) @ Gw
+    inner[..., np.arange(k), np.arange(k)] += 1.0
+    L = cholesky(inner, "capacitance matrix I + G^T R^-1 G")
+    b = (np.swapaxes(Gw, -1, -2) @ rw[..., None])[..., 0]
+    c = np.linalg.solve(L, b[..., None])[..., 0]
+    quad = (rw**2).sum(axis=-1) - (c**2).sum(axis=-1)
+    logdet = np.log(r_diag).sum() + 2.0 * np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(axis=-1)
+    return -0.5 * quad - 0.5 * logdet - 0.5 * m * LOG_2PI
+
+
+def kalman_update(
+    mean: FloatArray, cov: FloatArray, H: FloatArray, y: FloatArray, r_diag: FloatArray
+) -> tuple[FloatArray, FloatArray, float]:
+    """One Gaussian update with diagonal observation noise.
+
+    Parameters
+    ----------
+    mean : array, shape (n,)
+    cov : array, shape (n, n)
+    H : array, shape (m, n)
+    y : array, shape (m,)
+    r_diag : array, shape (m,)
+        Noise variances.
+
+    Returns
+    -------
+    mean_new : array, shape (n,)
+    cov_new : array, shape (n, n)
+        ``cov - U^T U`` with ``U = L^{-1} H cov`` and ``L L^T = S``, symmetrised.
+    loglik : float
+        ``log N(y; H mean, S)``.
+    """
+    m = y.shape[0]
+    if m == 0:
+        return mean.copy(), cov.copy(), 0.0
+    HC = H @ cov
+    S = HC @ H.T + np.diag(r_diag)
+    L = cholesky(S)
+    # numpy's LAPACK only: mixing in scipy's separate BLAS threads right after numpy's
+    # threaded products oversubscribes the cores (measured 30x slower on 2 cores).
+    solved = np.linalg.solve(L, np.column_stack([HC, y - H @ mean]))
+    U, white = solved[:, :-1], solved[:, -1]
+    mean_new = mean + U.T @ white
+    cov_new = cov - U.T @ U
+    cov_new = 0.5 * (cov_new + cov_new.T)
+    loglik = -0.5 * white @ white - np.log(np.diag(L)).sum() - 0.5 * m * LOG_2PI
+    return mean_new, cov_new, float(loglik)

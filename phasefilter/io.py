@@ -1,0 +1,128 @@
+"""Versioned, pickle-free files: an ``.npz`` archive of arrays plus a JSON header.
+
+Layout of every phasefilter file: the archive member ``__header__`` holds a UTF-8 JSON
+object ``{"format": "phasefilter", "kind": <str>, "version": <int>, ...metadata}``;
+every other member is a plain numeric array. Files are written to a temporary name in
+the same folder and moved into place, so a crash never leaves a half-written file under
+the final name.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FORMAT_NAME = "phasefilter"
+
+
+def save_archive(
+    path: str | os.PathLike[str],
+    kind: str,
+    version: int,
+    arrays: dict[str, NDArray[Any]],
+    metadata: dict[str, Any] | None = None,
+) -> Path:
+    """Write ``arrays`` and a JSON header atomically to ``path``.
+
+    Parameters
+    ----------
+    path : path-like
+        Destination; ``.npz`` is appended when missing.
+    kind : str
+        What the file holds, e.g. ``"InteractionProMP"``.
+    version : int
+        Format version of that kind.
+    arrays : dict of str to array
+        Numeric arrays; names must not start with ``__``.
+    metadata : dict, optional
+        JSON-serialisable extra header fields.
+
+    Returns
+    -------
+    Path of the written file.
+    """
+    path = Path(path)
+    if path.suffix != ".npz":
+        path = path.with_name(path.name + ".npz")
+    header = {"format": FORMAT_NAME, "kind": kind, "version": int(version)}
+    header.update(metadata or {})
+    payload = {name: np.asarray(value) for name, value in arrays.items()}
+    for name, value in payload.items():
+        if name.startswith("__"):
+            raise ValueError(f"Expected array names without a leading '__', got {name!r}")
+        if value.dtype == object:
+            raise TypeError(f"Expected numeric array for {name!r}, got dtype object")
+    payload["__header__"] = np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            np.savez(handle, **payload)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_archive(
+    path: str | os.PathLike[str], kind: str, supported_versions: tuple[int, ...]
+) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+    """Read a file written by :func:`save_archive`.
+
+    Returns
+    -------
+    arrays : dict of str to array
+    header : dict
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` does not exist.
+    ValueError
+        If the file is truncated or corrupt, is not a phasefilter file, holds another
+        kind, or has an unsupported version.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"No such phasefilter file: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            arrays = {name: archive[name] for name in archive.files}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"Cannot read {path}: truncated or not an .npz archive ({exc})") from exc
+    if "__header__" not in arrays:
+        raise ValueError(f"Cannot read {path}: no phasefilter header (not a phasefilter file)")
+    try:
+        header = json.loads(arrays.pop("__header__").tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"Cannot read {path}: corrupt header") from exc
+    if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
+        raise ValueError(f"Cannot read {path}: not a phasefilter file")
+    if header.get("kind") != kind:
+        raise ValueError(f"Expected a {kind} file at {path}, got kind {header.get('kind')!r}")
+    if header.get("version") not in supported_versions:
+        raise ValueError(
+            f"Unsupported {kind} file version {header.get('version')!r} in {path}; "
+            f"this phasefilter reads versions {supported_versions}"
+        )
+    return arrays, header
+
+
+def require_arrays(
+    arrays: dict[str, NDArray[Any]], names: tuple[str, ...], path: str | os.PathLike[str]
+) -> None:
+    """Raise ``ValueError`` if any of ``names`` is missing from a loaded archive."""
+    missing = [name for name in names if name not in arrays]
+    if missing:
+        raise ValueError(f"Cannot read {path}: missing arrays {missing}")

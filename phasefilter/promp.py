@@ -1,0 +1,541 @@
+"""Interaction ProMP: fit from demonstrations, condition on human samples, predict (SPEC 3-4)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from phasefilter import io
+from phasefilter._linalg import cholesky, design_matrix, kalman_update
+from phasefilter._validation import (
+    check_float_array,
+    check_int,
+    check_observations,
+    check_phase_times,
+    check_scalar,
+)
+from phasefilter.basis import GaussianBasis
+from phasefilter.demos import Demonstration, check_demonstrations
+
+FloatArray = NDArray[np.float64]
+
+MODEL_KIND = "InteractionProMP"
+MODEL_VERSION = 1
+
+
+def _frozen(arr: ArrayLike) -> FloatArray:
+    out = np.array(arr, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class WeightPosterior:
+    """Gaussian over the stacked weights ``wbar`` (human blocks first).
+
+    Attributes
+    ----------
+    mean : array, shape (n_dofs * n_basis,)
+    cov : array, shape (n_dofs * n_basis, n_dofs * n_basis)
+    alpha : float
+        Temporal scaling the posterior was conditioned with (used by ``predict``).
+    n_observed : int
+        Number of scalar components it was conditioned on (0 for the prior).
+    """
+
+    mean: FloatArray
+    cov: FloatArray
+    alpha: float
+    n_observed: int = 0
+
+    def __post_init__(self) -> None:
+        mean = check_float_array(self.mean, "mean", ndim=1)
+        cov = check_float_array(self.cov, "cov", ndim=2)
+        if cov.shape != (mean.shape[0], mean.shape[0]):
+            raise ValueError(
+                f"Expected cov with shape ({mean.shape[0]}, {mean.shape[0]}), got {cov.shape}"
+            )
+        object.__setattr__(self, "mean", _frozen(mean))
+        object.__setattr__(self, "cov", _frozen(cov))
+        object.__setattr__(self, "alpha", check_scalar(self.alpha, "alpha", 0.0, strict_min=True))
+
+
+@dataclass(frozen=True, slots=True)
+class TrajectoryDistribution:
+    """Per-time-step Gaussian marginals of a predicted trajectory.
+
+    Attributes
+    ----------
+    t : array, shape (n_steps,)
+        Seconds since onset.
+    mean : array, shape (n_steps, n_dofs)
+    var : array, shape (n_steps, n_dofs)
+        Marginal variances of each DoF.
+    cov : array, shape (n_steps, n_dofs, n_dofs) or None
+        Full covariance between DoFs at each time step, when requested.
+    n_human : int
+        The first ``n_human`` columns are human DoFs, the rest robot DoFs.
+    """
+
+    t: FloatArray
+    mean: FloatArray
+    var: FloatArray
+    n_human: int
+    cov: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("t", "mean", "var"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+        if self.cov is not None:
+            object.__setattr__(self, "cov", _frozen(self.cov))
+        if self.mean.shape != self.var.shape or self.mean.shape[0] != self.t.shape[0]:
+            raise ValueError(
+                f"Expected mean and var with shape ({self.t.shape[0]}, n_dofs), "
+                f"got {self.mean.shape} and {self.var.shape}"
+            )
+
+    @property
+    def std(self) -> FloatArray:
+        """Marginal standard deviations, array shape (n_steps, n_dofs)."""
+        return np.sqrt(np.maximum(self.var, 0.0))
+
+    def band(self, k: float = 2.0) -> tuple[FloatArray, FloatArray]:
+        """Lower and upper ``mean -/+ k std`` curves, each shape (n_steps, n_dofs)."""
+        return self.mean - k * self.std, self.mean + k * self.std
+
+    def _columns(self, cols: slice, n_human: int) -> TrajectoryDistribution:
+        cov = None if self.cov is None else self.cov[:, cols, cols]
+        return TrajectoryDistribution(
+            self.t, self.mean[:, cols], self.var[:, cols], n_human=n_human, cov=cov
+        )
+
+    @property
+    def human(self) -> TrajectoryDistribution:
+        """The human DoFs only."""
+        return self._columns(slice(0, self.n_human), self.n_human)
+
+    @property
+    def robot(self) -> TrajectoryDistribution:
+        """The robot DoFs only (``n_human`` of the result is 0)."""
+        return self._columns(slice(self.n_human, None), 0)
+
+    @staticmethod
+    def mixture(
+        components: Sequence[TrajectoryDistribution], weights: ArrayLike
+    ) -> TrajectoryDistribution:
+        """Moment-matched Gaussian of a mixture of trajectory distributions.
+
+        Parameters
+        ----------
+        components : sequence of TrajectoryDistribution on the same times
+        weights : array_like, shape (n_components,)
+            Non-negative; normalised here.
+        """
+        w = np.asarray(weights, dtype=np.float64)
+        if w.ndim != 1 or w.shape[0] != len(components) or (w < 0).any() or w.sum() <= 0:
+            raise ValueError(
+                f"Expected weights with shape ({len(components)},), non-negative and not all "
+                f"zero, got {w!r}"
+            )
+        w = w / w.sum()
+        means = np.stack([c.mean for c in components])
+        second = np.stack([c.var + c.mean**2 for c in components])
+        mean = np.tensordot(w, means, axes=1)
+        var = np.tensordot(w, second, axes=1) - mean**2
+        cov = None
+        if all(c.cov is not None for c in components):
+            outer = np.stack([c.cov + c.mean[:, :, None] * c.mean[:, None, :] for c in components])
+            cov = np.tensordot(w, outer, axes=1) - mean[:, :, None] * mean[:, None, :]
+        return TrajectoryDistribution(
+            components[0].t, mean, np.maximum(var, 0.0), components[0].n_human, cov
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class InteractionProMP:
+    """Joint Gaussian over the basis weights of human and robot DoFs (one task).
+
+    Build it with :meth:`fit`. Weight vectors are stacked DoF by DoF, human blocks first:
+    block ``d`` is ``wbar[d * n_basis:(d + 1) * n_basis]``.
+
+    Attributes
+    ----------
+    basis : GaussianBasis
+    mean : array, shape (n_dofs * n_basis,)
+        ``mu_w``.
+    cov : array, shape (n_dofs * n_basis, n_dofs * n_basis)
+        ``Sigma_w`` after regularisation (see :meth:`fit`).
+    noise_var : array, shape (n_dofs,)
+        Observation noise variance of each DoF (``Sigma_y`` on the human DoFs), in squared
+        DoF units.
+    n_human, n_robot : int
+        P and Q.
+    duration : float
+        Nominal duration ``D_nom`` in seconds.
+    alpha_mean, alpha_std : float
+        Prior ``alpha ~ N(alpha_mean, alpha_std^2)`` of the temporal scaling.
+    info : dict
+        Fit settings and statistics (JSON-serialisable), kept in saved files.
+    human_cov_factor : array, shape (n_human * n_basis, n_human * n_basis)
+        Lower Cholesky factor of the human block of ``cov`` (derived, not an argument).
+    """
+
+    basis: GaussianBasis
+    mean: FloatArray
+    cov: FloatArray
+    noise_var: FloatArray
+    n_human: int
+    n_robot: int
+    duration: float
+    alpha_mean: float
+    alpha_std: float
+    info: dict[str, Any] = field(default_factory=dict, compare=False)
+    human_cov_factor: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.basis, GaussianBasis):
+            raise TypeError(f"Expected basis as a GaussianBasis, got {type(self.basis).__name__}")
+        n_human = check_int(self.n_human, "n_human", minimum=1)
+        n_robot = check_int(self.n_robot, "n_robot", minimum=0)
+        size = (n_human + n_robot) * self.basis.n_basis
+        mean = check_float_array(self.mean, "mean", ndim=1)
+        cov = check_float_array(self.cov, "cov", ndim=2)
+        noise = check_float_array(self.noise_var, "noise_var", ndim=1)
+        if mean.shape != (size,) or cov.shape != (size, size):
+            raise ValueError(
+                f"Expected mean with shape ({size},) and cov ({size}, {size}), "
+                f"got {mean.shape} and {cov.shape}"
+            )
+        if noise.shape != (n_human + n_robot,) or (noise[:n_human] <= 0).any():
+            raise ValueError(
+                f"Expected noise_var with shape ({n_human + n_robot},), positive on the human "
+                f"DoFs, got {noise!r}"
+            )
+        object.__setattr__(self, "mean", _frozen(mean))
+        object.__setattr__(self, "cov", _frozen(cov))
+        object.__setattr__(self, "noise_var", _frozen(noise))
+        object.__setattr__(self, "n_human", n_human)
+        object.__setattr__(self, "n_robot", n_robot)
+        for name in ("duration", "alpha_mean", "alpha_std"):
+            object.__setattr__(
+                self, name, check_scalar(getattr(self, name), name, 0.0, strict_min=True)
+            )
+        n_h = n_human * self.basis.n_basis
+        factor = cholesky(0.5 * (cov[:n_h, :n_h] + cov[:n_h, :n_h].T), "human weight covariance")
+        object.__setattr__(self, "human_cov_factor", _frozen(factor))
+
+    # ------------------------------------------------------------------ fitting
+    @classmethod
+    def fit(
+        cls,
+        demos: Sequence[Demonstration],
+        n_basis: int = 20,
+        *,
+        basis_width: float | None = None,
+        ridge: float = 1e-6,
+        shrinkage: float = 0.02,
+        jitter: float = 1e-6,
+        obs_noise: float | ArrayLike = 0.0,
+        min_alpha_std: float = 0.01,
+        outside: str = "clamp",
+    ) -> InteractionProMP:
+        """Learn the model from demonstrations of different durations (SPEC section 3).
+
+        Each demonstration is regressed on the bases at its own normalised phase
+        ``z = t / D_i`` (ridge regression), so no time alignment is needed.
+
+        Parameters
+        ----------
+        demos : sequence of Demonstration, at least 2, same (n_human, n_robot)
+        n_basis : int
+            Bases per DoF, N >= 2.
+        basis_width : float, optional
+            Width ``h`` of the bases (phase units squared); see :class:`GaussianBasis`.
+        ridge : float
+            Ridge ``lambda`` of the per-demonstration regression.
+        shrinkage : float in [0, 1]
+            The weight covariance is ``(1 - s) S + s diag(S) + eps I`` with S the sample
+            covariance (ddof = 1) of the weight vectors. With M demonstrations S has rank
+            at most M - 1, far below (P + Q) N; shrinking towards the diagonal makes it
+            full rank while keeping the human-robot correlations (scaled by 1 - s).
+        jitter : float
+            ``eps`` relative to the mean diagonal of S (plus 1e-12 absolute).
+        obs_noise : float or array_like, shape (n_human,)
+            Sensor noise standard deviation of each human DoF (DoF units), added in
+            quadrature to the regression residual variance to form ``Sigma_y``.
+        min_alpha_std : float
+            Floor of the alpha prior's standard deviation, relative to its mean (used when
+            all demonstrations have nearly the same duration).
+        outside : {"clamp", "extend"}
+            Meaning of phases outside [0, 1]; see :class:`GaussianBasis`.
+
+        Returns
+        -------
+        InteractionProMP
+        """
+        demos = check_demonstrations(demos)
+        basis = GaussianBasis(check_int(n_basis, "n_basis", minimum=2), basis_width, outside)
+        ridge = check_scalar(ridge, "ridge", minimum=0.0)
+        shrinkage = check_scalar(shrinkage, "shrinkage", minimum=0.0, maximum=1.0)
+        jitter = check_scalar(jitter, "jitter", minimum=0.0)
+        min_alpha_std = check_scalar(min_alpha_std, "min_alpha_std", minimum=0.0)
+        n_human, n_robot = demos[0].n_human, demos[0].n_robot
+        sensor = np.broadcast_to(np.asarray(obs_noise, dtype=np.float64), (n_human,))
+        if not np.isfinite(sensor).all() or (sensor < 0).any():
+            raise ValueError(f"Expected obs_noise finite and >= 0, got {obs_noise!r}")
+
+        weights, sq_residual, n_samples = [], np.zeros(n_human + n_robot), 0
+        for demo in demos:
+            psi = basis(demo.phase)
+            gram = psi.T @ psi + ridge * np.eye(basis.n_basis)
+            dofs = demo.dofs
+            W = np.linalg.solve(gram, psi.T @ dofs)  # (n_basis, n_dofs)
+            sq_residual += ((dofs - psi @ W) ** 2).sum(axis=0)
+            n_samples += demo.n_steps
+            weights.append(W.T.reshape(-1))
+        weights = np.array(weights)
+        mean = weights.mean(axis=0)
+        sample_cov = np.cov(weights, rowvar=False, ddof=1)
+        diag = np.diag(np.diag(sample_cov))
+        eps = jitter * float(np.mean(np.diag(sample_cov))) + 1e-12
+        cov = (1.0 - shrinkage) * sample_cov + shrinkage * diag + eps * np.eye(mean.shape[0])
+        noise_var = sq_residual / n_samples
+        noise_var[:n_human] += sensor**2
+        noise_var = np.maximum(noise_var, 1e-12)
+
+        durations = np.array([demo.duration for demo in demos])
+        duration = float(durations.mean())
+        alphas = duration / durations
+        alpha_mean = float(alphas.mean())
+        alpha_std = max(float(alphas.std(ddof=1)), min_alpha_std * alpha_mean, 1e-9)
+        info = {
+            "n_demos": len(demos),
+            "ridge": ridge,
+            "shrinkage": shrinkage,
+            "jitter": jitter,
+            "obs_noise": sensor.tolist(),
+            "min_alpha_std": min_alpha_std,
+            "durations": durations.tolist(),
+        }
+        return cls(
+            basis, mean, cov, noise_var, n_human, n_robot, duration, alpha_mean, alpha_std, info
+        )
+
+    # --------------------------------------------------------------- properties
+    @property
+    def n_dofs(self) -> int:
+        """P + Q."""
+        return self.n_human + self.n_robot
+
+    @property
+    def n_basis(self) -> int:
+        """Bases per DoF N."""
+        return self.basis.n_basis
+
+    @property
+    def prior(self) -> WeightPosterior:
+        """The weight prior as a :class:`WeightPosterior` at the prior mean alpha."""
+        return WeightPosterior(self.mean, self.cov, self.alpha_mean, 0)
+
+    def phase(self, t: ArrayLike, alpha: float) -> FloatArray:
+        """Phase ``z = alpha t / D_nom`` of times ``t`` (seconds)."""
+        return alpha * np.asarray(t, dtype=np.float64) / self.duration
+
+    def _check_alpha(self, alpha: Any) -> float:
+        if alpha is None:
+            return self.alpha_mean
+        return check_scalar(alpha, "alpha", minimum=0.0, strict_min=True)
+
+    # -------------------------------------------------------------- conditioning
+    def condition(
+        self,
+        t_obs: ArrayLike,
+        y_obs: ArrayLike,
+        alpha: float | None = None,
+        prior: WeightPosterior | None = None,
+    ) -> WeightPosterior:
+        """Condition the weights on human observations (SPEC section 4).
+
+        Parameters
+        ----------
+        t_obs : array_like, shape (n_obs,)
+            Seconds since onset.
+        y_obs : array_like, shape (n_obs, n_human)
+            Observed human DoFs; NaN marks an occluded component (each sample may miss a
+            different subset). All-NaN observations return the prior.
+        alpha : float, optional
+            Temporal scaling (> 0); default the prior mean ``alpha_mean``.
+        prior : WeightPosterior, optional
+            Start from this Gaussian instead of the model prior (sequential use).
+
+        Returns
+        -------
+        WeightPosterior
+        """
+        alpha = self._check_alpha(alpha)
+        t, y = check_observations(t_obs, y_obs, self.n_human)
+        start = self.prior if prior is None else prior
+        observed = ~np.isnan(y)
+        H_h = design_matrix(self.basis(self.phase(t, alpha)), observed)
+        n_h = self.n_human * self.n_basis
+        H = np.zeros((H_h.shape[0], self.mean.shape[0]))
+        H[:, :n_h] = H_h
+        r = self.noise_var[np.nonzero(observed)[1]]
+        mean, cov, _ = kalman_update(start.mean, start.cov, H, y[observed], r)
+        return WeightPosterior(mean, cov, alpha, start.n_observed + int(observed.sum()))
+
+    # ---------------------------------------------------------------- prediction
+    def predict(
+        self,
+        t: ArrayLike,
+        posterior: WeightPosterior | None = None,
+        alpha: float | None = None,
+        *,
+        full_cov: bool = False,
+        include_noise: bool = False,
+    ) -> TrajectoryDistribution:
+        """Predicted distribution of all DoFs at times ``t`` (SPEC section 4).
+
+        Parameters
+        ----------
+        t : array_like, shape (n_steps,)
+            Seconds since onset; mapped to phase with ``z = alpha t / D_nom``.
+        posterior : WeightPosterior, optional
+            Weights to predict from; default the prior.
+        alpha : float, optional
+            Temporal scaling; default the posterior's alpha (or the prior mean).
+        full_cov : bool
+            Also return the (n_dofs, n_dofs) covariance at each time step.
+        include_noise : bool
+            Add the observation noise ``Sigma_y`` (predict observations rather than the
+            underlying trajectory).
+
+        Returns
+        -------
+        TrajectoryDistribution
+            mean and var shape (n_steps, n_dofs); never a (T n_dofs)^2 matrix.
+        """
+        t = check_phase_times(t, "t")
+        if posterior is None:
+            posterior = self.prior
+        elif not isinstance(posterior, WeightPosterior):
+            raise TypeError(
+                f"Expected posterior as a WeightPosterior, got {type(posterior).__name__}"
+            )
+        if posterior.mean.shape != self.mean.shape:
+            raise ValueError(
+                f"Expected posterior with mean shape {self.mean.shape}, got {posterior.mean.shape}"
+            )
+        alpha = posterior.alpha if alpha is None else self._check_alpha(alpha)
+        psi = self.basis(self.phase(t, alpha))
+        return trajectory_from_weights(
+            psi,
+            posterior.mean,
+            posterior.cov,
+            self.n_human,
+            self.noise_var if include_noise else None,
+            full_cov,
+            t,
+        )
+
+    # ---------------------------------------------------------------------- files
+    def to_arrays(self) -> tuple[dict[str, FloatArray], dict[str, Any]]:
+        """Arrays and JSON metadata that describe the model (for :mod:`phasefilter.io`)."""
+        arrays = {"mean": self.mean, "cov": self.cov, "noise_var": self.noise_var}
+        meta = {
+            "n_basis": self.basis.n_basis,
+            "basis_width": self.basis.width,
+            "outside": self.basis.outside,
+            "n_human": self.n_human,
+            "n_robot": self.n_robot,
+            "duration": self.duration,
+            "alpha_mean": self.alpha_mean,
+            "alpha_std": self.alpha_std,
+            "info": self.info,
+        }
+        return arrays, meta
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, Any], meta: dict[str, Any]) -> InteractionProMP:
+        """Inverse of :meth:`to_arrays`."""
+        basis = GaussianBasis(int(meta["n_basis"]), float(meta["basis_width"]), meta["outside"])
+        return cls(
+            basis,
+            arrays["mean"],
+            arrays["cov"],
+            arrays["noise_var"],
+            int(meta["n_human"]),
+            int(meta["n_robot"]),
+            float(meta["duration"]),
+            float(meta["alpha_mean"]),
+            float(meta["alpha_std"]),
+            dict(meta.get("info", {})),
+        )
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Save to a versioned ``.npz`` file (arrays + JSON header, no pickle).
+
+        Returns the path written (``.npz`` appended if missing).
+        """
+        arrays, meta = self.to_arrays()
+        return io.save_archive(path, MODEL_KIND, MODEL_VERSION, arrays, {"model": meta})
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> InteractionProMP:
+        """Load a file written by :meth:`save`.
+
+        Raises
+        ------
+        ValueError
+            Truncated, corrupt, wrong-kind or wrong-version file.
+        """
+        arrays, header = io.load_archive(path, MODEL_KIND, (MODEL_VERSION,))
+        io.require_arrays(arrays, ("mean", "cov", "noise_var"), path)
+        try:
+            return cls.from_arrays(arrays, header["model"])
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"Cannot read {path}: incomplete model header ({exc})") from exc
+
+
+def trajectory_from_weights(
+    psi: FloatArray,
+    mean: FloatArray,
+    cov: FloatArray,
+    n_human: int,
+    noise_var: FloatArray | None,
+    full_cov: bool,
+    t: FloatArray,
+) -> TrajectoryDistribution:
+    """Map a weight Gaussian through the bases.
+
+    Parameters
+    ----------
+    psi : array, shape (n_steps, n_basis)
+    mean : array, shape (n_dofs * n_basis,)
+    cov : array, shape (n_dofs * n_basis, n_dofs * n_basis)
+    n_human : int
+    noise_var : array, shape (n_dofs,) or None
+    full_cov : bool
+    t : array, shape (n_steps,)
+    """
+    n_basis = psi.shape[1]
+    n_dofs = mean.shape[0] // n_basis
+    mu = psi @ mean.reshape(n_dofs, n_basis).T
+    blocks = cov.reshape(n_dofs, n_basis, n_dofs, n_basis)
+    diag_blocks = blocks[np.arange(n_dofs), :, np.arange(n_dofs), :]  # (n_dofs, N, N)
+    var = ((psi @ diag_blocks) * psi).sum(axis=-1).T  # psi_t^T Sigma_dd psi_t
+    full = None
+    if full_cov:
+        full = np.einsum("tn,dnem,tm->tde", psi, blocks, psi, optimize=True)
+        full = 0.5 * (full + full.transpose(0, 2, 1))
+    if noise_var is not None:
+        var = var + noise_var
+        if full is not None:
+            full = full + np.diag(noise_var)
+    return TrajectoryDistribution(t, mu, np.maximum(var, 0.0), n_human, full)

@@ -1,0 +1,334 @@
+"""Task library and task recognition over K Interaction ProMPs (SPEC section 6)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import special
+
+from phasefilter import io
+from phasefilter._validation import check_choice, check_observations
+from phasefilter.demos import Demonstration
+from phasefilter.grid import (
+    DEFAULT_N_ALPHA,
+    DEFAULT_WIDEN,
+    PhasePosterior,
+    alpha_grid,
+    phase_posterior,
+)
+from phasefilter.promp import InteractionProMP, TrajectoryDistribution
+
+FloatArray = NDArray[np.float64]
+
+LIBRARY_KIND = "TaskLibrary"
+LIBRARY_VERSION = 1
+RULES = ("plugin", "marginal")
+
+
+def task_log_scores(
+    posteriors: Sequence[PhasePosterior], log_prior: FloatArray, rule: str
+) -> FloatArray:
+    """Normalised ``log p(k | y*)`` from per-task phase posteriors.
+
+    ``rule="plugin"``: ``log p(y* | alpha*_k) + log p(k)`` (the paper).
+    ``rule="marginal"``: ``log sum_alpha p(y* | alpha) p(alpha) + log p(k)``.
+    """
+    if rule == "plugin":
+        scores = np.array([post.map_log_likelihood for post in posteriors])
+    else:
+        scores = np.array([post.log_evidence for post in posteriors])
+    joint = scores + log_prior
+    return joint - special.logsumexp(joint)
+
+
+@dataclass(frozen=True, slots=True)
+class Recognition:
+    """Result of :meth:`TaskLibrary.recognize`.
+
+    Attributes
+    ----------
+    names : tuple of str
+    log_probabilities : array, shape (n_tasks,)
+        Normalised ``log p(k | y*)`` in the order of ``names``.
+    posteriors : tuple of PhasePosterior
+        Alpha posterior of each task.
+    rule : str
+    library : TaskLibrary
+    t_obs : array, shape (n_obs,)
+    y_obs : array, shape (n_obs, n_human)
+    """
+
+    names: tuple[str, ...]
+    log_probabilities: FloatArray
+    posteriors: tuple[PhasePosterior, ...]
+    rule: str
+    library: TaskLibrary
+    t_obs: FloatArray
+    y_obs: FloatArray
+
+    @property
+    def task(self) -> str:
+        """Name of the most probable task."""
+        return self.names[int(np.argmax(self.log_probabilities))]
+
+    @property
+    def probabilities(self) -> dict[str, float]:
+        """Task name to probability; the values sum to one."""
+        return dict(zip(self.names, np.exp(self.log_probabilities).tolist(), strict=True))
+
+    @property
+    def alpha(self) -> dict[str, float]:
+        """Task name to MAP temporal scaling ``alpha*_k``."""
+        return {
+            name: post.map_alpha for name, post in zip(self.names, self.posteriors, strict=True)
+        }
+
+    def phase_posterior(self, task: str | None = None) -> PhasePosterior:
+        """Alpha posterior of ``task`` (default the most probable)."""
+        return self.posteriors[self.library.index(task or self.task)]
+
+    def predict(
+        self,
+        t: ArrayLike,
+        task: str | None = None,
+        *,
+        average: bool = False,
+        full_cov: bool = False,
+        include_noise: bool = False,
+        min_weight: float = 1e-6,
+    ) -> TrajectoryDistribution:
+        """Conditioned trajectory distribution of ``task`` (default the most probable).
+
+        Parameters
+        ----------
+        t : array_like, shape (n_steps,)
+            Seconds since onset.
+        task : str, optional
+        average : bool
+            False: condition at the MAP alpha (the paper's plug-in). True: average over
+            the alpha posterior; the Gaussian mixture is reported by its mean and variance.
+        min_weight : float
+            With ``average``, grid points of lower posterior probability are skipped
+            (their total mass is at most ``n_alpha * min_weight``).
+        """
+        name = task or self.task
+        post = self.phase_posterior(name)  # ValueError for an unknown name
+        model = self.library[name]
+        if not average:
+            alphas, weights = np.array([post.map_alpha]), np.ones(1)
+        else:
+            keep = post.prob >= min_weight
+            keep[post.map_index] = True
+            alphas, weights = post.alphas[keep], post.prob[keep]
+        parts = [
+            model.predict(
+                t,
+                model.condition(self.t_obs, self.y_obs, alpha),
+                full_cov=full_cov,
+                include_noise=include_noise,
+            )
+            for alpha in alphas
+        ]
+        return parts[0] if len(parts) == 1 else TrajectoryDistribution.mixture(parts, weights)
+
+
+class TaskLibrary(Mapping[str, InteractionProMP]):
+    """Named Interaction ProMPs with a prior over tasks; read-only mapping name -> model.
+
+    Parameters
+    ----------
+    models : mapping of str to InteractionProMP
+        At least one; all with the same number of human DoFs.
+    prior : mapping of str to float, optional
+        Prior task probabilities (normalised here); default uniform.
+    """
+
+    __slots__ = ("_names", "_models", "_log_prior")
+
+    def __init__(
+        self, models: Mapping[str, InteractionProMP], prior: Mapping[str, float] | None = None
+    ) -> None:
+        if not isinstance(models, Mapping):
+            raise TypeError(
+                f"Expected models as a mapping name -> model, got {type(models).__name__}"
+            )
+        if len(models) == 0:
+            raise ValueError("Expected at least one task in the library, got an empty mapping")
+        names = tuple(models)
+        for name, model in models.items():
+            if not isinstance(name, str) or not name:
+                raise TypeError(f"Expected task names as non-empty str, got {name!r}")
+            if not isinstance(model, InteractionProMP):
+                raise TypeError(
+                    f"Expected models[{name!r}] as an InteractionProMP, got {type(model).__name__}"
+                )
+        n_human = {model.n_human for model in models.values()}
+        if len(n_human) != 1:
+            raise ValueError(f"Expected every task with the same n_human, got {sorted(n_human)}")
+        if prior is None:
+            log_prior = np.full(len(names), -np.log(len(names)))
+        else:
+            if set(prior) != set(names):
+                raise ValueError(
+                    f"Expected prior with the task names {sorted(names)}, got {sorted(prior)}"
+                )
+            p = np.array([float(prior[name]) for name in names])
+            if not np.isfinite(p).all() or (p < 0).any() or p.sum() <= 0:
+                raise ValueError(
+                    f"Expected prior probabilities >= 0, not all zero, got {dict(prior)}"
+                )
+            with np.errstate(divide="ignore"):
+                log_prior = np.log(p / p.sum())
+        self._names = names
+        self._models = dict(models)
+        self._log_prior = log_prior
+        self._log_prior.setflags(write=False)
+
+    # Mapping protocol
+    def __getitem__(self, name: str) -> InteractionProMP:
+        try:
+            return self._models[name]
+        except KeyError:
+            raise KeyError(f"Unknown task {name!r}; the library has {list(self._names)}") from None
+
+    def __iter__(self):  # noqa: D105
+        return iter(self._names)
+
+    def __len__(self) -> int:  # noqa: D105
+        return len(self._names)
+
+    def __repr__(self) -> str:  # noqa: D105
+        return f"TaskLibrary({list(self._names)})"
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Task names in library order."""
+        return self._names
+
+    @property
+    def log_prior(self) -> FloatArray:
+        """``log p(k)``, array shape (n_tasks,)."""
+        return self._log_prior
+
+    @property
+    def prior(self) -> dict[str, float]:
+        """Task name to prior probability."""
+        return dict(zip(self._names, np.exp(self._log_prior).tolist(), strict=True))
+
+    @property
+    def n_human(self) -> int:
+        """Number of observed human DoFs P shared by all tasks."""
+        return self._models[self._names[0]].n_human
+
+    def index(self, name: str) -> int:
+        """Position of task ``name``; ``ValueError`` if unknown."""
+        if name not in self._models:
+            raise ValueError(f"Unknown task {name!r}; expected one of {list(self._names)}")
+        return self._names.index(name)
+
+    @classmethod
+    def fit(
+        cls,
+        demos_by_task: Mapping[str, Sequence[Demonstration]],
+        prior: Mapping[str, float] | None = None,
+        **fit_kwargs: Any,
+    ) -> TaskLibrary:
+        """Fit one :class:`InteractionProMP` per task.
+
+        Parameters
+        ----------
+        demos_by_task : mapping of str to sequence of Demonstration
+        prior : mapping of str to float, optional
+        **fit_kwargs
+            Passed to :meth:`InteractionProMP.fit` (e.g. ``n_basis``, ``obs_noise``).
+        """
+        if not isinstance(demos_by_task, Mapping):
+            raise TypeError(
+                "Expected demos_by_task as a mapping name -> demos, "
+                f"got {type(demos_by_task).__name__}"
+            )
+        if len(demos_by_task) == 0:
+            raise ValueError("Expected at least one task in demos_by_task, got an empty mapping")
+        models = {
+            name: InteractionProMP.fit(demos, **fit_kwargs) for name, demos in demos_by_task.items()
+        }
+        return cls(models, prior)
+
+    def recognize(
+        self,
+        t_obs: ArrayLike,
+        y_obs: ArrayLike,
+        n_alpha: int = DEFAULT_N_ALPHA,
+        rule: str = "plugin",
+        *,
+        widen: float = DEFAULT_WIDEN,
+    ) -> Recognition:
+        """Which task, at which speed, from partial human observations (SPEC section 6).
+
+        Parameters
+        ----------
+        t_obs : array_like, shape (n_obs,)
+            Seconds since onset.
+        y_obs : array_like, shape (n_obs, n_human)
+            NaN marks occluded components; nothing observed gives the task prior.
+        n_alpha : int
+            Alpha grid size A per task.
+        rule : {"plugin", "marginal"}
+            ``"plugin"``: score each task by its likelihood at its MAP alpha (the paper);
+            ``"marginal"``: by its likelihood averaged over the alpha prior.
+        widen : float
+            Grid widening, see :func:`phasefilter.grid.alpha_grid`.
+
+        Returns
+        -------
+        Recognition
+        """
+        rule = check_choice(rule, "rule", RULES)
+        t, y = check_observations(t_obs, y_obs, self.n_human)
+        posteriors = tuple(
+            phase_posterior(model, t, y, grid=alpha_grid(model, n_alpha, widen))
+            for model in self._models.values()
+        )
+        log_probs = task_log_scores(posteriors, self._log_prior, rule)
+        return Recognition(self._names, log_probs, posteriors, rule, self, t, y)
+
+    # ---------------------------------------------------------------------- files
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Save every model and the task prior to one versioned ``.npz`` file."""
+        arrays: dict[str, Any] = {"log_prior": self._log_prior}
+        metas = []
+        for k, name in enumerate(self._names):
+            model_arrays, meta = self._models[name].to_arrays()
+            arrays.update({f"task{k}/{key}": value for key, value in model_arrays.items()})
+            metas.append(meta)
+        return io.save_archive(
+            path,
+            LIBRARY_KIND,
+            LIBRARY_VERSION,
+            arrays,
+            {"names": list(self._names), "models": metas},
+        )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> TaskLibrary:
+        """Load a file written by :meth:`save`; ``ValueError`` on a bad file."""
+        arrays, header = io.load_archive(path, LIBRARY_KIND, (LIBRARY_VERSION,))
+        try:
+            names, metas = header["names"], header["models"]
+            models = {}
+            for k, (name, meta) in enumerate(zip(names, metas, strict=True)):
+                keys = ("mean", "cov", "noise_var")
+                io.require_arrays(arrays, tuple(f"task{k}/{key}" for key in keys), path)
+                models[name] = InteractionProMP.from_arrays(
+                    {key: arrays[f"task{k}/{key}"] for key in keys}, meta
+                )
+            prior = dict(zip(names, np.exp(arrays["log_prior"]).tolist(), strict=True))
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"Cannot read {path}: incomplete library header ({exc})") from exc
+        return cls(models, prior)
