@@ -8,6 +8,7 @@ from phasefilter.aligned import TimeAlignedProMP
 from phasefilter.basis import GaussianBasis
 from phasefilter.demos import Demonstration
 from phasefilter.grid import AlphaGrid, PhasePosterior, alpha_grid, phase_posterior
+from phasefilter.online import Belief, Estimate, FilterHistory, OnlineFilter
 from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
 from phasefilter.tasks import Recognition, TaskLibrary
 
@@ -15,6 +16,10 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AlphaGrid",
+    "Belief",
+    "Estimate",
+    "FilterHistory",
+    "OnlineFilter",
     "Demonstration",
     "GaussianBasis",
     "InteractionProMP",

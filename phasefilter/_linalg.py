@@ -151,3 +151,68 @@ def kalman_update(
     cov_new = 0.5 * (cov_new + cov_new.T)
     loglik = -0.5 * white @ white - np.log(np.diag(L)).sum() - 0.5 * m * LOG_2PI
     return mean_new, cov_new, float(loglik)
+
+
+def batched_kalman_update(
+    mean: FloatArray,
+    cov: FloatArray,
+    H: FloatArray,
+    residual: FloatArray,
+    r_diag: FloatArray,
+    out: tuple[FloatArray, FloatArray] | None = None,
+    HC: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One Gaussian update of a bank of B hypotheses on the same few observed components.
+
+    Made for one sample at a time (m <= n_human rows): the triangular solve loops over the
+    m rows, each step vectorised over the bank. The downdate ``cov - U^T U`` is computed
+    as one product of ``U^T`` with ``U``, whose (i, j) and (j, i) entries are the same
+    products summed in the same order, so the result stays exactly symmetric.
+
+    Parameters
+    ----------
+    mean : array, shape (B, n)
+    cov : array, shape (B, n, n), symmetric
+    H : array, shape (B, m, n)
+        Observation (or linearised observation) rows of each hypothesis.
+    residual : array, shape (B, m)
+        ``y - h(mean)`` of each hypothesis.
+    r_diag : array, shape (m,) or (B, m)
+        Noise variances.
+    out : (array (B, n), array (B, n, n)), optional
+        Buffers for the new mean and covariance (must not alias ``mean`` / ``cov``);
+        avoids allocating a new (B, n, n) array for every sample.
+    HC : array, shape (B, m, n), optional
+        ``H @ cov`` when the caller can form it more cheaply (sparse rows).
+
+    Returns
+    -------
+    mean_new : array, shape (B, n)
+    cov_new : array, shape (B, n, n)
+        ``cov - U^T U`` with ``U = L^{-1} H cov`` and ``L L^T = S = H cov H^T + R``.
+    loglik : array, shape (B,)
+        ``log N(residual; 0, S)``: the predictive log-likelihood increment.
+    """
+    m = residual.shape[-1]
+    if HC is None:
+        HC = H @ cov  # (B, m, n)
+    S = HC @ np.swapaxes(H, -1, -2)
+    S[:, np.arange(m), np.arange(m)] += r_diag
+    L = cholesky(S)
+    rhs = np.concatenate([HC, residual[:, :, None]], axis=2)  # (B, m, n + 1)
+    solved = np.empty_like(rhs)
+    for r in range(m):  # forward substitution over the m rows
+        row = rhs[:, r, :]
+        if r:
+            row = row - (L[:, r, None, :r] @ solved[:, :r, :])[:, 0, :]
+        solved[:, r, :] = row / L[:, r, r, None]
+    U = np.ascontiguousarray(solved[:, :, :-1])
+    Ut = np.ascontiguousarray(np.swapaxes(U, -1, -2))
+    white = solved[:, :, -1]
+    mean_out, cov_out = out if out is not None else (np.empty_like(mean), np.empty_like(cov))
+    np.add(mean, (Ut @ white[:, :, None])[:, :, 0], out=mean_out)
+    np.matmul(Ut, U, out=cov_out)
+    np.subtract(cov, cov_out, out=cov_out)
+    half_logdet = np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(axis=-1)
+    loglik = -0.5 * (white**2).sum(axis=-1) - half_logdet - 0.5 * m * LOG_2PI
+    return mean_out, cov_out, loglik

@@ -12,12 +12,18 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import special, stats
 
-from phasefilter._linalg import design_matrix, gaussian_loglik_batched, lowrank_loglik_batched
+from phasefilter._linalg import (
+    batched_kalman_update,
+    design_matrix,
+    gaussian_loglik_batched,
+    lowrank_loglik_batched,
+)
 from phasefilter._validation import check_int, check_observations, check_scalar
 from phasefilter.promp import InteractionProMP
 
@@ -225,3 +231,188 @@ def phase_posterior(
         grid = alpha_grid(model, n_alpha, widen)
     loglik, n_observed = grid_log_likelihood(model, t, y, grid.alphas)
     return posterior_from_loglik(grid, loglik, n_observed)
+
+
+# --------------------------------------------------------------------------- recursive form
+@dataclass(frozen=True, slots=True)
+class HypothesisBank:
+    """The (task, alpha) hypotheses of a recursive grid filter, stacked (SPEC section 5).
+
+    Hypothesis ``h = k * n_alpha + i`` is task k at grid value i.
+
+    Attributes
+    ----------
+    alphas : array, shape (n_tasks, n_alpha)
+        Each task's grid (:func:`alpha_grid` of its model).
+    log_prior : array, shape (n_tasks, n_alpha)
+        Each grid's prior log-masses.
+    rate : array, shape (n_tasks * n_alpha,)
+        Phase rate ``alpha / D_nom`` of each hypothesis (1/s).
+    noise_var : array, shape (n_tasks * n_alpha, n_human)
+        Observation noise of the hypothesis' task.
+    """
+
+    alphas: FloatArray
+    log_prior: FloatArray
+    rate: FloatArray
+    noise_var: FloatArray
+
+    @classmethod
+    def from_models(
+        cls, models: tuple[InteractionProMP, ...], n_alpha: int, widen: float
+    ) -> HypothesisBank:
+        """Stack the alpha grids of ``models`` (which must share one basis)."""
+        bases = {model.basis for model in models}
+        if len(bases) != 1:
+            raise ValueError(
+                "Expected every task model with the same basis (n_basis, width, outside) to "
+                f"stack their hypotheses, got {sorted(map(repr, bases))}"
+            )
+        grids = [alpha_grid(model, n_alpha, widen) for model in models]
+        alphas = np.stack([g.alphas for g in grids])
+        durations = np.array([m.duration for m in models])
+        noise = np.stack([m.noise_var[: m.n_human] for m in models])
+        return cls(
+            alphas,
+            np.stack([g.log_prior for g in grids]),
+            (alphas / durations[:, None]).reshape(-1),
+            np.repeat(noise, alphas.shape[1], axis=0),
+        )
+
+    @property
+    def n_tasks(self) -> int:
+        """Number of tasks K."""
+        return int(self.alphas.shape[0])
+
+    @property
+    def n_alpha(self) -> int:
+        """Grid size A per task."""
+        return int(self.alphas.shape[1])
+
+    def grid(self, k: int) -> AlphaGrid:
+        """The alpha grid of task ``k``."""
+        return AlphaGrid(self.alphas[k], self.log_prior[k])
+
+
+@dataclass(frozen=True, slots=True)
+class GridFilterState:
+    """Per-hypothesis Gaussian over the human weight blocks and running log-likelihood.
+
+    Attributes
+    ----------
+    mean : array, shape (n_tasks * n_alpha, n_human * n_basis)
+    cov : array, shape (n_tasks * n_alpha, n_human * n_basis, n_human * n_basis)
+    loglik : array, shape (n_tasks * n_alpha,)
+        ``log p(y_1..j | task, alpha)`` so far (chain rule of the increments).
+    n_observed : int
+        Scalar components observed so far.
+    """
+
+    mean: FloatArray
+    cov: FloatArray
+    loglik: FloatArray
+    n_observed: int = 0
+
+
+def grid_filter_init(models: tuple[InteractionProMP, ...], bank: HypothesisBank) -> GridFilterState:
+    """Every hypothesis starts at its task's human-block prior."""
+    n_h = models[0].n_human * models[0].n_basis
+    mean = np.repeat(np.stack([m.mean[:n_h] for m in models]), bank.n_alpha, axis=0)
+    cov = np.repeat(np.stack([m.cov[:n_h, :n_h] for m in models]), bank.n_alpha, axis=0)
+    return GridFilterState(mean, cov, np.zeros(mean.shape[0]), 0)
+
+
+def grid_filter_update(
+    basis: Any,
+    bank: HypothesisBank,
+    state: GridFilterState,
+    t: float,
+    y: FloatArray,
+    out: tuple[FloatArray, FloatArray] | None = None,
+) -> GridFilterState:
+    """One sample ``(t, y)`` for all hypotheses at once: a rank-m Kalman update each.
+
+    Parameters
+    ----------
+    basis : GaussianBasis
+        The shared basis of the models.
+    bank : HypothesisBank
+    state : GridFilterState
+    t : float
+        Seconds since onset.
+    y : array, shape (n_human,)
+        NaN marks occluded components; an all-NaN sample returns ``state`` unchanged.
+    out : (array, array), optional
+        Buffers for the new mean and covariance, see
+        :func:`phasefilter._linalg.batched_kalman_update`.
+
+    Returns
+    -------
+    GridFilterState
+    """
+    observed = ~np.isnan(y)
+    if not observed.any():
+        return state
+    psi = basis(bank.rate * t)  # (n_hyp, N)
+    H = design_matrix(psi[:, None, :], observed[None, :])  # (n_hyp, m, n_h)
+    residual = y[observed][None, :] - (H @ state.mean[:, :, None])[:, :, 0]
+    n_basis = psi.shape[1]
+    # H cov from the observed blocks' rows only: row r of H is psi in block d_r
+    HC = np.concatenate(
+        [
+            psi[:, None, :] @ state.cov[:, d * n_basis : (d + 1) * n_basis, :]
+            for d in np.flatnonzero(observed)
+        ],
+        axis=1,
+    )
+    mean, cov, increment = batched_kalman_update(
+        state.mean, state.cov, H, residual, bank.noise_var[:, observed], out, HC
+    )
+    return GridFilterState(
+        mean, cov, state.loglik + increment, state.n_observed + int(observed.sum())
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class BankSummary:
+    """Every task's alpha posterior from a bank's running log-likelihoods, vectorised.
+
+    Attributes
+    ----------
+    log_prob : array, shape (n_tasks, n_alpha)
+        Normalised ``log p(alpha_i | y, task k)``.
+    log_likelihood : array, shape (n_tasks, n_alpha)
+    log_evidence : array, shape (n_tasks,)
+    map_index : array of int, shape (n_tasks,)
+    """
+
+    log_prob: FloatArray
+    log_likelihood: FloatArray
+    log_evidence: FloatArray
+    map_index: NDArray[np.int64]
+
+    @classmethod
+    def from_bank(cls, bank: HypothesisBank, loglik: FloatArray) -> BankSummary:
+        """Normalise the joint ``loglik + log_prior`` of each task (log-sum-exp)."""
+        loglik = loglik.reshape(bank.n_tasks, bank.n_alpha)
+        joint = loglik + bank.log_prior
+        top = joint.max(axis=1, keepdims=True)
+        evidence = top[:, 0] + np.log(np.exp(joint - top).sum(axis=1))
+        return cls(joint - evidence[:, None], loglik, evidence, np.argmax(joint, axis=1))
+
+    def scores(self, rule: str) -> FloatArray:
+        """Task scores: the MAP log-likelihood (``"plugin"``) or the evidence."""
+        if rule == "plugin":
+            return self.log_likelihood[np.arange(self.map_index.size), self.map_index]
+        return self.log_evidence
+
+    def posterior(self, bank: HypothesisBank, k: int, n_observed: int) -> PhasePosterior:
+        """The :class:`PhasePosterior` of task ``k``."""
+        return PhasePosterior(
+            bank.alphas[k],
+            bank.log_prior[k],
+            self.log_likelihood[k],
+            self.log_prob[k],
+            float(self.log_evidence[k]),
+            n_observed,
+        )

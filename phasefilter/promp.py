@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import linalg
 
 from phasefilter import io
 from phasefilter._linalg import cholesky, design_matrix, kalman_update
@@ -184,6 +185,12 @@ class InteractionProMP:
         Fit settings and statistics (JSON-serialisable), kept in saved files.
     human_cov_factor : array, shape (n_human * n_basis, n_human * n_basis)
         Lower Cholesky factor of the human block of ``cov`` (derived, not an argument).
+    robot_gain : array, shape (n_robot * n_basis, n_human * n_basis)
+        ``B = Sigma_RH Sigma_HH^-1`` (derived): the robot weights given the human weights
+        are ``N(mu_R + B (w_H - mu_H), robot_residual_cov)`` under the prior, and stay so
+        after any number of human observations (SPEC section 5).
+    robot_residual_cov : array, shape (n_robot * n_basis, n_robot * n_basis)
+        ``Sigma_RR - B Sigma_HR`` (derived).
     """
 
     basis: GaussianBasis
@@ -197,6 +204,8 @@ class InteractionProMP:
     alpha_std: float
     info: dict[str, Any] = field(default_factory=dict, compare=False)
     human_cov_factor: FloatArray = field(init=False, repr=False, compare=False)
+    robot_gain: FloatArray = field(init=False, repr=False, compare=False)
+    robot_residual_cov: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.basis, GaussianBasis):
@@ -229,6 +238,12 @@ class InteractionProMP:
         n_h = n_human * self.basis.n_basis
         factor = cholesky(0.5 * (cov[:n_h, :n_h] + cov[:n_h, :n_h].T), "human weight covariance")
         object.__setattr__(self, "human_cov_factor", _frozen(factor))
+        # w_R | w_H ~ N(mu_R + B (w_H - mu_H), Sigma_RR - B Sigma_HR), B = Sigma_RH Sigma_HH^-1
+        gain = linalg.cho_solve((factor, True), cov[:n_h, n_h:]).T
+        object.__setattr__(self, "robot_gain", _frozen(gain))
+        object.__setattr__(
+            self, "robot_residual_cov", _frozen(cov[n_h:, n_h:] - gain @ cov[:n_h, n_h:])
+        )
 
     # ------------------------------------------------------------------ fitting
     @classmethod
@@ -351,6 +366,32 @@ class InteractionProMP:
         if alpha is None:
             return self.alpha_mean
         return check_scalar(alpha, "alpha", minimum=0.0, strict_min=True)
+
+    def from_human_posterior(
+        self, mean_h: FloatArray, cov_h: FloatArray, alpha: float, n_observed: int = 0
+    ) -> WeightPosterior:
+        """The full weight posterior from a posterior over the human blocks only.
+
+        Observations touch only the human weights, so the robot weights keep their prior
+        conditional given the human weights; this recovers the joint Gaussian exactly.
+
+        Parameters
+        ----------
+        mean_h : array, shape (n_human * n_basis,)
+        cov_h : array, shape (n_human * n_basis, n_human * n_basis)
+        alpha : float
+        n_observed : int
+
+        Returns
+        -------
+        WeightPosterior over all (n_human + n_robot) * n_basis weights.
+        """
+        n_h = self.n_human * self.n_basis
+        B = self.robot_gain
+        mean = np.concatenate([mean_h, self.mean[n_h:] + B @ (mean_h - self.mean[:n_h])])
+        cross = B @ cov_h
+        cov = np.block([[cov_h, cross.T], [cross, self.robot_residual_cov + cross @ B.T]])
+        return WeightPosterior(mean, 0.5 * (cov + cov.T), alpha, n_observed)
 
     # -------------------------------------------------------------- conditioning
     def condition(

@@ -11,12 +11,13 @@ from phasefilter.sim.human import (
     random_time_warp,
     sample_human_trial,
 )
-from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
+from phasefilter.sim.synthetic import delay_onset, make_toy_dataset, toy_trial
 
 __all__ = [
     "ASSEMBLY_TASKS",
     "HumanTask",
     "constant_speed",
+    "delay_onset",
     "make_toy_dataset",
     "minimum_jerk",
     "random_time_warp",

@@ -88,3 +88,28 @@ def make_toy_dataset(
     counts = dict(DEFAULT_COUNTS if counts is None else counts)
     names = list(counts) if names is None else list(names)
     return {name: [toy_trial(name, rng) for _ in range(counts[name])] for name in names}
+
+
+def delay_onset(demo: Demonstration, delay: float) -> Demonstration:
+    """The same trial seen by a clock that started ``delay`` seconds before the onset.
+
+    Rest samples (the first human and robot pose) are prepended at the trial's own sample
+    spacing, so at observation time ``tau`` the true time since onset is ``tau - delay``.
+
+    Parameters
+    ----------
+    demo : Demonstration
+    delay : float >= 0
+        Seconds.
+    """
+    if delay < 0 or not np.isfinite(delay):
+        raise ValueError(f"Expected delay >= 0 seconds, got {delay}")
+    dt = float(np.median(np.diff(demo.t)))
+    n_rest = int(round(delay / dt))
+    t_rest = np.arange(n_rest) * dt
+    shift = n_rest * dt
+    return Demonstration(
+        np.concatenate([t_rest, demo.t + shift]),
+        np.vstack([np.repeat(demo.human[:1], n_rest, axis=0), demo.human]),
+        np.vstack([np.repeat(demo.robot[:1], n_rest, axis=0), demo.robot]),
+    )
