@@ -8,9 +8,12 @@ from collections.abc import Sequence
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from phasefilter.demo import run_toy_demo
+    from phasefilter import demo
 
-    run_toy_demo(out=args.out, seed=args.seed, fraction=args.fraction)
+    if args.toy:
+        demo.run_toy_demo(out=args.out, seed=args.seed, fraction=args.fraction)
+    else:
+        demo.run_sim_demo(out=args.out, seed=args.seed, method=args.method)
     return 0
 
 
@@ -18,10 +21,20 @@ def build_parser() -> argparse.ArgumentParser:
     """Argument parser of the ``phasefilter`` command."""
     parser = argparse.ArgumentParser(prog="phasefilter", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="fit a task library, recognise a held-out trial, plot")
-    demo.add_argument("--out", default="demo-output", help="folder for the figures")
+    demo = sub.add_parser(
+        "demo", help="simulated assembly: the arm hands over while the person still moves"
+    )
+    demo.add_argument("--out", default="demo-output", help="folder for the pictures")
     demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument("--fraction", type=float, default=0.25, help="observed fraction of the trial")
+    demo.add_argument("--method", choices=("grid", "kalman"), default="grid")
+    demo.add_argument(
+        "--toy",
+        action="store_true",
+        help="pure-numpy demo instead: recognise from part of a trial, plot robot bands",
+    )
+    demo.add_argument(
+        "--fraction", type=float, default=0.25, help="observed fraction of the trial (--toy)"
+    )
     demo.set_defaults(func=_demo)
     return parser
 

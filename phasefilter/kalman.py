@@ -87,13 +87,16 @@ class KalmanBankState:
 
 
 def default_rate_noise(model: InteractionProMP) -> float:
-    """``q = (sigma_alpha / D_nom)^2 / D_nom``.
+    """``q = (sigma_alpha / (2 D_nom))^2 / D_nom``.
 
-    Over one nominal movement the phase rate can then wander by about the spread of rates
-    seen across the demonstrations: speed changes within a movement are allowed to be as
-    large as the speed differences between people.
+    Over one nominal movement the phase rate can then wander by about half the spread of
+    rates seen across the demonstrations (sigma_alpha / D_nom). Measured on the simulated
+    assembly trials (18 trials, half of them time-warped): the full spread lets the rate
+    collapse while the hand decelerates at the end (mean end-of-movement phase error
+    0.050, one trial stalled at phase 0.68), half of it gives 0.027 while the phase error
+    at mid-movement on warped trials stays 0.030 (the grid's: 0.114).
     """
-    return (model.alpha_std / model.duration) ** 2 / model.duration
+    return (0.5 * model.alpha_std / model.duration) ** 2 / model.duration
 
 
 def kalman_bank_init(

@@ -111,3 +111,53 @@ def plot_phase_posterior(
     ax.set_xlabel("alpha (temporal scaling)")
     ax.set_ylabel("posterior")
     return ax
+
+
+def plot_timeline(
+    t: ArrayLike,
+    probabilities: ArrayLike,
+    names: Sequence[str],
+    phase: ArrayLike | None = None,
+    events: Mapping[str, float] | None = None,
+    axes: Any = None,
+) -> Any:
+    """Task probabilities (and the phase of the best task) against time.
+
+    Parameters
+    ----------
+    t : array_like, shape (n_steps,)
+    probabilities : array_like, shape (n_steps, n_tasks)
+    names : sequence of str, length n_tasks
+    phase : array_like, shape (n_steps,), optional
+    events : mapping label -> time (s), optional
+        Drawn as vertical lines (e.g. when the arm started, when the handover happened).
+    axes : two Axes, optional
+
+    Returns
+    -------
+    array of Axes
+    """
+    plt = _pyplot()
+    rows = 2 if phase is not None else 1
+    if axes is None:
+        _, axes = plt.subplots(rows, 1, figsize=(7, 2.3 * rows), sharex=True, squeeze=False)
+    axes = np.asarray(axes).ravel()
+    t = np.asarray(t)
+    probs = np.asarray(probabilities)
+    for k, name in enumerate(names):
+        axes[0].plot(t, probs[:, k], label=name, lw=1.5)
+    axes[0].set_ylabel("p(task)")
+    axes[0].set_ylim(-0.02, 1.02)
+    axes[0].legend(fontsize=7, loc="center right")
+    if phase is not None:
+        axes[1].plot(t, np.asarray(phase), color="k", lw=1.5)
+        axes[1].set_ylabel("phase of best task")
+        axes[1].set_ylim(-0.02, 1.05)
+    for ax in axes[:rows]:
+        for n, (label, when) in enumerate((events or {}).items()):
+            if np.isfinite(when):
+                ax.axvline(when, color=f"C{n + 4}", ls="--", lw=1, label=label)
+    if events:
+        axes[rows - 1].legend(fontsize=7, loc="lower right")
+    axes[rows - 1].set_xlabel("time since onset [s]")
+    return axes

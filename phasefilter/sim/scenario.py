@@ -1,0 +1,391 @@
+"""Closed loop: a person moves, the filter watches, the arm acts.
+
+:func:`run_phase_policy` feeds each motion-capture sample to an :class:`OnlineFilter` as it
+arrives and, once the belief is confident, lets the arm follow the predicted robot mean
+(time-scaled by the estimated speed), re-planned at every control step and rate-limited so
+that changes of the prediction stay smooth. :func:`run_wait_policy` is the baseline: wait
+for the end of the human movement, then condition the time-aligned (DTW) model on the last
+sample and replay its robot trajectory.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter._validation import check_choice, check_int, check_scalar
+from phasefilter.aligned import TimeAlignedProMP
+from phasefilter.demos import Demonstration
+from phasefilter.online import OnlineFilter
+from phasefilter.sim.arm import ArmSimulator
+from phasefilter.sim.observe import MocapModel
+from phasefilter.tasks import TaskLibrary
+
+FloatArray = NDArray[np.float64]
+FAR_FUTURE = 1e3  # s: any time past the end of a movement gives its final pose
+
+
+@dataclass(frozen=True, slots=True)
+class LoopConfig:
+    """Settings of the closed loop.
+
+    Attributes
+    ----------
+    method : {"grid", "kalman"}
+        Online filter of the phase policy.
+    p_threshold : float
+        Start moving once the most probable task has at least this probability ...
+    phase_rel_std_threshold : float
+        ... and its phase is known to this relative width (std / mean of the phase; for the
+        grid this is the relative uncertainty of the speed, alpha's std / mean) ...
+    min_samples : int
+        ... and at least this many samples have arrived.
+    max_joint_speed : float
+        Rate limit of the commanded joints (rad/s).
+    control_rate : float
+        Control and observation rate (Hz).
+    reach_tol_deg : float
+        The handover pose counts as reached when the RMS joint distance to the final
+        predicted pose is below this (degrees).
+    settle_time : float
+        How long after the end of the human movement the loop may run on (s).
+    n_alpha : int
+        Alpha grid size of the grid method.
+    record_frames : int
+        Render every n-th control step (0: no frames).
+    frame_size : (int, int)
+        Width and height of rendered frames (pixels).
+    """
+
+    method: str = "grid"
+    p_threshold: float = 0.9
+    phase_rel_std_threshold: float = 0.1
+    min_samples: int = 5
+    max_joint_speed: float = 1.2
+    control_rate: float = 50.0
+    reach_tol_deg: float = 2.0
+    settle_time: float = 6.0
+    n_alpha: int = 25
+    record_frames: int = 0
+    frame_size: tuple[int, int] = (320, 240)
+
+    def __post_init__(self) -> None:
+        check_choice(self.method, "method", ("grid", "kalman"))
+        check_scalar(self.p_threshold, "p_threshold", 0.0, 1.0)
+        check_scalar(self.phase_rel_std_threshold, "phase_rel_std_threshold", 0.0, strict_min=True)
+        check_int(self.min_samples, "min_samples", minimum=1)
+        check_scalar(self.max_joint_speed, "max_joint_speed", 0.0, strict_min=True)
+        check_scalar(self.control_rate, "control_rate", 0.0, strict_min=True)
+        check_scalar(self.reach_tol_deg, "reach_tol_deg", 0.0, strict_min=True)
+        check_scalar(self.settle_time, "settle_time", minimum=0.0)
+        check_int(self.record_frames, "record_frames", minimum=0)
+
+
+@dataclass(frozen=True, slots=True)
+class LoopResult:
+    """What happened in one closed-loop run (times in seconds since the onset).
+
+    Attributes
+    ----------
+    policy : str
+        ``"phase"`` (act on the online belief) or ``"wait"`` (baseline).
+    true_task, task : str
+        The trial's task and the recognised one (at the start of the motion).
+    reaction_time : float
+        When the arm started moving (NaN: never).
+    reach_time : float
+        When the arm reached its final predicted pose within ``reach_tol_deg`` (NaN: never).
+    handover_time : float
+        When the handover can happen: the arm has reached its pose and the person's hand
+        has arrived (the later of ``reach_time`` and the end of the human movement).
+    final_joint_error_deg : float
+        RMS over the 7 joints between the arm's pose at handover (or at the end of the run)
+        and the demonstrated final pose of this trial.
+    handover_distance_cm : float
+        End effector to the person's final hand position at that moment.
+    human_duration : float
+    t : array, shape (n_steps,)
+    q : array, shape (n_steps, 7)
+        Arm joint angles (rad).
+    q_ref : array, shape (n_steps, 7)
+        Commanded joints after rate limiting (rad).
+    ee : array, shape (n_steps, 3)
+        End-effector positions (m).
+    hand : array, shape (n_steps, 3)
+        The person's true wrist (held at its final position after the movement).
+    y : array, shape (n_steps, 3)
+        What the motion capture saw (NaN: not seen, and after the movement).
+    probabilities : array, shape (n_steps, n_tasks)
+    phase : array, shape (n_steps,)
+        Phase of the most probable task.
+    names : tuple of str
+    frames : list of (array uint8 (h, w, 3), array (n_path, 3))
+        Rendered frames with the predicted end-effector path at that moment.
+    """
+
+    policy: str
+    true_task: str
+    task: str
+    reaction_time: float
+    reach_time: float
+    handover_time: float
+    final_joint_error_deg: float
+    handover_distance_cm: float
+    human_duration: float
+    t: FloatArray
+    q: FloatArray
+    q_ref: FloatArray
+    ee: FloatArray
+    hand: FloatArray
+    y: FloatArray
+    probabilities: FloatArray
+    phase: FloatArray
+    names: tuple[str, ...]
+    frames: list = field(default_factory=list, repr=False)
+
+
+class _Recorder:
+    """Per-step arrays of a run (internal)."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list] = {
+            k: [] for k in ("t", "q", "q_ref", "ee", "hand", "y", "p", "phase")
+        }
+        self.frames: list = []
+
+    def add(self, **values: object) -> None:
+        for key, value in values.items():
+            self.rows[key].append(np.array(value, dtype=np.float64, copy=True))
+
+    def arrays(self) -> dict[str, FloatArray]:
+        return {k: np.array(v) for k, v in self.rows.items()}
+
+
+def _rms_deg(a: FloatArray, b: FloatArray) -> float:
+    return float(np.degrees(np.sqrt(np.mean((a - b) ** 2))))
+
+
+def _step_arm(
+    sim: ArmSimulator, q_cmd: FloatArray, q_target: FloatArray, config: LoopConfig
+) -> FloatArray:
+    dt = 1.0 / config.control_rate
+    limit = config.max_joint_speed * dt
+    q_cmd = q_cmd + np.clip(q_target - q_cmd, -limit, limit)
+    sim.command(q_cmd)
+    sim.step(max(int(round(dt / sim.time_step)), 1))
+    return q_cmd
+
+
+def _finish(
+    policy: str,
+    sim: ArmSimulator,
+    trial: Demonstration,
+    true_task: str,
+    task: str,
+    names: tuple[str, ...],
+    rec: _Recorder,
+    t_start: float,
+    t_reach: float,
+    i_reach: int | None,
+) -> LoopResult:
+    a = rec.arrays()
+    if i_reach is None:
+        i, t_handover = len(a["t"]) - 1, np.nan
+    else:
+        i = min(max(i_reach, trial.n_steps - 1), len(a["t"]) - 1)
+        t_handover = float(a["t"][i])
+    return LoopResult(
+        policy=policy,
+        true_task=true_task,
+        task=task,
+        reaction_time=t_start,
+        reach_time=t_reach,
+        handover_time=t_handover,
+        final_joint_error_deg=_rms_deg(a["q"][i], trial.robot[-1]),
+        handover_distance_cm=float(100 * np.linalg.norm(a["ee"][i] - trial.human[-1])),
+        human_duration=trial.duration,
+        t=a["t"],
+        q=a["q"],
+        q_ref=a["q_ref"],
+        ee=a["ee"],
+        hand=a["hand"],
+        y=a["y"],
+        probabilities=a["p"],
+        phase=a["phase"],
+        names=names,
+        frames=rec.frames,
+    )
+
+
+def run_phase_policy(
+    sim: ArmSimulator,
+    library: TaskLibrary,
+    trial: Demonstration,
+    true_task: str,
+    rng: np.random.Generator,
+    config: LoopConfig | None = None,
+    mocap: MocapModel | None = None,
+) -> LoopResult:
+    """Play ``trial`` through the online filter and let the arm act early.
+
+    Parameters
+    ----------
+    sim : ArmSimulator
+        Reset to its home pose first.
+    library : TaskLibrary
+    trial : Demonstration
+        An unseen trial at the control rate (human wrist and the demonstrated robot motion).
+    true_task : str
+    rng : numpy.random.Generator
+        For the motion-capture noise and dropouts.
+    config : LoopConfig, optional
+    mocap : MocapModel, optional
+        Default: 5 mm noise, 5 % dropouts, 0.3 occlusion bursts per second.
+
+    Returns
+    -------
+    LoopResult
+    """
+    config = LoopConfig() if config is None else config
+    mocap = MocapModel() if mocap is None else mocap
+    sim.reset(sim.home)
+    online = OnlineFilter(library, config.method, config.n_alpha)
+    y_all = mocap.observe(trial.t, trial.human, rng)
+    dt = 1.0 / config.control_rate
+    n_steps = int(np.ceil((trial.duration + config.settle_time) / dt)) + 1
+    rec = _Recorder()
+    q_cmd = sim.home.copy()
+    t_start = t_reach = np.nan
+    i_reach = None
+    task = None
+    for i in range(n_steps):
+        tau = i * dt
+        moving = i < trial.n_steps
+        y = y_all[i] if moving else np.full(trial.n_human, np.nan)
+        belief = online.update(tau, y) if moving else online.belief
+        best = belief.task
+        if np.isnan(t_start) and (
+            belief.probabilities[best] >= config.p_threshold
+            and belief.phase[best].std <= config.phase_rel_std_threshold * belief.phase[best].value
+            and belief.n_samples >= config.min_samples
+        ):
+            t_start, task = tau, best
+        q_target = q_cmd
+        if not np.isnan(t_start):
+            q_target, q_final = online.predict_robot_mean(np.array([tau + dt, FAR_FUTURE]))
+            q_target = np.clip(q_target, sim.lower, sim.upper)
+        q_cmd = _step_arm(sim, q_cmd, q_target, config)
+        sim.set_hand(trial.human[min(i, trial.n_steps - 1)])
+        q_now = sim.joints()
+        rec.add(
+            t=tau,
+            q=q_now,
+            q_ref=q_cmd,
+            ee=sim.end_effector(),
+            hand=trial.human[min(i, trial.n_steps - 1)],
+            y=y,
+            p=list(belief.probabilities.values()),
+            phase=belief.phase[best].value,
+        )
+        if config.record_frames and i % config.record_frames == 0:
+            path = np.zeros((0, 3))
+            if not np.isnan(t_start):
+                future = np.linspace(tau, max(tau, 1.2 * trial.duration), 12)
+                path = sim.forward_kinematics(
+                    np.clip(online.predict_robot_mean(future), sim.lower, sim.upper)
+                )
+            rec.frames.append((sim.render(*config.frame_size), path))
+        if (
+            i_reach is None
+            and not np.isnan(t_start)
+            and _rms_deg(q_now, q_final) < config.reach_tol_deg
+        ):
+            t_reach, i_reach = tau, i
+        if i_reach is not None and i >= max(i_reach, trial.n_steps) + int(0.3 / dt):
+            break
+    return _finish(
+        "phase",
+        sim,
+        trial,
+        true_task,
+        task or belief.task,
+        library.names,
+        rec,
+        t_start,
+        t_reach,
+        i_reach,
+    )
+
+
+def run_wait_policy(
+    sim: ArmSimulator,
+    library: TaskLibrary,
+    aligned: Mapping[str, TimeAlignedProMP],
+    trial: Demonstration,
+    true_task: str,
+    rng: np.random.Generator,
+    config: LoopConfig | None = None,
+    mocap: MocapModel | None = None,
+) -> LoopResult:
+    """Baseline: wait for the end of the human movement, then act (time-aligned method).
+
+    At the end the task is recognised on all samples; that task's :class:`TimeAlignedProMP`
+    is conditioned on the last sample (phase 1) and its robot trajectory is replayed from
+    the start over the observed duration, with the same rate-limited tracking.
+    """
+    config = LoopConfig() if config is None else config
+    mocap = MocapModel() if mocap is None else mocap
+    sim.reset(sim.home)
+    y_all = mocap.observe(trial.t, trial.human, rng)
+    dt = 1.0 / config.control_rate
+    n_steps = int(np.ceil((2 * trial.duration + config.settle_time) / dt)) + 1
+    rec = _Recorder()
+    q_cmd = sim.home.copy()
+    t_start = t_reach = np.nan
+    i_reach = None
+    task, model, post, probs = None, None, None, np.full(len(library), 1.0 / len(library))
+    q_final = sim.home
+    for i in range(n_steps):
+        tau = i * dt
+        moving = i < trial.n_steps
+        y = y_all[i] if moving else np.full(trial.n_human, np.nan)
+        if not moving and task is None:
+            seen = trial.t[: trial.n_steps]
+            recognition = library.recognize(seen, y_all)
+            task = recognition.task
+            probs = np.array(list(recognition.probabilities.values()))
+            model = aligned[task]
+            post = model.condition(seen, y_all)
+            t_start = tau
+            duration_obs = model.promp.duration / post.alpha
+            q_final = model.predict(np.array([FAR_FUTURE]), post).robot.mean[0]
+        q_target = q_cmd
+        if task is not None:
+            elapsed = min(tau - t_start + dt, duration_obs)
+            q_target = np.clip(
+                model.predict(np.array([elapsed]), post).robot.mean[0], sim.lower, sim.upper
+            )
+        q_cmd = _step_arm(sim, q_cmd, q_target, config)
+        sim.set_hand(trial.human[min(i, trial.n_steps - 1)])
+        q_now = sim.joints()
+        rec.add(
+            t=tau,
+            q=q_now,
+            q_ref=q_cmd,
+            ee=sim.end_effector(),
+            hand=trial.human[min(i, trial.n_steps - 1)],
+            y=y,
+            p=probs,
+            phase=np.nan,
+        )
+        if config.record_frames and i % config.record_frames == 0:
+            rec.frames.append((sim.render(*config.frame_size), np.zeros((0, 3))))
+        if i_reach is None and task is not None and _rms_deg(q_now, q_final) < config.reach_tol_deg:
+            t_reach, i_reach = tau, i
+            break
+    return _finish(
+        "wait", sim, trial, true_task, task or "", library.names, rec, t_start, t_reach, i_reach
+    )
