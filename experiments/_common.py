@@ -1,11 +1,33 @@
-"""Helpers shared by the experiment and benchmark scripts."""
+"""Helpers shared by the experiment and benchmark scripts.
+
+Every experiment script takes ``--quick`` (a small seeded version, used by the test suite),
+``--n-jobs`` (folds and sweeps run in parallel through joblib) and ``--out`` (default
+``experiments/results``), shows a progress bar and writes a markdown table plus PNG
+figures there.
+
+Larger sweeps than one machine: joblib's dask backend sends the same ``delayed`` calls to a
+Dask cluster without changing the scripts' logic::
+
+    from dask.distributed import Client
+    import joblib
+    client = Client("tcp://scheduler:8786")
+    with joblib.parallel_config(backend="dask"):
+        main(["--n-jobs", "-1"])
+"""
 
 from __future__ import annotations
 
+import argparse
+import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results"
+MOCAP_NOISE = 0.005  # metres
 
 
 def time_call(fn: Callable[[], object], repeats: int, warmup: int = 3) -> np.ndarray:
@@ -34,7 +56,65 @@ def blas_threads() -> str:
 
         info = [p for p in threadpool_info() if p.get("user_api") == "blas"]
         return ",".join(str(p["num_threads"]) for p in info) or "?"
-    except ImportError:  # pragma: no cover - threadpoolctl ships with scipy's deps usually
-        import os
-
+    except ImportError:  # pragma: no cover
         return os.environ.get("OPENBLAS_NUM_THREADS", "default")
+
+
+def parser(description: str) -> argparse.ArgumentParser:
+    """The arguments every experiment takes."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--quick", action="store_true", help="small seeded version (smoke test)")
+    p.add_argument("--n-jobs", type=int, default=1, help="joblib workers for folds / sweeps")
+    p.add_argument("--out", type=Path, default=RESULTS, help="folder for tables and figures")
+    p.add_argument("--seed", type=int, default=0)
+    return p
+
+
+def parallel_map(fn: Callable[..., Any], items: Iterable[Any], n_jobs: int, desc: str) -> list:
+    """``[fn(item) for item in items]`` through joblib, with a tqdm progress bar."""
+    from joblib import Parallel, delayed
+    from tqdm import tqdm
+
+    items = list(items)
+    results = Parallel(n_jobs=n_jobs, return_as="generator")(delayed(fn)(item) for item in items)
+    return list(tqdm(results, total=len(items), desc=desc, unit="run"))
+
+
+def write_result(out: Path, name: str, title: str, body: str) -> Path:
+    """Write ``<out>/<name>.md`` (title, the command to redo it, the body) and return it."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{name}.md"
+    path.write_text(f"# {title}\n\n{body}\n")
+    print(body)
+    return path
+
+
+def rms_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """RMS over the last axis of ``a - b`` (radians in), in degrees."""
+    return float(np.degrees(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2, axis=-1))))
+
+
+def mean_std(values: Sequence[float], digits: int = 2) -> str:
+    """``"m +/- s"`` of finite values."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return "n/a"
+    return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"
+
+
+def assembly_data(seed: int = 0) -> dict:
+    """The default simulated assembly dataset (15 / 20 / 13 demonstrations)."""
+    from phasefilter.sim.assembly import make_assembly_dataset
+
+    return make_assembly_dataset(seed)
+
+
+def pyplot() -> Any:
+    """matplotlib.pyplot on the Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
