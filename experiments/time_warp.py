@@ -1,0 +1,118 @@
+"""Non-constant speed: the single-alpha grid against the joint phase-and-weights filter.
+
+Unseen assembly trials whose speed changes within the movement (smooth monotone warps
+``z = u + a sin(2 pi u) / (2 pi)``, |a| <= 0.7, i.e. speed ratios up to 5.7 within one
+movement) and, as a control, constant-speed trials. Observed through the motion-capture
+model at 10 Hz up to 50 % of the duration. Reported: the phase error at that moment (the
+true phase is the warped progress), the recognition rate, and the final robot joint error.
+
+Run: ``python experiments/time_warp.py [--quick] [--n-jobs 2]``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import (  # noqa: E402
+    MOCAP_NOISE,
+    markdown_table,
+    mean_std,
+    parallel_map,
+    parser,
+    rms_deg,
+    write_result,
+)
+
+import phasefilter as pf  # noqa: E402
+from phasefilter.sim.human import constant_speed, random_time_warp  # noqa: E402
+from phasefilter.sim.observe import MocapModel  # noqa: E402
+
+FAR = np.array([1e3])
+
+
+def run(args: tuple) -> list[dict]:
+    """One trial, both methods."""
+    from phasefilter.sim.arm import ArmSimulator
+    from phasefilter.sim.assembly import assembly_trial
+
+    library, name, seed, warped, fraction = args
+    rng = np.random.default_rng(seed)
+    warp = random_time_warp(rng, 0.7) if warped else constant_speed
+    with ArmSimulator() as sim:
+        trial = assembly_trial(sim, name, rng, warp=warp)
+    y_all = MocapModel().observe(trial.t, trial.human, rng)
+    idx = np.arange(0, int(fraction * trial.n_steps), 5)
+    true_phase = float(warp(np.array(trial.t[idx[-1]] / trial.duration)))
+    rows = []
+    for method in ("grid", "kalman"):
+        online = pf.OnlineFilter(library, method)
+        for j in idx:
+            belief = online.update(trial.t[j], y_all[j])
+        rows.append(
+            {
+                "method": method,
+                "warped": warped,
+                "correct": belief.task == name,
+                "phase_error": abs(belief.phase[name].value - true_phase),
+                "error": rms_deg(online.predict(FAR).robot.mean[0], trial.robot[-1]),
+            }
+        )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> str:
+    """Run, write ``time_warp.md``; return the table."""
+    p = parser(__doc__)
+    p.add_argument("--trials", type=int, default=30, help="trials per condition")
+    args = p.parse_args(argv)
+    from phasefilter.sim.assembly import make_assembly_dataset
+
+    library = pf.TaskLibrary.fit(make_assembly_dataset(args.seed), obs_noise=MOCAP_NOISE)
+    n = 3 if args.quick else args.trials
+    jobs = [
+        (library, library.names[k % 3], 50_000 + k + 1000 * w, bool(w), 0.5)
+        for w in (0, 1)
+        for k in range(n)
+    ]
+    rows = [r for rs in parallel_map(run, jobs, args.n_jobs, "trials") for r in rs]
+    table_rows = []
+    for warped in (False, True):
+        for method in ("grid", "kalman"):
+            sel = [r for r in rows if r["method"] == method and r["warped"] == warped]
+            table_rows.append(
+                [
+                    "time-warped" if warped else "constant speed",
+                    method,
+                    len(sel),
+                    mean_std([r["phase_error"] for r in sel], 3),
+                    f"{np.mean([r['correct'] for r in sel]):.2f}",
+                    mean_std([r["error"] for r in sel]),
+                ]
+            )
+    table = markdown_table(
+        [
+            "trials",
+            "method",
+            "n",
+            "phase error at 50 %",
+            "task recognised",
+            "final joint error [deg]",
+        ],
+        table_rows,
+    )
+    cmd = "python experiments/time_warp.py" + (" --quick" if args.quick else "")
+    write_result(
+        args.out,
+        "time_warp",
+        "Non-constant speed: grid against Kalman",
+        f"Command: `{cmd}`; mean ± std over trials.\n\n{table}",
+    )
+    return table
+
+
+if __name__ == "__main__":
+    main()
