@@ -1,0 +1,92 @@
+"""Smoke tests: the --quick version of every experiment script runs and writes its results."""
+
+import importlib.util
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(f"experiments_{name}", EXPERIMENTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up here
+    spec.loader.exec_module(module)
+    return module
+
+
+def table_rows(table: str) -> list[list[str]]:
+    lines = [line for line in table.splitlines() if line.startswith("|")][2:]
+    return [[cell.strip() for cell in line.strip("|").split("|")] for line in lines]
+
+
+def first_number(cell: str) -> float:
+    return float(re.match(r"-?[\d.]+", cell).group())
+
+
+def test_fig4(tmp_path):
+    table = load("fig4_screwdriver").main(["--quick", "--out", str(tmp_path)])
+    rows = table_rows(table)
+    assert [r[0] for r in rows] == [
+        "time-aligned, end",
+        "phase, 5 samples in 25%",
+        "phase, 5 samples in 50%",
+    ]
+    assert all(np.isfinite(first_number(r[2])) for r in rows)
+    assert (tmp_path / "fig4_screwdriver.png").stat().st_size > 10_000
+    assert "hold screwdriver" in (tmp_path / "fig4_screwdriver.md").read_text()
+
+
+def test_fig5(tmp_path):
+    rows = table_rows(load("fig5_handover").main(["--quick", "--out", str(tmp_path)]))
+    assert len(rows) == 1 + 3 * 4
+    errors = {(r[0], r[1]): first_number(r[3]) for r in rows}
+    assert all(np.isfinite(v) and v >= 0 for v in errors.values())
+    # more observed, better: the paper's shape, with a margin for 3 folds
+    paper = "paper: plugin rule, MAP alpha"
+    assert errors[paper, "80%"] < errors[paper, "10%"]
+    assert (tmp_path / "fig5_handover.png").exists()
+
+
+def test_alpha_samples(tmp_path):
+    rows = table_rows(load("alpha_samples").main(["--quick", "--out", str(tmp_path)]))
+    assert [r[0] for r in rows] == ["2", "5", "25"]
+    assert all(np.isfinite(first_number(r[1])) for r in rows)
+    assert first_number(rows[-1][2]) < first_number(rows[0][2])  # alpha error falls with A
+
+
+def test_timing(tmp_path):
+    rows = table_rows(load("timing").main(["--quick", "--out", str(tmp_path)]))
+    assert rows[0][0] == "batch recognize + predict" and first_number(rows[0][2]) > 0
+    assert len(rows) == 5
+
+
+def test_reaction_time(tmp_path):
+    rows = table_rows(load("reaction_time").main(["--quick", "--out", str(tmp_path)]))
+    assert [r[0] for r in rows] == ["plate_handover", "screw_handover", "hold_screwdriver", "all"]
+    assert first_number(rows[-1][7]) > 0  # the handover happens sooner than when waiting
+    assert (tmp_path / "reaction_time.png").exists()
+
+
+def test_time_warp(tmp_path):
+    rows = table_rows(load("time_warp").main(["--quick", "--out", str(tmp_path)]))
+    assert len(rows) == 4
+    assert all(np.isfinite(first_number(r[3])) for r in rows)
+
+
+def test_nuisi_quick_recognises_above_chance(tmp_path):
+    module = load("nuisi")
+    if not module.DEFAULT_DATA.exists():
+        pytest.skip(f"NuiSI data not at {module.DEFAULT_DATA}")
+    body = module.main(["--quick", "--out", str(tmp_path)])
+    accuracy = table_rows(body.split("Recognition accuracy")[1].split("Partner-wrist")[0])
+    plain = accuracy[0]
+    # 4 tasks: chance is 0.25; at 60 % observed we require at least 0.6 on the quick subset
+    assert first_number(plain[2]) >= 0.6
+    errors = table_rows(body.split("baselines (right task):")[1].split("What closes")[0])
+    assert all(np.isfinite(first_number(r[3])) for r in errors if r[3] != "nan")
+    assert (tmp_path / "nuisi.md").exists() and (tmp_path / "nuisi_recognition.png").exists()
