@@ -11,6 +11,7 @@ quantile grid (as a literal reading of SPEC section 5 suggests) would count the 
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,7 +26,7 @@ from phasefilter._linalg import (
     lowrank_loglik_batched,
 )
 from phasefilter._validation import check_int, check_observations, check_scalar
-from phasefilter.promp import InteractionProMP
+from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
 
 FloatArray = NDArray[np.float64]
 
@@ -231,6 +232,48 @@ def phase_posterior(
         grid = alpha_grid(model, n_alpha, widen)
     loglik, n_observed = grid_log_likelihood(model, t, y, grid.alphas)
     return posterior_from_loglik(grid, loglik, n_observed)
+
+
+def predict_over_alphas(
+    model: InteractionProMP,
+    posterior: PhasePosterior,
+    weights_at: Callable[[int], WeightPosterior],
+    t: FloatArray,
+    *,
+    average: bool,
+    min_weight: float,
+    full_cov: bool,
+    include_noise: bool,
+) -> TrajectoryDistribution:
+    """Trajectory prediction at the MAP alpha, or averaged over the alpha posterior.
+
+    Parameters
+    ----------
+    model : InteractionProMP
+    posterior : PhasePosterior
+        The task's alpha posterior.
+    weights_at : callable
+        ``weights_at(i)``: the weight posterior conditioned at grid value i.
+    t : array, shape (n_steps,)
+        Seconds since onset.
+    average : bool
+        False: the MAP grid value (the paper's plug-in). True: every grid value with
+        probability >= ``min_weight`` (and the MAP one), moment-matched mixture.
+    min_weight, full_cov, include_noise :
+        See :meth:`phasefilter.tasks.Recognition.predict`.
+    """
+    if average:
+        keep = np.flatnonzero(posterior.prob >= min_weight)
+        keep = np.union1d(keep, [posterior.map_index])
+    else:
+        keep = np.array([posterior.map_index])
+    parts = [
+        model.predict(t, weights_at(int(i)), full_cov=full_cov, include_noise=include_noise)
+        for i in keep
+    ]
+    if len(parts) == 1:
+        return parts[0]
+    return TrajectoryDistribution.mixture(parts, posterior.prob[keep])
 
 
 # --------------------------------------------------------------------------- recursive form

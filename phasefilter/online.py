@@ -23,6 +23,7 @@ from phasefilter.grid import (
     PhasePosterior,
     grid_filter_init,
     grid_filter_update,
+    predict_over_alphas,
 )
 from phasefilter.kalman import (
     DEFAULT_ONSET_STD,
@@ -284,6 +285,14 @@ class OnlineFilter:
         mean = self._state.mean[k]
         return mean[0] + mean[1] * (t_query - self._t)
 
+    def _grid_posterior(self, k: int, i: int) -> WeightPosterior:
+        """Full weight posterior of hypothesis (task k, grid value i)."""
+        h = k * self._bank.n_alpha + i
+        state = self._state
+        return self._models[k].from_human_posterior(
+            state.mean[h], state.cov[h], float(self._bank.alphas[k, i]), state.n_observed
+        )
+
     def weight_posterior(self, task: str | None = None) -> WeightPosterior:
         """Full weight posterior of ``task`` (default the most probable) at its MAP alpha
         (grid) or current rate (kalman), robot blocks recovered exactly."""
@@ -291,11 +300,7 @@ class OnlineFilter:
         model = self._models[k]
         state = self._state
         if self.method == "grid":
-            post = self.phase_posteriors()[k]
-            h = self._bank.task_slice(k).start + post.map_index
-            return model.from_human_posterior(
-                state.mean[h], state.cov[h], post.map_alpha, state.n_observed
-            )
+            return self._grid_posterior(k, int(self._summary.map_index[k]))
         alpha = max(float(state.mean[k, 1] * model.duration), 1e-12)
         s = slice(N_PHASE_STATES, None)
         return model.from_human_posterior(
@@ -338,26 +343,16 @@ class OnlineFilter:
             return trajectory_from_weights(
                 psi, post.mean, post.cov, model.n_human, noise, full_cov, t_query
             )
-        posterior = self._summary.posterior(self._bank, k, self._state.n_observed)
-        start = k * self._bank.n_alpha
-        if average:
-            keep = np.flatnonzero(
-                (posterior.prob >= min_weight)
-                | (np.arange(posterior.alphas.size) == posterior.map_index)
-            )
-        else:
-            keep = np.array([posterior.map_index])
-        parts = []
-        for i in keep:
-            post = model.from_human_posterior(
-                self._state.mean[start + i], self._state.cov[start + i], posterior.alphas[i]
-            )
-            parts.append(
-                model.predict(t_query, post, full_cov=full_cov, include_noise=include_noise)
-            )
-        if len(parts) == 1:
-            return parts[0]
-        return TrajectoryDistribution.mixture(parts, posterior.prob[keep])
+        return predict_over_alphas(
+            model,
+            self._summary.posterior(self._bank, k, self._state.n_observed),
+            lambda i: self._grid_posterior(k, i),
+            t_query,
+            average=average,
+            min_weight=min_weight,
+            full_cov=full_cov,
+            include_noise=include_noise,
+        )
 
     def predict_robot_mean(self, t_query: ArrayLike, task: str | None = None) -> FloatArray:
         """Only the robot mean trajectory, the cheap path for a control loop.

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
 from phasefilter import io
-from phasefilter._validation import check_choice, check_observations
+from phasefilter._validation import check_choice, check_observations, check_phase_times
 from phasefilter.demos import Demonstration
 from phasefilter.grid import (
     DEFAULT_N_ALPHA,
@@ -21,6 +21,7 @@ from phasefilter.grid import (
     PhasePosterior,
     alpha_grid,
     phase_posterior,
+    predict_over_alphas,
 )
 from phasefilter.promp import InteractionProMP, TrajectoryDistribution
 
@@ -120,22 +121,16 @@ class Recognition:
         name = task or self.task
         post = self.phase_posterior(name)  # ValueError for an unknown name
         model = self.library[name]
-        if not average:
-            alphas, weights = np.array([post.map_alpha]), np.ones(1)
-        else:
-            keep = post.prob >= min_weight
-            keep[post.map_index] = True
-            alphas, weights = post.alphas[keep], post.prob[keep]
-        parts = [
-            model.predict(
-                t,
-                model.condition(self.t_obs, self.y_obs, alpha),
-                full_cov=full_cov,
-                include_noise=include_noise,
-            )
-            for alpha in alphas
-        ]
-        return parts[0] if len(parts) == 1 else TrajectoryDistribution.mixture(parts, weights)
+        return predict_over_alphas(
+            model,
+            post,
+            lambda i: model.condition(self.t_obs, self.y_obs, post.alphas[i]),
+            check_phase_times(t, "t"),
+            average=average,
+            min_weight=min_weight,
+            full_cov=full_cov,
+            include_noise=include_noise,
+        )
 
 
 class TaskLibrary(Mapping[str, InteractionProMP]):

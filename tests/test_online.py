@@ -144,3 +144,19 @@ def test_long_run_stays_symmetric_psd_and_memory_flat(library, method):
     assert (eig.min(axis=1) > -1e-9 * eig.max(axis=1)).all()
     assert np.isfinite(list(online.belief.probabilities.values())).all()
     assert online.belief.task == "plate_handover"
+
+
+def test_grid_weight_posterior_equals_batch_conditioning_at_map_alpha(library):
+    rng = np.random.default_rng(23)
+    _, t, y = sparse_masked_trial(rng, "hold_screwdriver", n_obs=15)
+    online = pf.OnlineFilter(library, "grid")
+    for tj, yj in zip(t, y, strict=True):
+        online.update(tj, yj)
+    batch = library.recognize(t, y)
+    for name in library.names:
+        ours = online.weight_posterior(name)
+        model = library[name]
+        exact = model.condition(t, y, batch.alpha[name])
+        assert ours.alpha == batch.alpha[name]
+        np.testing.assert_allclose(ours.mean, exact.mean, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(ours.cov, exact.cov, atol=1e-9, rtol=0)
