@@ -14,14 +14,8 @@ import numpy as np
 
 from phasefilter.demos import Demonstration
 from phasefilter.sim.arm import ArmSimulator
-from phasefilter.sim.human import (
-    ASSEMBLY_TASKS,
-    TimeWarp,
-    constant_speed,
-    minimum_jerk,
-    sample_human_trial,
-)
-from phasefilter.sim.synthetic import DEFAULT_COUNTS, NOMINAL_DURATION, SPEED_RANGE
+from phasefilter.sim.human import TimeWarp, constant_speed
+from phasefilter.sim.synthetic import DEFAULT_COUNTS, paired_trial
 
 
 def assembly_trial(
@@ -53,15 +47,9 @@ def assembly_trial(
     Demonstration with human (n_steps, 3) wrist XYZ in metres and robot (n_steps, 7)
     joint angles in radians.
     """
-    if name not in ASSEMBLY_TASKS:
-        raise ValueError(f"Unknown task {name!r}; expected one of {list(ASSEMBLY_TASKS)}")
-    if duration is None:
-        duration = NOMINAL_DURATION * rng.uniform(*SPEED_RANGE)
-    t, wrist, _ = sample_human_trial(ASSEMBLY_TASKS[name], rng, duration, rate_hz, warp)
-    q_goal = sim.solve_ik(wrist[-1]).q
-    progress = minimum_jerk(warp(t / duration))[:, None]
-    robot = sim.home + progress * (q_goal - sim.home)
-    return Demonstration(t, wrist, robot)
+    return paired_trial(
+        name, rng, lambda goal, wrist: sim.solve_ik(wrist[-1]).q, sim.home, duration, warp, rate_hz
+    )
 
 
 def make_assembly_dataset(

@@ -168,15 +168,40 @@ def _rms_deg(a: FloatArray, b: FloatArray) -> float:
     return float(np.degrees(np.sqrt(np.mean((a - b) ** 2))))
 
 
-def _step_arm(
-    sim: ArmSimulator, q_cmd: FloatArray, q_target: FloatArray, config: LoopConfig
-) -> FloatArray:
+def _advance(
+    sim: ArmSimulator,
+    rec: _Recorder,
+    config: LoopConfig,
+    q_cmd: FloatArray,
+    q_target: FloatArray,
+    tau: float,
+    hand: FloatArray,
+    y: FloatArray,
+    probabilities: object,
+    phase: float,
+) -> tuple[FloatArray, FloatArray]:
+    """One control step: rate-limited command, physics, hand marker, record.
+
+    Returns the new command and the arm's joint angles after the step.
+    """
     dt = 1.0 / config.control_rate
     limit = config.max_joint_speed * dt
     q_cmd = q_cmd + np.clip(q_target - q_cmd, -limit, limit)
     sim.command(q_cmd)
     sim.step(max(int(round(dt / sim.time_step)), 1))
-    return q_cmd
+    sim.set_hand(hand)
+    q_now = sim.joints()
+    rec.add(
+        t=tau,
+        q=q_now,
+        q_ref=q_cmd,
+        ee=sim.end_effector(),
+        hand=hand,
+        y=y,
+        p=probabilities,
+        phase=phase,
+    )
+    return q_cmd, q_now
 
 
 def _finish(
@@ -277,18 +302,17 @@ def run_phase_policy(
         if not np.isnan(t_start):
             q_target, q_final = online.predict_robot_mean(np.array([tau + dt, FAR_FUTURE]))
             q_target = np.clip(q_target, sim.lower, sim.upper)
-        q_cmd = _step_arm(sim, q_cmd, q_target, config)
-        sim.set_hand(trial.human[min(i, trial.n_steps - 1)])
-        q_now = sim.joints()
-        rec.add(
-            t=tau,
-            q=q_now,
-            q_ref=q_cmd,
-            ee=sim.end_effector(),
-            hand=trial.human[min(i, trial.n_steps - 1)],
-            y=y,
-            p=list(belief.probabilities.values()),
-            phase=belief.phase[best].value,
+        q_cmd, q_now = _advance(
+            sim,
+            rec,
+            config,
+            q_cmd,
+            q_target,
+            tau,
+            trial.human[min(i, trial.n_steps - 1)],
+            y,
+            list(belief.probabilities.values()),
+            belief.phase[best].value,
         )
         if config.record_frames and i % config.record_frames == 0:
             path = np.zeros((0, 3))
@@ -368,18 +392,17 @@ def run_wait_policy(
             q_target = np.clip(
                 model.predict(np.array([elapsed]), post).robot.mean[0], sim.lower, sim.upper
             )
-        q_cmd = _step_arm(sim, q_cmd, q_target, config)
-        sim.set_hand(trial.human[min(i, trial.n_steps - 1)])
-        q_now = sim.joints()
-        rec.add(
-            t=tau,
-            q=q_now,
-            q_ref=q_cmd,
-            ee=sim.end_effector(),
-            hand=trial.human[min(i, trial.n_steps - 1)],
-            y=y,
-            p=probs,
-            phase=np.nan,
+        q_cmd, q_now = _advance(
+            sim,
+            rec,
+            config,
+            q_cmd,
+            q_target,
+            tau,
+            trial.human[min(i, trial.n_steps - 1)],
+            y,
+            probs,
+            np.nan,
         )
         if config.record_frames and i % config.record_frames == 0:
             rec.frames.append((sim.render(*config.frame_size), np.zeros((0, 3))))

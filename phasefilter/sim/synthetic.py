@@ -8,7 +8,7 @@ linear map by inverse kinematics of a real 7-DoF model.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,17 +61,50 @@ def toy_trial(
     -------
     Demonstration with human (n_steps, 3) in metres and robot (n_steps, 7) in radians.
     """
+    q_goal_mean, sensitivity = _robot_map(name) if name in ASSEMBLY_TASKS else (None, None)
+
+    def goal_pose(hand_goal: FloatArray, wrist: FloatArray) -> FloatArray:
+        return q_goal_mean + sensitivity @ (hand_goal - ASSEMBLY_TASKS[name].goal)
+
+    return paired_trial(name, rng, goal_pose, HOME, duration, warp, rate_hz)
+
+
+def paired_trial(
+    name: str,
+    rng: np.random.Generator,
+    goal_pose: Callable[[FloatArray, FloatArray], FloatArray],
+    home: FloatArray,
+    duration: float | None = None,
+    warp: TimeWarp = constant_speed,
+    rate_hz: float = 50.0,
+) -> Demonstration:
+    """A human trial of task ``name`` and a robot moving from ``home`` to its goal pose.
+
+    The robot follows the person's minimum-jerk progress (and time warp), so both start and
+    arrive together, sampled at the same times.
+
+    Parameters
+    ----------
+    name : str
+        One of ``ASSEMBLY_TASKS``.
+    rng : numpy.random.Generator
+    goal_pose : callable
+        ``goal_pose(sampled_goal, wrist)`` -> robot goal joints (7,), given the sampled
+        handover point (3,) and the wrist trajectory (n_steps, 3).
+    home : array, shape (7,)
+    duration : float, optional
+        Seconds; default ``NOMINAL_DURATION`` times a factor drawn from ``SPEED_RANGE``.
+    warp : callable
+    rate_hz : float
+    """
     if name not in ASSEMBLY_TASKS:
         raise ValueError(f"Unknown task {name!r}; expected one of {list(ASSEMBLY_TASKS)}")
     if duration is None:
         duration = NOMINAL_DURATION * rng.uniform(*SPEED_RANGE)
-    task = ASSEMBLY_TASKS[name]
-    t, wrist, goal = sample_human_trial(task, rng, duration, rate_hz, warp)
-    q_goal_mean, sensitivity = _robot_map(name)
-    q_goal = q_goal_mean + sensitivity @ (goal - task.goal)
+    t, wrist, goal = sample_human_trial(ASSEMBLY_TASKS[name], rng, duration, rate_hz, warp)
+    q_goal = goal_pose(goal, wrist)
     progress = minimum_jerk(warp(t / duration))[:, None]
-    robot = HOME + progress * (q_goal - HOME)
-    return Demonstration(t, wrist, robot)
+    return Demonstration(t, wrist, home + progress * (q_goal - home))
 
 
 def make_toy_dataset(
