@@ -2,7 +2,9 @@
 
 Unseen assembly trials whose speed changes within the movement (smooth monotone warps
 ``z = u + a sin(2 pi u) / (2 pi)``, |a| <= 0.7, i.e. speed ratios up to 5.7 within one
-movement) and, as a control, constant-speed trials. Observed through the motion-capture
+movement), trials whose motion starts 0.3-0.8 s after the observation clock (an unknown
+onset; the grid assumes t = 0 at the onset), and, as a control, constant-speed trials.
+Observed through the motion-capture
 model at 10 Hz up to 50 % of the duration. Reported: the phase error at that moment (the
 true phase is the warped progress), the recognition rate, and the final robot joint error.
 
@@ -30,8 +32,12 @@ from _common import (  # noqa: E402
 import phasefilter as pf  # noqa: E402
 from phasefilter.sim.human import constant_speed, random_time_warp  # noqa: E402
 from phasefilter.sim.observe import MocapModel  # noqa: E402
+from phasefilter.sim.synthetic import delay_onset  # noqa: E402
 
 FAR = np.array([1e3])
+
+
+CONDITIONS = ("constant speed", "time-warped", "onset 0.3-0.8 s after the clock starts")
 
 
 def run(args: tuple) -> list[dict]:
@@ -39,23 +45,27 @@ def run(args: tuple) -> list[dict]:
     from phasefilter.sim.arm import ArmSimulator
     from phasefilter.sim.assembly import assembly_trial
 
-    library, name, seed, warped, fraction = args
+    library, name, seed, condition, fraction = args
     rng = np.random.default_rng(seed)
-    warp = random_time_warp(rng, 0.7) if warped else constant_speed
+    warp = random_time_warp(rng, 0.7) if condition == CONDITIONS[1] else constant_speed
     with ArmSimulator() as sim:
         trial = assembly_trial(sim, name, rng, warp=warp)
-    y_all = MocapModel().observe(trial.t, trial.human, rng)
-    idx = np.arange(0, int(fraction * trial.n_steps), 5)
-    true_phase = float(warp(np.array(trial.t[idx[-1]] / trial.duration)))
+    delay = rng.uniform(0.3, 0.8) if condition == CONDITIONS[2] else 0.0
+    seen = delay_onset(trial, delay)
+    offset = seen.duration - trial.duration  # true onset on the observation clock
+    y_all = MocapModel().observe(seen.t, seen.human, rng)
+    extra = seen.n_steps - trial.n_steps
+    idx = np.arange(0, int(fraction * trial.n_steps) + extra, 5)
+    true_phase = float(warp(np.array((seen.t[idx[-1]] - offset) / trial.duration)))
     rows = []
     for method in ("grid", "kalman"):
         online = pf.OnlineFilter(library, method)
         for j in idx:
-            belief = online.update(trial.t[j], y_all[j])
+            belief = online.update(seen.t[j], y_all[j])
         rows.append(
             {
                 "method": method,
-                "warped": warped,
+                "condition": condition,
                 "correct": belief.task == name,
                 "phase_error": abs(belief.phase[name].value - true_phase),
                 "error": rms_deg(online.predict(FAR).robot.mean[0], trial.robot[-1]),
@@ -74,18 +84,18 @@ def main(argv: list[str] | None = None) -> str:
     library = pf.TaskLibrary.fit(make_assembly_dataset(args.seed), obs_noise=MOCAP_NOISE)
     n = 3 if args.quick else args.trials
     jobs = [
-        (library, library.names[k % 3], 50_000 + k + 1000 * w, bool(w), 0.5)
-        for w in (0, 1)
+        (library, library.names[k % 3], 50_000 + k + 1000 * c, condition, 0.5)
+        for c, condition in enumerate(CONDITIONS)
         for k in range(n)
     ]
     rows = [r for rs in parallel_map(run, jobs, args.n_jobs, "trials") for r in rs]
     table_rows = []
-    for warped in (False, True):
+    for condition in CONDITIONS:
         for method in ("grid", "kalman"):
-            sel = [r for r in rows if r["method"] == method and r["warped"] == warped]
+            sel = [r for r in rows if r["method"] == method and r["condition"] == condition]
             table_rows.append(
                 [
-                    "time-warped" if warped else "constant speed",
+                    condition,
                     method,
                     len(sel),
                     mean_std([r["phase_error"] for r in sel], 3),

@@ -74,7 +74,7 @@ def test_reaction_time(tmp_path):
 
 def test_time_warp(tmp_path):
     rows = table_rows(load("time_warp").main(["--quick", "--out", str(tmp_path)]))
-    assert len(rows) == 4
+    assert len(rows) == 6
     assert all(np.isfinite(first_number(r[3])) for r in rows)
 
 
