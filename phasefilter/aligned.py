@@ -1,7 +1,6 @@
-"""Time-aligned baseline: demonstrations aligned by DTW, conditioned at the end (the paper's
-previous method, SPEC section 7).
+"""Time-aligned baseline: DTW-aligned demonstrations, conditioned at the movement's end.
 
-The demonstrations are warped onto a reference (the one of median duration) with dynamic
+This is the paper's previous method (SPEC section 7). The demonstrations are warped onto a reference (the one of median duration) with dynamic
 time warping on the human DoFs (``dtaidistance``); an Interaction ProMP is fitted on the
 aligned copies. At run time the phase is known only once the human movement has ended:
 the last observed sample is taken as phase 1, and its time fixes the duration.

@@ -294,8 +294,11 @@ class OnlineFilter:
         )
 
     def weight_posterior(self, task: str | None = None) -> WeightPosterior:
-        """Full weight posterior of ``task`` (default the most probable) at its MAP alpha
-        (grid) or current rate (kalman), robot blocks recovered exactly."""
+        """Full weight posterior of ``task`` (default the most probable).
+
+        At the task's MAP alpha (grid) or current phase rate (kalman); the robot blocks are
+        recovered exactly from the prior cross-covariance.
+        """
         k = self._task_index(task)
         model = self._models[k]
         state = self._state
