@@ -1,9 +1,10 @@
 """Time-aligned baseline: DTW-aligned demonstrations, conditioned at the movement's end.
 
-This is the paper's previous method (SPEC section 7). The demonstrations are warped onto a reference (the one of median duration) with dynamic
-time warping on the human DoFs (``dtaidistance``); an Interaction ProMP is fitted on the
-aligned copies. At run time the phase is known only once the human movement has ended:
-the last observed sample is taken as phase 1, and its time fixes the duration.
+This is the paper's previous method (SPEC section 7). The demonstrations are warped onto a
+reference (the one of median duration) with dynamic time warping on the human DoFs
+(``dtaidistance``); an Interaction ProMP is fitted on the aligned copies. At run time the
+phase is known only once the human movement has ended: the last observed sample is taken
+as phase 1, and its time fixes the duration.
 """
 
 from __future__ import annotations
