@@ -160,3 +160,16 @@ def test_grid_weight_posterior_equals_batch_conditioning_at_map_alpha(library):
         assert ours.alpha == batch.alpha[name]
         np.testing.assert_allclose(ours.mean, exact.mean, atol=1e-9, rtol=0)
         np.testing.assert_allclose(ours.cov, exact.cov, atol=1e-9, rtol=0)
+
+
+def test_tasks_with_different_bases_are_rejected(toy_data):
+    library = pf.TaskLibrary(
+        {
+            "a": pf.InteractionProMP.fit(toy_data["plate_handover"], n_basis=10),
+            "b": pf.InteractionProMP.fit(toy_data["screw_handover"], n_basis=20),
+        }
+    )
+    with pytest.raises(ValueError, match="same basis"):
+        pf.OnlineFilter(library, "grid")
+    with pytest.raises(ValueError, match="same basis"):
+        pf.OnlineFilter(library, "kalman")
