@@ -6,7 +6,7 @@ and occluded samples, and predict the robot's trajectory by Gaussian conditionin
 
 from phasefilter.aligned import TimeAlignedProMP
 from phasefilter.basis import GaussianBasis
-from phasefilter.demos import Demonstration
+from phasefilter.demos import Demonstration, Session
 from phasefilter.grid import AlphaGrid, PhasePosterior, alpha_grid, phase_posterior
 from phasefilter.online import Belief, Estimate, FilterHistory, OnlineFilter
 from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
@@ -25,6 +25,7 @@ __all__ = [
     "InteractionProMP",
     "PhasePosterior",
     "Recognition",
+    "Session",
     "TaskLibrary",
     "TimeAlignedProMP",
     "TrajectoryDistribution",

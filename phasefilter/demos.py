@@ -123,3 +123,70 @@ def check_demonstrations(demos: Any, name: str = "demos", minimum: int = 2) -> l
                 f"got ({demo.n_human}, {demo.n_robot}) at index {i}"
             )
     return demos
+
+
+SESSION_KIND = "Session"
+SESSION_VERSION = 1
+
+
+@dataclass(frozen=True, slots=True)
+class Session:
+    """A recorded stream of human observations, as an online filter received it.
+
+    Parameters
+    ----------
+    t : array_like, shape (n_samples,)
+        Seconds since the onset of the human movement, non-decreasing, finite.
+    y : array_like, shape (n_samples, n_human)
+        Observed human DoFs; NaN marks what was not seen (occlusion, dropout).
+    metadata : dict, optional
+        JSON-serialisable notes (sensor, subject, task label ...), kept in saved files.
+    """
+
+    t: NDArray[np.float64]
+    y: NDArray[np.float64]
+    metadata: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        t = check_float_array(self.t, "t", ndim=1)
+        if (np.diff(t) < 0).any():
+            raise ValueError("Expected t non-decreasing (samples in arrival order)")
+        y = check_float_array(self.y, "y", ndim=2, allow_nan=True)
+        if y.shape[0] != t.shape[0]:
+            raise ValueError(f"Expected y with shape ({t.shape[0]}, n_human), got {y.shape}")
+        for name, arr in (("t", t), ("y", y)):
+            arr = np.array(arr, dtype=np.float64)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "metadata", dict(self.metadata))
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples."""
+        return int(self.t.shape[0])
+
+    @property
+    def n_human(self) -> int:
+        """Number of observed DoFs P."""
+        return int(self.y.shape[1])
+
+    def save(self, path: Any) -> Any:
+        """Write a versioned ``.npz`` (arrays + JSON header), atomically; returns the path."""
+        from phasefilter import io
+
+        return io.save_archive(
+            path,
+            SESSION_KIND,
+            SESSION_VERSION,
+            {"t": self.t, "y": self.y},
+            {"metadata": self.metadata},
+        )
+
+    @classmethod
+    def load(cls, path: Any) -> Session:
+        """Read a file written by :meth:`save`; ``ValueError`` on a bad file."""
+        from phasefilter import io
+
+        arrays, header = io.load_archive(path, SESSION_KIND, (SESSION_VERSION,))
+        io.require_arrays(arrays, ("t", "y"), path)
+        return cls(arrays["t"], arrays["y"], header.get("metadata", {}))

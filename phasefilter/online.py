@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from phasefilter._validation import check_choice, check_float_array, check_phase_times, check_scalar
+from phasefilter.demos import Session
 from phasefilter.grid import (
     DEFAULT_N_ALPHA,
     DEFAULT_WIDEN,
@@ -110,6 +111,10 @@ class FilterHistory:
     phase: FloatArray
     phase_std: FloatArray
     method: str
+
+    def to_session(self, **metadata: Any) -> Session:
+        """The recorded samples as a :class:`phasefilter.Session` (e.g. for offline smoothing)."""
+        return Session(self.t, self.y, {"filter": self.method, **metadata})
 
 
 class OnlineFilter:

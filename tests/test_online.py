@@ -173,3 +173,29 @@ def test_tasks_with_different_bases_are_rejected(toy_data):
         pf.OnlineFilter(library, "grid")
     with pytest.raises(ValueError, match="same basis"):
         pf.OnlineFilter(library, "kalman")
+
+
+def test_history_becomes_a_saved_session(library, tmp_path):
+    rng = np.random.default_rng(8)
+    _, t, y = sparse_masked_trial(rng, "plate_handover", n_obs=10)
+    online = pf.OnlineFilter(library, "kalman", record=True)
+    for tj, yj in zip(t, y, strict=True):
+        online.update(tj, yj)
+    session = online.history().to_session(subject="sim")
+    path = session.save(tmp_path / "session")
+    loaded = pf.Session.load(path)
+    np.testing.assert_array_equal(loaded.t, t)
+    np.testing.assert_array_equal(loaded.y, y)  # NaN preserved
+    assert loaded.metadata == {"filter": "kalman", "subject": "sim"}
+    replay = pf.OnlineFilter(library, "kalman")
+    for tj, yj in zip(loaded.t, loaded.y, strict=True):
+        belief = replay.update(tj, yj)
+    assert belief.probabilities == online.belief.probabilities
+    data = path.read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 3])
+    with pytest.raises(ValueError, match="truncated"):
+        pf.Session.load(tmp_path / "cut.npz")
+    with pytest.raises(ValueError, match="non-decreasing"):
+        pf.Session([0.0, 1.0, 0.5], np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"y with shape \(2, n_human\)"):
+        pf.Session([0.0, 1.0], np.zeros((3, 3)))
