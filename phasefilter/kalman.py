@@ -90,11 +90,13 @@ def default_rate_noise(model: InteractionProMP) -> float:
     """``q = (sigma_alpha / (2 D_nom))^2 / D_nom``.
 
     Over one nominal movement the phase rate can then wander by about half the spread of
-    rates seen across the demonstrations (sigma_alpha / D_nom). Measured on the simulated
-    assembly trials (18 trials, half of them time-warped): the full spread lets the rate
-    collapse while the hand decelerates at the end (mean end-of-movement phase error
-    0.050, one trial stalled at phase 0.68), half of it gives 0.027 while the phase error
-    at mid-movement on warped trials stays 0.030 (the grid's: 0.114).
+    rates seen across the demonstrations (sigma_alpha / D_nom). Measured on 18 simulated
+    assembly trials, half of them time-warped (mean absolute phase errors): with the full
+    spread, 0.037 at the end of the movement and 0.010 at mid-movement on warped trials;
+    with half of it, 0.026 and 0.015 (the grid: 0.091 on warped trials). We take half: while
+    the hand decelerates into the handover the full spread lets the rate collapse (one trial
+    stalled at phase 0.68 in an earlier version of the simulated data), which leaves the arm
+    short of its pose.
     """
     return (0.5 * model.alpha_std / model.duration) ** 2 / model.duration
 

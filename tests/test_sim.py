@@ -57,8 +57,11 @@ def test_robot_demos_reach_the_hand_and_respect_limits(sim, assembly):
     for demos in assembly.values():
         for d in demos:
             assert (d.robot >= sim.lower).all() and (d.robot <= sim.upper).all()
-            ee = sim.forward_kinematics(d.robot[-1])
-            assert np.linalg.norm(ee - d.human[-1]) < 0.01
+            miss = np.linalg.norm(sim.forward_kinematics(d.robot[-1]) - d.human[-1])
+            if miss > 0.01:  # only where the hand ended beyond the arm's reach
+                with pytest.raises(UnreachableTargetError):
+                    sim.solve_ik(d.human[-1])
+            assert miss < 0.03
 
 
 def test_ik_reaches_reachable_targets_within_1cm(sim):

@@ -2,7 +2,7 @@
 
 For every human trial the arm's demonstration runs from its home pose to an inverse-
 kinematics solution that puts the end effector at the handover point, the person's final
-wrist position, with the same minimum-jerk progress (and time warp) as the person, sampled
+wrist position (a hand that ends beyond the arm's reach gets the nearest reachable pose), with the same minimum-jerk progress (and time warp) as the person, sampled
 at the same 50 Hz times. Robot joints therefore correlate with where the person goes.
 """
 
@@ -47,9 +47,10 @@ def assembly_trial(
     Demonstration with human (n_steps, 3) wrist XYZ in metres and robot (n_steps, 7)
     joint angles in radians.
     """
-    return paired_trial(
-        name, rng, lambda goal, wrist: sim.solve_ik(wrist[-1]).q, sim.home, duration, warp, rate_hz
-    )
+    def goal_pose(goal: np.ndarray, wrist: np.ndarray) -> np.ndarray:
+        return sim.solve_ik(wrist[-1], on_unreachable="nearest").q
+
+    return paired_trial(name, rng, goal_pose, sim.home, duration, warp, rate_hz)
 
 
 def make_assembly_dataset(

@@ -78,10 +78,21 @@ class HumanTask:
     goal_spread: float = 0.06
 
     def sample_path(self, rng: np.random.Generator) -> tuple[CubicSpline, FloatArray]:
-        """A random path ``s -> xyz`` over progress s in [0, 1], and its goal (3,)."""
+        """A random path ``s -> xyz`` over progress s in [0, 1], and its goal (3,).
+
+        People head towards where they are going: each via point moves with the goal's
+        offset, scaled by how far along the path it lies (its share of the mean chord
+        length), plus its own noise of a quarter of the goal spread.
+        """
         start = self.start + rng.normal(0.0, 0.01, 3)
-        via = self.via + rng.normal(0.0, 0.5 * self.goal_spread, self.via.shape)
-        goal = self.goal + rng.normal(0.0, self.goal_spread, 3)
+        offset = rng.normal(0.0, self.goal_spread, 3)
+        mean_points = np.vstack([self.start, self.via, self.goal])
+        lengths = np.concatenate(
+            [[0.0], np.cumsum(np.linalg.norm(np.diff(mean_points, axis=0), axis=1))]
+        )
+        share = (lengths / lengths[-1])[1:-1, None]
+        via = self.via + share * offset + rng.normal(0.0, 0.25 * self.goal_spread, self.via.shape)
+        goal = self.goal + offset
         points = np.vstack([start, via, goal])
         chord = np.linalg.norm(np.diff(points, axis=0), axis=1)
         knots = np.concatenate([[0.0], np.cumsum(chord)]) / chord.sum()
