@@ -2,8 +2,9 @@
 
 For every human trial the arm's demonstration runs from its home pose to an inverse-
 kinematics solution that puts the end effector at the handover point, the person's final
-wrist position (a hand that ends beyond the arm's reach gets the nearest reachable pose), with the same minimum-jerk progress (and time warp) as the person, sampled
-at the same 50 Hz times. Robot joints therefore correlate with where the person goes.
+wrist position (a hand that ends beyond the arm's reach gets the nearest reachable pose),
+with the same minimum-jerk progress (and time warp) as the person, sampled at the same
+50 Hz times. Robot joints therefore correlate with where the person goes.
 """
 
 from __future__ import annotations
