@@ -73,6 +73,7 @@ def test_map_within_one_grid_step_of_true_alpha(library):
         post = pf.phase_posterior(model, t, y, grid=grid)
         nearest = int(np.argmin(np.abs(grid.alphas - true_alpha)))
         hits += abs(post.map_index - nearest) <= 1
+    print(f"MAP within one grid step: {hits}/{n_trials}")
     assert hits / n_trials >= 0.95, hits / n_trials
 
 
