@@ -33,7 +33,6 @@ from phasefilter.sim.observe import MocapModel  # noqa: E402
 
 TASK = "plate_handover"
 GRID_SIZES = (2, 3, 5, 10, 25, 50, 100)
-FAR = np.array([1e3])
 
 
 def fold(args: tuple) -> list[dict]:
@@ -53,7 +52,7 @@ def fold(args: tuple) -> list[dict]:
         library.recognize(t, y, n_alpha=size)  # warm the grid cache
         start = time.perf_counter()
         rec = library.recognize(t, y, n_alpha=size)
-        final = rec.predict(FAR).robot.mean[0]
+        final = rec.final_pose().robot.mean[0]
         elapsed = time.perf_counter() - start
         rows.append(
             {

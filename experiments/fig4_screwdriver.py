@@ -31,7 +31,6 @@ from _common import (  # noqa: E402
 import phasefilter as pf  # noqa: E402
 
 TASK = "hold_screwdriver"
-FAR = 1e3  # seconds: a time past the end gives the final pose
 PAPER = {
     "time-aligned, end": "2.1 ± 6.7",
     "phase, 5 samples in 25%": "6.8 ± 11.3",
@@ -60,7 +59,7 @@ def fold(args: tuple) -> dict:
         out[f"phase, 5 samples in {fraction:.0%}"] = (cond, model, alpha, idx)
     result = {}
     for name, (post, promp, alpha, *rest) in out.items():
-        final = promp.predict(np.array([FAR]), post, alpha).robot
+        final = promp.final_pose(post).robot
         result[name] = {
             "error": rms_deg(final.mean[0], test.robot[-1]),
             "width": float(np.degrees(2 * final.std[0]).mean()),

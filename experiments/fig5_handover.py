@@ -37,7 +37,6 @@ from phasefilter.sim.observe import MocapModel  # noqa: E402
 
 TASK = "plate_handover"
 FRACTIONS = (0.1, 0.25, 0.5, 0.8)
-FAR = np.array([1e3])
 METHODS = ("paper: plugin rule, MAP alpha", "marginal rule, alpha-averaged", "kalman filter")
 
 
@@ -62,7 +61,9 @@ def fold(args: tuple) -> list[dict]:
     truth = test.robot[-1]
     rows = []
     aligned = pf.TimeAlignedProMP.fit(train, obs_noise=MOCAP_NOISE)
-    err, width = _final(aligned.predict(FAR, aligned.condition(test.t[::5], y_all[::5])), truth)
+    err, width = _final(
+        aligned.promp.final_pose(aligned.condition(test.t[::5], y_all[::5])), truth
+    )
     rows.append(
         {
             "method": "time-aligned, end",
@@ -80,7 +81,7 @@ def fold(args: tuple) -> list[dict]:
             ("marginal rule, alpha-averaged", "marginal", True),
         ):
             rec = library.recognize(t, y, n_alpha=25, rule=rule)
-            err, width = _final(rec.predict(FAR, average=average), truth)
+            err, width = _final(rec.final_pose(average=average), truth)
             rows.append(
                 {
                     "method": name,
@@ -93,7 +94,7 @@ def fold(args: tuple) -> list[dict]:
         online = pf.OnlineFilter(library, "kalman")
         for tj, yj in zip(t, y, strict=True):
             belief = online.update(tj, yj)
-        err, width = _final(online.predict(FAR), truth)
+        err, width = _final(online.final_pose(), truth)
         rows.append(
             {
                 "method": "kalman filter",

@@ -34,9 +34,6 @@ from phasefilter.sim.human import constant_speed, random_time_warp  # noqa: E402
 from phasefilter.sim.observe import MocapModel  # noqa: E402
 from phasefilter.sim.synthetic import delay_onset  # noqa: E402
 
-FAR = np.array([1e3])
-
-
 CONDITIONS = ("constant speed", "time-warped", "onset 0.3-0.8 s after the clock starts")
 
 
@@ -68,7 +65,7 @@ def run(args: tuple) -> list[dict]:
                 "condition": condition,
                 "correct": belief.task == name,
                 "phase_error": abs(belief.phase[name].value - true_phase),
-                "error": rms_deg(online.predict(FAR).robot.mean[0], trial.robot[-1]),
+                "error": rms_deg(online.final_pose().robot.mean[0], trial.robot[-1]),
             }
         )
     return rows

@@ -7,8 +7,10 @@ and occluded samples, and predict the robot's trajectory by Gaussian conditionin
 from phasefilter.aligned import TimeAlignedProMP
 from phasefilter.basis import GaussianBasis
 from phasefilter.demos import Demonstration, Session
+from phasefilter.estimators import FilterResult
 from phasefilter.grid import AlphaGrid, PhasePosterior, alpha_grid, phase_posterior
-from phasefilter.online import Belief, Estimate, FilterHistory, OnlineFilter
+from phasefilter.online import Belief, Estimate, FilterHistory, OnlineFilter, filter_session
+from phasefilter.phase import PhaseMap
 from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
 from phasefilter.tasks import Recognition, TaskLibrary
 
@@ -19,10 +21,12 @@ __all__ = [
     "Belief",
     "Estimate",
     "FilterHistory",
+    "FilterResult",
     "OnlineFilter",
     "Demonstration",
     "GaussianBasis",
     "InteractionProMP",
+    "PhaseMap",
     "PhasePosterior",
     "Recognition",
     "Session",
@@ -31,5 +35,6 @@ __all__ = [
     "TrajectoryDistribution",
     "WeightPosterior",
     "alpha_grid",
+    "filter_session",
     "phase_posterior",
 ]

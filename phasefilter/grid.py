@@ -13,24 +13,21 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import special, stats
 
-from phasefilter._linalg import (
-    batched_kalman_update,
-    design_matrix,
-    gaussian_loglik_batched,
-    lowrank_loglik_batched,
-)
-from phasefilter._validation import check_int, check_observations, check_scalar
-from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
+from phasefilter._linalg import design_matrix, gaussian_loglik_batched, lowrank_loglik_batched
+from phasefilter._validation import check_choice, check_int, check_observations, check_scalar
+from phasefilter.phase import PhaseMap, log_normalize
+from phasefilter.promp import InteractionProMP, WeightPosterior
 
 FloatArray = NDArray[np.float64]
 
 DEFAULT_N_ALPHA = 25
+#: Task-recognition rules of a grid estimate (SPEC section 6).
+RULES = ("plugin", "marginal")
 DEFAULT_WIDEN = 1.5
 MIN_ALPHA_FRACTION = 0.05
 
@@ -45,10 +42,14 @@ class AlphaGrid:
         Increasing, positive.
     log_prior : array, shape (n_alpha,)
         Normalised log prior mass of each grid point.
+    log_prior_density : array, shape (n_alpha,), optional
+        ``log N(alpha_k; mu_alpha, sigma_alpha^2)``: the prior density at the points, from
+        which the posterior is made continuous between them (:class:`phasefilter.PhaseMap`).
     """
 
     alphas: FloatArray
     log_prior: FloatArray
+    log_prior_density: FloatArray | None = None
 
     @property
     def n_alpha(self) -> int:
@@ -82,15 +83,16 @@ def alpha_grid(
 @functools.lru_cache(maxsize=256)
 def _alpha_grid(mu: float, sigma: float, n_alpha: int, widen: float) -> AlphaGrid:
     if n_alpha == 1:
-        return AlphaGrid(np.array([mu]), np.zeros(1))
-    levels = (np.arange(n_alpha) + 0.5) / n_alpha
-    alphas = mu + widen * sigma * stats.norm.ppf(levels)
-    alphas = np.maximum(alphas, MIN_ALPHA_FRACTION * mu)
-    log_mass = stats.norm.logpdf(alphas, mu, sigma) - stats.norm.logpdf(alphas, mu, widen * sigma)
-    log_mass -= special.logsumexp(log_mass)
-    alphas.setflags(write=False)
-    log_mass.setflags(write=False)
-    return AlphaGrid(alphas, log_mass)
+        alphas = np.array([mu])
+    else:
+        levels = (np.arange(n_alpha) + 0.5) / n_alpha
+        alphas = mu + widen * sigma * stats.norm.ppf(levels)
+        alphas = np.maximum(alphas, MIN_ALPHA_FRACTION * mu)
+    density = stats.norm.logpdf(alphas, mu, sigma)
+    log_mass = log_normalize(density - stats.norm.logpdf(alphas, mu, widen * sigma))
+    for arr in (alphas, log_mass, density):
+        arr.setflags(write=False)
+    return AlphaGrid(alphas, log_mass, density)
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,6 +111,10 @@ class PhasePosterior:
         ``log sum_k p(y* | alpha_k) p(alpha_k)`` (the marginal likelihood of the task).
     n_observed : int
         Scalar components the posterior is conditioned on.
+    log_prior_density : array, shape (n_alpha,), optional
+        Prior density at the grid points (see :class:`AlphaGrid`); with it, :attr:`mean`,
+        :attr:`std` and :meth:`phase_map` describe the continuous posterior between the
+        grid points rather than the point masses.
     """
 
     alphas: FloatArray
@@ -117,6 +123,30 @@ class PhasePosterior:
     log_prob: FloatArray
     log_evidence: float
     n_observed: int
+    log_prior_density: FloatArray | None = None
+
+    def phase_map(self, duration: float) -> tuple[PhaseMap, NDArray[np.intp]]:
+        """The continuous posterior as a :class:`phasefilter.PhaseMap`, and each component's node.
+
+        Parameters
+        ----------
+        duration : float
+            The model's nominal duration ``D_nom`` (s).
+        """
+        if self.log_prior_density is None:
+            keep = np.flatnonzero(self.prob > 0)
+            p = self.prob[keep]
+            pm = PhaseMap(np.zeros(keep.size), self.alphas[keep] / duration, p / p.sum(), duration)
+            return pm, keep
+        return PhaseMap.from_grid(
+            self.alphas, self.log_likelihood + self.log_prior_density, duration
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"PhasePosterior(n_alpha={self.alphas.size}, alpha={self.mean:.4g} ± {self.std:.4g}, "
+            f"map_alpha={self.map_alpha:.4g}, n_observed={self.n_observed})"
+        )
 
     @property
     def map_index(self) -> int:
@@ -141,12 +171,12 @@ class PhasePosterior:
     @property
     def mean(self) -> float:
         """Posterior mean of alpha."""
-        return float(self.prob @ self.alphas)
+        return self.phase_map(1.0)[0].alpha()[0]
 
     @property
     def std(self) -> float:
         """Posterior standard deviation of alpha."""
-        return float(np.sqrt(max(self.prob @ (self.alphas - self.mean) ** 2, 0.0)))
+        return self.phase_map(1.0)[0].alpha()[1]
 
 
 def grid_log_likelihood(
@@ -192,7 +222,13 @@ def posterior_from_loglik(grid: AlphaGrid, loglik: FloatArray, n_observed: int) 
     joint = loglik + grid.log_prior
     evidence = float(special.logsumexp(joint))
     return PhasePosterior(
-        grid.alphas, grid.log_prior, loglik, joint - evidence, evidence, n_observed
+        grid.alphas,
+        grid.log_prior,
+        loglik,
+        joint - evidence,
+        evidence,
+        n_observed,
+        grid.log_prior_density,
     )
 
 
@@ -234,18 +270,13 @@ def phase_posterior(
     return posterior_from_loglik(grid, loglik, n_observed)
 
 
-def predict_over_alphas(
+def grid_weight_posterior(
     model: InteractionProMP,
     posterior: PhasePosterior,
-    weights_at: Callable[[int], WeightPosterior],
-    t: FloatArray,
-    *,
+    weights_at: Callable[[int], tuple[FloatArray, FloatArray]],
     average: bool,
-    min_weight: float,
-    full_cov: bool,
-    include_noise: bool,
-) -> TrajectoryDistribution:
-    """Trajectory prediction at the MAP alpha, or averaged over the alpha posterior.
+) -> WeightPosterior:
+    """The weight posterior of a grid estimate, at the MAP alpha or over the alpha posterior.
 
     Parameters
     ----------
@@ -253,209 +284,39 @@ def predict_over_alphas(
     posterior : PhasePosterior
         The task's alpha posterior.
     weights_at : callable
-        ``weights_at(i)``: the weight posterior conditioned at grid value i.
-    t : array, shape (n_steps,)
-        Seconds since onset.
+        ``weights_at(i)``: mean and covariance of the human weight blocks conditioned at grid
+        value i, shapes (n_human * n_basis,) and (n_human * n_basis, n_human * n_basis).
     average : bool
-        False: the MAP grid value (the paper's plug-in). True: every grid value with
-        probability >= ``min_weight`` (and the MAP one), moment-matched mixture.
-    min_weight, full_cov, include_noise :
-        See :meth:`phasefilter.tasks.Recognition.predict`.
+        False: the MAP grid value with its known scaling (the paper's plug-in). True: the
+        continuous alpha posterior (:meth:`PhasePosterior.phase_map`) as a mixture whose
+        components use the weights of their nearest grid value.
     """
-    if average:
-        keep = np.flatnonzero(posterior.prob >= min_weight)
-        keep = np.union1d(keep, [posterior.map_index])
-    else:
-        keep = np.array([posterior.map_index])
-    parts = [
-        model.predict(t, weights_at(int(i)), full_cov=full_cov, include_noise=include_noise)
-        for i in keep
-    ]
-    if len(parts) == 1:
-        return parts[0]
-    return TrajectoryDistribution.mixture(parts, posterior.prob[keep])
+    n_obs = posterior.n_observed
+    if not average:
+        mean_h, cov_h = weights_at(posterior.map_index)
+        pm = PhaseMap.constant(posterior.map_alpha, model.duration)
+        return model.from_human_posterior(mean_h, cov_h, pm, n_obs)
+    pm, node = posterior.phase_map(model.duration)
+    nodes, cov_index = np.unique(node, return_inverse=True)
+    moments = [weights_at(int(i)) for i in nodes]
+    means_h = np.stack([moments[g][0] for g in cov_index])
+    covs_h = np.stack([m[1] for m in moments])
+    return model.mixture_from_human(pm, means_h, covs_h, cov_index, n_obs)
 
 
-# --------------------------------------------------------------------------- recursive form
-@dataclass(frozen=True, slots=True)
-class HypothesisBank:
-    """The (task, alpha) hypotheses of a recursive grid filter, stacked (SPEC section 5).
-
-    Hypothesis ``h = k * n_alpha + i`` is task k at grid value i.
-
-    Attributes
-    ----------
-    alphas : array, shape (n_tasks, n_alpha)
-        Each task's grid (:func:`alpha_grid` of its model).
-    log_prior : array, shape (n_tasks, n_alpha)
-        Each grid's prior log-masses.
-    rate : array, shape (n_tasks * n_alpha,)
-        Phase rate ``alpha / D_nom`` of each hypothesis (1/s).
-    noise_var : array, shape (n_tasks * n_alpha, n_human)
-        Observation noise of the hypothesis' task.
-    """
-
-    alphas: FloatArray
-    log_prior: FloatArray
-    rate: FloatArray
-    noise_var: FloatArray
-
-    @classmethod
-    def from_models(
-        cls, models: tuple[InteractionProMP, ...], n_alpha: int, widen: float
-    ) -> HypothesisBank:
-        """Stack the alpha grids of ``models`` (which must share one basis)."""
-        bases = {model.basis for model in models}
-        if len(bases) != 1:
-            raise ValueError(
-                "Expected every task model with the same basis (n_basis, width, outside) to "
-                f"stack their hypotheses, got {sorted(map(repr, bases))}"
-            )
-        grids = [alpha_grid(model, n_alpha, widen) for model in models]
-        alphas = np.stack([g.alphas for g in grids])
-        durations = np.array([m.duration for m in models])
-        noise = np.stack([m.noise_var[: m.n_human] for m in models])
-        return cls(
-            alphas,
-            np.stack([g.log_prior for g in grids]),
-            (alphas / durations[:, None]).reshape(-1),
-            np.repeat(noise, alphas.shape[1], axis=0),
-        )
-
-    @property
-    def n_tasks(self) -> int:
-        """Number of tasks K."""
-        return int(self.alphas.shape[0])
-
-    @property
-    def n_alpha(self) -> int:
-        """Grid size A per task."""
-        return int(self.alphas.shape[1])
-
-    def grid(self, k: int) -> AlphaGrid:
-        """The alpha grid of task ``k``."""
-        return AlphaGrid(self.alphas[k], self.log_prior[k])
-
-
-@dataclass(frozen=True, slots=True)
-class GridFilterState:
-    """Per-hypothesis Gaussian over the human weight blocks and running log-likelihood.
-
-    Attributes
-    ----------
-    mean : array, shape (n_tasks * n_alpha, n_human * n_basis)
-    cov : array, shape (n_tasks * n_alpha, n_human * n_basis, n_human * n_basis)
-    loglik : array, shape (n_tasks * n_alpha,)
-        ``log p(y_1..j | task, alpha)`` so far (chain rule of the increments).
-    n_observed : int
-        Scalar components observed so far.
-    """
-
-    mean: FloatArray
-    cov: FloatArray
-    loglik: FloatArray
-    n_observed: int = 0
-
-
-def grid_filter_init(models: tuple[InteractionProMP, ...], bank: HypothesisBank) -> GridFilterState:
-    """Every hypothesis starts at its task's human-block prior."""
-    n_h = models[0].n_human * models[0].n_basis
-    mean = np.repeat(np.stack([m.mean[:n_h] for m in models]), bank.n_alpha, axis=0)
-    cov = np.repeat(np.stack([m.cov[:n_h, :n_h] for m in models]), bank.n_alpha, axis=0)
-    return GridFilterState(mean, cov, np.zeros(mean.shape[0]), 0)
-
-
-def grid_filter_update(
-    basis: Any,
-    bank: HypothesisBank,
-    state: GridFilterState,
-    t: float,
-    y: FloatArray,
-    out: tuple[FloatArray, FloatArray] | None = None,
-) -> GridFilterState:
-    """One sample ``(t, y)`` for all hypotheses at once: a rank-m Kalman update each.
+def rule_scores(rule: str, map_log_likelihood: FloatArray, log_evidence: FloatArray) -> FloatArray:
+    """Per-task recognition scores of a grid estimate (SPEC section 6).
 
     Parameters
     ----------
-    basis : GaussianBasis
-        The shared basis of the models.
-    bank : HypothesisBank
-    state : GridFilterState
-    t : float
-        Seconds since onset.
-    y : array, shape (n_human,)
-        NaN marks occluded components; an all-NaN sample returns ``state`` unchanged.
-    out : (array, array), optional
-        Buffers for the new mean and covariance, see
-        :func:`phasefilter._linalg.batched_kalman_update`.
+    rule : {"plugin", "marginal"}
+        ``"plugin"``: the log-likelihood at each task's MAP alpha (the paper);
+        ``"marginal"``: the evidence, the likelihood averaged over the alpha prior.
+    map_log_likelihood, log_evidence : arrays, shape (n_tasks,)
 
     Returns
     -------
-    GridFilterState
+    array, shape (n_tasks,)
     """
-    observed = ~np.isnan(y)
-    if not observed.any():
-        return state
-    psi = basis(bank.rate * t)  # (n_hyp, N)
-    H = design_matrix(psi[:, None, :], observed[None, :])  # (n_hyp, m, n_h)
-    residual = y[observed][None, :] - (H @ state.mean[:, :, None])[:, :, 0]
-    n_basis = psi.shape[1]
-    # H cov from the observed blocks' rows only: row r of H is psi in block d_r
-    HC = np.concatenate(
-        [
-            psi[:, None, :] @ state.cov[:, d * n_basis : (d + 1) * n_basis, :]
-            for d in np.flatnonzero(observed)
-        ],
-        axis=1,
-    )
-    mean, cov, increment = batched_kalman_update(
-        state.mean, state.cov, H, residual, bank.noise_var[:, observed], out, HC
-    )
-    return GridFilterState(
-        mean, cov, state.loglik + increment, state.n_observed + int(observed.sum())
-    )
-
-
-@dataclass(frozen=True, slots=True)
-class BankSummary:
-    """Every task's alpha posterior from a bank's running log-likelihoods, vectorised.
-
-    Attributes
-    ----------
-    log_prob : array, shape (n_tasks, n_alpha)
-        Normalised ``log p(alpha_i | y, task k)``.
-    log_likelihood : array, shape (n_tasks, n_alpha)
-    log_evidence : array, shape (n_tasks,)
-    map_index : array of int, shape (n_tasks,)
-    """
-
-    log_prob: FloatArray
-    log_likelihood: FloatArray
-    log_evidence: FloatArray
-    map_index: NDArray[np.int64]
-
-    @classmethod
-    def from_bank(cls, bank: HypothesisBank, loglik: FloatArray) -> BankSummary:
-        """Normalise the joint ``loglik + log_prior`` of each task (log-sum-exp)."""
-        loglik = loglik.reshape(bank.n_tasks, bank.n_alpha)
-        joint = loglik + bank.log_prior
-        top = joint.max(axis=1, keepdims=True)
-        evidence = top[:, 0] + np.log(np.exp(joint - top).sum(axis=1))
-        return cls(joint - evidence[:, None], loglik, evidence, np.argmax(joint, axis=1))
-
-    def scores(self, rule: str) -> FloatArray:
-        """Task scores: the MAP log-likelihood (``"plugin"``) or the evidence."""
-        if rule == "plugin":
-            return self.log_likelihood[np.arange(self.map_index.size), self.map_index]
-        return self.log_evidence
-
-    def posterior(self, bank: HypothesisBank, k: int, n_observed: int) -> PhasePosterior:
-        """The :class:`PhasePosterior` of task ``k``."""
-        return PhasePosterior(
-            bank.alphas[k],
-            bank.log_prior[k],
-            self.log_likelihood[k],
-            self.log_prob[k],
-            float(self.log_evidence[k]),
-            n_observed,
-        )
+    rule = check_choice(rule, "rule", RULES)
+    return np.asarray(map_log_likelihood if rule == "plugin" else log_evidence, dtype=np.float64)

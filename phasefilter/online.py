@@ -1,8 +1,11 @@
 """The stateful online filter a robot program calls in its control loop.
 
-``OnlineFilter`` is the only mutable object of the package: it holds the current state of a
-pure filter (:mod:`phasefilter.grid` recursive form or :mod:`phasefilter.kalman`) and
-returns immutable :class:`Belief` snapshots. A rejected sample leaves it unchanged.
+``OnlineFilter`` is the only mutable object of the package: it holds the current state of
+a pure estimator (:mod:`phasefilter.estimators`: the recursive alpha grid or the joint
+phase-and-weights Kalman bank, chosen by name from a registry) and returns immutable
+:class:`Belief` snapshots. It validates samples, keeps time order and records; it never
+asks which estimator it drives. A rejected sample leaves it unchanged.
+:func:`filter_session` runs an estimator over a recorded session and keeps every step.
 """
 
 from __future__ import annotations
@@ -13,38 +16,26 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter._validation import check_choice, check_float_array, check_phase_times, check_scalar
+from phasefilter._validation import check_float_array, check_phase_times, check_scalar
 from phasefilter.demos import Session
-from phasefilter.grid import (
-    DEFAULT_N_ALPHA,
-    DEFAULT_WIDEN,
-    BankSummary,
-    GridFilterState,
-    HypothesisBank,
-    PhasePosterior,
-    grid_filter_init,
-    grid_filter_update,
-    predict_over_alphas,
-)
-from phasefilter.kalman import (
-    DEFAULT_ONSET_STD,
-    N_PHASE_STATES,
-    KalmanBankState,
-    kalman_bank_init,
-    kalman_bank_update,
-)
-from phasefilter.promp import TrajectoryDistribution, WeightPosterior, trajectory_from_weights
-from phasefilter.tasks import RULES, TaskLibrary
+from phasefilter.estimators import Estimator, FilterResult, make_estimator
+from phasefilter.estimators.base import options_of
+from phasefilter.grid import PhasePosterior
+from phasefilter.phase import PhaseMap, log_normalize
+from phasefilter.promp import TrajectoryDistribution, WeightPosterior
+from phasefilter.tasks import TaskLibrary
 
 FloatArray = NDArray[np.float64]
-METHODS = ("grid", "kalman")
 
 
 class Estimate(NamedTuple):
-    """A scalar estimate and its standard deviation."""
+    """A scalar estimate (posterior mean) and its posterior standard deviation."""
 
     value: float
     std: float
+
+    def __repr__(self) -> str:
+        return f"Estimate({self.value:.4g} ± {self.std:.4g})"
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,11 +52,15 @@ class Belief:
     log_probabilities : array, shape (n_tasks,)
         Normalised ``log p(task | samples)``.
     alpha : dict of str to Estimate
-        Per task: the MAP temporal scaling (grid) or current rate times D_nom (kalman),
-        with its standard deviation.
+        Per task: posterior mean and standard deviation of the temporal scaling alpha.
     phase : dict of str to Estimate
-        Per task: the current phase (clipped to [0, 1]) and its standard deviation.
+        Per task: posterior mean and standard deviation of the phase at ``t``, clipped to
+        [0, 1] (the moments of the clipped phase).
     method : str
+    map_alpha : dict of str to float
+        Per task: the most probable alpha (the paper's ``alpha*`` for the grid).
+    phase_maps : dict of str to PhaseMap
+        Per task: the whole timing belief (``phase_maps[name].phase(t)`` at any time).
     """
 
     t: float
@@ -75,6 +70,46 @@ class Belief:
     alpha: dict[str, Estimate]
     phase: dict[str, Estimate]
     method: str
+    map_alpha: dict[str, float]
+    phase_maps: dict[str, PhaseMap]
+
+    @classmethod
+    def from_state(
+        cls,
+        estimator: Estimator,
+        state: Any,
+        names: tuple[str, ...],
+        log_prior: FloatArray,
+        n_samples: int,
+    ) -> Belief:
+        """Read the belief off an estimator state."""
+        maps = {name: estimator.phase_map(state, k) for k, name in enumerate(names)}
+        alpha, phase = {}, {}
+        for name, pm in maps.items():
+            alpha[name] = Estimate(*pm.alpha())
+            z, z_std = pm.phase(state.t)
+            phase[name] = Estimate(float(z), float(z_std))
+        log_probs = log_normalize(estimator.task_scores(state) + log_prior)
+        map_alpha = {name: pm.map_alpha for name, pm in maps.items()}
+        return cls(
+            float(state.t),
+            n_samples,
+            names,
+            log_probs,
+            alpha,
+            phase,
+            estimator.name,
+            map_alpha,
+            maps,
+        )
+
+    def __repr__(self) -> str:
+        best = self.task
+        p = np.exp(self.log_probabilities.max())
+        return (
+            f"Belief(t={self.t:.4g} s, n_samples={self.n_samples}, task={best!r} (p={p:.3g}), "
+            f"phase={self.phase[best]!r}, alpha={self.alpha[best]!r}, method={self.method!r})"
+        )
 
     @property
     def task(self) -> str:
@@ -124,68 +159,63 @@ class OnlineFilter:
     ----------
     library : TaskLibrary
         Task models; they must share one basis (fit them with the same ``n_basis``).
-    method : {"grid", "kalman"}
-        ``"grid"``: the paper's alpha grid, one Gaussian per (task, alpha) updated per sample;
-        after every sample it equals the batch :meth:`TaskLibrary.recognize` on all samples
-        so far. ``"kalman"``: the joint phase-and-weights EKF per task, which follows
-        speed changes within a movement and an uncertain onset.
-    n_alpha : int
-        Grid size per task (grid method).
-    widen : float
-        Grid widening (grid method), see :func:`phasefilter.grid.alpha_grid`.
-    rule : {"plugin", "marginal"}
-        Task-recognition rule of the grid method (the Kalman bank always uses its
-        predictive likelihoods).
+    method : str
+        A registered estimator (:func:`phasefilter.estimators.estimator_names`):
+        ``"grid"``: the paper's alpha grid, one Gaussian per (task, alpha) updated per
+        sample; after every sample it equals the batch :meth:`TaskLibrary.recognize` on all
+        samples so far. ``"kalman"``: the joint phase-and-weights EKF per task, which
+        follows speed changes within a movement and an uncertain onset.
+    n_alpha : int, optional
+        Grid size per task (grid method; default 25).
     record : bool
         Keep every sample and belief; :meth:`history` returns them as arrays.
-    onset_std, rate_noise, rate_std :
-        Kalman settings, see :func:`phasefilter.kalman.kalman_bank_init`.
+    **options
+        The estimator's own settings: grid ``widen``, ``rule`` ("plugin" or "marginal");
+        kalman ``onset_std``, ``rate_noise``, ``rate_std``
+        (:class:`phasefilter.estimators.GridBank`, :class:`phasefilter.estimators.KalmanBank`).
+        An option the estimator does not take is a ``TypeError``.
     """
 
     def __init__(
         self,
         library: TaskLibrary,
         method: str = "grid",
-        n_alpha: int = DEFAULT_N_ALPHA,
+        n_alpha: int | None = None,
         *,
-        widen: float = DEFAULT_WIDEN,
-        rule: str = "plugin",
         record: bool = False,
-        onset_std: float = DEFAULT_ONSET_STD,
-        rate_noise: float | None = None,
-        rate_std: float | None = None,
+        **options: Any,
     ) -> None:
         if not isinstance(library, TaskLibrary):
             raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
         self.library = library
-        self.method = check_choice(method, "method", METHODS)
-        self.rule = check_choice(rule, "rule", RULES)
-        self.record = bool(record)
         self._models = tuple(library[name] for name in library.names)
-        self._basis = self._models[0].basis
-        if self.method == "grid":
-            self._bank = HypothesisBank.from_models(self._models, n_alpha, widen)
-            self._init = lambda: grid_filter_init(self._models, self._bank)
-        else:
-            self._kalman_config, prior = kalman_bank_init(
-                self._models, onset_std, rate_noise, rate_std
-            )
-            self._init = lambda: prior
+        self.estimator = make_estimator(
+            method, self._models, **options_of({"n_alpha": n_alpha, **options})
+        )
+        self.method = self.estimator.name
+        self.record = bool(record)
         self.reset()
+
+    def __repr__(self) -> str:
+        return (
+            f"OnlineFilter({self.estimator!r}, tasks={list(self.library.names)}, "
+            f"n_samples={self._n_samples}, t={self._t:.4g} s)"
+        )
 
     # ---------------------------------------------------------------- state
     def reset(self) -> None:
         """Forget every sample (and the recorded history)."""
-        self._state: GridFilterState | KalmanBankState = self._init()
-        if self.method == "grid":
-            # The update writes into a spare pair of buffers, then the two pairs swap: no
-            # (n_hyp, n, n) allocation per sample, and a failed update leaves the state intact.
-            self._spare = (np.empty_like(self._state.mean), np.empty_like(self._state.cov))
-            self._summary = BankSummary.from_bank(self._bank, self._state.loglik)
+        self._state = self.estimator.init()
+        self._spare = None  # a state whose buffers the next update may overwrite
         self._t = 0.0
         self._n_samples = 0
         self._records: list[tuple[float, FloatArray, Belief]] = []
         self._belief = self._make_belief()
+
+    @property
+    def state(self) -> Any:
+        """The estimator's current (immutable) state."""
+        return self._state
 
     @property
     def belief(self) -> Belief:
@@ -219,19 +249,15 @@ class OnlineFilter:
         t = check_scalar(t, "t", minimum=0.0)
         if t < self._t:
             raise ValueError(
-                f"Expected t >= {self._t} (the previous sample's time; time must not go "
-                f"backwards), got {t}"
+                f"Expected t >= {self._t:.6g} (the previous sample's time; time must not go "
+                f"backwards), got {t:.6g}"
             )
         y = check_float_array(y, "y", ndim=1, allow_nan=True)
         if y.shape != (self.n_human,):
             raise ValueError(f"Expected y with shape ({self.n_human},), got {y.shape}")
-        if self.method == "grid":
-            state = grid_filter_update(self._basis, self._bank, self._state, t, y, self._spare)
-            if state is not self._state:
-                self._spare = (self._state.mean, self._state.cov)
-                self._summary = BankSummary.from_bank(self._bank, state.loglik)
-        else:
-            state = kalman_bank_update(self._kalman_config, self._state, t, y)
+        state = self.estimator.update(self._state, t, y, self._spare)
+        if getattr(state, "mean", None) is not getattr(self._state, "mean", None):
+            self._spare = self._state
         self._state, self._t = state, t
         self._n_samples += 1
         self._belief = self._make_belief()
@@ -239,88 +265,50 @@ class OnlineFilter:
             self._records.append((t, y.copy(), self._belief))
         return self._belief
 
-    # --------------------------------------------------------------- beliefs
-    def phase_posteriors(self) -> tuple[PhasePosterior, ...]:
-        """Alpha posterior of every task (grid method only)."""
-        if self.method != "grid":
-            raise ValueError("Expected method='grid' for phase_posteriors, got 'kalman'")
-        n_obs = self._state.n_observed
-        return tuple(
-            self._summary.posterior(self._bank, k, n_obs) for k in range(self._bank.n_tasks)
+    def _make_belief(self) -> Belief:
+        return Belief.from_state(
+            self.estimator,
+            self._state,
+            self.library.names,
+            self.library.log_prior,
+            self._n_samples,
         )
 
-    def _make_belief(self) -> Belief:
-        names = self.library.names
-        if self.method == "grid":
-            summary, bank = self._summary, self._bank
-            scores = summary.scores(self.rule)
-            prob = np.exp(summary.log_prob)
-            mean = (prob * bank.alphas).sum(axis=1)
-            std = np.sqrt(np.maximum((prob * (bank.alphas - mean[:, None]) ** 2).sum(axis=1), 0.0))
-            map_alpha = bank.alphas[np.arange(bank.n_tasks), summary.map_index]
-            scale = self._t / np.array([m.duration for m in self._models])
-            alpha = {n: Estimate(float(map_alpha[k]), float(std[k])) for k, n in enumerate(names)}
-            phase = {
-                n: Estimate(float(np.clip(mean[k] * scale[k], 0.0, 1.0)), float(std[k] * scale[k]))
-                for k, n in enumerate(names)
-            }
-        else:
-            state = self._state
-            scores = state.loglik.copy()
-            dur = self._kalman_config.duration
-            var_z, var_r = state.cov[:, 0, 0], state.cov[:, 1, 1]
-            alpha = {
-                n: Estimate(float(state.mean[k, 1] * dur[k]), float(np.sqrt(var_r[k]) * dur[k]))
-                for k, n in enumerate(names)
-            }
-            phase = {
-                n: Estimate(float(np.clip(state.mean[k, 0], 0.0, 1.0)), float(np.sqrt(var_z[k])))
-                for k, n in enumerate(names)
-            }
-        joint = scores + self.library.log_prior
-        joint -= joint.max()
-        log_probs = joint - np.log(np.exp(joint).sum())
-        return Belief(self._t, self._n_samples, names, log_probs, alpha, phase, self.method)
+    # --------------------------------------------------------------- beliefs
+    def phase_posteriors(self) -> tuple[PhasePosterior, ...]:
+        """Alpha posterior of every task (estimators with an alpha grid only)."""
+        posterior = getattr(self.estimator, "phase_posterior", None)
+        if posterior is None:
+            raise ValueError(
+                f"Expected an estimator with an alpha grid for phase_posteriors, got "
+                f"{self.method!r}; use belief.phase_maps"
+            )
+        return tuple(posterior(self._state, k) for k in range(len(self._models)))
 
-    # ------------------------------------------------------------ prediction
     def _task_index(self, task: str | None) -> int:
         return self.library.index(task or self._belief.task)
 
-    def _kalman_phase(self, k: int, t_query: FloatArray) -> FloatArray:
-        mean = self._state.mean[k]
-        return mean[0] + mean[1] * (t_query - self._t)
+    def weight_posterior(self, task: str | None = None, average: bool = True) -> WeightPosterior:
+        """Full weight posterior of ``task`` (default the most probable), with its timing.
 
-    def _grid_posterior(self, k: int, i: int) -> WeightPosterior:
-        """Full weight posterior of hypothesis (task k, grid value i)."""
-        h = k * self._bank.n_alpha + i
-        state = self._state
-        return self._models[k].from_human_posterior(
-            state.mean[h], state.cov[h], float(self._bank.alphas[k, i]), state.n_observed
-        )
-
-    def weight_posterior(self, task: str | None = None) -> WeightPosterior:
-        """Full weight posterior of ``task`` (default the most probable).
-
-        At the task's MAP alpha (grid) or current phase rate (kalman); the robot blocks are
-        recovered exactly from the prior cross-covariance.
+        Parameters
+        ----------
+        task : str, optional
+        average : bool
+            True: a mixture over the whole timing belief, so that
+            ``model.predict(t, filter.weight_posterior())`` equals :meth:`predict`. False:
+            at the most probable timing only (grid: the MAP alpha, the paper's plug-in;
+            kalman: the mean phase and median rate with the marginal weights).
         """
         k = self._task_index(task)
-        model = self._models[k]
-        state = self._state
-        if self.method == "grid":
-            return self._grid_posterior(k, int(self._summary.map_index[k]))
-        alpha = max(float(state.mean[k, 1] * model.duration), 1e-12)
-        s = slice(N_PHASE_STATES, None)
-        return model.from_human_posterior(
-            state.mean[k, s], state.cov[k, s, s], alpha, state.n_observed
-        )
+        return self.estimator.weight_posterior(self._state, k, average)
 
     def predict(
         self,
         t_query: ArrayLike,
         task: str | None = None,
         *,
-        average: bool = False,
+        average: bool = True,
         full_cov: bool = False,
         include_noise: bool = False,
         min_weight: float = 1e-6,
@@ -333,61 +321,53 @@ class OnlineFilter:
             Seconds since onset.
         task : str, optional
         average : bool
-            Grid method: average over the alpha posterior (moment-matched mixture) instead
-            of the MAP alpha. Ignored by the Kalman method, which predicts with its current
-            phase and rate (phase uncertainty is not propagated into the bands).
-        full_cov, include_noise :
+            Integrate the timing uncertainty (a moment-matched mixture over the phase map's
+            components), so bands widen when the timing is uncertain; False predicts at the
+            most probable timing (see :meth:`weight_posterior`).
+        full_cov, include_noise, min_weight :
             As in :meth:`InteractionProMP.predict`.
-        min_weight : float
-            With ``average``, alphas of lower posterior probability are skipped.
         """
         t_query = check_phase_times(t_query, "t_query")
         k = self._task_index(task)
-        model = self._models[k]
-        noise = model.noise_var if include_noise else None
-        if self.method == "kalman":
-            post = self.weight_posterior(self.library.names[k])
-            psi = self._basis(self._kalman_phase(k, t_query))
-            return trajectory_from_weights(
-                psi, post.mean, post.cov, model.n_human, noise, full_cov, t_query
-            )
-        return predict_over_alphas(
-            model,
-            self._summary.posterior(self._bank, k, self._state.n_observed),
-            lambda i: self._grid_posterior(k, i),
+        return self._models[k].predict(
             t_query,
-            average=average,
-            min_weight=min_weight,
+            self.estimator.weight_posterior(self._state, k, average),
             full_cov=full_cov,
             include_noise=include_noise,
+            min_weight=min_weight,
         )
 
-    def predict_robot_mean(self, t_query: ArrayLike, task: str | None = None) -> FloatArray:
+    def predict_robot_mean(
+        self, t_query: ArrayLike, task: str | None = None, *, average: bool = True
+    ) -> FloatArray:
         """Only the robot mean trajectory, the cheap path for a control loop.
 
         Parameters
         ----------
         t_query : array_like, shape (n_steps,)
         task : str, optional
+        average : bool
+            As in :meth:`predict`.
 
         Returns
         -------
         array, shape (n_steps, n_robot)
-            Equal to ``predict(t_query, task).robot.mean``.
+            Equal to ``predict(t_query, task, average=average, min_weight=0).robot.mean``.
         """
         t_query = check_phase_times(t_query, "t_query")
         k = self._task_index(task)
-        model = self._models[k]
-        n_h = model.n_human * model.n_basis
-        if self.method == "grid":
-            i = int(self._summary.map_index[k])
-            mean_h = self._state.mean[k * self._bank.n_alpha + i]
-            z = model.phase(t_query, self._bank.alphas[k, i])
-        else:
-            mean_h = self._state.mean[k, N_PHASE_STATES:]
-            z = self._kalman_phase(k, t_query)
-        mean_r = model.mean[n_h:] + model.robot_gain @ (mean_h - model.mean[:n_h])
-        return self._basis(z) @ mean_r.reshape(model.n_robot, model.n_basis).T
+        return self.estimator.robot_mean(self._state, k, t_query, average)
+
+    def final_pose(self, task: str | None = None, **kwargs: bool) -> TrajectoryDistribution:
+        """Distribution of every DoF at the end of the movement (phase 1), one step.
+
+        Independent of the timing (every time map reaches phase 1); e.g.
+        ``filter.final_pose().robot.mean[0]`` is the robot's final joint mean. ``kwargs`` as
+        in :meth:`InteractionProMP.predict_phase`.
+        """
+        k = self._task_index(task)
+        post = self.estimator.weight_posterior(self._state, k, True)
+        return self._models[k].final_pose(post, **kwargs)
 
     # --------------------------------------------------------------- history
     def history(self) -> FilterHistory:
@@ -417,3 +397,88 @@ class OnlineFilter:
             phase_std=column(lambda b, n: b.phase[n].std),
             method=self.method,
         )
+
+
+def filter_session(
+    library: TaskLibrary,
+    session: Session,
+    method: str = "kalman",
+    *,
+    progress: bool = False,
+    **options: Any,
+) -> FilterResult:
+    """Run an estimator over a recorded session and keep every step.
+
+    Parameters
+    ----------
+    library : TaskLibrary
+    session : Session
+        Samples in time order; ``session.t`` is seconds since onset.
+    method : str
+        A registered estimator (as in :class:`OnlineFilter`).
+    progress : bool
+        Show a progress bar (tqdm).
+    **options
+        The estimator's settings (as in :class:`OnlineFilter`).
+
+    Returns
+    -------
+    FilterResult
+        Predicted and filtered moments and log-evidence increments of every step; equal
+        to feeding the samples one by one to an :class:`OnlineFilter`.
+    """
+    if not isinstance(library, TaskLibrary):
+        raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
+    if not isinstance(session, Session):
+        raise TypeError(f"Expected session as a Session, got {type(session).__name__}")
+    if session.n_human != library.n_human:
+        raise ValueError(
+            f"Expected a session with {library.n_human} human DoFs (the library's), got "
+            f"{session.n_human}"
+        )
+    if session.n_samples and session.t[0] < 0:
+        raise ValueError(f"Expected session times >= 0 (since onset), got {session.t[0]:.6g}")
+    models = tuple(library[name] for name in library.names)
+    est = make_estimator(method, models, **options)
+    state = est.init()
+    n, K = session.n_samples, len(models)
+    mean0, _ = est.moments(state)
+    shape = (n, K, mean0.shape[1])
+    out = {
+        key: np.empty(shape + ((mean0.shape[1],) if key.endswith("cov") else ()))
+        for key in ("predicted_mean", "predicted_cov", "filtered_mean", "filtered_cov")
+    }
+    stats = {key: np.empty((n, K)) for key in ("inc", "logp", "z", "z_std", "a", "a_std")}
+    evidence = est.log_evidence(state)
+    steps = range(n)
+    if progress:
+        from tqdm.auto import tqdm
+
+        steps = tqdm(steps, desc="filtering", unit="sample")
+    for j in steps:
+        t = float(session.t[j])
+        state = est.predict(state, t)
+        out["predicted_mean"][j], out["predicted_cov"][j] = est.moments(state)
+        state = est.update(state, t, session.y[j])
+        out["filtered_mean"][j], out["filtered_cov"][j] = est.moments(state)
+        new_evidence = est.log_evidence(state)
+        stats["inc"][j], evidence = new_evidence - evidence, new_evidence
+        stats["logp"][j] = log_normalize(est.task_scores(state) + library.log_prior)
+        for k in range(K):
+            pm = est.phase_map(state, k)
+            stats["z"][j, k], stats["z_std"][j, k] = pm.phase(t)
+            stats["a"][j, k], stats["a_std"][j, k] = pm.alpha()
+    return FilterResult(
+        method=est.name,
+        names=library.names,
+        state_names=est.state_names,
+        t=np.array(session.t),
+        y=np.array(session.y),
+        **out,
+        log_evidence_increments=stats["inc"],
+        log_probabilities=stats["logp"],
+        phase_mean=stats["z"],
+        phase_std=stats["z_std"],
+        alpha_mean=stats["a"],
+        alpha_std=stats["a_std"],
+    )

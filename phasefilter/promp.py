@@ -23,6 +23,7 @@ from phasefilter._validation import (
 )
 from phasefilter.basis import GaussianBasis
 from phasefilter.demos import Demonstration, check_demonstrations
+from phasefilter.phase import PhaseMap
 
 FloatArray = NDArray[np.float64]
 
@@ -38,33 +39,126 @@ def _frozen(arr: ArrayLike) -> FloatArray:
 
 @dataclass(frozen=True, slots=True)
 class WeightPosterior:
-    """Gaussian over the stacked weights ``wbar`` (human blocks first).
+    """Gaussian (or Gaussian mixture) over the stacked weights ``wbar``, with its timing.
+
+    The posterior is a mixture over the components of its :class:`phasefilter.PhaseMap`:
+    component c has the time map ``z_c(t)`` and the weight Gaussian
+    ``N(component_means[c], component_covs[cov_index[c]])``; without component moments
+    every component shares ``(mean, cov)`` (timing independent of the weights).
+    :meth:`InteractionProMP.predict` integrates over the components, so trajectory bands
+    widen when the timing is uncertain.
 
     Attributes
     ----------
     mean : array, shape (n_dofs * n_basis,)
+        Mean of the weights (over all components).
     cov : array, shape (n_dofs * n_basis, n_dofs * n_basis)
-    alpha : float
-        Temporal scaling the posterior was conditioned with (used by ``predict``).
+        Covariance of the weights (over all components).
+    phase_map : PhaseMap or float
+        The time -> phase belief. A bare float is the temporal scaling of the classic
+        ``z = alpha t / D_nom`` (kept for compatibility; stored as
+        ``PhaseMap.constant(alpha)``).
     n_observed : int
         Number of scalar components it was conditioned on (0 for the prior).
+    component_means : array, shape (n_components, n_dofs * n_basis), optional
+    component_covs : array, shape (n_groups, n_dofs * n_basis, n_dofs * n_basis), optional
+    cov_index : array of int, shape (n_components,), optional
+        Which of ``component_covs`` each component uses (default: its own, or the only one).
     """
 
     mean: FloatArray
     cov: FloatArray
-    alpha: float
+    phase_map: PhaseMap | float
     n_observed: int = 0
+    component_means: FloatArray | None = None
+    component_covs: FloatArray | None = None
+    cov_index: NDArray[np.intp] | None = None
 
     def __post_init__(self) -> None:
         mean = check_float_array(self.mean, "mean", ndim=1)
         cov = check_float_array(self.cov, "cov", ndim=2)
-        if cov.shape != (mean.shape[0], mean.shape[0]):
-            raise ValueError(
-                f"Expected cov with shape ({mean.shape[0]}, {mean.shape[0]}), got {cov.shape}"
-            )
+        n = mean.shape[0]
+        if cov.shape != (n, n):
+            raise ValueError(f"Expected cov with shape ({n}, {n}), got {cov.shape}")
         object.__setattr__(self, "mean", _frozen(mean))
         object.__setattr__(self, "cov", _frozen(cov))
-        object.__setattr__(self, "alpha", check_scalar(self.alpha, "alpha", 0.0, strict_min=True))
+        pm = self.phase_map
+        if not isinstance(pm, PhaseMap):
+            pm = PhaseMap.constant(check_scalar(pm, "alpha", 0.0, strict_min=True))
+            object.__setattr__(self, "phase_map", pm)
+        if self.component_means is None:
+            if self.component_covs is not None:
+                raise ValueError("Expected component_means together with component_covs")
+            return
+        means = check_float_array(self.component_means, "component_means", ndim=2)
+        covs = check_float_array(self.component_covs, "component_covs", ndim=3)
+        if means.shape != (pm.n_components, n) or covs.shape[1:] != (n, n):
+            raise ValueError(
+                f"Expected component_means with shape ({pm.n_components}, {n}) and "
+                f"component_covs (n_groups, {n}, {n}), got {means.shape} and {covs.shape}"
+            )
+        index = self.cov_index
+        if index is None:
+            index = np.zeros(pm.n_components, np.intp) if covs.shape[0] == 1 else None
+            index = np.arange(pm.n_components) if index is None else index
+        index = np.asarray(index, dtype=np.intp)
+        if index.shape != (pm.n_components,) or index.min() < 0 or index.max() >= len(covs):
+            raise ValueError(
+                f"Expected cov_index with shape ({pm.n_components},) indexing "
+                f"{len(covs)} covariances"
+            )
+        object.__setattr__(self, "component_means", _frozen(means))
+        object.__setattr__(self, "component_covs", _frozen(covs))
+        object.__setattr__(self, "cov_index", index)
+
+    @classmethod
+    def mixture(
+        cls,
+        phase_map: PhaseMap,
+        component_means: FloatArray,
+        component_covs: FloatArray,
+        cov_index: NDArray[np.intp] | None = None,
+        n_observed: int = 0,
+    ) -> WeightPosterior:
+        """A posterior from per-component moments; ``mean`` and ``cov`` are moment-matched."""
+        w = phase_map.weights
+        index = np.zeros(w.size, np.intp) if cov_index is None else np.asarray(cov_index)
+        if cov_index is None and len(component_covs) == w.size:
+            index = np.arange(w.size)
+        mean = w @ component_means
+        dev = component_means - mean
+        group_w = np.bincount(index, weights=w, minlength=len(component_covs))
+        cov = np.tensordot(group_w, component_covs, axes=1) + (dev.T * w) @ dev
+        return cls(
+            mean,
+            0.5 * (cov + cov.T),
+            phase_map,
+            n_observed,
+            component_means,
+            component_covs,
+            index,
+        )
+
+    @property
+    def alpha(self) -> float:
+        """Posterior mean of the temporal scaling (the conditioning alpha of a constant map)."""
+        pm = self.phase_map
+        if pm.duration is None:
+            return float(pm.weights @ pm.alphas)
+        return pm.alpha()[0]
+
+    def component(self, c: int) -> tuple[FloatArray, FloatArray]:
+        """Mean and covariance of the weights in component ``c``."""
+        if self.component_means is None:
+            return self.mean, self.cov
+        return self.component_means[c], self.component_covs[self.cov_index[c]]
+
+    def __repr__(self) -> str:
+        kind = "" if self.component_means is None else f", {len(self.component_means)} components"
+        return (
+            f"WeightPosterior(n_weights={self.mean.shape[0]}, n_observed={self.n_observed}, "
+            f"{self.phase_map!r}{kind})"
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -356,7 +450,9 @@ class InteractionProMP:
     @property
     def prior(self) -> WeightPosterior:
         """The weight prior as a :class:`WeightPosterior` at the prior mean alpha."""
-        return WeightPosterior(self.mean, self.cov, self.alpha_mean, 0)
+        return WeightPosterior(
+            self.mean, self.cov, PhaseMap.constant(self.alpha_mean, self.duration)
+        )
 
     def phase(self, t: ArrayLike, alpha: float) -> FloatArray:
         """Phase ``z = alpha t / D_nom`` of times ``t`` (seconds)."""
@@ -367,8 +463,31 @@ class InteractionProMP:
             return self.alpha_mean
         return check_scalar(alpha, "alpha", minimum=0.0, strict_min=True)
 
+    @property
+    def n_human_weights(self) -> int:
+        """Size of the human weight blocks, ``n_human * n_basis``."""
+        return self.n_human * self.basis.n_basis
+
+    def robot_mean_given_human(self, mean_h: FloatArray) -> FloatArray:
+        """Robot weight mean ``mu_R + B (w_H - mu_H)`` given human weight means.
+
+        Parameters
+        ----------
+        mean_h : array, shape (..., n_human * n_basis)
+
+        Returns
+        -------
+        array, shape (..., n_robot * n_basis)
+        """
+        n_h = self.n_human_weights
+        return self.mean[n_h:] + (mean_h - self.mean[:n_h]) @ self.robot_gain.T
+
     def from_human_posterior(
-        self, mean_h: FloatArray, cov_h: FloatArray, alpha: float, n_observed: int = 0
+        self,
+        mean_h: FloatArray,
+        cov_h: FloatArray,
+        phase_map: PhaseMap | float,
+        n_observed: int = 0,
     ) -> WeightPosterior:
         """The full weight posterior from a posterior over the human blocks only.
 
@@ -379,19 +498,103 @@ class InteractionProMP:
         ----------
         mean_h : array, shape (n_human * n_basis,)
         cov_h : array, shape (n_human * n_basis, n_human * n_basis)
-        alpha : float
+        phase_map : PhaseMap or float
+            Its timing (a float: the temporal scaling alpha).
         n_observed : int
 
         Returns
         -------
         WeightPosterior over all (n_human + n_robot) * n_basis weights.
         """
-        n_h = self.n_human * self.n_basis
+        mean, cov = self._full_moments(mean_h, cov_h)
+        if not isinstance(phase_map, PhaseMap):
+            phase_map = PhaseMap.constant(phase_map, self.duration)
+        return WeightPosterior(mean, cov, phase_map, n_observed)
+
+    def _full_moments(self, mean_h: FloatArray, cov_h: FloatArray) -> tuple[FloatArray, FloatArray]:
         B = self.robot_gain
-        mean = np.concatenate([mean_h, self.mean[n_h:] + B @ (mean_h - self.mean[:n_h])])
+        mean = np.concatenate([mean_h, self.robot_mean_given_human(mean_h)])
         cross = B @ cov_h
         cov = np.block([[cov_h, cross.T], [cross, self.robot_residual_cov + cross @ B.T]])
-        return WeightPosterior(mean, 0.5 * (cov + cov.T), alpha, n_observed)
+        return mean, 0.5 * (cov + cov.T)
+
+    def mixture_from_human(
+        self,
+        phase_map: PhaseMap,
+        means_h: FloatArray,
+        covs_h: FloatArray,
+        cov_index: NDArray[np.intp] | None = None,
+        n_observed: int = 0,
+    ) -> WeightPosterior:
+        """A mixture weight posterior from per-component human-block moments.
+
+        Parameters
+        ----------
+        phase_map : PhaseMap
+        means_h : array, shape (n_components, n_human * n_basis)
+        covs_h : array, shape (n_groups, n_human * n_basis, n_human * n_basis)
+        cov_index : array of int, shape (n_components,), optional
+            See :class:`WeightPosterior`.
+        n_observed : int
+        """
+        means = np.concatenate([means_h, self.robot_mean_given_human(means_h)], axis=1)
+        covs = np.stack([self._full_moments(means_h[0], c)[1] for c in covs_h])
+        return WeightPosterior.mixture(phase_map, means, covs, cov_index, n_observed)
+
+    def predict_phase(
+        self,
+        z: ArrayLike,
+        posterior: WeightPosterior | None = None,
+        *,
+        full_cov: bool = False,
+        include_noise: bool = False,
+    ) -> TrajectoryDistribution:
+        """Predicted distribution of all DoFs at given phases (no time map involved).
+
+        Parameters
+        ----------
+        z : array_like, shape (n_steps,)
+            Phases (dimensionless; outside [0, 1] as the basis' ``outside`` says).
+        posterior : WeightPosterior, optional
+            Default the prior; its overall weight mean and covariance are used.
+        full_cov, include_noise :
+            As in :meth:`predict`.
+
+        Returns
+        -------
+        TrajectoryDistribution
+            Its ``t`` holds the phases ``z``.
+        """
+        z = check_float_array(np.atleast_1d(np.asarray(z, dtype=np.float64)), "z", ndim=1)
+        posterior = self._check_posterior(posterior)
+        noise = self.noise_var if include_noise else None
+        return trajectory_from_weights(
+            self.basis(z), posterior.mean, posterior.cov, self.n_human, noise, full_cov, z
+        )
+
+    def final_pose(
+        self, posterior: WeightPosterior | None = None, **kwargs: bool
+    ) -> TrajectoryDistribution:
+        """Distribution of every DoF at the end of the movement (phase 1), one step.
+
+        Every time map reaches phase 1, so this does not depend on the timing; e.g.
+        ``model.final_pose(post).robot.mean[0]`` is the robot's final joint mean.
+        ``kwargs`` as in :meth:`predict_phase`.
+        """
+        return self.predict_phase(np.ones(1), posterior, **kwargs)
+
+    def _check_posterior(self, posterior: WeightPosterior | None) -> WeightPosterior:
+        if posterior is None:
+            return self.prior
+        if not isinstance(posterior, WeightPosterior):
+            raise TypeError(
+                f"Expected posterior as a WeightPosterior, got {type(posterior).__name__}"
+            )
+        if posterior.mean.shape != self.mean.shape:
+            raise ValueError(
+                f"Expected posterior with mean shape {self.mean.shape}, got {posterior.mean.shape}"
+            )
+        return posterior
 
     # -------------------------------------------------------------- conditioning
     def condition(
@@ -429,7 +632,12 @@ class InteractionProMP:
         H[:, :n_h] = H_h
         r = self.noise_var[np.nonzero(observed)[1]]
         mean, cov, _ = kalman_update(start.mean, start.cov, H, y[observed], r)
-        return WeightPosterior(mean, cov, alpha, start.n_observed + int(observed.sum()))
+        return WeightPosterior(
+            mean,
+            cov,
+            PhaseMap.constant(alpha, self.duration),
+            start.n_observed + int(observed.sum()),
+        )
 
     # ---------------------------------------------------------------- prediction
     def predict(
@@ -440,22 +648,28 @@ class InteractionProMP:
         *,
         full_cov: bool = False,
         include_noise: bool = False,
+        min_weight: float = 1e-6,
     ) -> TrajectoryDistribution:
-        """Predicted distribution of all DoFs at times ``t`` (SPEC section 4).
+        """Predicted distribution of all DoFs at times ``t`` (SPEC sections 4 and 9).
 
         Parameters
         ----------
         t : array_like, shape (n_steps,)
-            Seconds since onset; mapped to phase with ``z = alpha t / D_nom``.
+            Seconds since onset, mapped to phase by the posterior's phase map.
         posterior : WeightPosterior, optional
-            Weights to predict from; default the prior.
+            Weights and timing to predict from; default the prior at the mean alpha. A
+            posterior whose phase map has several components predicts their moment-matched
+            mixture, so the bands include the timing uncertainty.
         alpha : float, optional
-            Temporal scaling; default the posterior's alpha (or the prior mean).
+            Override the timing with the known scaling ``z = alpha t / D_nom`` (the
+            posterior's overall weight mean and covariance are used).
         full_cov : bool
             Also return the (n_dofs, n_dofs) covariance at each time step.
         include_noise : bool
             Add the observation noise ``Sigma_y`` (predict observations rather than the
             underlying trajectory).
+        min_weight : float in [0, 1]
+            Mixture components lighter than this times the heaviest one are skipped.
 
         Returns
         -------
@@ -463,27 +677,28 @@ class InteractionProMP:
             mean and var shape (n_steps, n_dofs); never a (T n_dofs)^2 matrix.
         """
         t = check_phase_times(t, "t")
-        if posterior is None:
-            posterior = self.prior
-        elif not isinstance(posterior, WeightPosterior):
-            raise TypeError(
-                f"Expected posterior as a WeightPosterior, got {type(posterior).__name__}"
+        posterior = self._check_posterior(posterior)
+        min_weight = check_scalar(min_weight, "min_weight", 0.0, 1.0)
+        noise = self.noise_var if include_noise else None
+        if alpha is not None:
+            psi = self.basis(self.phase(t, self._check_alpha(alpha)))
+            return trajectory_from_weights(
+                psi, posterior.mean, posterior.cov, self.n_human, noise, full_cov, t
             )
-        if posterior.mean.shape != self.mean.shape:
-            raise ValueError(
-                f"Expected posterior with mean shape {self.mean.shape}, got {posterior.mean.shape}"
+        pm = posterior.phase_map.resolve(self.duration)
+        keep = np.flatnonzero(pm.weights >= min_weight * pm.weights.max())
+        z = pm.component_phases(t)
+        parts = []
+        for c in keep:
+            mean, cov = posterior.component(int(c))
+            parts.append(
+                trajectory_from_weights(
+                    self.basis(z[c]), mean, cov, self.n_human, noise, full_cov, t
+                )
             )
-        alpha = posterior.alpha if alpha is None else self._check_alpha(alpha)
-        psi = self.basis(self.phase(t, alpha))
-        return trajectory_from_weights(
-            psi,
-            posterior.mean,
-            posterior.cov,
-            self.n_human,
-            self.noise_var if include_noise else None,
-            full_cov,
-            t,
-        )
+        if len(parts) == 1:
+            return parts[0]
+        return TrajectoryDistribution.mixture(parts, pm.weights[keep])
 
     # ---------------------------------------------------------------------- files
     def to_arrays(self) -> tuple[dict[str, FloatArray], dict[str, Any]]:

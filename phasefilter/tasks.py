@@ -10,42 +10,38 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import special
 
 from phasefilter import io
-from phasefilter._validation import check_choice, check_observations, check_phase_times
+from phasefilter._validation import check_observations, check_phase_times
 from phasefilter.demos import Demonstration
 from phasefilter.grid import (
     DEFAULT_N_ALPHA,
     DEFAULT_WIDEN,
     PhasePosterior,
     alpha_grid,
+    grid_weight_posterior,
     phase_posterior,
-    predict_over_alphas,
+    rule_scores,
 )
-from phasefilter.promp import InteractionProMP, TrajectoryDistribution
+from phasefilter.phase import log_normalize
+from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
 
 FloatArray = NDArray[np.float64]
 
 LIBRARY_KIND = "TaskLibrary"
 LIBRARY_VERSION = 1
-RULES = ("plugin", "marginal")
 
 
 def task_log_scores(
     posteriors: Sequence[PhasePosterior], log_prior: FloatArray, rule: str
 ) -> FloatArray:
-    """Normalised ``log p(k | y*)`` from per-task phase posteriors.
-
-    ``rule="plugin"``: ``log p(y* | alpha*_k) + log p(k)`` (the paper).
-    ``rule="marginal"``: ``log sum_alpha p(y* | alpha) p(alpha) + log p(k)``.
-    """
-    if rule == "plugin":
-        scores = np.array([post.map_log_likelihood for post in posteriors])
-    else:
-        scores = np.array([post.log_evidence for post in posteriors])
-    joint = scores + log_prior
-    return joint - special.logsumexp(joint)
+    """Normalised ``log p(k | y*)`` from per-task phase posteriors (see :func:`rule_scores`)."""
+    scores = rule_scores(
+        rule,
+        np.array([post.map_log_likelihood for post in posteriors]),
+        np.array([post.log_evidence for post in posteriors]),
+    )
+    return log_normalize(scores + log_prior)
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,6 +90,33 @@ class Recognition:
         """Alpha posterior of ``task`` (default the most probable)."""
         return self.posteriors[self.library.index(task or self.task)]
 
+    def weight_posterior(self, task: str | None = None, average: bool = False) -> WeightPosterior:
+        """Full weight posterior of ``task`` (default the most probable), with its timing.
+
+        ``average=False``: conditioned at the MAP alpha (the paper's plug-in); True: a
+        mixture over the continuous alpha posterior (see :meth:`predict`).
+        """
+        name = task or self.task
+        post = self.phase_posterior(name)  # ValueError for an unknown name
+        model = self.library[name]
+        n_h = model.n_human_weights
+
+        def weights_at(i: int) -> tuple[FloatArray, FloatArray]:
+            full = model.condition(self.t_obs, self.y_obs, post.alphas[i])
+            return full.mean[:n_h], full.cov[:n_h, :n_h]
+
+        return grid_weight_posterior(model, post, weights_at, average)
+
+    def final_pose(
+        self, task: str | None = None, *, average: bool = False, **kwargs: bool
+    ) -> TrajectoryDistribution:
+        """Distribution of every DoF at the end of the movement (phase 1), one step.
+
+        ``kwargs`` as in :meth:`InteractionProMP.predict_phase`.
+        """
+        name = task or self.task
+        return self.library[name].final_pose(self.weight_posterior(name, average), **kwargs)
+
     def predict(
         self,
         t: ArrayLike,
@@ -113,23 +136,20 @@ class Recognition:
         task : str, optional
         average : bool
             False: condition at the MAP alpha (the paper's plug-in). True: average over
-            the alpha posterior; the Gaussian mixture is reported by its mean and variance.
+            the continuous alpha posterior (:meth:`PhasePosterior.phase_map`); the Gaussian
+            mixture is reported by its mean and variance.
         min_weight : float
-            With ``average``, grid points of lower posterior probability are skipped
-            (their total mass is at most ``n_alpha * min_weight``).
+            With ``average``, mixture components lighter than this times the heaviest one
+            are skipped.
         """
         name = task or self.task
-        post = self.phase_posterior(name)  # ValueError for an unknown name
-        model = self.library[name]
-        return predict_over_alphas(
-            model,
-            post,
-            lambda i: model.condition(self.t_obs, self.y_obs, post.alphas[i]),
-            check_phase_times(t, "t"),
-            average=average,
-            min_weight=min_weight,
+        t = check_phase_times(t, "t")
+        return self.library[name].predict(
+            t,
+            self.weight_posterior(name, average),
             full_cov=full_cov,
             include_noise=include_noise,
+            min_weight=min_weight,
         )
 
 
@@ -284,7 +304,6 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         -------
         Recognition
         """
-        rule = check_choice(rule, "rule", RULES)
         t, y = check_observations(t_obs, y_obs, self.n_human)
         posteriors = tuple(
             phase_posterior(model, t, y, grid=alpha_grid(model, n_alpha, widen))

@@ -19,13 +19,13 @@ from numpy.typing import NDArray
 from phasefilter._validation import check_choice, check_int, check_scalar
 from phasefilter.aligned import TimeAlignedProMP
 from phasefilter.demos import Demonstration
+from phasefilter.estimators import estimator_names
 from phasefilter.online import OnlineFilter
 from phasefilter.sim.arm import ArmSimulator
 from phasefilter.sim.observe import MocapModel
 from phasefilter.tasks import TaskLibrary
 
 FloatArray = NDArray[np.float64]
-FAR_FUTURE = 1e3  # s: any time past the end of a movement gives its final pose
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,8 +34,8 @@ class LoopConfig:
 
     Attributes
     ----------
-    method : {"grid", "kalman"}
-        Online filter of the phase policy.
+    method : str
+        Online estimator of the phase policy (a registered name: "grid", "kalman").
     p_threshold : float
         Start moving once the most probable task has at least this probability ...
     phase_rel_std_threshold : float
@@ -52,8 +52,8 @@ class LoopConfig:
         predicted pose is below this (degrees).
     settle_time : float
         How long after the end of the human movement the loop may run on (s).
-    n_alpha : int
-        Alpha grid size of the grid method.
+    n_alpha : int, optional
+        Alpha grid size of the grid method (default the estimator's).
     record_frames : int
         Render every n-th control step (0: no frames).
     frame_size : (int, int)
@@ -68,12 +68,12 @@ class LoopConfig:
     control_rate: float = 50.0
     reach_tol_deg: float = 2.0
     settle_time: float = 6.0
-    n_alpha: int = 25
+    n_alpha: int | None = None
     record_frames: int = 0
     frame_size: tuple[int, int] = (320, 240)
 
     def __post_init__(self) -> None:
-        check_choice(self.method, "method", ("grid", "kalman"))
+        check_choice(self.method, "method", estimator_names())
         check_scalar(self.p_threshold, "p_threshold", 0.0, 1.0)
         check_scalar(self.phase_rel_std_threshold, "phase_rel_std_threshold", 0.0, strict_min=True)
         check_int(self.min_samples, "min_samples", minimum=1)
@@ -300,8 +300,9 @@ def run_phase_policy(
             t_start, task = tau, best
         q_target = q_cmd
         if not np.isnan(t_start):
-            q_target, q_final = online.predict_robot_mean(np.array([tau + dt, FAR_FUTURE]))
+            q_target = online.predict_robot_mean(np.array([tau + dt]))[0]
             q_target = np.clip(q_target, sim.lower, sim.upper)
+            q_final = online.final_pose().robot.mean[0]
         q_cmd, q_now = _advance(
             sim,
             rec,
@@ -385,7 +386,7 @@ def run_wait_policy(
             post = model.condition(seen, y_all)
             t_start = tau
             duration_obs = model.promp.duration / post.alpha
-            q_final = model.predict(np.array([FAR_FUTURE]), post).robot.mean[0]
+            q_final = model.promp.final_pose(post).robot.mean[0]
         q_target = q_cmd
         if task is not None:
             elapsed = min(tau - t_start + dt, duration_obs)

@@ -1,0 +1,331 @@
+"""Joint phase-and-weights extended Kalman filter, one per task (SPEC section 7).
+
+State of task k: ``s = [z, r, w_H]`` with the phase z (dimensionless), the log phase rate
+``r = log zdot`` (zdot = alpha / D_nom in 1/s) and the human weight blocks ``w_H``. The
+rate lives in log space so that it cannot become negative (the movement does not run
+backwards) without a projection that would leave the covariance inconsistent with the
+mean. The robot weights are not part of the state: observations never touch them, so they
+keep their prior conditional given ``w_H`` and are recovered exactly on demand.
+
+- Transition over ``dt`` (:func:`transition`): ``z += exp(r) dt``, ``r`` a random walk of
+  intensity ``q`` (1/s), ``w_H`` constant. Linearised at the mean:
+  ``F = [[1, exp(r) dt], [0, 1]]`` and the process noise (:func:`process_noise`)
+  ``q [[e^{2r} dt^3 / 3, e^r dt^2 / 2], [e^r dt^2 / 2, dt]]`` on ``(z, r)``.
+- Update: ``y_d = psi(z)^T w_d + v_d`` for each observed human DoF d, linearised at the
+  predicted mean with the analytic basis derivative (SPEC section 2).
+- Range: the phase is not clipped, so ``z(tau) = z + zdot (tau - t)`` stays a consistent
+  timeline; outside [0, 1] the bases hold the start / end pose and their derivative is
+  zero, so observations move z only while it is inside.
+- Prior: ``z_0 ~ N(0, onset_std^2)`` (unknown onset); ``r_0`` Gaussian with the log-normal
+  rate matching the alpha prior's mean and standard deviation; ``w_H ~ N(mu_H, Sigma_HH)``.
+
+All tasks are filtered as one batch (a filter bank, as filterpy's MMAE): each task's
+evidence is the product of its filter's predictive likelihoods. The filters are a small own
+implementation rather than filterpy's ``ExtendedKalmanFilter``: that class forms an
+explicit inverse of S, runs one task per Python object and computes likelihoods through
+scipy, which costs several times our latency budget; the tests check our steps against it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter._linalg import batched_kalman_update, design_matrix
+from phasefilter._validation import check_scalar
+from phasefilter.basis import GaussianBasis
+from phasefilter.estimators.base import register, stack_human_priors
+from phasefilter.phase import PhaseMap, gauss_hermite_points
+from phasefilter.promp import InteractionProMP, WeightPosterior
+
+FloatArray = NDArray[np.float64]
+
+DEFAULT_ONSET_STD = 0.02
+N_PHASE_STATES = 2
+
+
+@dataclass(frozen=True, slots=True)
+class KalmanBankState:
+    """Mean and covariance of every task's state ``[z, log zdot, w_H]`` at time ``t``.
+
+    Attributes
+    ----------
+    mean : array, shape (n_tasks, 2 + n_human * n_basis)
+    cov : array, shape (n_tasks, 2 + n_human * n_basis, 2 + n_human * n_basis)
+    loglik : array, shape (n_tasks,)
+        Sum of the predictive log-likelihoods so far.
+    t : float
+        Time of the state (s since onset).
+    n_observed : int
+    """
+
+    mean: FloatArray
+    cov: FloatArray
+    loglik: FloatArray
+    t: float = 0.0
+    n_observed: int = 0
+
+
+def default_rate_noise(model: InteractionProMP) -> float:
+    """``q = (cv / 2)^2 / D_nom`` with ``cv = alpha_std / alpha_mean`` (1/s).
+
+    Over one nominal movement the log rate can wander by about half the relative spread of
+    speeds seen across the demonstrations.
+    """
+    cv = model.alpha_std / model.alpha_mean
+    return (0.5 * cv) ** 2 / model.duration
+
+
+def log_rate_prior(alpha_mean: float, alpha_std: float, duration: float) -> tuple[float, float]:
+    """Mean and variance of ``r = log(alpha / D_nom)`` whose log-normal has the given moments."""
+    var = float(np.log1p((alpha_std / alpha_mean) ** 2))
+    return float(np.log(alpha_mean / duration) - 0.5 * var), var
+
+
+def transition(mean: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+    """Propagate the means over ``dt`` and the Jacobian of the phase block.
+
+    Parameters
+    ----------
+    mean : array, shape (n_tasks, n_state)
+    dt : float
+        Seconds, >= 0.
+
+    Returns
+    -------
+    mean_new : array, shape (n_tasks, n_state)
+    F : array, shape (n_tasks, 2, 2)
+        ``d(z', r') / d(z, r)``; the weights' block of the Jacobian is the identity.
+    """
+    rate = np.exp(mean[:, 1])
+    out = mean.copy()
+    out[:, 0] += rate * dt
+    F = np.zeros((mean.shape[0], 2, 2))
+    F[:, 0, 0] = F[:, 1, 1] = 1.0
+    F[:, 0, 1] = rate * dt
+    return out, F
+
+
+def process_noise(mean: FloatArray, q: FloatArray, dt: float) -> FloatArray:
+    """Process noise of ``(z, r)`` over ``dt`` at the means, array shape (n_tasks, 2, 2).
+
+    Parameters
+    ----------
+    mean : array, shape (n_tasks, n_state)
+    q : array, shape (n_tasks,)
+        Random-walk intensity of the log rate (1/s).
+    dt : float
+    """
+    e = np.exp(mean[:, 1])
+    Q = np.empty((mean.shape[0], 2, 2))
+    Q[:, 0, 0] = q * e**2 * dt**3 / 3.0
+    Q[:, 0, 1] = Q[:, 1, 0] = q * e * dt**2 / 2.0
+    Q[:, 1, 1] = q * dt
+    return Q
+
+
+def observation_model(
+    basis: GaussianBasis, mean: FloatArray, observed: NDArray[np.bool_]
+) -> tuple[FloatArray, FloatArray]:
+    """Predicted observation and its Jacobian at the state means.
+
+    Parameters
+    ----------
+    basis : GaussianBasis
+    mean : array, shape (n_tasks, 2 + n_human * n_basis)
+    observed : array of bool, shape (n_human,)
+
+    Returns
+    -------
+    h : array, shape (n_tasks, m)
+        ``psi(z)^T w_d`` for the m observed DoFs.
+    H : array, shape (n_tasks, m, 2 + n_human * n_basis)
+        ``dh/dz = dpsi(z)^T w_d`` in column 0, zero for the rate, ``psi(z)`` in block d.
+    """
+    n_tasks, n_state = mean.shape
+    n_basis = basis.n_basis
+    dofs = np.flatnonzero(observed)
+    psi, dpsi = basis.value_and_derivative(mean[:, 0])  # (K, N)
+    weights = mean[:, N_PHASE_STATES:].reshape(n_tasks, -1, n_basis)[:, dofs, :]  # (K, m, N)
+    h = np.einsum("kn,kmn->km", psi, weights)
+    H = np.zeros((n_tasks, dofs.size, n_state))
+    H[:, :, 0] = np.einsum("kn,kmn->km", dpsi, weights)
+    H[:, :, N_PHASE_STATES:] = design_matrix(psi[:, None, :], observed[None, :])
+    return h, H
+
+
+@register
+class KalmanBank:
+    """Joint phase-and-weights EKF per task: ``OnlineFilter(library, method="kalman")``.
+
+    Follows speed changes within a movement and an uncertain onset.
+
+    Parameters
+    ----------
+    models : tuple of InteractionProMP, sharing one basis
+    onset_std : float
+        Prior standard deviation of the phase at t = 0 (unknown onset).
+    rate_noise : float, optional
+        ``q`` of the log rate for every task (1/s); default :func:`default_rate_noise`.
+    rate_std : float, optional
+        Prior standard deviation of alpha; default each model's ``alpha_std``.
+
+    Attributes
+    ----------
+    duration : array, shape (n_tasks,)
+    noise_var : array, shape (n_tasks, n_human)
+    rate_noise : array, shape (n_tasks,)
+    """
+
+    name: ClassVar[str] = "kalman"
+    state_names: ClassVar[tuple[str, ...]] = ("phase", "log_rate")
+    option_names: ClassVar[tuple[str, ...]] = ("onset_std", "rate_noise", "rate_std")
+
+    def __init__(
+        self,
+        models: tuple[InteractionProMP, ...],
+        onset_std: float = DEFAULT_ONSET_STD,
+        rate_noise: float | None = None,
+        rate_std: float | None = None,
+    ) -> None:
+        self.models = tuple(models)
+        self.basis = self.models[0].basis
+        self.onset_std = check_scalar(onset_std, "onset_std", minimum=0.0)
+        if rate_noise is not None:
+            rate_noise = check_scalar(rate_noise, "rate_noise", minimum=0.0)
+        if rate_std is not None:
+            rate_std = check_scalar(rate_std, "rate_std", minimum=0.0)
+        self._mean_h, self._cov_h, self.noise_var, self.duration = stack_human_priors(self.models)
+        self.rate_noise = np.array(
+            [default_rate_noise(m) if rate_noise is None else rate_noise for m in self.models]
+        )
+        self._rate_prior = np.array(
+            [
+                log_rate_prior(
+                    m.alpha_mean, m.alpha_std if rate_std is None else rate_std, m.duration
+                )
+                for m in self.models
+            ]
+        )
+
+    @property
+    def n_tasks(self) -> int:
+        """Number of tasks K."""
+        return len(self.models)
+
+    def __repr__(self) -> str:
+        return f"KalmanBank(n_tasks={self.n_tasks}, onset_std={self.onset_std:.4g})"
+
+    # ------------------------------------------------------------------ state
+    def init(self) -> KalmanBankState:
+        """The independent priors of phase, log rate and human weights."""
+        n_h = self._mean_h.shape[1]
+        mean = np.zeros((self.n_tasks, N_PHASE_STATES + n_h))
+        cov = np.zeros((self.n_tasks, N_PHASE_STATES + n_h, N_PHASE_STATES + n_h))
+        mean[:, 1] = self._rate_prior[:, 0]
+        mean[:, 2:] = self._mean_h
+        cov[:, 0, 0] = self.onset_std**2
+        cov[:, 1, 1] = self._rate_prior[:, 1]
+        cov[:, 2:, 2:] = self._cov_h
+        return KalmanBankState(mean, cov, np.zeros(self.n_tasks), 0.0, 0)
+
+    def predict(self, state: KalmanBankState, t: float) -> KalmanBankState:
+        """EKF time update of every task to ``t >= state.t``."""
+        dt = t - state.t
+        if dt == 0.0:
+            return state
+        mean, F = transition(state.mean, dt)
+        cov = state.cov.copy()
+        cov[:, :2, :] = F @ cov[:, :2, :]
+        cov[:, :, :2] = cov[:, :, :2] @ np.swapaxes(F, 1, 2)
+        cov[:, :2, :2] += process_noise(state.mean, self.rate_noise, dt)
+        return KalmanBankState(mean, cov, state.loglik, t, state.n_observed)
+
+    def update(
+        self,
+        state: KalmanBankState,
+        t: float,
+        y: FloatArray,
+        spare: KalmanBankState | None = None,
+    ) -> KalmanBankState:
+        """Predict to ``t`` and update every task's filter with the sample ``y``.
+
+        Parameters
+        ----------
+        state : KalmanBankState
+        t : float
+            Seconds since onset, ``>= state.t``.
+        y : array, shape (n_human,)
+            NaN marks occluded components; all-NaN only advances time.
+        spare : ignored (the bank is small enough to allocate)
+        """
+        state = self.predict(state, t)
+        observed = ~np.isnan(y)
+        if not observed.any():
+            return state
+        h, H = observation_model(self.basis, state.mean, observed)
+        residual = y[observed][None, :] - h
+        mean, cov, increment = batched_kalman_update(
+            state.mean, state.cov, H, residual, self.noise_var[:, observed]
+        )
+        return KalmanBankState(
+            mean, cov, state.loglik + increment, t, state.n_observed + int(observed.sum())
+        )
+
+    # ---------------------------------------------------------------- beliefs
+    def log_evidence(self, state: KalmanBankState) -> FloatArray:
+        """Sum of each filter's predictive log-likelihoods."""
+        return state.loglik.copy()
+
+    def task_scores(self, state: KalmanBankState) -> FloatArray:
+        """The evidence (the filter's own predictive likelihoods)."""
+        return self.log_evidence(state)
+
+    def phase_map(self, state: KalmanBankState, k: int) -> PhaseMap:
+        """Gaussian over ``(z, log zdot)`` at the state's time."""
+        return PhaseMap.from_gaussian(
+            state.t, state.mean[k, :2], state.cov[k, :2, :2], self.duration[k]
+        )
+
+    def _components(
+        self, state: KalmanBankState, k: int, average: bool
+    ) -> tuple[PhaseMap, FloatArray, FloatArray]:
+        """Phase map and the human-weight means (n_components, n_h) and covariance."""
+        mean, cov = state.mean[k], state.cov[k]
+        if not average:
+            rate = np.exp(mean[1])
+            pm = PhaseMap(
+                np.array([mean[0] - rate * state.t]), np.array([rate]), np.ones(1), self.duration[k]
+            )
+            return pm, mean[None, 2:], cov[2:, 2:]
+        pm = self.phase_map(state, k)
+        # w_H given the phase state at each Gauss-Hermite node (exact Gaussian conditioning)
+        gain = cov[2:, :2] @ np.linalg.pinv(cov[:2, :2], hermitian=True)
+        nodes = gauss_hermite_points(mean[:2], cov[:2, :2])
+        means_h = mean[2:] + (nodes - mean[:2]) @ gain.T
+        cov_h = cov[2:, 2:] - gain @ cov[:2, 2:]
+        return pm, means_h, 0.5 * (cov_h + cov_h.T)
+
+    def weight_posterior(
+        self, state: KalmanBankState, k: int, average: bool = True
+    ) -> WeightPosterior:
+        """Mixture over the phase state's Gauss-Hermite nodes, or the marginal at its mean."""
+        pm, means_h, cov_h = self._components(state, k, average)
+        return self.models[k].mixture_from_human(pm, means_h, cov_h[None], None, state.n_observed)
+
+    def robot_mean(
+        self, state: KalmanBankState, k: int, t: FloatArray, average: bool = True
+    ) -> FloatArray:
+        """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
+        model = self.models[k]
+        pm, means_h, _ = self._components(state, k, average)
+        psi = self.basis(pm.component_phases(t))  # (C, n_t, N)
+        blocks = model.robot_mean_given_human(means_h).reshape(-1, model.n_robot, model.n_basis)
+        return np.einsum("c,ctn,cqn->tq", pm.weights, psi, blocks)
+
+    def moments(self, state: KalmanBankState) -> tuple[FloatArray, FloatArray]:
+        """The state itself: ``[z, log zdot, w_H]`` per task."""
+        return state.mean, state.cov
