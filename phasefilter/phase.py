@@ -17,7 +17,7 @@ one mechanism (a moment-matched mixture, :meth:`phasefilter.InteractionProMP.pre
   90 % with 400);
 - the Kalman filter (:meth:`PhaseMap.from_gaussian`): a Gaussian over the phase and the
   log phase rate ``(z_k, log zdot_k)`` at its last sample time ``t_k``; the components are a
-  3 x 3 Gauss-Hermite rule of that Gaussian, and the phase moments are computed in closed
+  5 x 5 Gauss-Hermite rule of that Gaussian, and the phase moments are computed in closed
   form (log-normal rate);
 - a known scaling (:meth:`PhaseMap.constant`): one component, the classic ``z = alpha t / D``.
 """
@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from numpy.polynomial.hermite_e import hermegauss
 from scipy import special
 
 from phasefilter._validation import check_float_array, check_scalar
@@ -39,9 +40,11 @@ FloatArray = NDArray[np.float64]
 DEFAULT_SUBDIVISIONS = 32
 #: Components of relative weight below this are dropped from a refined grid map.
 PRUNE_WEIGHT = 1e-12
-#: Gauss-Hermite rule with 3 nodes per dimension (exact for polynomials up to degree 5).
-_GH_NODES = np.sqrt(3.0) * np.array([-1.0, 0.0, 1.0])
-_GH_WEIGHTS = np.array([1.0, 4.0, 1.0]) / 6.0
+#: Gauss-Hermite rule with 5 nodes per dimension (exact for polynomials up to degree 9).
+#: Against Monte Carlo over a Kalman posterior, the predicted std of the human DoFs was
+#: off by up to 19 % with 3 nodes, 5 % with 5 and 2 % with 7 (tests/test_online.py).
+_GH_NODES, _GH_WEIGHTS = hermegauss(5)
+_GH_WEIGHTS = _GH_WEIGHTS / _GH_WEIGHTS.sum()
 
 
 def _frozen(arr: ArrayLike) -> FloatArray:
@@ -237,7 +240,7 @@ class PhaseMap:
         Returns
         -------
         PhaseMap
-            Nine Gauss-Hermite components; phase moments from the exact Gaussian.
+            25 Gauss-Hermite components; phase moments from the exact Gaussian.
         """
         timing = GaussianTiming(float(t_ref), _frozen(mean), _frozen(cov))
         nodes = gauss_hermite_points(timing.mean, timing.cov)
@@ -331,9 +334,9 @@ class PhaseMap:
 
 
 def gauss_hermite_points(mean: FloatArray, cov: FloatArray) -> FloatArray:
-    """The 3 x 3 Gauss-Hermite nodes of a 2-D Gaussian, array shape (9, 2).
+    """The 5 x 5 Gauss-Hermite nodes of a 2-D Gaussian, array shape (25, 2).
 
-    Weights are ``outer([1, 4, 1] / 6, [1, 4, 1] / 6)`` in row-major order. A singular
+    Their weights are the outer product of the 1-D weights, in row-major order. A singular
     covariance (e.g. a known onset) is allowed: the factor comes from an eigendecomposition.
     """
     vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
@@ -344,7 +347,7 @@ def gauss_hermite_points(mean: FloatArray, cov: FloatArray) -> FloatArray:
 
 def _censored_moments(mean: FloatArray, std: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Mean and variance of ``clip(x, 0, 1)`` for ``x ~ N(mean, std^2)`` (elementwise)."""
-    safe = np.maximum(std, 1e-300)
+    safe = np.where(std > 0, std, 1.0)  # point masses are handled at the end
     a, b = (0.0 - mean) / safe, (1.0 - mean) / safe
     pa, pb = special.ndtr(a), special.ndtr(b)
     da, db = np.exp(-0.5 * a**2), np.exp(-0.5 * b**2)

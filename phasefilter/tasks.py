@@ -115,7 +115,8 @@ class Recognition:
         ``kwargs`` as in :meth:`InteractionProMP.predict_phase`.
         """
         name = task or self.task
-        return self.library[name].final_pose(self.weight_posterior(name, average), **kwargs)
+        posterior = self.weight_posterior(name, average)  # ValueError for an unknown name
+        return self.library[name].final_pose(posterior, **kwargs)
 
     def predict(
         self,
@@ -144,9 +145,10 @@ class Recognition:
         """
         name = task or self.task
         t = check_phase_times(t, "t")
+        posterior = self.weight_posterior(name, average)  # ValueError for an unknown name
         return self.library[name].predict(
             t,
-            self.weight_posterior(name, average),
+            posterior,
             full_cov=full_cov,
             include_noise=include_noise,
             min_weight=min_weight,

@@ -3,12 +3,8 @@ import pytest
 from filterpy.kalman import ExtendedKalmanFilter
 
 import phasefilter as pf
-from phasefilter.kalman import (
-    kalman_bank_init,
-    kalman_bank_predict,
-    kalman_bank_update,
-    observation_model,
-)
+from phasefilter.estimators import KalmanBank, KalmanBankState
+from phasefilter.estimators.kalman_bank import observation_model, process_noise, transition
 from phasefilter.sim.human import random_time_warp
 from phasefilter.sim.synthetic import delay_onset, toy_trial
 from tests.conftest import MOCAP_NOISE
@@ -32,21 +28,25 @@ def test_known_phase_equals_exact_conditioning(library):
         np.testing.assert_allclose(ours.cov, exact.cov, atol=1e-9, rtol=0)
         batch = pf.phase_posterior(model, t, y, n_alpha=1)
         k = library.index(name)
-        assert online._state.loglik[k] == pytest.approx(batch.log_likelihood[0], abs=1e-8)
+        assert online.state.loglik[k] == pytest.approx(batch.log_likelihood[0], abs=1e-8)
         tq = np.linspace(0, trial.duration, 30)
         np.testing.assert_allclose(
             online.predict(tq, name).mean, model.predict(tq, exact).mean, atol=1e-9
         )
+        np.testing.assert_allclose(
+            online.predict(tq, name).var, model.predict(tq, exact).var, atol=1e-9
+        )
 
 
 def test_jacobian_matches_numerical_derivative(library):
-    config, state = kalman_bank_init(tuple(library[n] for n in library.names))
+    bank = KalmanBank(tuple(library[n] for n in library.names))
+    state = bank.init()
     rng = np.random.default_rng(2)
     mean = state.mean.copy()
     mean[:, 0] = [0.2, 0.45, 0.77]
     mean[:, 2:] += rng.normal(0, 0.05, mean[:, 2:].shape)
     observed = np.array([True, False, True])
-    h, H = observation_model(config.basis, mean, observed)
+    h, H = observation_model(bank.basis, mean, observed)
     eps = 1e-6
     numeric = np.zeros_like(H)
     for i in range(mean.shape[1]):
@@ -54,18 +54,28 @@ def test_jacobian_matches_numerical_derivative(library):
         up[:, i] += eps
         down[:, i] -= eps
         numeric[:, :, i] = (
-            observation_model(config.basis, up, observed)[0]
-            - observation_model(config.basis, down, observed)[0]
+            observation_model(bank.basis, up, observed)[0]
+            - observation_model(bank.basis, down, observed)[0]
         ) / (2 * eps)
     np.testing.assert_allclose(H, numeric, atol=1e-6)
+
+
+class LogRateEKF(ExtendedKalmanFilter):
+    """filterpy's EKF with our non-linear transition: only the ``predict_x`` hook changes."""
+
+    dt = 0.0
+
+    def predict_x(self, u=0):
+        self.x = transition(self.x.T, self.dt)[0].T
 
 
 def test_update_equals_filterpy_extended_kalman_filter(library):
     """Same prior, process model and measurements: our batched EKF == filterpy's EKF."""
     model = library["plate_handover"]
-    config, state = kalman_bank_init((model,), onset_std=0.05)
+    bank = KalmanBank((model,), onset_std=0.05)
+    state = bank.init()
     n_state = state.mean.shape[1]
-    ekf = ExtendedKalmanFilter(dim_x=n_state, dim_z=3)
+    ekf = LogRateEKF(dim_x=n_state, dim_z=3)
     ekf.x = state.mean[0][:, None].copy()
     ekf.P = state.cov[0].copy()
     rng = np.random.default_rng(3)
@@ -75,41 +85,51 @@ def test_update_equals_filterpy_extended_kalman_filter(library):
         t, y = trial.t[j], trial.human[j] + rng.normal(0, MOCAP_NOISE, 3)
         observed = np.array([True, j % 3 != 0, True])
         y = np.where(observed, y, np.nan)
-        state = kalman_bank_update(config, state, t, y)
         dt = t - t_prev
         t_prev = t
         F = np.eye(n_state)
-        F[0, 1] = dt
-        q = config.rate_noise[0]
+        F[:2, :2] = transition(ekf.x.T, dt)[1][0]
         Q = np.zeros((n_state, n_state))
-        Q[:2, :2] = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
-        ekf.F, ekf.Q = F, Q
+        Q[:2, :2] = process_noise(ekf.x.T, bank.rate_noise, dt)[0]
+        ekf.F, ekf.Q, ekf.dt = F, Q, dt
         ekf.predict()
+        state = bank.update(state, t, y)
 
         def hx(x, observed=observed):
-            return observation_model(config.basis, x.T, observed)[0].T
+            return observation_model(bank.basis, x.T, observed)[0].T
 
         def jac(x, observed=observed):
-            return observation_model(config.basis, x.T, observed)[1][0]
+            return observation_model(bank.basis, x.T, observed)[1][0]
 
-        ekf.update(y[observed][:, None], jac, hx, R=np.diag(config.noise_var[0, observed]))
-        assert 0.0 < state.mean[0, 0] < 1.0  # projection inactive: the filters must agree
+        ekf.update(y[observed][:, None], jac, hx, R=np.diag(bank.noise_var[0, observed]))
         np.testing.assert_allclose(state.mean[0], ekf.x[:, 0], atol=1e-8)
         np.testing.assert_allclose(state.cov[0], ekf.P, atol=1e-10)
 
 
-def test_predict_step_process_noise():
-    model_free = np.zeros((1, 4))
-    model_free[0, 1] = 0.5
-    from phasefilter.kalman import KalmanBankConfig, KalmanBankState
-
-    config = KalmanBankConfig(pf.GaussianBasis(2), np.ones(1), np.ones((1, 1)), np.array([2.0]))
-    state = KalmanBankState(model_free, np.zeros((1, 4, 4)), np.zeros(1))
-    out = kalman_bank_predict(config, state, 0.5)
+def test_predict_step_process_noise(library):
+    bank = KalmanBank((library["plate_handover"],), rate_noise=2.0)
+    mean = np.zeros((1, bank.init().mean.shape[1]))
+    mean[0, 1] = np.log(0.5)
+    state = KalmanBankState(mean, np.zeros((1,) + 2 * mean.shape[1:]), np.zeros(1))
+    out = bank.predict(state, 0.5)
     assert out.mean[0, 0] == pytest.approx(0.25)
+    assert out.mean[0, 1] == pytest.approx(np.log(0.5))  # the rate itself is a random walk
+    e = 0.5
     np.testing.assert_allclose(
-        out.cov[0, :2, :2], 2.0 * np.array([[0.5**3 / 3, 0.125], [0.125, 0.5]])
+        out.cov[0, :2, :2],
+        2.0 * np.array([[e**2 * 0.5**3 / 3, e * 0.125], [e * 0.125, 0.5]]),
     )
+
+
+def test_rate_prior_matches_the_alpha_prior(library):
+    """The log-normal rate has the alpha prior's mean and standard deviation."""
+    bank = KalmanBank(tuple(library[n] for n in library.names))
+    belief = pf.OnlineFilter(library, "kalman").belief
+    for k, name in enumerate(library.names):
+        model = library[name]
+        pm = bank.phase_map(bank.init(), k)
+        assert pm.alpha() == pytest.approx((model.alpha_mean, model.alpha_std), rel=1e-12)
+        assert belief.alpha[name].value == pytest.approx(model.alpha_mean, rel=1e-12)
 
 
 def _phase_errors(library, warp_strength, n_trials, seed, fraction=0.5, delay=0.0):

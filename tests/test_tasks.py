@@ -74,12 +74,22 @@ def test_predict_plugin_and_average(library, toy_data):
     model = library[rec.task]
     plug = rec.predict(demo.t)
     ref = model.predict(demo.t, model.condition(t, y, rec.alpha[rec.task]))
-    np.testing.assert_array_equal(plug.mean, ref.mean)
+    np.testing.assert_allclose(plug.mean, ref.mean, atol=1e-10)
+    np.testing.assert_allclose(plug.var, ref.var, atol=1e-10)
     avg = rec.predict(demo.t, average=True, min_weight=0.0)
+    # the continuous alpha posterior: each component at its own alpha, with the weights
+    # conditioned at its nearest grid value
     post = rec.phase_posterior()
-    parts = [model.predict(demo.t, model.condition(t, y, a)) for a in post.alphas]
-    mean = np.tensordot(post.prob, np.stack([p.mean for p in parts]), axes=1)
+    pm, node = post.phase_map(model.duration)
+    assert pm.n_components > 1 and abs(pm.weights.sum() - 1) < 1e-12
+    parts = [
+        model.predict(demo.t, model.condition(t, y, post.alphas[i]), alpha=rate * model.duration)
+        for rate, i in zip(pm.rates, node, strict=True)
+    ]
+    mean = np.tensordot(pm.weights, np.stack([p.mean for p in parts]), axes=1)
+    second = np.tensordot(pm.weights, np.stack([p.var + p.mean**2 for p in parts]), axes=1)
     np.testing.assert_allclose(avg.mean, mean, atol=1e-10)
+    np.testing.assert_allclose(avg.var, second - mean**2, atol=1e-10)
     assert avg.robot.mean.shape == (demo.n_steps, 7)
 
 

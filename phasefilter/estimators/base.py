@@ -11,7 +11,7 @@ runs one over a recorded session. Adding an estimator means one new class regist
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -44,10 +44,13 @@ class Estimator(Protocol):
         The task models in library order (they share one basis).
     state_names : tuple of str
         Names of the leading (non-weight) entries of :meth:`moments`' state vector.
+    option_names : tuple of str
+        The keyword options the constructor takes (after the models).
     """
 
     name: ClassVar[str]
     state_names: ClassVar[tuple[str, ...]]
+    option_names: ClassVar[tuple[str, ...]]
     models: tuple[InteractionProMP, ...]
 
     def init(self) -> Any:
@@ -98,7 +101,7 @@ class Estimator(Protocol):
         ...
 
 
-_REGISTRY: dict[str, Callable[..., Estimator]] = {}
+_REGISTRY: dict[str, Any] = {}
 
 
 def register(cls: type) -> type:
@@ -126,15 +129,13 @@ def make_estimator(method: str, models: tuple[InteractionProMP, ...], **options:
         raise ValueError(f"Expected method to be one of {list(_REGISTRY)}, got {method!r}")
     check_same_basis(models)
     cls = _REGISTRY[method]
-    try:
-        return cls(models, **options)
-    except TypeError as exc:
-        if "unexpected keyword" not in str(exc):
-            raise
+    unknown = sorted(set(options) - set(cls.option_names))
+    if unknown:
         raise TypeError(
             f"The {method!r} estimator takes the options {list(cls.option_names)}, got "
-            f"{sorted(options)}"
-        ) from None
+            f"{unknown}"
+        )
+    return cls(models, **options)
 
 
 def check_same_basis(models: tuple[InteractionProMP, ...]) -> None:
