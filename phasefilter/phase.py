@@ -28,8 +28,8 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 from numpy.polynomial.hermite_e import hermegauss
+from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
 from phasefilter._validation import check_float_array, check_scalar

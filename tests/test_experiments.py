@@ -90,3 +90,11 @@ def test_nuisi_quick_recognises_above_chance(tmp_path):
     errors = table_rows(body.split("baselines (right task):")[1].split("What closes")[0])
     assert all(np.isfinite(first_number(r[3])) for r in errors if r[3] != "nan")
     assert (tmp_path / "nuisi.md").exists() and (tmp_path / "nuisi_recognition.png").exists()
+
+
+def test_calibration(tmp_path):
+    table = load("calibration").main(["--quick", "--out", str(tmp_path)])
+    rows = table_rows(table)
+    assert len(rows) == 6
+    assert all(0.0 <= first_number(r[3]) <= 1.0 for r in rows)
+    assert (tmp_path / "calibration.md").exists()

@@ -245,13 +245,17 @@ def test_filter_session_equals_online_filter(library, method):
     previous = np.zeros(3)
     for j, (tj, yj) in enumerate(zip(t, y, strict=True)):
         belief = online.update(tj, yj)
-        np.testing.assert_allclose(result.log_probabilities[j], belief.log_probabilities, atol=1e-12)
+        np.testing.assert_allclose(
+            result.log_probabilities[j], belief.log_probabilities, atol=1e-12
+        )
         for k, name in enumerate(library.names):
             assert result.phase_mean[j, k] == pytest.approx(belief.phase[name].value, abs=1e-12)
             assert result.phase_std[j, k] == pytest.approx(belief.phase[name].std, abs=1e-12)
             assert result.alpha_std[j, k] == pytest.approx(belief.alpha[name].std, abs=1e-12)
         evidence = online.estimator.log_evidence(online.state)
-        np.testing.assert_allclose(result.log_evidence_increments[j], evidence - previous, atol=1e-9)
+        np.testing.assert_allclose(
+            result.log_evidence_increments[j], evidence - previous, atol=1e-9
+        )
         previous = evidence
     mean, cov = online.estimator.moments(online.state)
     np.testing.assert_allclose(result.filtered_mean[-1], mean, atol=1e-12)

@@ -70,13 +70,19 @@ class KalmanBankState:
 
 
 def default_rate_noise(model: InteractionProMP) -> float:
-    """``q = (cv / 2)^2 / D_nom`` with ``cv = alpha_std / alpha_mean`` (1/s).
+    """``q = (2 cv)^2 / D_nom`` with ``cv = alpha_std / alpha_mean`` (1/s).
 
-    Over one nominal movement the log rate can wander by about half the relative spread of
-    speeds seen across the demonstrations.
+    Over one nominal movement the log rate can wander by about twice the relative spread of
+    speeds seen across the demonstrations. Chosen by calibration
+    (:mod:`phasefilter.sim.calibration`, 30 seeded toy trials per case, truth inside +-2
+    std): with ``(cv / 2)^2 / D_nom`` the phase coverage was 0.93 at constant speed but 0.69
+    on time-warped trials (NEES 5.4); with this value 0.92 and 0.92 (NEES 1.2 and 1.1), and
+    the mean phase error on warped trials fell from 0.013 to 0.009 while that at constant
+    speed rose from 0.0075 to 0.0098. The rate lives in log space, so a large ``q`` cannot
+    make it negative while the hand decelerates.
     """
     cv = model.alpha_std / model.alpha_mean
-    return (0.5 * cv) ** 2 / model.duration
+    return (2.0 * cv) ** 2 / model.duration
 
 
 def log_rate_prior(alpha_mean: float, alpha_std: float, duration: float) -> tuple[float, float]:

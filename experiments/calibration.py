@@ -1,0 +1,80 @@
+"""Are the online filters' stds honest? Coverage of the true phase, per method and case.
+
+Seeded toy assembly trials (library fitted with obs_noise = 5 mm), every 2nd sample with
+5 mm noise, checked at 25 / 50 / 75 % of the movement: the fraction of checks with the true
+phase (and alpha) inside the belief's +-2 std (honest: about 0.95), and the mean NEES
+(honest: 1). Cases: constant speed, a time warp of strength 0.7 within each movement, and
+an onset 0.3-0.8 s after the clock starts (see :mod:`phasefilter.sim.calibration`).
+
+Run: ``python experiments/calibration.py [--quick] [--n-jobs 2]``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import MOCAP_NOISE, markdown_table, parallel_map, parser, write_result  # noqa: E402
+
+import phasefilter as pf  # noqa: E402
+from phasefilter.sim.calibration import CASES, measure_coverage  # noqa: E402
+from phasefilter.sim.synthetic import make_toy_dataset  # noqa: E402
+
+METHODS = ("grid", "kalman")
+
+
+def run(args: tuple) -> object:
+    library, method, case, n_trials, seed = args
+    return measure_coverage(library, method, case, n_trials=n_trials, seed=seed)
+
+
+def main(argv: list[str] | None = None) -> str:
+    """Run, write ``calibration.md``; return the table."""
+    p = parser(__doc__)
+    p.add_argument("--trials", type=int, default=30, help="trials per case")
+    args = p.parse_args(argv)
+    library = pf.TaskLibrary.fit(
+        make_toy_dataset(np.random.default_rng(12345)), obs_noise=MOCAP_NOISE
+    )
+    n = 3 if args.quick else args.trials
+    jobs = [(library, m, c, n, args.seed + 1) for m in METHODS for c in CASES]
+    results = parallel_map(run, jobs, args.n_jobs, "cases")
+    rows = [
+        [
+            r.case,
+            r.method,
+            r.phase_z.size,
+            f"{r.phase_coverage:.3f}",
+            f"{r.alpha_coverage:.3f}" if r.case == "constant" else "–",
+            f"{r.phase_nees:.2f}" if r.phase_nees < 100 else "> 100",
+            f"{r.phase_error.mean():.4f}",
+        ]
+        for r in results
+    ]
+    table = markdown_table(
+        [
+            "trials",
+            "method",
+            "checks",
+            "phase ±2σ coverage",
+            "alpha ±2σ coverage",
+            "NEES",
+            "mean |phase error|",
+        ],
+        rows,
+    )
+    cmd = "python experiments/calibration.py" + (" --quick" if args.quick else "")
+    write_result(
+        args.out,
+        "calibration",
+        "Calibration of the online filters",
+        f"Command: `{cmd}`; {n} seeded trials per case, 3 checks each.\n\n{table}",
+    )
+    return table
+
+
+if __name__ == "__main__":
+    main()
