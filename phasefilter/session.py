@@ -1,0 +1,243 @@
+"""A recorded session: the human samples a robot received, optionally its own joints.
+
+Two file forms, both written atomically (:func:`phasefilter.io.atomic_write`):
+
+- ``.npz`` (:meth:`Session.save` / :meth:`Session.load`): the versioned phasefilter archive
+  (arrays ``t``, ``y`` and, when recorded, ``robot``; the metadata in the JSON header).
+  Version 1 files (no robot) still load.
+- ``.csv`` (:meth:`Session.to_csv` / :meth:`Session.from_csv`): one row per sample. The
+  first line is a comment ``# phasefilter session {json metadata}``; the header names the
+  columns: ``t`` (seconds since onset), then ``human_0 .. human_{P-1}`` and optionally
+  ``robot_0 .. robot_{Q-1}`` (the robot's recorded joints, radians). An empty cell (or
+  ``nan``) is a sample not seen. Columns may come in any order; extra columns are refused.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _stdio
+import json
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter._validation import check_float_array
+
+FloatArray = NDArray[np.float64]
+
+SESSION_KIND = "Session"
+SESSION_VERSION = 2
+CSV_MAGIC = "# phasefilter session"
+_COLUMN = re.compile(r"^(human|robot)_(\d+)$")
+
+
+@dataclass(frozen=True, slots=True)
+class Session:
+    """A recorded stream of human observations, as an online filter received it.
+
+    Parameters
+    ----------
+    t : array_like, shape (n_samples,)
+        Seconds since the onset of the human movement, non-decreasing, finite.
+    y : array_like, shape (n_samples, n_human)
+        Observed human DoFs; NaN marks what was not seen (occlusion, dropout).
+    metadata : dict, optional
+        JSON-serialisable notes (sensor, subject, task label ...), kept in saved files.
+    robot : array_like, shape (n_samples, n_robot), optional
+        The robot's joints recorded at the same times (radians), for comparing a smoothed
+        or predicted robot trajectory with what was executed; NaN where not recorded.
+    """
+
+    t: FloatArray
+    y: FloatArray
+    metadata: dict = field(default_factory=dict, compare=False)
+    robot: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        t = check_float_array(self.t, "t", ndim=1)
+        if (np.diff(t) < 0).any():
+            raise ValueError("Expected t non-decreasing (samples in arrival order)")
+        y = check_float_array(self.y, "y", ndim=2, allow_nan=True)
+        if y.shape[0] != t.shape[0]:
+            raise ValueError(f"Expected y with shape ({t.shape[0]}, n_human), got {y.shape}")
+        arrays = {"t": t, "y": y}
+        if self.robot is not None:
+            robot = check_float_array(self.robot, "robot", ndim=2, allow_nan=True)
+            if robot.shape[0] != t.shape[0]:
+                raise ValueError(
+                    f"Expected robot with shape ({t.shape[0]}, n_robot), got {robot.shape}"
+                )
+            arrays["robot"] = robot
+        for name, arr in arrays.items():
+            arr = np.array(arr, dtype=np.float64)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        if not isinstance(self.metadata, dict):
+            raise TypeError(f"Expected metadata as a dict, got {type(self.metadata).__name__}")
+        try:
+            json.dumps(self.metadata)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"Expected JSON-serialisable metadata ({exc})") from exc
+        object.__setattr__(self, "metadata", dict(self.metadata))
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples."""
+        return int(self.t.shape[0])
+
+    @property
+    def n_human(self) -> int:
+        """Number of observed DoFs P."""
+        return int(self.y.shape[1])
+
+    @property
+    def n_robot(self) -> int:
+        """Number of recorded robot joints Q (0 when none were recorded)."""
+        return 0 if self.robot is None else int(self.robot.shape[1])
+
+    @property
+    def duration(self) -> float:
+        """Time of the last sample (s); 0 for an empty session."""
+        return float(self.t[-1]) if self.n_samples else 0.0
+
+    def __repr__(self) -> str:
+        seen = float(np.mean(~np.isnan(self.y))) if self.y.size else 0.0
+        robot = f", n_robot={self.n_robot}" if self.robot is not None else ""
+        return (
+            f"Session(n_samples={self.n_samples}, n_human={self.n_human}{robot}, "
+            f"duration={self.duration:.3g} s, seen={100 * seen:.0f} %)"
+        )
+
+    # ---------------------------------------------------------------- npz files
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write a versioned ``.npz`` (arrays + JSON header), atomically; returns the path."""
+        from phasefilter import io
+
+        arrays = {"t": self.t, "y": self.y}
+        if self.robot is not None:
+            arrays["robot"] = self.robot
+        return io.save_archive(
+            path, SESSION_KIND, SESSION_VERSION, arrays, {"metadata": self.metadata}
+        )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Session:
+        """Read a file written by :meth:`save` (versions 1 and 2); ``ValueError`` on a bad file."""
+        from phasefilter import io
+
+        arrays, header = io.load_archive(path, SESSION_KIND, (1, SESSION_VERSION))
+        io.require_arrays(arrays, ("t", "y"), path)
+        return cls(arrays["t"], arrays["y"], header.get("metadata", {}), arrays.get("robot"))
+
+    # ---------------------------------------------------------------- csv files
+    def to_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write the session as CSV (format in the module docstring), atomically."""
+        from phasefilter import io
+
+        header = ["t"] + [f"human_{i}" for i in range(self.n_human)]
+        header += [f"robot_{j}" for j in range(self.n_robot)]
+        columns = [self.t[:, None], self.y] + ([self.robot] if self.robot is not None else [])
+        table = np.hstack(columns)
+        text = _stdio.StringIO()
+        text.write(f"{CSV_MAGIC} {json.dumps(self.metadata)}\n")
+        writer = csv.writer(text, lineterminator="\n")
+        writer.writerow(header)
+        for row in table:
+            writer.writerow(["" if np.isnan(v) else repr(float(v)) for v in row])
+        data = text.getvalue().encode("utf-8")
+        return io.atomic_write(path, lambda handle: handle.write(data))
+
+    @classmethod
+    def from_csv(cls, path: str | os.PathLike[str]) -> Session:
+        """Read a CSV session (format in the module docstring).
+
+        Raises
+        ------
+        FileNotFoundError
+            If ``path`` does not exist.
+        ValueError
+            Naming the line and column: no ``t`` or no ``human_*`` column, an unknown or
+            repeated column, a gap in the numbering, a row with the wrong number of fields
+            or a cell that is not a number.
+        """
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"No such session file: {path}")
+        with open(path, encoding="utf-8", newline="") as handle:
+            lines = handle.read().splitlines()
+        metadata: dict[str, Any] = {}
+        rows = []
+        header: list[str] | None = None
+        for number, line in enumerate(lines, start=1):
+            if line.startswith("#"):
+                if line.startswith(CSV_MAGIC) and header is None:
+                    try:
+                        metadata = json.loads(line[len(CSV_MAGIC) :].strip() or "{}")
+                    except json.JSONDecodeError as exc:
+                        raise ValueError(f"{path}:{number}: corrupt metadata comment") from exc
+                continue
+            if not line.strip():
+                continue
+            fields = next(csv.reader([line]))
+            if header is None:
+                header = [name.strip() for name in fields]
+                continue
+            if len(fields) != len(header):
+                raise ValueError(
+                    f"{path}:{number}: expected {len(header)} fields ({', '.join(header)}), "
+                    f"got {len(fields)}"
+                )
+            rows.append((number, fields))
+        if header is None:
+            raise ValueError(f"{path}: no header line (expected columns t, human_0, ...)")
+        order = _column_order(header, path)
+        table = np.empty((len(rows), len(header)))
+        for i, (number, fields) in enumerate(rows):
+            for j, cell in enumerate(fields):
+                cell = cell.strip()
+                try:
+                    table[i, j] = float(cell) if cell else np.nan
+                except ValueError as exc:
+                    raise ValueError(
+                        f"{path}:{number}: column {header[j]!r}: expected a number, got {cell!r}"
+                    ) from exc
+        t = table[:, order["t"][0]]
+        if np.isnan(t).any():
+            bad = rows[int(np.flatnonzero(np.isnan(t))[0])][0]
+            raise ValueError(f"{path}:{bad}: column 't' must not be empty")
+        y = table[:, order["human"]]
+        robot = table[:, order["robot"]] if order["robot"] else None
+        return cls(t, y, metadata if isinstance(metadata, dict) else {}, robot)
+
+
+def _column_order(header: list[str], path: Path) -> dict[str, list[int]]:
+    """Column indices of ``t``, ``human_0..`` and ``robot_0..`` in numbering order."""
+    found: dict[str, dict[int, int]] = {"human": {}, "robot": {}}
+    t_index = []
+    for j, name in enumerate(header):
+        if name == "t":
+            t_index.append(j)
+            continue
+        match = _COLUMN.match(name)
+        if match is None:
+            raise ValueError(f"{path}: unknown column {name!r} (expected t, human_<i>, robot_<j>)")
+        group, number = match.group(1), int(match.group(2))
+        if number in found[group]:
+            raise ValueError(f"{path}: column {name!r} appears twice")
+        found[group][number] = j
+    if len(t_index) != 1:
+        raise ValueError(f"{path}: expected exactly one column 't', got {len(t_index)}")
+    if not found["human"]:
+        raise ValueError(f"{path}: missing columns human_0, human_1, ... (the observed DoFs)")
+    order: dict[str, list[int]] = {"t": t_index}
+    for group, columns in found.items():
+        missing = sorted(set(range(len(columns))) - set(columns))
+        if missing:
+            raise ValueError(f"{path}: missing column {group}_{missing[0]}")
+        order[group] = [columns[i] for i in range(len(columns))]
+    return order
