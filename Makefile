@@ -16,6 +16,8 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(VENV)/bin/phasefilter demo --out demo-output
+	$(VENV)/bin/phasefilter smooth demo-output/session.npz --library demo-output/library.npz \
+		-o demo-output/smoothed
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -31,7 +31,8 @@ def run_sim_demo(
     Generates the seeded default dataset (pybullet KUKA iiwa), fits the task library and
     the time-aligned baseline, runs each trial through the closed loop (act on the online
     belief) and the baseline (wait for the end), prints a results table and writes, under
-    ``out``, ``handover_<task>.gif``, ``strip_<task>.png`` and ``belief_<task>.png``.
+    ``out``, ``handover_<task>.gif``, ``strip_<task>.png`` and ``belief_<task>.png``, and the
+    fitted ``library.npz`` and the first trial as ``session.npz`` (for ``phasefilter smooth``).
 
     Returns
     -------
@@ -59,9 +60,12 @@ def run_sim_demo(
         aligned = {n: TimeAlignedProMP.fit(d, obs_noise=MOCAP_NOISE) for n, d in data.items()}
         counts = ", ".join(f"{n} {len(d)}" for n, d in data.items())
         print(f"dataset ({counts} demos) and models ready in {time.perf_counter() - start:.1f} s")
+        library.save(out / "library.npz")
         rng = np.random.default_rng(seed + 1000)
-        for name in tqdm(library.names, desc="closed loop", unit="task"):
+        for i, name in enumerate(tqdm(library.names, desc="closed loop", unit="task")):
             trial = assembly_trial(sim, name, rng)
+            if i == 0:
+                _save_demo_session(trial, name, out / "session.npz", seed)
             phase = run_phase_policy(sim, library, trial, name, rng, config)
             images = frames_of(sim, phase, every)
             save_gif(images, out / f"handover_{name}.gif")
@@ -126,6 +130,18 @@ def run_sim_demo(
         )
     print(f"wrote {len(list(out.glob('*')))} files to {out}/")
     return rows
+
+
+def _save_demo_session(trial: Any, name: str, path: Path, seed: int) -> None:
+    """The trial as a recorded session (25 Hz mocap with gaps, the arm's joints) to smooth."""
+    from phasefilter.session import Session
+    from phasefilter.sim.observe import MocapModel
+
+    rng = np.random.default_rng(seed + 2000)  # its own stream: the demo's results stay put
+    t = trial.t[::2]
+    y = MocapModel().observe(t, trial.human[::2], rng)
+    meta = {"task": name, "source": "phasefilter demo (simulated KUKA iiwa assembly)"}
+    Session(t, y, meta, trial.robot[::2]).save(path)
 
 
 def run_toy_demo(out: str | Path = "demo-output", seed: int = 0, fraction: float = 0.25) -> dict:

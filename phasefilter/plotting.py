@@ -161,3 +161,73 @@ def plot_timeline(
         axes[rows - 1].legend(fontsize=7, loc="lower right")
     axes[rows - 1].set_xlabel("time since onset [s]")
     return axes
+
+
+def plot_smoothing(result: Any, filtered: Any = None, n_joints: int = 3) -> Any:
+    """A smoothed session at a glance: phase band, task posterior, robot bands.
+
+    Parameters
+    ----------
+    result : phasefilter.smoother.SmoothResult
+    filtered : phasefilter.FilterResult, optional
+        The online filter over the same session: its causal phase (best task) and final
+        task probabilities are drawn for comparison.
+    n_joints : int
+        Robot joints drawn (the first ones), against the recorded joints if the session
+        holds them.
+
+    Returns
+    -------
+    matplotlib Figure
+    """
+    plt = _pyplot()
+    session = result.session
+    task = result.task
+    k = result.names.index(task)
+    t = np.linspace(0.0, max(session.duration, 1e-6), 300)
+    fig = plt.figure(figsize=(10, 6.5))
+    grid = fig.add_gridspec(2, max(n_joints, 2), height_ratios=(1.2, 1.0))
+    ax_phase = fig.add_subplot(grid[0, :-1])
+    z, z_std = result.phase(t)
+    ax_phase.fill_between(t, z - 2 * z_std, z + 2 * z_std, color="C0", alpha=0.25, lw=0)
+    ax_phase.plot(t, z, color="C0", lw=1.8, label=f"smoothed ({result.method}), +-2 std")
+    if filtered is not None:
+        ax_phase.plot(
+            filtered.t,
+            filtered.phase_mean[:, k],
+            color="C3",
+            lw=1.0,
+            label="online filter (causal)",
+        )
+    seen = np.isfinite(session.y).any(axis=1)
+    ax_phase.plot(
+        session.t[seen], np.full(seen.sum(), -0.04), "|", color="0.4", ms=4, label="samples seen"
+    )
+    ax_phase.set_ylim(-0.08, 1.08)
+    ax_phase.set_ylabel(f"phase of {task}")
+    ax_phase.set_xlabel("time since onset [s]")
+    ax_phase.legend(fontsize=7, loc="upper left")
+    ax_prob = fig.add_subplot(grid[0, -1])
+    x = np.arange(len(result.names))
+    ax_prob.bar(x - 0.2, list(result.probabilities.values()), 0.4, label="smoothed")
+    if filtered is not None:
+        ax_prob.bar(x + 0.2, np.exp(filtered.log_probabilities[-1]), 0.4, label="online, end")
+    ax_prob.set_xticks(x, [n.replace("_", "\n") for n in result.names], fontsize=7)
+    ax_prob.set_ylim(0, 1.05)
+    ax_prob.set_ylabel("p(task | session)")
+    ax_prob.legend(fontsize=7)
+    dist = result.predict(t).robot
+    for j in range(min(n_joints, dist.mean.shape[1])):
+        ax = fig.add_subplot(grid[1, j])
+        lo, hi = dist.band(2.0)
+        ax.fill_between(t, lo[:, j], hi[:, j], color="C2", alpha=0.3, lw=0)
+        ax.plot(t, dist.mean[:, j], color="C2", lw=1.5, label="smoothed robot")
+        if session.robot is not None:
+            ax.plot(session.t, session.robot[:, j], "k--", lw=1, label="recorded")
+        ax.set_title(f"robot joint {j}", fontsize=8)
+        ax.set_xlabel("time [s]", fontsize=8)
+        if j == 0:
+            ax.set_ylabel("rad")
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig

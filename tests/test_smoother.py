@@ -300,7 +300,8 @@ def test_smoothing_beats_the_online_filter_on_recorded_sessions(scores):
     print(
         f"phase RMSE smoother {np.median(scores.smooth_rmse):.4f} vs filter "
         f"{np.median(scores.filter_rmse):.4f}; robot mid-session "
-        f"{np.median(scores.smooth_robot):.4f} vs {np.median(scores.filter_robot):.4f} rad; coverage {scores.smooth_coverage:.3f}"
+        f"{np.median(scores.smooth_robot):.4f} vs {np.median(scores.filter_robot):.4f} rad; "
+        f"coverage {scores.smooth_coverage:.3f}"
     )
     assert scores.smooth_rmse.size == 20
     assert np.median(scores.smooth_rmse) < 0.6 * np.median(scores.filter_rmse)
