@@ -526,7 +526,13 @@ def laplace_log_evidence(g: Graph, values: Any) -> float:
     # an explicit COLAMD ordering: the default one of ``eliminateMultifrontal()`` reported
     # well-conditioned systems here (eigenvalues 1 .. 1.6e7) as indeterminate
     ordering = _gtsam().Ordering.ColamdGaussianFactorGraph(linear)
-    logdet_r = linear.eliminateMultifrontal(ordering).logDeterminant()  # = 1/2 log det H
+    try:
+        logdet_r = linear.eliminateMultifrontal(ordering).logDeterminant()  # = 1/2 log det H
+    except RuntimeError:  # "indeterminate" on some stiff but well-posed chains: go dense
+        sign, logdet = np.linalg.slogdet(linear.hessian()[0])
+        if sign <= 0:
+            raise ValueError("The smoothed posterior is not positive definite") from None
+        logdet_r = 0.5 * logdet
     log_joint = g.log_normalizer - g.graph.error(values)
     return float(log_joint + 0.5 * dim * np.log(2 * np.pi) - logdet_r)
 
@@ -628,34 +634,74 @@ class TaskSmooth:
         return TrajectoryDistribution(t, mean, var, self.model.n_human)
 
 
+def joint_marginals(
+    g: Graph, values: Any, keys: Sequence[int]
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Laplace marginals of ``eps`` and, jointly with it, of each key in ``keys``.
+
+    From ``gtsam.Marginals``; when gtsam's elimination declares the system indeterminate
+    (it does for some stiff, well-posed chains of 500 phase states) the same quantities
+    come from the dense Gauss-Newton Hessian (``GaussianFactorGraph.hessian``), inverted
+    by its eigendecomposition.
+
+    Returns
+    -------
+    cov_eps : array, shape (rank, rank)
+    cov_keys : array, shape (n_keys, d, d)
+    cross : array, shape (n_keys, d, rank)
+        ``Cov(key, eps)``.
+    """
+    gtsam = _gtsam()
+    w_key = _keys()[0]
+    rank = g.problem.rank
+    dims = [values.atVector(k).size for k in keys]
+    try:
+        marginals = gtsam.Marginals(g.graph, values)
+        if not keys:
+            return marginals.marginalCovariance(w_key), np.zeros((0, 0, 0)), np.zeros((0, 0, rank))
+        blocks = [marginals.jointMarginalCovariance(gtsam.KeyVector([w_key, k])) for k in keys]
+        cov_eps = blocks[0].at(w_key, w_key)
+        cov_keys = np.stack([b.at(k, k) for b, k in zip(blocks, keys, strict=True)])
+        cross = np.stack([b.at(k, w_key) for b, k in zip(blocks, keys, strict=True)])
+        return cov_eps, cov_keys, cross
+    except RuntimeError:
+        pass
+    ordering = gtsam.Ordering()
+    for k in [w_key, *keys]:
+        ordering.push_back(k)
+    hessian, _ = g.graph.linearize(values).hessian(ordering)
+    vals, vecs = np.linalg.eigh(0.5 * (hessian + hessian.T))
+    if vals.min() <= 0:
+        raise ValueError("The smoothed posterior is not positive definite (degenerate graph)")
+    cov = (vecs / vals) @ vecs.T
+    if not keys:
+        return cov[:rank, :rank], np.zeros((0, 0, 0)), np.zeros((0, 0, rank))
+    d = dims[0]
+    starts = rank + d * np.arange(len(keys))
+    idx = starts[:, None] + np.arange(d)[None, :]
+    cov_keys = cov[idx[:, :, None], idx[:, None, :]]
+    cross = cov[idx, :rank]
+    return cov[:rank, :rank], cov_keys, cross
+
+
 def _task_smooth(
     name: str, g: Graph, values: Any, iterations: int, log_evidence: float
 ) -> TaskSmooth:
     """Read the MAP and the joint marginals (weights with each anchor) out of gtsam."""
-    gtsam = _gtsam()
     w_key, x_key, a_key = _keys()
     problem = g.problem
     eps = values.atVector(w_key)
-    marginals = gtsam.Marginals(g.graph, values)
     L = problem.factor
-    n_h = L.shape[0]
     if g.timing == "constant" and g.alpha is not None:
-        cov_eps = marginals.marginalCovariance(w_key)
-        state_mean, state_cov = np.array([[g.alpha]]), np.zeros((1, 1, 1))
-        state_cross = np.zeros((1, 1, n_h))
+        keys = []
+        state_mean = np.array([[g.alpha]])
     else:
         keys = [a_key] if g.timing == "constant" else [x_key(i) for i in range(problem.t.size)]
         state_mean = np.stack([values.atVector(k) for k in keys])
-        dim = state_mean.shape[1]
-        state_cov = np.empty((len(keys), dim, dim))
-        state_cross = np.empty((len(keys), dim, n_h))
-        cov_eps = None
-        for j, k in enumerate(keys):
-            joint = marginals.jointMarginalCovariance(gtsam.KeyVector([w_key, k]))
-            state_cov[j] = joint.at(k, k)
-            state_cross[j] = joint.at(k, w_key) @ L.T
-            if cov_eps is None:
-                cov_eps = joint.at(w_key, w_key)
+    cov_eps, state_cov, cross_eps = joint_marginals(g, values, keys)
+    if not keys:
+        state_cov, cross_eps = np.zeros((1, 1, 1)), np.zeros((1, 1, problem.rank))
+    state_cross = cross_eps @ L.T
     cov_h = L @ cov_eps @ L.T
     return TaskSmooth(
         name,
@@ -1080,6 +1126,8 @@ class _LagTask:
             self.base = first
             params = gtsam.ISAM2Params()
             params.relinearizeSkip = 1
+            # QR: Cholesky declares the stiff phase chain of a badly fitting task indeterminate
+            params.setFactorization("QR")
             self.smoother = gtsam.IncrementalFixedLagSmoother(self.lag, params)
             factors.add(gtsam.PriorFactorVector(w_key, np.zeros(first.rank), _unit(first.rank)))
             factors.add(
