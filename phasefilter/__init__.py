@@ -6,12 +6,14 @@ and occluded samples, and predict the robot's trajectory by Gaussian conditionin
 
 from phasefilter.aligned import TimeAlignedProMP
 from phasefilter.basis import GaussianBasis
-from phasefilter.demos import Demonstration, Session
+from phasefilter.demos import Demonstration
 from phasefilter.estimators import FilterResult
 from phasefilter.grid import AlphaGrid, PhasePosterior, alpha_grid, phase_posterior
 from phasefilter.online import Belief, Estimate, FilterHistory, OnlineFilter, filter_session
 from phasefilter.phase import PhaseMap
 from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
+from phasefilter.session import Session
+from phasefilter.smoother import FixedLagSmoother, SmoothResult, smooth
 from phasefilter.tasks import Recognition, TaskLibrary
 
 __version__ = "0.1.0"
@@ -22,6 +24,7 @@ __all__ = [
     "Estimate",
     "FilterHistory",
     "FilterResult",
+    "FixedLagSmoother",
     "OnlineFilter",
     "Demonstration",
     "GaussianBasis",
@@ -30,6 +33,7 @@ __all__ = [
     "PhasePosterior",
     "Recognition",
     "Session",
+    "SmoothResult",
     "TaskLibrary",
     "TimeAlignedProMP",
     "TrajectoryDistribution",
@@ -37,4 +41,5 @@ __all__ = [
     "alpha_grid",
     "filter_session",
     "phase_posterior",
+    "smooth",
 ]

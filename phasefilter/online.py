@@ -17,12 +17,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from phasefilter._validation import check_float_array, check_phase_times, check_scalar
-from phasefilter.demos import Session
 from phasefilter.estimators import Estimator, FilterResult, make_estimator
 from phasefilter.estimators.base import options_of
 from phasefilter.grid import PhasePosterior
 from phasefilter.phase import PhaseMap, log_normalize
 from phasefilter.promp import TrajectoryDistribution, WeightPosterior
+from phasefilter.session import Session
 from phasefilter.tasks import TaskLibrary
 
 FloatArray = NDArray[np.float64]

@@ -98,3 +98,9 @@ def test_calibration(tmp_path):
     assert len(rows) == 6
     assert all(0.0 <= first_number(r[3]) <= 1.0 for r in rows)
     assert (tmp_path / "calibration.md").exists()
+
+
+def test_smoothing(tmp_path):
+    table = load("smoothing").main(["--quick", "--out", str(tmp_path)])
+    assert "batch smoother" in table and "online Kalman filter" in table
+    assert (tmp_path / "smoothing.md").exists()

@@ -1,0 +1,89 @@
+"""Smoothing recorded sessions against the online filter's causal estimate.
+
+20 seeded sessions (see :mod:`phasefilter.sim.smoothing`): toy trials time-warped with
+strength 0.6, the clock started 0-0.6 s before the onset, 25 Hz motion capture with 5 mm
+noise, dropouts and occlusions. The true task's model alone, ``onset_std=0.1`` for both the
+smoother and the Kalman filter. Scored: phase RMSE over every sample, robot error at
+mid-session, the fraction of samples with the truth inside +-2 std.
+
+Run: ``python experiments/smoothing.py [--quick]``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import MOCAP_NOISE, RESULTS, markdown_table, parser, write_result  # noqa: E402
+
+import phasefilter as pf  # noqa: E402
+from phasefilter.sim.smoothing import compare_with_filter  # noqa: E402
+from phasefilter.sim.synthetic import make_toy_dataset  # noqa: E402
+
+ONSET_STD = 0.1
+
+
+def main(argv: list[str] | None = None) -> str:
+    """Run, write ``smoothing.md``; return the table."""
+    p = parser(__doc__)
+    p.add_argument("--sessions", type=int, default=20)
+    args = p.parse_args(argv)
+    library = pf.TaskLibrary.fit(
+        make_toy_dataset(np.random.default_rng(12345)), obs_noise=MOCAP_NOISE
+    )
+    n = 3 if args.quick else args.sessions
+    rows = []
+    for method in ("batch", "fixed-lag"):
+        s = compare_with_filter(library, n, args.seed, method, onset_std=ONSET_STD)
+        rows.append(
+            [
+                f"{method} smoother",
+                f"{np.median(s.smooth_rmse):.4f}",
+                f"{np.mean(s.smooth_rmse < s.filter_rmse):.2f}",
+                f"{np.median(s.smooth_robot):.4f}",
+                f"{np.mean(s.smooth_robot < s.filter_robot):.2f}",
+                f"{s.smooth_coverage:.3f}",
+                f"{np.mean(s.smooth_z**2):.2f}",
+            ]
+        )
+    rows.append(
+        [
+            "online Kalman filter (causal)",
+            f"{np.median(s.filter_rmse):.4f}",
+            "–",
+            f"{np.median(s.filter_robot):.4f}",
+            "–",
+            f"{s.filter_coverage:.3f}",
+            f"{np.mean(s.filter_z**2):.2f}",
+        ]
+    )
+    table = markdown_table(
+        [
+            "estimate",
+            "phase RMSE (median)",
+            "sessions better than online",
+            "robot error mid-session [rad] (median)",
+            "sessions better than online",
+            "phase ±2σ coverage",
+            "NEES",
+        ],
+        rows,
+    )
+    print(table)
+    cmd = "python experiments/smoothing.py" + (" --quick" if args.quick else "")
+    # a --quick run never writes over the committed results
+    out = RESULTS / "quick" if args.quick and args.out == RESULTS else args.out
+    write_result(
+        out,
+        "smoothing",
+        "Smoothing against the online filter",
+        f"Command: `{cmd}`; {n} seeded sessions.\n\n{table}",
+    )
+    return table
+
+
+if __name__ == "__main__":
+    main()
