@@ -318,3 +318,22 @@ def test_smoothed_phase_std_is_honest_within_a_wide_band(scores):
 @pytest.mark.xfail(strict=True, reason="measured coverage 0.89 (< 0.90): the rest before onset")
 def test_smoothed_phase_coverage_reaches_the_target(scores):
     assert 0.90 <= scores.smooth_coverage <= 0.99
+
+
+def test_cli_smooth_writes_result_and_figure(library, tmp_path, capsys):
+    from phasefilter import cli
+
+    rng = np.random.default_rng(21)
+    session, _, _ = sim_smoothing.recorded_session(library, "plate_handover", rng)
+    session = pf.Session(session.t[:30], session.y[:30], session.metadata, session.robot[:30])
+    session.to_csv(tmp_path / "s.csv")
+    library.save(tmp_path / "lib.npz")
+    out = tmp_path / "smoothed"
+    code = cli.main(
+        ["smooth", str(tmp_path / "s.csv"), "--library", str(tmp_path / "lib.npz"), "-o", str(out)]
+    )
+    assert code == 0
+    assert (tmp_path / "smoothed.png").stat().st_size > 10_000
+    loaded = sm.load_result(tmp_path / "smoothed.npz", library)
+    assert loaded.task == "plate_handover"
+    assert "plate_handover" in capsys.readouterr().out
