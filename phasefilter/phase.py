@@ -345,6 +345,36 @@ def gauss_hermite_points(mean: FloatArray, cov: FloatArray) -> FloatArray:
     return mean[None, :] + grid @ factor.T
 
 
+def condition_on_nodes(
+    mean_w: FloatArray,
+    cov_w: FloatArray,
+    mean_s: FloatArray,
+    cov_s: FloatArray,
+    cross: FloatArray,
+    nodes: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Gaussian ``w`` given a jointly Gaussian timing ``s`` fixed at each node (exact).
+
+    Parameters
+    ----------
+    mean_w, cov_w : arrays, shapes (n_w,) and (n_w, n_w)
+    mean_s, cov_s : arrays, shapes (d,) and (d, d); a singular ``cov_s`` is allowed
+    cross : array, shape (d, n_w)
+        ``Cov(s, w)``.
+    nodes : array, shape (n_nodes, d)
+
+    Returns
+    -------
+    means : array, shape (n_nodes, n_w)
+    cov : array, shape (n_w, n_w)
+        The conditional covariance (the same at every node), symmetrised.
+    """
+    gain = cross.T @ np.linalg.pinv(cov_s, hermitian=True)
+    means = mean_w + (nodes - mean_s) @ gain.T
+    cov = cov_w - gain @ cross
+    return means, 0.5 * (cov + cov.T)
+
+
 def _censored_moments(mean: FloatArray, std: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Mean and variance of ``clip(x, 0, 1)`` for ``x ~ N(mean, std^2)`` (elementwise)."""
     safe = np.where(std > 0, std, 1.0)  # point masses are handled at the end

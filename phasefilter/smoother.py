@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from phasefilter._validation import check_choice, check_float_array, check_int, check_scalar
 from phasefilter.estimators.kalman_bank import KalmanBank, process_noise
-from phasefilter.phase import PhaseMap, gauss_hermite_points, log_normalize
+from phasefilter.phase import PhaseMap, condition_on_nodes, gauss_hermite_points, log_normalize
 from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
 from phasefilter.session import Session
 from phasefilter.tasks import TaskLibrary
@@ -575,6 +575,13 @@ class TaskSmooth:
     n_observed: int
     iterations: int = 0
 
+    def __repr__(self) -> str:
+        return (
+            f"TaskSmooth({self.name!r}, timing={self.timing!r}, n_anchors="
+            f"{self.state_mean.shape[0]}, log_evidence={self.log_evidence:.4g}, "
+            f"iterations={self.iterations})"
+        )
+
     def anchor(self, t: FloatArray) -> NDArray[np.intp]:
         """Index of the anchor each time is read from (the latest sample at or before it)."""
         if self.timing == "constant":
@@ -598,10 +605,10 @@ class TaskSmooth:
         else:
             pm = PhaseMap.from_gaussian(float(self.t[j]), mean, cov, duration)
             nodes = gauss_hermite_points(mean, cov)
-        gain = cross.T @ np.linalg.pinv(cov, hermitian=True)
-        means_h = self.weights_mean + (nodes - mean) @ gain.T
-        cov_h = self.weights_cov - gain @ cross
-        return pm, means_h, 0.5 * (cov_h + cov_h.T)
+        means_h, cov_h = condition_on_nodes(
+            self.weights_mean, self.weights_cov, mean, cov, cross, nodes
+        )
+        return pm, means_h, cov_h
 
     def weight_posterior(self, j: int = -1) -> WeightPosterior:
         """Weights (human and robot) jointly with the timing at anchor ``j`` (a mixture)."""

@@ -38,7 +38,7 @@ from phasefilter._linalg import batched_kalman_update, design_matrix
 from phasefilter._validation import check_scalar
 from phasefilter.basis import GaussianBasis
 from phasefilter.estimators.base import register, stack_human_priors
-from phasefilter.phase import PhaseMap, gauss_hermite_points
+from phasefilter.phase import PhaseMap, condition_on_nodes, gauss_hermite_points
 from phasefilter.promp import InteractionProMP, WeightPosterior
 
 FloatArray = NDArray[np.float64]
@@ -309,11 +309,11 @@ class KalmanBank:
             return pm, mean[None, 2:], cov[2:, 2:]
         pm = self.phase_map(state, k)
         # w_H given the phase state at each Gauss-Hermite node (exact Gaussian conditioning)
-        gain = cov[2:, :2] @ np.linalg.pinv(cov[:2, :2], hermitian=True)
         nodes = gauss_hermite_points(mean[:2], cov[:2, :2])
-        means_h = mean[2:] + (nodes - mean[:2]) @ gain.T
-        cov_h = cov[2:, 2:] - gain @ cov[:2, 2:]
-        return pm, means_h, 0.5 * (cov_h + cov_h.T)
+        means_h, cov_h = condition_on_nodes(
+            mean[2:], cov[2:, 2:], mean[:2], cov[:2, :2], cov[:2, 2:], nodes
+        )
+        return pm, means_h, cov_h
 
     def weight_posterior(
         self, state: KalmanBankState, k: int, average: bool = True
