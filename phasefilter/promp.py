@@ -12,9 +12,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
-from phasefilter import io
+from phasefilter import io, noise
 from phasefilter._linalg import cholesky, design_matrix, kalman_update
 from phasefilter._validation import (
+    check_choice,
     check_float_array,
     check_int,
     check_observations,
@@ -350,9 +351,12 @@ class InteractionProMP:
         ridge: float = 1e-6,
         shrinkage: float = 0.02,
         jitter: float = 1e-6,
-        obs_noise: float | ArrayLike = 0.0,
+        obs_noise: float | ArrayLike | str = "auto",
         min_alpha_std: float = 0.01,
         outside: str = "clamp",
+        phase: str = "linear",
+        align: dict[str, Any] | None = None,
+        phases: Sequence[ArrayLike] | None = None,
     ) -> InteractionProMP:
         """Learn the model from demonstrations of different durations (SPEC section 3).
 
@@ -375,14 +379,29 @@ class InteractionProMP:
             full rank while keeping the human-robot correlations (scaled by 1 - s).
         jitter : float
             ``eps`` relative to the mean diagonal of S (plus 1e-12 absolute).
-        obs_noise : float or array_like, shape (n_human,)
+        obs_noise : "auto", float or array_like, shape (n_human,)
             Sensor noise standard deviation of each human DoF (DoF units), added in
-            quadrature to the regression residual variance to form ``Sigma_y``.
+            quadrature to the regression residual variance to form ``Sigma_y``. ``"auto"``
+            (default): chosen by the held-out evidence of the demonstrations, never below
+            2 % of each DoF's spread (:mod:`phasefilter.noise`); the choice is kept in
+            ``info`` (``sensor_std``, ``noise_scale``). Pass the sensor's known noise when
+            you have it.
         min_alpha_std : float
             Floor of the alpha prior's standard deviation, relative to its mean (used when
             all demonstrations have nearly the same duration).
         outside : {"clamp", "extend"}
             Meaning of phases outside [0, 1]; see :class:`GaussianBasis`.
+        phase : {"linear", "aligned"}
+            ``"linear"`` (default, the paper): demonstration m has the phase ``t / D_m``.
+            ``"aligned"``: each demonstration gets its own monotone phase, re-estimated in
+            turn with the model until the training log-likelihood stops improving
+            (:func:`phasefilter.alignment.align_demonstrations`; its report is in
+            ``info["alignment"]``).
+        align : dict, optional
+            Options of :func:`phasefilter.alignment.align_demonstrations`.
+        phases : sequence of array_like, optional
+            Each demonstration's own phases, shape (n_steps_m,), increasing from 0 to 1
+            (overrides ``phase``).
 
         Returns
         -------
@@ -390,31 +409,45 @@ class InteractionProMP:
         """
         demos = check_demonstrations(demos)
         basis = GaussianBasis(check_int(n_basis, "n_basis", minimum=2), basis_width, outside)
-        ridge = check_scalar(ridge, "ridge", minimum=0.0)
-        shrinkage = check_scalar(shrinkage, "shrinkage", minimum=0.0, maximum=1.0)
-        jitter = check_scalar(jitter, "jitter", minimum=0.0)
+        settings = {
+            "ridge": check_scalar(ridge, "ridge", minimum=0.0),
+            "shrinkage": check_scalar(shrinkage, "shrinkage", minimum=0.0, maximum=1.0),
+            "jitter": check_scalar(jitter, "jitter", minimum=0.0),
+        }
         min_alpha_std = check_scalar(min_alpha_std, "min_alpha_std", minimum=0.0)
-        n_human, n_robot = demos[0].n_human, demos[0].n_robot
-        sensor = np.broadcast_to(np.asarray(obs_noise, dtype=np.float64), (n_human,))
-        if not np.isfinite(sensor).all() or (sensor < 0).any():
-            raise ValueError(f"Expected obs_noise finite and >= 0, got {obs_noise!r}")
+        phase = check_choice(phase, "phase", PHASE_MODES)
+        n_human = demos[0].n_human
+        auto = isinstance(obs_noise, str)
+        if auto and obs_noise != "auto":
+            raise ValueError(f"Expected obs_noise 'auto' or a float >= 0, got {obs_noise!r}")
+        if not auto:
+            sensor = np.broadcast_to(np.asarray(obs_noise, dtype=np.float64), (n_human,))
+            if not np.isfinite(sensor).all() or (sensor < 0).any():
+                raise ValueError(f"Expected obs_noise finite and >= 0, got {obs_noise!r}")
+        given = phases is not None
+        if given:
+            phases = check_demo_phases(phases, demos)
+        elif phase == "aligned":
+            from phasefilter.alignment import align_demonstrations
 
-        weights, sq_residual, n_samples = [], np.zeros(n_human + n_robot), 0
-        for demo in demos:
-            psi = basis(demo.phase)
-            gram = psi.T @ psi + ridge * np.eye(basis.n_basis)
-            dofs = demo.dofs
-            W = np.linalg.solve(gram, psi.T @ dofs)  # (n_basis, n_dofs)
-            sq_residual += ((dofs - psi @ W) ** 2).sum(axis=0)
-            n_samples += demo.n_steps
-            weights.append(W.T.reshape(-1))
-        weights = np.array(weights)
-        mean = weights.mean(axis=0)
-        sample_cov = np.cov(weights, rowvar=False, ddof=1)
-        diag = np.diag(np.diag(sample_cov))
-        eps = jitter * float(np.mean(np.diag(sample_cov))) + 1e-12
-        cov = (1.0 - shrinkage) * sample_cov + shrinkage * diag + eps * np.eye(mean.shape[0])
-        noise_var = sq_residual / n_samples
+            alignment = align_demonstrations(
+                demos,
+                lambda ph: _regression(demos, ph, basis, settings),
+                basis=basis,
+                **(align or {}),
+            )
+            phases = list(alignment.phases)
+        else:
+            phases = [demo.phase for demo in demos]
+        fit = _regression(demos, phases, basis, settings)
+        extra: dict[str, Any] = {"phase": "given" if given else phase}
+        if phase == "aligned" and not given:
+            extra.update(phase="aligned", alignment=alignment.to_info())
+        if auto:
+            choice = _auto_noise(demos, phases, fit, basis, settings)
+            sensor = choice.sensor_std
+            extra.update(choice.to_info())
+        noise_var = fit.residual_var.copy()
         noise_var[:n_human] += sensor**2
         noise_var = np.maximum(noise_var, 1e-12)
 
@@ -425,15 +458,64 @@ class InteractionProMP:
         alpha_std = max(float(alphas.std(ddof=1)), min_alpha_std * alpha_mean, 1e-9)
         info = {
             "n_demos": len(demos),
-            "ridge": ridge,
-            "shrinkage": shrinkage,
-            "jitter": jitter,
+            **settings,
             "obs_noise": sensor.tolist(),
             "min_alpha_std": min_alpha_std,
             "durations": durations.tolist(),
+            **extra,
         }
+        info["sensor_std"] = sensor.tolist()
+        if auto:
+            info["obs_noise"] = "auto"
         return cls(
-            basis, mean, cov, noise_var, n_human, n_robot, duration, alpha_mean, alpha_std, info
+            basis,
+            fit.mean,
+            fit.cov,
+            noise_var,
+            n_human,
+            demos[0].n_robot,
+            duration,
+            alpha_mean,
+            alpha_std,
+            info,
+        )
+
+    def with_sensor_noise(self, sensor_std: float | ArrayLike) -> InteractionProMP:
+        """The same model with another sensor noise on the human DoFs.
+
+        ``Sigma_y`` of human DoF d becomes ``residual_d + sensor_std_d^2``, where the fit
+        residual is what :meth:`fit` measured (the previous sensor noise is taken out).
+
+        Parameters
+        ----------
+        sensor_std : float or array_like, shape (n_human,)
+            Standard deviation (DoF units), >= 0.
+        """
+        new = np.broadcast_to(np.asarray(sensor_std, dtype=np.float64), (self.n_human,))
+        if not np.isfinite(new).all() or (new < 0).any():
+            raise ValueError(
+                f"Expected sensor_std finite and >= 0 with shape ({self.n_human},), "
+                f"got {sensor_std!r}"
+            )
+        old = np.broadcast_to(
+            np.asarray(self.info.get("sensor_std", self.info.get("obs_noise", 0.0)), float),
+            (self.n_human,),
+        )
+        noise_var = self.noise_var.copy()
+        residual = np.maximum(noise_var[: self.n_human] - old**2, 1e-12)
+        noise_var[: self.n_human] = residual + new**2
+        info = {**self.info, "sensor_std": new.tolist()}
+        return InteractionProMP(
+            self.basis,
+            self.mean,
+            self.cov,
+            noise_var,
+            self.n_human,
+            self.n_robot,
+            self.duration,
+            self.alpha_mean,
+            self.alpha_std,
+            info,
         )
 
     # --------------------------------------------------------------- properties
@@ -757,6 +839,102 @@ class InteractionProMP:
             return cls.from_arrays(arrays, header["model"])
         except (KeyError, TypeError) as exc:
             raise ValueError(f"Cannot read {path}: incomplete model header ({exc})") from exc
+
+
+PHASE_MODES = ("linear", "aligned")
+
+
+@dataclass(frozen=True, slots=True)
+class Regression:
+    """Per-demonstration weights at given phases and the Gaussian fitted to them.
+
+    Attributes
+    ----------
+    weights : array, shape (n_demos, n_dofs * n_basis)
+    mean : array, shape (n_dofs * n_basis,)
+    cov : array, shape (n_dofs * n_basis, n_dofs * n_basis)
+        Regularised as :meth:`InteractionProMP.fit` says.
+    residual_var : array, shape (n_dofs,)
+        Mean squared regression residual of each DoF.
+    """
+
+    weights: FloatArray
+    mean: FloatArray
+    cov: FloatArray
+    residual_var: FloatArray
+
+
+def regularised_cov(weights: FloatArray, shrinkage: float, jitter: float) -> FloatArray:
+    """``(1 - s) S + s diag(S) + eps I`` of weight vectors, shape (n_weights, n_weights)."""
+    sample_cov = np.cov(weights, rowvar=False, ddof=1)
+    eps = jitter * float(np.mean(np.diag(sample_cov))) + 1e-12
+    return (
+        (1.0 - shrinkage) * sample_cov
+        + shrinkage * np.diag(np.diag(sample_cov))
+        + eps * np.eye(weights.shape[1])
+    )
+
+
+def _regression(
+    demos: Sequence[Demonstration],
+    phases: Sequence[FloatArray],
+    basis: GaussianBasis,
+    settings: dict[str, float],
+) -> Regression:
+    """Ridge weights of every demonstration at its phases, and their mean and covariance."""
+    weights, sq_residual, n_samples = [], np.zeros(demos[0].dofs.shape[1]), 0
+    ridge = settings["ridge"] * np.eye(basis.n_basis)
+    for demo, z in zip(demos, phases, strict=True):
+        psi = basis(z)
+        dofs = demo.dofs
+        W = np.linalg.solve(psi.T @ psi + ridge, psi.T @ dofs)  # (n_basis, n_dofs)
+        sq_residual += ((dofs - psi @ W) ** 2).sum(axis=0)
+        n_samples += demo.n_steps
+        weights.append(W.T.reshape(-1))
+    weights = np.array(weights)
+    cov = regularised_cov(weights, settings["shrinkage"], settings["jitter"])
+    return Regression(weights, weights.mean(axis=0), cov, sq_residual / n_samples)
+
+
+def _auto_noise(
+    demos: Sequence[Demonstration],
+    phases: Sequence[FloatArray],
+    fit: Regression,
+    basis: GaussianBasis,
+    settings: dict[str, float],
+) -> noise.NoiseChoice:
+    """``obs_noise="auto"``: the held-out evidence's sensor noise, floored (module noise)."""
+    n_human = demos[0].n_human
+    n_h = n_human * basis.n_basis
+    spread = noise.human_spread([d.human for d in demos])
+    heldout = None
+    if len(demos) >= 3:
+
+        def fit_human(keep: list[int]) -> tuple[FloatArray, FloatArray, FloatArray]:
+            w = fit.weights[keep, :n_h]
+            cov = regularised_cov(w, settings["shrinkage"], settings["jitter"])
+            return w.mean(axis=0), cov, fit.residual_var[:n_human]
+
+        heldout, _ = noise.heldout_noise_scale(
+            [d.human for d in demos], phases, fit_human, basis, spread
+        )
+    scale = max(heldout or 0.0, noise.NOISE_FLOOR)
+    return noise.NoiseChoice(scale * spread, scale, heldout, spread)
+
+
+def check_demo_phases(phases: Any, demos: Sequence[Demonstration]) -> list[FloatArray]:
+    """Check one increasing phase array in [0, 1] per demonstration, of its length."""
+    if not isinstance(phases, Sequence) or len(phases) != len(demos):
+        raise ValueError(f"Expected phases as a sequence of {len(demos)} arrays, one per demo")
+    out = []
+    for m, (z, demo) in enumerate(zip(phases, demos, strict=True)):
+        z = check_float_array(z, f"phases[{m}]", ndim=1)
+        if z.shape != (demo.n_steps,) or (np.diff(z) < 0).any() or z.min() < 0 or z.max() > 1:
+            raise ValueError(
+                f"Expected phases[{m}] with shape ({demo.n_steps},), non-decreasing in [0, 1]"
+            )
+        out.append(z)
+    return out
 
 
 def trajectory_from_weights(

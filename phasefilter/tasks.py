@@ -263,7 +263,11 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         demos_by_task : mapping of str to sequence of Demonstration
         prior : mapping of str to float, optional
         **fit_kwargs
-            Passed to :meth:`InteractionProMP.fit` (e.g. ``n_basis``, ``obs_noise``).
+            Passed to :meth:`InteractionProMP.fit` (e.g. ``n_basis``, ``obs_noise``). With
+            ``obs_noise="auto"`` (the default) every task gets the same sensor noise, the
+            largest of the tasks' own choices: one sensor observes them all, and a noise
+            that differs by task would favour the noisiest task whenever the observations
+            are noisier than the demonstrations.
         """
         if not isinstance(demos_by_task, Mapping):
             raise TypeError(
@@ -275,6 +279,10 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         models = {
             name: InteractionProMP.fit(demos, **fit_kwargs) for name, demos in demos_by_task.items()
         }
+        if isinstance(fit_kwargs.get("obs_noise", "auto"), str) and len(models) > 1:
+            # one sensor for every task: the largest of the tasks' choices (module noise)
+            shared = np.max([m.info["sensor_std"] for m in models.values()], axis=0)
+            models = {name: m.with_sensor_noise(shared) for name, m in models.items()}
         return cls(models, prior)
 
     def recognize(
