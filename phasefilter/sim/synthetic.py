@@ -146,3 +146,36 @@ def delay_onset(demo: Demonstration, delay: float) -> Demonstration:
         np.vstack([np.repeat(demo.human[:1], n_rest, axis=0), demo.human]),
         np.vstack([np.repeat(demo.robot[:1], n_rest, axis=0), demo.robot]),
     )
+
+
+def warped_demos(
+    rng: np.random.Generator, n_demos: int = 24, n_steps: int = 120, warp_std: float = 0.06
+) -> tuple[list[Demonstration], list[FloatArray]]:
+    """Demonstrations of one shape, each run through its own known monotone time warp.
+
+    Demonstration m has the phase ``z = tau + a_m sin(pi tau)`` (``tau = t / D_m``,
+    ``a_m ~ N(0, warp_std^2)`` clipped to stay monotone), a small amplitude variation and
+    2 mm noise: three human and two robot DoFs.
+
+    Returns
+    -------
+    demos : list of Demonstration
+    phases : list of array, shape (n_steps,)
+        The generating phase of every sample.
+    """
+    demos, phases = [], []
+    for _ in range(n_demos):
+        duration = rng.uniform(1.5, 2.5)
+        t = np.linspace(0.0, duration, n_steps)
+        tau = t / duration
+        a = float(np.clip(rng.normal(0.0, warp_std), -0.3, 0.3))
+        z = tau + a * np.sin(np.pi * tau)
+        amp = 1.0 + rng.normal(0.0, 0.05, 3)
+        human = 0.2 * amp * np.stack(
+            [np.sin(2 * np.pi * z), np.cos(3 * np.pi * z), z**2], axis=1
+        ) + rng.normal(0.0, 0.002, (n_steps, 3))
+        robot = 0.5 * np.stack([np.cos(2 * np.pi * z), np.sin(np.pi * z)], axis=1)
+        robot = robot + rng.normal(0.0, 0.002, (n_steps, 2))
+        demos.append(Demonstration(t, human, robot))
+        phases.append(z)
+    return demos, phases
