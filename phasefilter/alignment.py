@@ -11,16 +11,22 @@ and scores each iteration by the *training log-likelihood*: the sum over demonst
 ``log N(y_m; Psi_m mu, Psi_m Sigma Psi_m^T + Sigma_y)`` over all DoFs and samples at the
 demonstration's phases (weights integrated out, :func:`demo_log_likelihood`). The E-step
 minimises a surrogate of that likelihood, not the likelihood itself, and the M-step is the
-regularised fit, not an exact maximiser, so an increase is not guaranteed: the loop stops at
-the first iteration that fails to raise the likelihood by ``tol`` per demonstration and
-keeps the best model, so the reported likelihoods never decrease.
+regularised fit, not an exact maximiser, so an increase is not guaranteed: each alternation
+moves the warps a damped step towards their re-estimates (full, half, a quarter, an eighth:
+the first that raises the likelihood), and the loop stops at the first alternation that
+fails to raise it by ``tol`` per demonstration, keeping the best model, so the reported
+likelihoods never decrease.
 
-Warps: ``g_m`` is piecewise linear through ``n_knots + 1`` knots at ``tau = k / n_knots``,
-with positive increments (a softmax), so ``g_m(0) = 0``, ``g_m(1) = 1`` and it is strictly
-increasing. The phase of a movement is defined only up to a common re-parametrisation; after
+Warps: ``g_m`` has a smooth log speed, a combination of ``n_knots`` normalised Gaussian
+bases over normalised time (:class:`SmoothWarp`), so ``g_m(0) = 0``, ``g_m(1) = 1``, it is
+strictly increasing and has no kinks. Fitted warps are tabulated at ``TABLE_SIZE`` points.
+
+Gauge: the phase of a movement is defined only up to a common re-parametrisation. After
 every E-step the warps are composed with the inverse of their mean, so that on average the
-phase is the normalised time ``t / D_m`` (the gauge that keeps the run-time time maps
-``z = alpha t / D_nom`` of the grid and the Kalman filter meaningful).
+phase is the normalised time ``t / D_m``. This keeps the run-time time maps
+``z = alpha t / D_nom`` of the grid and the Kalman filter meaningful, and it makes the
+"scaled copies of the mean time profile" of SPEC section 9 straight lines: the mean profile
+is the identity in this gauge.
 """
 
 from __future__ import annotations
@@ -39,8 +45,12 @@ from phasefilter.demos import Demonstration
 
 FloatArray = NDArray[np.float64]
 
-#: Knot intervals of a demonstration's warp.
-DEFAULT_N_KNOTS = 10
+#: Basis functions of a warp's log speed.
+DEFAULT_N_KNOTS = 8
+#: Points at which a fitted warp is tabulated (``tau = k / (TABLE_SIZE - 1)``).
+TABLE_SIZE = 51
+#: Step sizes towards the re-estimated warps tried in turn by one alternation.
+STEPS = (1.0, 0.5, 0.25, 0.125)
 #: Weight of the penalty pulling each warp towards the identity.
 DEFAULT_SMOOTHNESS = 1.0
 #: Most alternations.
@@ -49,14 +59,50 @@ DEFAULT_MAX_ITER = 8
 DEFAULT_TOL = 0.1
 
 
-def warp_knots(theta: FloatArray) -> FloatArray:
-    """Knot values ``0 = z_0 < z_1 < ... < z_K = 1`` from K unconstrained parameters."""
-    inc = np.exp(theta - theta.max())
-    return np.concatenate([[0.0], np.cumsum(inc / inc.sum())])
+class SmoothWarp:
+    """Monotone warps ``z = g(tau)`` of [0, 1] onto itself with a smooth log speed.
+
+    ``g(tau) = C(tau) / C(1)`` with ``C(tau) = int_0^tau exp(phi(u)^T theta) du`` and ``phi``
+    ``n_knots`` normalised Gaussian bases over [0, 1]: ``g(0) = 0``, ``g(1) = 1``, strictly
+    increasing, and ``theta = c 1`` is the identity. Integrals are trapezoids on a fine grid.
+    """
+
+    def __init__(self, n_knots: int, n_grid: int = 257) -> None:
+        from phasefilter.basis import GaussianBasis
+
+        self.n_knots = n_knots
+        self.u = np.linspace(0.0, 1.0, n_grid)
+        self.phi = GaussianBasis(n_knots)(self.u)  # (U, K)
+        self._du = np.diff(self.u)
+
+    def _cumulative(self, f: FloatArray) -> FloatArray:
+        """Trapezoidal ``int_0^u f`` along axis 0 (f shape (U,) or (U, K))."""
+        mids = 0.5 * (f[1:] + f[:-1]) * (self._du if f.ndim == 1 else self._du[:, None])
+        return np.concatenate([np.zeros((1,) + f.shape[1:]), np.cumsum(mids, axis=0)])
+
+    def table(self, theta: FloatArray) -> FloatArray:
+        """``g`` on the fine grid ``u``, shape (n_grid,)."""
+        f = self.phi @ theta
+        C = self._cumulative(np.exp(f - f.max()))
+        return C / C[-1]
+
+    def __call__(self, theta: FloatArray, tau: FloatArray) -> FloatArray:
+        """``g(tau)``, shape of ``tau``."""
+        return np.interp(tau, self.u, self.table(theta))
+
+    def jacobian(self, theta: FloatArray, tau: FloatArray) -> FloatArray:
+        """``d g(tau) / d theta``, shape (n_steps, n_knots)."""
+        f = self.phi @ theta
+        v = np.exp(f - f.max())
+        C = self._cumulative(v)
+        dC = self._cumulative(self.phi * v[:, None])  # (U, K)
+        g = C / C[-1]
+        dg = (dC - g[:, None] * dC[-1][None, :]) / C[-1]
+        return np.stack([np.interp(tau, self.u, dg[:, k]) for k in range(self.n_knots)], axis=1)
 
 
 def apply_warp(knots: FloatArray, tau: FloatArray) -> FloatArray:
-    """The piecewise-linear warp through ``knots`` at normalised times ``tau`` in [0, 1]."""
+    """A warp tabulated at ``tau = k / (len(knots) - 1)`` (linear in between)."""
     return np.interp(tau, np.linspace(0.0, 1.0, knots.shape[0]), knots)
 
 
@@ -111,8 +157,9 @@ class Alignment:
     ----------
     phases : tuple of array, shape (n_steps_m,)
         Each demonstration's phase at its samples, increasing from 0 to 1.
-    knots : array, shape (n_demos, n_knots + 1)
-        Each demonstration's warp ``z = g_m(t / D_m)`` (knot values at ``tau = k / n_knots``).
+    knots : array, shape (n_demos, TABLE_SIZE)
+        Each demonstration's warp ``z = g_m(t / D_m)`` tabulated at
+        ``tau = k / (TABLE_SIZE - 1)`` (see :func:`apply_warp`).
     log_likelihood : tuple of float
         Training log-likelihood after each accepted iteration; entry 0 is the linear phase.
     n_iter : int
@@ -141,26 +188,13 @@ class Alignment:
         return f"Alignment(n_demos={len(self.phases)}, n_iter={self.n_iter}, log_likelihood=[{ll}])"
 
 
-def _warp_jacobian(theta: FloatArray, tau: FloatArray) -> FloatArray:
-    """``d apply_warp(warp_knots(theta), tau) / d theta``, shape (n_steps, n_knots)."""
-    n_knots = theta.shape[0]
-    p = np.exp(theta - theta.max())
-    p /= p.sum()
-    dp = np.diag(p) - np.outer(p, p)  # d softmax / d theta
-    dknots = np.vstack([np.zeros(n_knots), np.cumsum(dp, axis=0)])  # (K + 1, K)
-    pos = np.clip(tau * n_knots, 0.0, n_knots - 1e-12)
-    k = np.floor(pos).astype(int)
-    u = (pos - k)[:, None]
-    return (1.0 - u) * dknots[k] + u * dknots[k + 1]
-
-
 def _fit_warp(
     basis: Any,
     target_w: FloatArray,
     tau: FloatArray,
     dofs: FloatArray,
     scale: FloatArray,
-    theta0: FloatArray,
+    warp: SmoothWarp,
     smoothness: float,
 ) -> FloatArray:
     """Warp parameters minimising the scaled distance of ``dofs`` to the mean trajectory.
@@ -169,25 +203,25 @@ def _fit_warp(
     spread ``scale`` and normalised by the number of terms; the penalty
     ``smoothness / K * |theta - mean(theta)|^2`` pulls the warp towards the identity.
     """
-    n_knots = theta0.shape[0]
+    n_knots = warp.n_knots
     norm = 1.0 / np.sqrt(tau.shape[0] * dofs.shape[1])
     reg = np.sqrt(smoothness / n_knots)
     centre = reg * (np.eye(n_knots) - 1.0 / n_knots)
 
     def residual(theta: FloatArray) -> FloatArray:
-        z = apply_warp(warp_knots(theta), tau)
+        z = warp(theta, tau)
         err = (dofs - basis(z) @ target_w) / scale
         return np.concatenate([err.ravel() * norm, reg * (theta - theta.mean())])
 
     def jacobian(theta: FloatArray) -> FloatArray:
-        z = apply_warp(warp_knots(theta), tau)
+        z = warp(theta, tau)
         dmean = basis.derivative(z) @ target_w / scale  # (T, D)
-        dz = _warp_jacobian(theta, tau)  # (T, K)
+        dz = warp.jacobian(theta, tau)  # (T, K)
         J = -(dmean[:, :, None] * dz[:, None, :]).reshape(-1, n_knots) * norm
         return np.vstack([J, centre])
 
     return optimize.least_squares(
-        residual, theta0, jac=jacobian, method="lm", xtol=1e-6, ftol=1e-8
+        residual, np.zeros(n_knots), jac=jacobian, method="lm", xtol=1e-6, ftol=1e-8
     ).x
 
 
@@ -211,7 +245,7 @@ def align_demonstrations(
         (the regularised weight fit at those phases; :meth:`InteractionProMP.fit` passes its
         own).
     n_knots : int
-        Knot intervals per warp (>= 2).
+        Basis functions of each warp's log speed (>= 2).
     smoothness : float
         Penalty weight pulling each warp towards the identity (>= 0).
     max_iter : int
@@ -237,7 +271,8 @@ def align_demonstrations(
     dofs = [demo.dofs for demo in demos]
     n_dofs = dofs[0].shape[1]
     scale = np.concatenate(dofs).std(axis=0) + 1e-12
-    grid = np.linspace(0.0, 1.0, n_knots + 1)
+    grid = np.linspace(0.0, 1.0, TABLE_SIZE)
+    warp = SmoothWarp(n_knots)
 
     def score(phases: list[FloatArray], reg: Any) -> float:
         return sum(
@@ -246,38 +281,43 @@ def align_demonstrations(
         )
 
     phases = list(taus)
-    knots = np.tile(grid, (len(demos), 1))
+    tables = np.tile(grid, (len(demos), 1))
     reg = fit(phases)
     history = [score(phases, reg)]
-    thetas = [np.zeros(n_knots) for _ in demos]
     stopped = "max_iter"
     for _ in range(max_iter):
         target = reg.mean.reshape(n_dofs, -1).T  # (n_basis, n_dofs)
-        new_knots = np.array(
+        new_tables = np.array(
             [
-                warp_knots(_fit_warp(basis, target, tau, y, scale, th, smoothness))
-                for tau, y, th in zip(taus, dofs, thetas, strict=True)
+                warp(_fit_warp(basis, target, tau, y, scale, warp, smoothness), grid)
+                for tau, y in zip(taus, dofs, strict=True)
             ]
         )
         # gauge: compose with the inverse of the mean warp (phase = normalised time on average)
-        mean_knots = new_knots.mean(axis=0)
-        new_knots = np.array([invert_warp(mean_knots, k) for k in new_knots])
-        new_knots[:, 0], new_knots[:, -1] = 0.0, 1.0
-        new_phases = [apply_warp(k, tau) for k, tau in zip(new_knots, taus, strict=True)]
-        new_reg = fit(new_phases)
-        ll = score(new_phases, new_reg)
+        mean_table = new_tables.mean(axis=0)
+        new_tables = np.array([invert_warp(mean_table, k) for k in new_tables])
+        new_tables[:, 0], new_tables[:, -1] = 0.0, 1.0
+        # damped step: the largest move towards the re-estimated warps that raises the
+        # likelihood (a mix of increasing warps is increasing)
+        for step in STEPS:
+            trial = (1.0 - step) * tables + step * new_tables
+            new_phases = [apply_warp(k, tau) for k, tau in zip(trial, taus, strict=True)]
+            new_reg = fit(new_phases)
+            ll = score(new_phases, new_reg)
+            if ll > history[-1]:
+                break
+        new_tables = trial
         if ll < history[-1] + tol * len(demos):
             stopped = "converged" if ll >= history[-1] else "no improvement"
             if ll >= history[-1]:
-                phases, knots = new_phases, new_knots
+                phases, tables = new_phases, new_tables
                 history.append(ll)
             break
-        phases, knots, reg = new_phases, new_knots, new_reg
-        thetas = [np.log(np.maximum(np.diff(k), 1e-9)) for k in knots]
+        phases, tables, reg = new_phases, new_tables, new_reg
         history.append(ll)
     frozen = []
     for z in phases:
         z = np.array(z, dtype=np.float64)
         z.setflags(write=False)
         frozen.append(z)
-    return Alignment(tuple(frozen), knots, tuple(history), len(history) - 1, stopped)
+    return Alignment(tuple(frozen), tables, tuple(history), len(history) - 1, stopped)

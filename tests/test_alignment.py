@@ -7,12 +7,7 @@ import pytest
 from scipy import stats
 
 import phasefilter as pf
-from phasefilter.alignment import (
-    _warp_jacobian,
-    apply_warp,
-    demo_log_likelihood,
-    warp_knots,
-)
+from phasefilter.alignment import SmoothWarp, apply_warp, demo_log_likelihood
 from phasefilter.sim.synthetic import warped_demos
 
 
@@ -96,21 +91,18 @@ def test_demo_likelihood_equals_scipy(small_model):
     assert got == pytest.approx(want, abs=1e-8)
 
 
-def test_warp_jacobian_matches_central_differences():
+def test_warp_is_monotone_onto_the_unit_interval_and_its_jacobian_is_right():
     rng = np.random.default_rng(1)
+    warp = SmoothWarp(8)
     theta, tau, eps = rng.normal(size=8), np.linspace(0, 1, 33), 1e-6
+    z = warp(theta, tau)
+    assert z[0] == 0.0 and z[-1] == pytest.approx(1.0) and (np.diff(z) > 0).all()
+    np.testing.assert_allclose(warp(np.full(8, 0.7), tau), tau, atol=1e-12)  # identity
     numeric = np.stack(
-        [
-            (
-                apply_warp(warp_knots(theta + eps * e), tau)
-                - apply_warp(warp_knots(theta - eps * e), tau)
-            )
-            / (2 * eps)
-            for e in np.eye(8)
-        ],
+        [(warp(theta + eps * e, tau) - warp(theta - eps * e, tau)) / (2 * eps) for e in np.eye(8)],
         axis=1,
     )
-    np.testing.assert_allclose(_warp_jacobian(theta, tau), numeric, atol=1e-8)
+    np.testing.assert_allclose(warp.jacobian(theta, tau), numeric, atol=1e-7)
 
 
 @pytest.mark.parametrize(
