@@ -52,7 +52,7 @@ TABLE_SIZE = 51
 #: Step sizes towards the re-estimated warps tried in turn by one alternation.
 STEPS = (1.0, 0.5, 0.25, 0.125)
 #: Weight of the penalty pulling each warp towards the identity.
-DEFAULT_SMOOTHNESS = 1.0
+DEFAULT_SMOOTHNESS = 0.1
 #: Most alternations.
 DEFAULT_MAX_ITER = 8
 #: Smallest gain of the training log-likelihood per demonstration that continues the loop.
@@ -321,3 +321,55 @@ def align_demonstrations(
         z.setflags(write=False)
         frozen.append(z)
     return Alignment(tuple(frozen), tables, tuple(history), len(history) - 1, stopped)
+
+
+#: Phase bins of a timing profile.
+N_PROFILE_BINS = 10
+
+
+@dataclass(frozen=True, slots=True)
+class TimingProfile:
+    """How the phase speed of aligned demonstrations evolves (the learnt timing model).
+
+    Attributes
+    ----------
+    z : array, shape (n_bins,)
+        Phase at the bin centres.
+    log_speed_mean, log_speed_std : array, shape (n_bins,)
+        Mean and standard deviation across demonstrations of ``log(dz / dtau)``, the phase
+        speed relative to the demonstration's own average (0 = steady pace).
+    rate_noise : float
+        Random-walk intensity ``q`` (1/s) of the log phase rate that reproduces the
+        demonstrations' changes of speed: the mean over demonstrations and bins of
+        ``(Delta log zdot)^2 / Delta t``. It is the Kalman filter's ``rate_noise`` with
+        ``rate_noise="learnt"``.
+    """
+
+    z: FloatArray
+    log_speed_mean: FloatArray
+    log_speed_std: FloatArray
+    rate_noise: float
+
+    @classmethod
+    def from_warps(cls, tables: FloatArray, durations: FloatArray) -> TimingProfile:
+        """Profile of warps tabulated as :attr:`Alignment.knots`, durations in seconds."""
+        tau = np.linspace(0.0, 1.0, tables.shape[1])
+        z = (np.arange(N_PROFILE_BINS) + 0.5) / N_PROFILE_BINS
+        profiles, q = [], []
+        for table, duration in zip(tables, durations, strict=True):
+            speed = np.maximum(np.gradient(table, tau), 1e-9)
+            log_speed = np.interp(z, table, np.log(speed))
+            t = np.interp(z, table, tau) * duration
+            profiles.append(log_speed)
+            q.append(np.mean(np.diff(log_speed) ** 2 / np.diff(t)))
+        profiles = np.array(profiles)
+        return cls(z, profiles.mean(axis=0), profiles.std(axis=0), float(np.mean(q)))
+
+    def to_info(self) -> dict[str, Any]:
+        """JSON-serialisable form (kept in a model's ``info["timing"]``)."""
+        return {
+            "z": self.z.tolist(),
+            "log_speed_mean": self.log_speed_mean.tolist(),
+            "log_speed_std": self.log_speed_std.tolist(),
+            "rate_noise": self.rate_noise,
+        }

@@ -77,9 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--method", choices=("batch", "fixed-lag"), default="batch")
     sm.add_argument("--lag", type=float, default=1.0, help="fixed-lag window (s)")
     sm.add_argument("--timing", choices=("variable", "constant"), default="variable")
-    sm.add_argument(
-        "--onset-std", type=float, default=None, help="prior std of the phase at t = 0"
-    )
+    sm.add_argument("--onset-std", type=float, default=None, help="prior std of the phase at t = 0")
     sm.set_defaults(func=_smooth)
     return parser
 

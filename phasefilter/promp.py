@@ -442,7 +442,12 @@ class InteractionProMP:
         fit = _regression(demos, phases, basis, settings)
         extra: dict[str, Any] = {"phase": "given" if given else phase}
         if phase == "aligned" and not given:
-            extra.update(phase="aligned", alignment=alignment.to_info())
+            from phasefilter.alignment import TimingProfile
+
+            timing = TimingProfile.from_warps(
+                alignment.knots, np.array([d.duration for d in demos])
+            )
+            extra.update(phase="aligned", alignment=alignment.to_info(), timing=timing.to_info())
         if auto:
             choice = _auto_noise(demos, phases, fit, basis, settings)
             sensor = choice.sensor_std

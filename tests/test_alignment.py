@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 import phasefilter as pf
-from phasefilter.alignment import SmoothWarp, apply_warp, demo_log_likelihood
+from phasefilter.alignment import SmoothWarp, TimingProfile, apply_warp, demo_log_likelihood
 from phasefilter.sim.synthetic import warped_demos
 
 
@@ -118,3 +118,20 @@ def test_bad_alignment_arguments(toy_data, kwargs, match):
     kwargs.setdefault("phase", "aligned")
     with pytest.raises(ValueError, match=match):
         pf.InteractionProMP.fit(toy_data["plate_handover"], **kwargs)
+
+
+def test_learnt_timing_profile_reproduces_the_generating_speed_profile(warped):
+    """Mean and spread of log phase speed by phase, and the log-rate diffusion, vs truth."""
+    demos, true_phases = warped
+    grid = np.linspace(0.0, 1.0, 51)
+    truth = _same_gauge(demos, true_phases)
+    tables = np.array([np.interp(grid, d.phase, z) for d, z in zip(demos, truth, strict=True)])
+    want = TimingProfile.from_warps(tables, np.array([d.duration for d in demos]))
+    model = pf.InteractionProMP.fit(demos, phase="aligned", obs_noise=0.0)
+    got = model.info["timing"]
+    np.testing.assert_allclose(got["log_speed_mean"], want.log_speed_mean, atol=0.02)
+    np.testing.assert_allclose(got["log_speed_std"], want.log_speed_std, rtol=0.25, atol=0.01)
+    assert got["rate_noise"] == pytest.approx(want.rate_noise, rel=0.3)
+    # the Kalman filter takes it with rate_noise="learnt"
+    bank = pf.estimators.KalmanBank((model,), rate_noise="learnt")
+    assert bank.rate_noise[0] == pytest.approx(got["rate_noise"])

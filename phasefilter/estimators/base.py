@@ -132,8 +132,7 @@ def make_estimator(method: str, models: tuple[InteractionProMP, ...], **options:
     unknown = sorted(set(options) - set(cls.option_names))
     if unknown:
         raise TypeError(
-            f"The {method!r} estimator takes the options {list(cls.option_names)}, got "
-            f"{unknown}"
+            f"The {method!r} estimator takes the options {list(cls.option_names)}, got {unknown}"
         )
     return cls(models, **options)
 

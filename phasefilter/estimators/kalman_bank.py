@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from phasefilter._linalg import batched_kalman_update, design_matrix
-from phasefilter._validation import check_scalar
+from phasefilter._validation import check_choice, check_scalar
 from phasefilter.basis import GaussianBasis
 from phasefilter.estimators.base import register, stack_human_priors
 from phasefilter.phase import PhaseMap, condition_on_nodes, gauss_hermite_points
@@ -83,6 +83,16 @@ def default_rate_noise(model: InteractionProMP) -> float:
     """
     cv = model.alpha_std / model.alpha_mean
     return (2.0 * cv) ** 2 / model.duration
+
+
+def _rate_noise(model: InteractionProMP, rate_noise: float | str | None) -> float:
+    """The ``q`` of one task: given, learnt from aligned demonstrations, or the default."""
+    if rate_noise is None:
+        return default_rate_noise(model)
+    if isinstance(rate_noise, str):
+        timing = model.info.get("timing")
+        return default_rate_noise(model) if timing is None else float(timing["rate_noise"])
+    return float(rate_noise)
 
 
 def log_rate_prior(alpha_mean: float, alpha_std: float, duration: float) -> tuple[float, float]:
@@ -174,8 +184,11 @@ class KalmanBank:
     models : tuple of InteractionProMP, sharing one basis
     onset_std : float
         Prior standard deviation of the phase at t = 0 (unknown onset).
-    rate_noise : float, optional
+    rate_noise : float or "learnt", optional
         ``q`` of the log rate for every task (1/s); default :func:`default_rate_noise`.
+        ``"learnt"``: each model's timing profile learnt from its aligned demonstrations
+        (``InteractionProMP.fit(phase="aligned")``, :class:`phasefilter.alignment.TimingProfile`),
+        the default for a model fitted without alignment.
     rate_std : float, optional
         Prior standard deviation of alpha; default each model's ``alpha_std``.
 
@@ -194,20 +207,20 @@ class KalmanBank:
         self,
         models: tuple[InteractionProMP, ...],
         onset_std: float = DEFAULT_ONSET_STD,
-        rate_noise: float | None = None,
+        rate_noise: float | str | None = None,
         rate_std: float | None = None,
     ) -> None:
         self.models = tuple(models)
         self.basis = self.models[0].basis
         self.onset_std = check_scalar(onset_std, "onset_std", minimum=0.0)
-        if rate_noise is not None:
+        if isinstance(rate_noise, str):
+            check_choice(rate_noise, "rate_noise", ("learnt",))
+        elif rate_noise is not None:
             rate_noise = check_scalar(rate_noise, "rate_noise", minimum=0.0)
         if rate_std is not None:
             rate_std = check_scalar(rate_std, "rate_std", minimum=0.0)
         self._mean_h, self._cov_h, self.noise_var, self.duration = stack_human_priors(self.models)
-        self.rate_noise = np.array(
-            [default_rate_noise(m) if rate_noise is None else rate_noise for m in self.models]
-        )
+        self.rate_noise = np.array([_rate_noise(m, rate_noise) for m in self.models])
         self._rate_prior = np.array(
             [
                 log_rate_prior(

@@ -48,6 +48,7 @@ def assembly_trial(
     Demonstration with human (n_steps, 3) wrist XYZ in metres and robot (n_steps, 7)
     joint angles in radians.
     """
+
     def goal_pose(goal: np.ndarray, wrist: np.ndarray) -> np.ndarray:
         return sim.solve_ik(wrist[-1], on_unreachable="nearest").q
 
