@@ -5,45 +5,58 @@ public repository souljaboy764/nuisi_dataset (V. Prasad, TU Darmstadt; AGPL-3.0)
 never copied into this repository. 44 recordings of 4 interactions (waving, handshake,
 rocket and parachute fist bumps) at 29.5 Hz with natural speed differences.
 
-Roles: the observed "human" is one agent's wrist (P = 3), the "robot" is the other agent's
-arm (collar, shoulder, elbow, wrist: Q = 12); then the roles swapped.
+Two protocols:
 
-Observation protocol: every frame is kept with probability 1/3 (an irregular stream of
-9.8 Hz on average) and occlusion bursts hide all or some components (0.3 bursts per second
-of 0.1-0.4 s); the skeleton's own noise is left as it is. A test recording is observed up
-to a fraction f of its duration.
+1. **Ours** (authors' 33/11 split, both role assignments). Observed: one agent's right wrist
+   (P = 3), every 3rd frame of the first fraction f of the recording; predicted: the
+   partner's arm (collar, shoulder, elbow, wrist: Q = 12). Metrics per f: recognition
+   accuracy (4 tasks), the partner-wrist and whole-arm RMSE [cm] over the not yet observed
+   rest (right task), the relative alpha error; reference: the prior mean of the right task
+   at the true constant timing. Variants: the noise default of the first round (the fit
+   residual), the library defaults (``obs_noise="auto"``), phase-aligned learning, the
+   grid (MAP alpha or averaged over the alpha posterior) and the Kalman filter.
+2. **The dataset authors'** (per action the first 80 % of recordings train, the rest test).
+   Observed: one agent's shoulder, elbow and wrist (P = 9), every frame; predicted: the
+   partner's same three joints at frames k+5 ... k+9 given the first k+5 frames, for every k.
+   Error: the squared 3-D error summed over the axes, averaged over the 5 frames and 3 joints
+   [cm^2], per action mean +/- std over all windows of its test recordings; the online
+   filter (grid and Kalman) with library defaults, and the prior mean at the true timing.
 
-Metrics, per fraction: recognition accuracy (4 tasks); the partner's wrist error (cm) as
-the RMSE over the not-yet-observed rest of the motion and at the end, for the method and
-three baselines, all with the right task: the prior mean at the method's estimated timing,
-the prior mean at the true timing (alpha from the true duration), and the time-aligned
-(DTW) model conditioned on the last sample (meaningful at f = 1 only); and the alpha error.
-
-Run: ``python experiments/nuisi.py [--quick] [--n-jobs 2] [--data PATH]``.
+Run: ``python experiments/nuisi.py [--quick] [--n-jobs 2] [--data PATH]``. A ``--quick`` run
+writes to ``experiments/results/quick`` (never over the committed results).
 """
 
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import markdown_table, parallel_map, parser, pyplot, write_result  # noqa: E402
+from _common import RESULTS, markdown_table, parallel_map, parser, pyplot, write_result  # noqa: E402
 
 import phasefilter as pf  # noqa: E402
-from phasefilter.sim.observe import MocapModel  # noqa: E402
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "nuisi_v2" / "nuisi_v2.npz"
+#: (observed human columns, partner "robot" columns) of each role assignment.
 ROLES = {
     "agent1 observed": (slice(9, 12), slice(12, 24)),
     "agent2 observed": (slice(21, 24), slice(0, 12)),
 }
-PARTNER_WRIST = slice(3 + 9, 3 + 12)  # columns of the partner's wrist in (human | robot)
+#: The authors' protocol: shoulder, elbow and wrist of each agent.
+ARM_ROLES = {
+    "agent1 observed": (slice(3, 12), slice(12, 24)),
+    "agent2 observed": (slice(15, 24), slice(0, 12)),
+}
+PARTNER_WRIST = slice(9, 12)  # within the partner's 12 columns
+PARTNER_JOINTS = slice(3, 12)  # shoulder, elbow, wrist within the partner's 12 columns
 FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
-STREAM = MocapModel(noise_std=0.0, dropout=2 / 3, burst_rate=0.3)
+STEP = 3  # every 3rd frame is observed
+AUTHORS_METHODS = ("grid", "kalman")  # the online filter's default first
 
 
 @dataclass(frozen=True)
@@ -51,31 +64,31 @@ class Variant:
     """Settings of the method under test."""
 
     name: str
-    obs_noise: float = 0.0
-    shrinkage: float = 0.02
-    n_alpha: int = 25
-    widen: float = 1.5
-    average: bool = False
+    fit: dict[str, Any] = field(default_factory=dict)
     method: str = "grid"
-    rule: str = "plugin"
+    average: bool = False
+    options: dict[str, Any] = field(default_factory=dict)
 
 
 VARIANTS = (
-    Variant("plain (paper): MAP alpha, 25 pts, widen 1.5, noise = residual"),
-    Variant("denser, wider grid: 100 pts, widen 3", n_alpha=100, widen=3.0),
-    Variant("+ 3 cm sensor noise", obs_noise=0.03),
-    Variant("shrinkage 0.3", shrinkage=0.3),
-    Variant("average over the alpha posterior", average=True),
+    Variant("first round: noise = fit residual, grid MAP alpha", {"obs_noise": 0.0}),
+    Variant("first round: noise = fit residual, Kalman", {"obs_noise": 0.0}, "kalman"),
+    Variant("defaults: grid MAP alpha"),
+    Variant("defaults: grid averaged over alpha", average=True),
+    Variant("defaults: Kalman", method="kalman"),
+    Variant("aligned: grid averaged over alpha", {"phase": "aligned"}, average=True),
+    Variant("aligned: Kalman", {"phase": "aligned"}, "kalman"),
     Variant(
-        "3 cm noise + averaging + marginal rule", obs_noise=0.03, average=True, rule="marginal"
+        "aligned: Kalman, learnt rate noise",
+        {"phase": "aligned"},
+        "kalman",
+        options={"rate_noise": "learnt"},
     ),
-    Variant("kalman filter", method="kalman"),
-    Variant("kalman filter + 3 cm noise", method="kalman", obs_noise=0.03),
 )
 
 
 def load_nuisi(
-    path: Path, role: str
+    path: Path, role: str, columns: dict = ROLES
 ) -> tuple[list[pf.Demonstration], np.ndarray, np.ndarray, list[str]]:
     """Demonstrations, labels, split and class names of NuiSI v2 for one role assignment."""
     if not Path(path).exists():
@@ -88,7 +101,7 @@ def load_nuisi(
         labels, split = data["labels"], data["split"]
         names = [str(n) for n in data["class_names"]]
         rate = float(data["frame_rate_hz"])
-    human_cols, robot_cols = ROLES[role]
+    human_cols, robot_cols = columns[role]
     demos = []
     for i in range(labels.size):
         seg = frames[offsets[i] : offsets[i + 1]]
@@ -98,255 +111,260 @@ def load_nuisi(
     return demos, labels, split, names
 
 
-def _fit(
-    demos: list, labels: np.ndarray, names: list[str], keep: np.ndarray, variant: Variant
-) -> pf.TaskLibrary:
+def fit_library(demos, labels, names, train: np.ndarray, fit: dict) -> pf.TaskLibrary:
+    """One model per task from the training recordings."""
     by_task = {
-        n: [d for d, lab, k in zip(demos, labels, keep, strict=True) if lab == c and k]
+        n: [d for d, lab, k in zip(demos, labels, train, strict=True) if lab == c and k]
         for c, n in enumerate(names)
     }
-    return pf.TaskLibrary.fit(by_task, obs_noise=variant.obs_noise, shrinkage=variant.shrinkage)
+    return pf.TaskLibrary.fit(by_task, **fit)
 
 
 def _rmse_cm(pred: np.ndarray, truth: np.ndarray) -> float:
-    return float(100 * np.sqrt(np.mean(np.sum((pred - truth) ** 2, axis=-1))))
+    """RMS over samples (and joints) of the 3-D distance, in cm; columns are xyz triples."""
+    err = (pred - truth).reshape(pred.shape[0], -1, 3)
+    return float(100 * np.sqrt(np.mean(np.sum(err**2, axis=-1))))
 
 
-def evaluate_one(args: tuple) -> list[dict]:
-    """One test recording, every fraction, one variant."""
-    demos, labels, names, train_mask, i, variant, seed, fractions = args
-    library = _fit(demos, labels, names, train_mask, variant)
-    test, task = demos[i], names[labels[i]]
+def evaluate_recording(args: tuple) -> list[dict]:
+    """One test recording, every fraction, one variant (protocol 1)."""
+    library, test, task, variant, fractions = args
     model = library[task]
     true_alpha = model.duration / test.duration
-    y_all = STREAM.observe(test.t, test.human, np.random.default_rng(seed + 31 * i))
-    seen_any = ~np.isnan(y_all).all(axis=1)
-    truth = test.dofs[:, PARTNER_WRIST]
-    aligned = None
-    rows = []
-    online = pf.OnlineFilter(library, "kalman") if variant.method == "kalman" else None
-    fed = 0
+    truth = test.robot
+    prior = model.predict(test.t, alpha=true_alpha).robot.mean
+    online = (
+        pf.OnlineFilter(library, "kalman", **variant.options)
+        if variant.method == "kalman"
+        else None
+    )
+    rows, fed = [], 0
     for f in fractions:
-        cut = test.t <= f * test.duration + 1e-9
-        idx = np.flatnonzero(cut & seen_any)
-        if idx.size == 0:
-            continue
-        t, y = test.t[idx], y_all[idx]
-        rest = np.flatnonzero(~cut)
+        seen = np.flatnonzero(test.t <= f * test.duration + 1e-9)[::STEP]
+        rest = np.flatnonzero(test.t > f * test.duration + 1e-9)
+        t, y = test.t[seen], test.human[seen]
         if online is not None:
-            for j in idx[fed:]:
-                belief = online.update(test.t[j], y_all[j])
-            fed = idx.size
-            recognised = belief.task
-            alpha = belief.alpha[task].value
-            pred = online.predict(test.t, task).mean[:, PARTNER_WRIST]
+            for j in seen[fed:]:
+                belief = online.update(test.t[j], test.human[j])
+            fed = seen.size
+            recognised, alpha = belief.task, belief.alpha[task].value
+            pred = online.predict(test.t, task).robot.mean
         else:
-            rec = library.recognize(
-                t, y, n_alpha=variant.n_alpha, rule=variant.rule, widen=variant.widen
-            )
+            rec = library.recognize(t, y)
             recognised = rec.task
-            alpha = rec.alpha[task] if not variant.average else rec.phase_posterior(task).mean
-            pred = rec.predict(test.t, task, average=variant.average).mean[:, PARTNER_WRIST]
-        prior_est = model.predict(test.t, alpha=max(alpha, 1e-3)).mean[:, PARTNER_WRIST]
-        prior_true = model.predict(test.t, alpha=true_alpha).mean[:, PARTNER_WRIST]
+            post = rec.phase_posterior(task)
+            alpha = post.mean if variant.average else rec.alpha[task]
+            pred = rec.predict(test.t, task, average=variant.average).robot.mean
         row = {
-            "i": i,
             "fraction": f,
+            "task": task,
             "correct": recognised == task,
             "alpha_error": abs(alpha - true_alpha) / true_alpha,
-            "end": _rmse_cm(pred[-1], truth[-1]),
-            "end_prior_est": _rmse_cm(prior_est[-1], truth[-1]),
-            "end_prior_true": _rmse_cm(prior_true[-1], truth[-1]),
         }
         if rest.size:
             row.update(
-                rest=_rmse_cm(pred[rest], truth[rest]),
-                rest_prior_est=_rmse_cm(prior_est[rest], truth[rest]),
-                rest_prior_true=_rmse_cm(prior_true[rest], truth[rest]),
+                wrist=_rmse_cm(pred[rest, PARTNER_WRIST], truth[rest, PARTNER_WRIST]),
+                arm=_rmse_cm(pred[rest], truth[rest]),
+                wrist_prior=_rmse_cm(prior[rest, PARTNER_WRIST], truth[rest, PARTNER_WRIST]),
+                arm_prior=_rmse_cm(prior[rest], truth[rest]),
             )
-        if f == 1.0:
-            if aligned is None:
-                keep = [
-                    d
-                    for d, lab, k in zip(demos, labels, train_mask, strict=True)
-                    if lab == labels[i] and k
-                ]
-                aligned = pf.TimeAlignedProMP.fit(keep, obs_noise=max(variant.obs_noise, 0.01))
-            ta = aligned.predict(test.t, aligned.condition(t, y)).mean[:, PARTNER_WRIST]
-            row["end_aligned"] = _rmse_cm(ta[-1], truth[-1])
         rows.append(row)
     return rows
 
 
-def run_protocol(
-    demos, labels, split, names, variant, protocol, seed, n_jobs, fractions, limit=None
-):
-    """All test recordings of one protocol ('split' or 'loo')."""
-    n = labels.size
-    if protocol == "split":
-        tests = np.flatnonzero(split == "test")
-        jobs = [
-            (demos, labels, names, split == "train", int(i), variant, seed, fractions)
-            for i in tests
-        ]
-    else:
-        tests = np.arange(n)
-        jobs = [
-            (demos, labels, names, np.arange(n) != i, int(i), variant, seed, fractions)
-            for i in tests
-        ]
-    if limit is not None:
-        jobs = jobs[:limit]
-    return [
-        r
-        for rs in parallel_map(evaluate_one, jobs, n_jobs, f"{protocol}: {variant.name[:28]}")
-        for r in rs
-    ]
+def _label(fit: dict[str, Any]) -> str:
+    """Fit settings as ``name=value`` text ("defaults" when empty)."""
+    return ", ".join(f"{k}={v!r}" for k, v in sorted(fit.items())) or "defaults"
 
 
-def _mean(rows, key):
+def _mean(rows: list[dict], key: str) -> float:
     vals = [r[key] for r in rows if key in r]
     return float(np.mean(vals)) if vals else float("nan")
 
 
+def protocol_ours(data: Path, variants, roles, fractions, n_jobs: int, limit: int | None):
+    """Protocol 1: rows per (role, variant), and the fit times of each variant."""
+    results, fit_times = {}, {}
+    for role in roles:
+        demos, labels, split, names = load_nuisi(data, role)
+        train = split == "train"
+        tests = np.flatnonzero(~train)[:limit]
+        libraries: dict[str, pf.TaskLibrary] = {}
+        for v in variants:
+            key = _label(v.fit)
+            if key not in libraries:
+                start = time.perf_counter()
+                libraries[key] = fit_library(demos, labels, names, train, v.fit)
+                fit_times[role, key] = time.perf_counter() - start
+            jobs = [(libraries[key], demos[i], names[labels[i]], v, fractions) for i in tests]
+            rows = parallel_map(evaluate_recording, jobs, n_jobs, f"{role[:6]}: {v.name[:30]}")
+            results[role, v.name] = [r for rs in rows for r in rs]
+        results[role, "sensor_std"] = {
+            key: lib[names[0]].info["sensor_std"][0] for key, lib in libraries.items()
+        }
+    return results, fit_times
+
+
+def protocol_authors(data: Path, roles, n_jobs: int, limit: int | None, fit: dict):
+    """Protocol 2: per role and action the windows' errors [cm^2] of the filter and prior."""
+    out = {}
+    for role in roles:
+        demos, labels, _, names = load_nuisi(data, role, ARM_ROLES)
+        train = np.zeros(labels.size, bool)
+        for c in range(len(names)):
+            idx = np.flatnonzero(labels == c)
+            train[idx[: int(round(0.8 * idx.size))]] = True
+        library = fit_library(demos, labels, names, train, fit)
+        tests = np.flatnonzero(~train)[:limit]
+        for method in AUTHORS_METHODS:
+            jobs = [(library, demos[i], names[labels[i]], method) for i in tests]
+            for task, errs, prior_errs, correct in parallel_map(
+                _authors_one, jobs, n_jobs, f"authors {role[:6]} {method}"
+            ):
+                entry = out.setdefault((role, task), {"prior": []})
+                entry.setdefault(method, []).extend(errs)
+                entry.setdefault(f"{method} correct", []).extend(correct)
+                if method == AUTHORS_METHODS[0]:
+                    entry["prior"] += prior_errs
+    return out
+
+
+def _authors_one(args: tuple) -> tuple[str, list[float], list[float], list[bool]]:
+    """All windows of one test recording: frames k+5..k+9 given frames 0..k+4."""
+    library, test, task, method = args
+    model = library[task]
+    prior = model.predict(test.t, alpha=model.duration / test.duration).robot.mean
+    online = pf.OnlineFilter(library, method)
+    errs, prior_errs, correct = [], [], []
+
+    def window_error(pred: np.ndarray, k: int) -> float:
+        frames = slice(k + 5, k + 10)
+        diff = (pred[:, PARTNER_JOINTS] - test.robot[frames, PARTNER_JOINTS]).reshape(5, 3, 3)
+        return float(1e4 * np.mean(np.sum(diff**2, axis=-1)))  # m^2 -> cm^2
+
+    for j in range(test.n_steps - 5):
+        belief = online.update(test.t[j], test.human[j])
+        k = j - 4  # frames 0..k+4 seen
+        if k < 0:
+            continue
+        frames = slice(k + 5, k + 10)
+        pred = online.predict_robot_mean(test.t[frames])
+        errs.append(window_error(pred, k))
+        prior_errs.append(window_error(prior[frames], k))
+        correct.append(belief.task == task)
+    return task, errs, prior_errs, correct
+
+
 def main(argv: list[str] | None = None) -> str:
-    """Run, write ``nuisi.md`` and figures; return the markdown body."""
+    """Run, write ``nuisi.md`` and its figure; return the markdown body."""
     p = parser(__doc__)
     p.add_argument("--data", type=Path, default=DEFAULT_DATA)
     args = p.parse_args(argv)
-    fractions = (0.3, 0.6, 1.0) if args.quick else FRACTIONS
-    variants = VARIANTS[:1] + VARIANTS[5:6] if args.quick else VARIANTS
-    roles = list(ROLES)[:1] if args.quick else list(ROLES)
-    limit = 8 if args.quick else None
-    sections, summary = [], []
-    plain_curves = {}
+    quick = args.quick
+    fractions = (0.3, 0.5, 1.0) if quick else FRACTIONS
+    variants = (VARIANTS[0], VARIANTS[2], VARIANTS[4]) if quick else VARIANTS
+    roles = list(ROLES)[:1] if quick else list(ROLES)
+    limit = 4 if quick else None
+    out = RESULTS / "quick" if quick and args.out == RESULTS else args.out
+    start = time.perf_counter()
+    results, fit_times = protocol_ours(args.data, variants, roles, fractions, args.n_jobs, limit)
+    authors = protocol_authors(args.data, roles, args.n_jobs, 2 if quick else None, {})
+    elapsed = time.perf_counter() - start
+
+    sections = []
     for role in roles:
-        demos, labels, split, names = load_nuisi(args.data, role)
-        for protocol in ("split",) if args.quick else ("split", "loo"):
-            rows_v = {
-                v.name: run_protocol(
-                    demos,
-                    labels,
-                    split,
-                    names,
-                    v,
-                    protocol,
-                    args.seed,
-                    args.n_jobs,
-                    fractions,
-                    limit,
-                )
-                for v in variants
-            }
-            plain = rows_v[variants[0].name]
-            acc_rows = []
-            for v in variants:
-                rows = rows_v[v.name]
-                acc_rows.append(
-                    [v.name]
-                    + [
-                        f"{_mean([r for r in rows if r['fraction'] == f], 'correct'):.2f}"
-                        for f in fractions
-                    ]
-                )
-            err_rows = []
+        acc_rows, err_rows = [], []
+        for v in variants:
+            rows = results[role, v.name]
+            acc_rows.append(
+                [v.name]
+                + [
+                    f"{_mean([r for r in rows if r['fraction'] == f], 'correct'):.2f}"
+                    for f in fractions
+                ]
+            )
             for f in fractions:
-                sel = [r for r in plain if r["fraction"] == f]
+                if f not in (0.3, 0.5):
+                    continue
+                sel = [r for r in rows if r["fraction"] == f]
                 err_rows.append(
                     [
-                        f"{f:.0%}",
-                        len(sel),
-                        f"{_mean(sel, 'correct'):.2f}",
-                        f"{_mean(sel, 'rest'):.1f}",
-                        f"{_mean(sel, 'rest_prior_est'):.1f}",
-                        f"{_mean(sel, 'rest_prior_true'):.1f}",
-                        f"{_mean(sel, 'end'):.1f}",
-                        f"{_mean(sel, 'end_prior_est'):.1f}",
-                        f"{_mean(sel, 'end_prior_true'):.1f}",
-                        f"{_mean(sel, 'end_aligned'):.1f}" if f == 1.0 else "n/a",
-                        f"{_mean(sel, 'alpha_error'):.3f}",
-                    ]
-                )
-            plain_curves[role, protocol] = [
-                (_mean([r for r in plain if r["fraction"] == f], "correct")) for f in fractions
-            ]
-            gap_rows = []
-            mid = [f for f in fractions if 0.25 <= f <= 0.75]
-            for v in variants:
-                sel = [r for r in rows_v[v.name] if r["fraction"] in mid]
-                gap_rows.append(
-                    [
                         v.name,
+                        f"{f:.0%}",
                         f"{_mean(sel, 'correct'):.2f}",
-                        f"{_mean(sel, 'rest'):.1f}",
-                        f"{_mean(sel, 'rest_prior_est'):.1f}",
-                        f"{_mean(sel, 'rest_prior_true'):.1f}",
+                        f"{_mean(sel, 'wrist'):.1f}",
+                        f"{_mean(sel, 'arm'):.1f}",
+                        f"{_mean(sel, 'wrist_prior'):.1f}",
+                        f"{_mean(sel, 'arm_prior'):.1f}",
                         f"{_mean(sel, 'alpha_error'):.3f}",
                     ]
                 )
-                summary.append(
-                    (role, protocol, v.name, _mean(sel, "rest"), _mean(sel, "rest_prior_true"))
-                )
-            n_tests = len({r["i"] for r in plain})
-            sections.append(
-                f"## {role}, protocol {protocol} ({n_tests} test recordings)\n\n"
-                "Recognition accuracy against the observed fraction:\n\n"
-                + markdown_table(["variant"] + [f"{f:.0%}" for f in fractions], acc_rows)
-                + "\n\nPartner-wrist error [cm] of the plain method and the baselines "
-                "(right task):\n\n"
-                + markdown_table(
-                    [
-                        "observed",
-                        "tests",
-                        "recognised",
-                        "rest: method",
-                        "rest: prior @ est. timing",
-                        "rest: prior @ true timing",
-                        "end: method",
-                        "end: prior @ est.",
-                        "end: prior @ true",
-                        "end: time-aligned",
-                        "rel. alpha error",
-                    ],
-                    err_rows,
-                )
-                + "\n\nWhat closes the gap (mean over observed fractions "
-                + ", ".join(f"{f:.0%}" for f in mid)
-                + "):\n\n"
-                + markdown_table(
-                    [
-                        "variant",
-                        "recognised",
-                        "rest: method [cm]",
-                        "rest: prior @ est. [cm]",
-                        "rest: prior @ true [cm]",
-                        "rel. alpha error",
-                    ],
-                    gap_rows,
-                )
+        noise = ", ".join(f"{k}: {100 * s:.1f} cm" for k, s in results[role, "sensor_std"].items())
+        sections.append(
+            f"## Protocol 1, {role} (authors' 33/11 split)\n\n"
+            f"Sensor noise of each fit (`info['sensor_std']`): {noise}.\n\n"
+            "Recognition accuracy against the observed fraction:\n\n"
+            + markdown_table(["variant"] + [f"{f:.0%}" for f in fractions], acc_rows)
+            + "\n\nPartner error over the not yet observed rest (right task), RMSE [cm]:\n\n"
+            + markdown_table(
+                [
+                    "variant",
+                    "observed",
+                    "recognised",
+                    "wrist",
+                    "whole arm",
+                    "wrist: prior @ true timing",
+                    "arm: prior @ true timing",
+                    "rel. alpha error",
+                ],
+                err_rows,
             )
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(5.5, 3.4))
-    for (role, protocol), curve in plain_curves.items():
-        ax.plot(np.array(fractions) * 100, curve, "o-", label=f"{role}, {protocol}")
-    ax.axhline(0.25, color="k", ls=":", lw=1, label="chance")
-    ax.set_xlabel("observed part of the interaction [%]")
-    ax.set_ylabel("recognition accuracy")
-    ax.set_ylim(0, 1.02)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out / "nuisi_recognition.png", dpi=90)
-    plt.close(fig)
-    cmd = "python experiments/nuisi.py" + (" --quick" if args.quick else "")
-    body = (
-        f"Command: `{cmd}`. Data: NuiSI v2 (public repository souljaboy764/nuisi_dataset, "
-        "AGPL-3.0), read from the shared folder, not copied here. Stream: each frame kept with "
-        "probability 1/3 (≈9.8 Hz, irregular) plus occlusion bursts.\n\n"
-        + "\n\n".join(sections)
-        + "\n\n![recognition](nuisi_recognition.png)"
+        )
+    auth_rows = []
+    for (role, task), e in sorted(authors.items()):
+        pr = np.array(e["prior"])
+        cells = [role, task, pr.size]
+        for method in AUTHORS_METHODS:
+            f = np.array(e[method])
+            cells += [f"{f.mean():.1f} ± {f.std():.1f}", f"{np.mean(e[method + ' correct']):.2f}"]
+        auth_rows.append(cells + [f"{pr.mean():.1f} ± {pr.std():.1f}"])
+    header = ["roles", "action", "windows"]
+    for method in AUTHORS_METHODS:
+        header += [f"{method} [cm^2]", f"{method}: recognised"]
+    sections.append(
+        "## Protocol 2: the dataset authors' (first 80 % of each action train)\n\n"
+        "Observed: one agent's shoulder, elbow and wrist, every frame; predicted: the partner's "
+        "same joints at frames k+5..k+9 given frames 0..k+4, every k. Error: squared 3-D error "
+        "summed over the axes, mean over the 5 frames and 3 joints, in cm^2 (mean ± std over "
+        "the windows); recognised: share of windows whose most probable task is right. Online "
+        "filter (grid, the default, and Kalman), library defaults.\n\n"
+        + markdown_table(header + ["prior @ true timing [cm^2]"], auth_rows)
     )
-    write_result(args.out, "nuisi", "NuiSI v2: real recorded interactions", body)
+    fits = ", ".join(f"{role[:6]} {key}: {s:.1f} s" for (role, key), s in fit_times.items())
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(roles), figsize=(5.5 * len(roles), 3.4), squeeze=False)
+    for ax, role in zip(axes[0], roles, strict=True):
+        for v in variants:
+            rows = results[role, v.name]
+            curve = [_mean([r for r in rows if r["fraction"] == f], "correct") for f in fractions]
+            ax.plot(np.array(fractions) * 100, curve, "o-", label=v.name, ms=3)
+        ax.axhline(0.25, color="k", ls=":", lw=1, label="chance")
+        ax.set_title(role, fontsize=9)
+        ax.set_xlabel("observed part of the interaction [%]")
+        ax.set_ylabel("recognition accuracy")
+        ax.set_ylim(0, 1.02)
+    axes[0, -1].legend(fontsize=6)
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "nuisi_recognition.png", dpi=90)
+    plt.close(fig)
+    cmd = "python experiments/nuisi.py" + (" --quick" if quick else "")
+    body = (
+        f"Command: `{cmd}` ({elapsed:.0f} s on 2 cores; library fits: {fits}). Data: NuiSI v2 "
+        "(public repository souljaboy764/nuisi_dataset, AGPL-3.0), read from outside the "
+        "repository.\n\n" + "\n\n".join(sections) + "\n\n![recognition](nuisi_recognition.png)"
+    )
+    write_result(out, "nuisi", "NuiSI v2: real recorded interactions", body)
     return body
 
 

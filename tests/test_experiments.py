@@ -83,12 +83,14 @@ def test_nuisi_quick_recognises_above_chance(tmp_path):
     if not module.DEFAULT_DATA.exists():
         pytest.skip(f"NuiSI data not at {module.DEFAULT_DATA}")
     body = module.main(["--quick", "--out", str(tmp_path)])
-    accuracy = table_rows(body.split("Recognition accuracy")[1].split("Partner-wrist")[0])
-    plain = accuracy[0]
-    # 4 tasks: chance is 0.25; at 60 % observed we require at least 0.6 on the quick subset
-    assert first_number(plain[2]) >= 0.6
-    errors = table_rows(body.split("baselines (right task):")[1].split("What closes")[0])
-    assert all(np.isfinite(first_number(r[3])) for r in errors if r[3] != "nan")
+    accuracy = table_rows(body.split("observed fraction:")[1].split("Partner error")[0])
+    defaults = [r for r in accuracy if r[0].startswith("defaults")]
+    # 4 tasks: chance is 0.25; at 50 % observed the defaults must reach 0.6 on the subset
+    assert defaults and all(first_number(r[2]) >= 0.6 for r in defaults)
+    errors = table_rows(body.split("RMSE [cm]:")[1].split("## Protocol 2")[0])
+    assert errors and all(np.isfinite(first_number(r[3])) for r in errors)
+    authors = table_rows(body.split("## Protocol 2")[1].split("![")[0])
+    assert authors and all(first_number(r[3]) > 0 for r in authors)
     assert (tmp_path / "nuisi.md").exists() and (tmp_path / "nuisi_recognition.png").exists()
 
 
