@@ -14,7 +14,9 @@ Two protocols:
    rest (right task), the relative alpha error; reference: the prior mean of the right task
    at the true constant timing. Variants: the noise default of the first round (the fit
    residual), the library defaults (``obs_noise="auto"``), phase-aligned learning, the
-   grid (MAP alpha or averaged over the alpha posterior) and the Kalman filter.
+   grid (MAP alpha or averaged over the alpha posterior) and the Kalman filter, and time
+   measured from the onset detected in the stream (``phasefilter.onset``: the first sample
+   10 % of the motion's spread away from rest; the same rule trims the training recordings).
 2. **The dataset authors'** (per action the first 80 % of recordings train, the rest test).
    Observed: one agent's shoulder, elbow and wrist (P = 9), every frame; predicted: the
    partner's same three joints at frames k+5 ... k+9 given the first k+5 frames, for every k.
@@ -40,6 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, markdown_table, parallel_map, parser, pyplot, write_result  # noqa: E402
 
 import phasefilter as pf  # noqa: E402
+from phasefilter.onset import default_threshold, detect_onset, trim_to_onset  # noqa: E402
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "nuisi_v2" / "nuisi_v2.npz"
 #: (observed human columns, partner "robot" columns) of each role assignment.
@@ -68,6 +71,7 @@ class Variant:
     method: str = "grid"
     average: bool = False
     options: dict[str, Any] = field(default_factory=dict)
+    onset: bool = False  # time from the detected onset (phasefilter.onset), train and test
 
 
 VARIANTS = (
@@ -76,6 +80,8 @@ VARIANTS = (
     Variant("defaults: grid MAP alpha"),
     Variant("defaults: grid averaged over alpha", average=True),
     Variant("defaults: Kalman", method="kalman"),
+    Variant("defaults + detected onset: grid averaged", average=True, onset=True),
+    Variant("defaults + detected onset: Kalman", method="kalman", onset=True),
     Variant("aligned: grid averaged over alpha", {"phase": "aligned"}, average=True),
     Variant("aligned: Kalman", {"phase": "aligned"}, "kalman"),
     Variant(
@@ -111,12 +117,16 @@ def load_nuisi(
     return demos, labels, split, names
 
 
-def fit_library(demos, labels, names, train: np.ndarray, fit: dict) -> pf.TaskLibrary:
-    """One model per task from the training recordings."""
+def fit_library(
+    demos, labels, names, train: np.ndarray, fit: dict, onset: float | None = None
+) -> pf.TaskLibrary:
+    """One model per task from the training recordings (from their onset, if a threshold)."""
     by_task = {
         n: [d for d, lab, k in zip(demos, labels, train, strict=True) if lab == c and k]
         for c, n in enumerate(names)
     }
+    if onset is not None:
+        by_task = {n: [trim_to_onset(d, onset) for d in ds] for n, ds in by_task.items()}
     return pf.TaskLibrary.fit(by_task, **fit)
 
 
@@ -128,11 +138,16 @@ def _rmse_cm(pred: np.ndarray, truth: np.ndarray) -> float:
 
 def evaluate_recording(args: tuple) -> list[dict]:
     """One test recording, every fraction, one variant (protocol 1)."""
-    library, test, task, variant, fractions = args
+    library, test, task, variant, fractions, threshold = args
     model = library[task]
-    true_alpha = model.duration / test.duration
     truth = test.robot
-    prior = model.predict(test.t, alpha=true_alpha).robot.mean
+    clock = test.t
+    if variant.onset:  # causal: decided on the observed samples alone (every STEP-th frame)
+        seen_all = np.arange(0, test.n_steps, STEP)
+        onset = detect_onset(test.t[seen_all], test.human[seen_all], threshold)
+        clock = test.t - (0.0 if onset is None else onset)
+    true_alpha = model.duration / (clock[-1] if variant.onset else test.duration)
+    prior = model.predict(np.maximum(clock, 0.0), alpha=true_alpha).robot.mean
     online = (
         pf.OnlineFilter(library, "kalman", **variant.options)
         if variant.method == "kalman"
@@ -140,21 +155,24 @@ def evaluate_recording(args: tuple) -> list[dict]:
     )
     rows, fed = [], 0
     for f in fractions:
-        seen = np.flatnonzero(test.t <= f * test.duration + 1e-9)[::STEP]
+        seen = np.arange(0, test.n_steps, STEP)
+        seen = seen[(test.t[seen] <= f * test.duration + 1e-9) & (clock[seen] >= 0.0)]
         rest = np.flatnonzero(test.t > f * test.duration + 1e-9)
-        t, y = test.t[seen], test.human[seen]
+        t, y = clock[seen], test.human[seen]
+        query = np.maximum(clock, 0.0)
         if online is not None:
+            belief = online.belief
             for j in seen[fed:]:
-                belief = online.update(test.t[j], test.human[j])
+                belief = online.update(clock[j], test.human[j])
             fed = seen.size
             recognised, alpha = belief.task, belief.alpha[task].value
-            pred = online.predict(test.t, task).robot.mean
+            pred = online.predict(query, task).robot.mean
         else:
             rec = library.recognize(t, y)
             recognised = rec.task
             post = rec.phase_posterior(task)
             alpha = post.mean if variant.average else rec.alpha[task]
-            pred = rec.predict(test.t, task, average=variant.average).robot.mean
+            pred = rec.predict(query, task, average=variant.average).robot.mean
         row = {
             "fraction": f,
             "task": task,
@@ -189,14 +207,19 @@ def protocol_ours(data: Path, variants, roles, fractions, n_jobs: int, limit: in
         demos, labels, split, names = load_nuisi(data, role)
         train = split == "train"
         tests = np.flatnonzero(~train)[:limit]
+        threshold = default_threshold([d for d, k in zip(demos, train, strict=True) if k])
         libraries: dict[str, pf.TaskLibrary] = {}
         for v in variants:
-            key = _label(v.fit)
+            key = _label(v.fit) + (", from detected onset" if v.onset else "")
             if key not in libraries:
                 start = time.perf_counter()
-                libraries[key] = fit_library(demos, labels, names, train, v.fit)
+                libraries[key] = fit_library(
+                    demos, labels, names, train, v.fit, threshold if v.onset else None
+                )
                 fit_times[role, key] = time.perf_counter() - start
-            jobs = [(libraries[key], demos[i], names[labels[i]], v, fractions) for i in tests]
+            jobs = [
+                (libraries[key], demos[i], names[labels[i]], v, fractions, threshold) for i in tests
+            ]
             rows = parallel_map(evaluate_recording, jobs, n_jobs, f"{role[:6]}: {v.name[:30]}")
             results[role, v.name] = [r for rs in rows for r in rs]
         results[role, "sensor_std"] = {
