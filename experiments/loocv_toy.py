@@ -2,7 +2,9 @@
 
 Run: ``python experiments/loocv_toy.py``. For each observed fraction, every demonstration
 of every task is held out in turn (its task refitted without it), and recognised from
-every second sample of its first part with 5 mm noise. Prints a markdown table.
+every second sample of its first part with 5 mm noise: by a library fitted with the
+sensor noise known (``obs_noise=0.005``) and by one fitted with no noise argument (the
+defaults, ``obs_noise="auto"``). Prints a markdown table.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ def main(argv: list[str] | None = None) -> str:
     rows = []
     for fraction in args.fractions:
         rng = np.random.default_rng(42)
-        hits = {"plugin": 0, "marginal": 0}
+        hits = {"plugin": 0, "marginal": 0, "defaults": 0}
         alpha_err, n = [], 0
         for name, demos in data.items():
             for i, demo in enumerate(demos):
@@ -42,9 +44,13 @@ def main(argv: list[str] | None = None) -> str:
                 library = pf.TaskLibrary(fold)
                 idx = np.arange(0, max(int(fraction * demo.n_steps), 1), 2)
                 y = demo.human[idx] + rng.normal(0.0, NOISE, (idx.size, 3))
-                for rule in hits:
+                for rule in ("plugin", "marginal"):
                     rec = library.recognize(demo.t[idx], y, rule=rule)
                     hits[rule] += rec.task == name
+                # library defaults: no noise argument (obs_noise="auto", phasefilter.noise)
+                fold_demos = {**data, name: demos[:i] + demos[i + 1 :]}
+                default = pf.TaskLibrary.fit(fold_demos).recognize(demo.t[idx], y)
+                hits["defaults"] += default.task == name
                 alpha_err.append(abs(rec.alpha[name] - fold[name].duration / demo.duration))
                 n += 1
         rows.append(
@@ -54,10 +60,18 @@ def main(argv: list[str] | None = None) -> str:
                 f"{hits['plugin'] / n:.3f}",
                 f"{hits['marginal'] / n:.3f}",
                 f"{np.median(alpha_err):.3f}",
+                f"{hits['defaults'] / n:.3f}",
             ]
         )
     table = markdown_table(
-        ["observed", "folds", "accuracy plugin", "accuracy marginal", "median |alpha* - alpha|"],
+        [
+            "observed",
+            "folds",
+            "accuracy plugin",
+            "accuracy marginal",
+            "median |alpha* - alpha|",
+            "accuracy, library defaults (no noise argument)",
+        ],
         rows,
     )
     print(table)

@@ -5,11 +5,13 @@ and occluded samples, and predict the robot's trajectory by Gaussian conditionin
 """
 
 from phasefilter.aligned import TimeAlignedProMP
+from phasefilter.alignment import Alignment, TimingProfile
 from phasefilter.basis import GaussianBasis
 from phasefilter.demos import Demonstration
 from phasefilter.estimators import FilterResult
 from phasefilter.grid import AlphaGrid, PhasePosterior, alpha_grid, phase_posterior
 from phasefilter.online import Belief, Estimate, FilterHistory, OnlineFilter, filter_session
+from phasefilter.onset import OnsetDetector, detect_onset, trim_to_onset
 from phasefilter.phase import PhaseMap
 from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
 from phasefilter.session import Session
@@ -19,6 +21,7 @@ from phasefilter.tasks import Recognition, TaskLibrary
 __version__ = "0.1.0"
 
 __all__ = [
+    "Alignment",
     "AlphaGrid",
     "Belief",
     "Estimate",
@@ -26,6 +29,7 @@ __all__ = [
     "FilterResult",
     "FixedLagSmoother",
     "OnlineFilter",
+    "OnsetDetector",
     "Demonstration",
     "GaussianBasis",
     "InteractionProMP",
@@ -36,10 +40,13 @@ __all__ = [
     "SmoothResult",
     "TaskLibrary",
     "TimeAlignedProMP",
+    "TimingProfile",
     "TrajectoryDistribution",
     "WeightPosterior",
     "alpha_grid",
+    "detect_onset",
     "filter_session",
     "phase_posterior",
     "smooth",
+    "trim_to_onset",
 ]

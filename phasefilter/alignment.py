@@ -37,7 +37,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize
 
 from phasefilter._linalg import LOG_2PI, cholesky
 from phasefilter._validation import check_int, check_scalar
@@ -219,6 +218,8 @@ def _fit_warp(
         dz = warp.jacobian(theta, tau)  # (T, K)
         J = -(dmean[:, :, None] * dz[:, None, :]).reshape(-1, n_knots) * norm
         return np.vstack([J, centre])
+
+    from scipy import optimize  # lazily: only fitting with alignment needs it
 
     return optimize.least_squares(
         residual, np.zeros(n_knots), jac=jacobian, method="lm", xtol=1e-6, ftol=1e-8
