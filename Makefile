@@ -28,6 +28,8 @@ test: lint
 bench: $(STAMP)
 	$(PY) experiments/bench_recognize.py
 	OPENBLAS_NUM_THREADS=1 $(PY) experiments/bench_recognize.py
+	$(PY) experiments/bench_fit.py
+	OPENBLAS_NUM_THREADS=1 $(PY) experiments/bench_fit.py
 
 clean:
 	rm -rf $(VENV) demo-output .pytest_cache

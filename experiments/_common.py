@@ -60,12 +60,33 @@ def blas_threads() -> str:
         return os.environ.get("OPENBLAS_NUM_THREADS", "default")
 
 
+class ExperimentParser(argparse.ArgumentParser):
+    """Arguments of an experiment; ``--quick`` without ``--out`` writes to ``results/quick``.
+
+    A quick run (a smoke test) must never write over the committed full results.
+    """
+
+    def parse_args(self, args: Sequence[str] | None = None, namespace: Any = None) -> Any:  # type: ignore[override]
+        parsed = super().parse_args(args, namespace)
+        if getattr(parsed, "quick", False) and parsed.out is None:
+            parsed.out = RESULTS / "quick"
+        elif parsed.out is None:
+            parsed.out = RESULTS
+        return parsed
+
+
 def parser(description: str) -> argparse.ArgumentParser:
     """The arguments every experiment takes."""
-    p = argparse.ArgumentParser(description=description)
+    p = ExperimentParser(description=description)
     p.add_argument("--quick", action="store_true", help="small seeded version (smoke test)")
     p.add_argument("--n-jobs", type=int, default=1, help="joblib workers for folds / sweeps")
-    p.add_argument("--out", type=Path, default=RESULTS, help="folder for tables and figures")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for tables and figures (default experiments/results; "
+        "experiments/results/quick with --quick)",
+    )
     p.add_argument("--seed", type=int, default=0)
     return p
 

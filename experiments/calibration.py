@@ -35,10 +35,14 @@ def main(argv: list[str] | None = None) -> str:
     """Run, write ``calibration.md``; return the table."""
     p = parser(__doc__)
     p.add_argument("--trials", type=int, default=30, help="trials per case")
-    args = p.parse_args(argv)
-    library = pf.TaskLibrary.fit(
-        make_toy_dataset(np.random.default_rng(12345)), obs_noise=MOCAP_NOISE
+    p.add_argument(
+        "--defaults",
+        action="store_true",
+        help="fit the library with no noise argument (writes calibration_defaults.md)",
     )
+    args = p.parse_args(argv)
+    noise = {} if args.defaults else {"obs_noise": MOCAP_NOISE}
+    library = pf.TaskLibrary.fit(make_toy_dataset(np.random.default_rng(12345)), **noise)
     n = 3 if args.quick else args.trials
     jobs = [(library, m, c, n, args.seed + 1) for m in METHODS for c in CASES]
     results = parallel_map(run, jobs, args.n_jobs, "cases")
@@ -66,10 +70,11 @@ def main(argv: list[str] | None = None) -> str:
         ],
         rows,
     )
-    cmd = "python experiments/calibration.py" + (" --quick" if args.quick else "")
+    flags = (" --quick" if args.quick else "") + (" --defaults" if args.defaults else "")
+    cmd = "python experiments/calibration.py" + flags
     write_result(
         args.out,
-        "calibration",
+        "calibration_defaults" if args.defaults else "calibration",
         "Calibration of the online filters",
         f"Command: `{cmd}`; {n} seeded trials per case, 3 checks each.\n\n{table}",
     )

@@ -61,9 +61,7 @@ def fold(args: tuple) -> list[dict]:
     truth = test.robot[-1]
     rows = []
     aligned = pf.TimeAlignedProMP.fit(train, obs_noise=MOCAP_NOISE)
-    err, width = _final(
-        aligned.promp.final_pose(aligned.condition(test.t[::5], y_all[::5])), truth
-    )
+    err, width = _final(aligned.promp.final_pose(aligned.condition(test.t[::5], y_all[::5])), truth)
     rows.append(
         {
             "method": "time-aligned, end",

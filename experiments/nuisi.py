@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import RESULTS, markdown_table, parallel_map, parser, pyplot, write_result  # noqa: E402
+from _common import markdown_table, parallel_map, parser, pyplot, write_result  # noqa: E402
 
 import phasefilter as pf  # noqa: E402
 from phasefilter.onset import default_threshold, detect_onset, trim_to_onset  # noqa: E402
@@ -165,19 +165,21 @@ def evaluate_recording(args: tuple) -> list[dict]:
             for j in seen[fed:]:
                 belief = online.update(clock[j], test.human[j])
             fed = seen.size
-            recognised, alpha = belief.task, belief.alpha[task].value
+            recognised, (alpha, alpha_std) = belief.task, belief.alpha[task]
             pred = online.predict(query, task).robot.mean
         else:
             rec = library.recognize(t, y)
             recognised = rec.task
             post = rec.phase_posterior(task)
             alpha = post.mean if variant.average else rec.alpha[task]
+            alpha_std = post.std
             pred = rec.predict(query, task, average=variant.average).robot.mean
         row = {
             "fraction": f,
             "task": task,
             "correct": recognised == task,
             "alpha_error": abs(alpha - true_alpha) / true_alpha,
+            "alpha_covered": abs(alpha - true_alpha) <= 2.0 * alpha_std,
         }
         if rest.size:
             row.update(
@@ -288,7 +290,7 @@ def main(argv: list[str] | None = None) -> str:
     variants = (VARIANTS[0], VARIANTS[2], VARIANTS[4]) if quick else VARIANTS
     roles = list(ROLES)[:1] if quick else list(ROLES)
     limit = 4 if quick else None
-    out = RESULTS / "quick" if quick and args.out == RESULTS else args.out
+    out = args.out  # results/quick for --quick (see _common.ExperimentParser)
     start = time.perf_counter()
     results, fit_times = protocol_ours(args.data, variants, roles, fractions, args.n_jobs, limit)
     authors = protocol_authors(args.data, roles, args.n_jobs, 2 if quick else None, {})
@@ -320,6 +322,7 @@ def main(argv: list[str] | None = None) -> str:
                         f"{_mean(sel, 'wrist_prior'):.1f}",
                         f"{_mean(sel, 'arm_prior'):.1f}",
                         f"{_mean(sel, 'alpha_error'):.3f}",
+                        f"{_mean(sel, 'alpha_covered'):.2f}",
                     ]
                 )
         noise = ", ".join(f"{k}: {100 * s:.1f} cm" for k, s in results[role, "sensor_std"].items())
@@ -339,6 +342,7 @@ def main(argv: list[str] | None = None) -> str:
                     "wrist: prior @ true timing",
                     "arm: prior @ true timing",
                     "rel. alpha error",
+                    "true alpha within +-2 std",
                 ],
                 err_rows,
             )

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import MOCAP_NOISE, RESULTS, markdown_table, parser, write_result  # noqa: E402
+from _common import MOCAP_NOISE, markdown_table, parser, write_result  # noqa: E402
 
 import phasefilter as pf  # noqa: E402
 from phasefilter.sim.smoothing import compare_with_filter  # noqa: E402
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> str:
     print(table)
     cmd = "python experiments/smoothing.py" + (" --quick" if args.quick else "")
     # a --quick run never writes over the committed results
-    out = RESULTS / "quick" if args.quick and args.out == RESULTS else args.out
+    out = args.out  # results/quick for --quick (see _common.ExperimentParser)
     write_result(
         out,
         "smoothing",
