@@ -105,6 +105,8 @@ def load_archive(
         kind, or has an unsupported version.
     """
     path = Path(path)
+    if not path.exists() and path.suffix != ".npz" and path.with_name(path.name + ".npz").exists():
+        path = path.with_name(path.name + ".npz")  # save() appended the suffix
     if not path.exists():
         raise FileNotFoundError(f"No such phasefilter file: {path}")
     try:

@@ -169,6 +169,9 @@ class OnlineFilter:
         Grid size per task (grid method; default 25).
     record : bool
         Keep every sample and belief; :meth:`history` returns them as arrays.
+    obs_noise : float or array_like, shape (n_human,), optional
+        Sensor noise standard deviation of the stream (DoF units), replacing the one the
+        library was fitted with (:meth:`TaskLibrary.with_sensor_noise`).
     **options
         The estimator's own settings: grid ``widen``, ``rule`` ("plugin" or "marginal");
         kalman ``onset_std``, ``rate_noise``, ``rate_std``
@@ -183,10 +186,13 @@ class OnlineFilter:
         n_alpha: int | None = None,
         *,
         record: bool = False,
+        obs_noise: float | ArrayLike | None = None,
         **options: Any,
     ) -> None:
         if not isinstance(library, TaskLibrary):
             raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
+        if obs_noise is not None:
+            library = library.with_sensor_noise(obs_noise)
         self.library = library
         self._models = tuple(library[name] for name in library.names)
         self.estimator = make_estimator(

@@ -249,6 +249,20 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
             raise ValueError(f"Unknown task {name!r}; expected one of {list(self._names)}")
         return self._names.index(name)
 
+    def with_sensor_noise(self, sensor_std: float | ArrayLike) -> TaskLibrary:
+        """The same library with another sensor noise on every task's human DoFs.
+
+        Use it when the observations come from a different sensor than the one the
+        library was fitted for (see :meth:`InteractionProMP.with_sensor_noise`).
+
+        Parameters
+        ----------
+        sensor_std : float or array_like, shape (n_human,)
+            Standard deviation (DoF units), >= 0.
+        """
+        models = {name: m.with_sensor_noise(sensor_std) for name, m in self._models.items()}
+        return TaskLibrary(models, dict(zip(self._names, np.exp(self._log_prior), strict=True)))
+
     @classmethod
     def fit(
         cls,
@@ -293,6 +307,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         rule: str = "plugin",
         *,
         widen: float = DEFAULT_WIDEN,
+        obs_noise: float | ArrayLike | None = None,
     ) -> Recognition:
         """Which task, at which speed, from partial human observations (SPEC section 6).
 
@@ -309,11 +324,18 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
             ``"marginal"``: by its likelihood averaged over the alpha prior.
         widen : float
             Grid widening, see :func:`phasefilter.grid.alpha_grid`.
+        obs_noise : float or array_like, shape (n_human,), optional
+            Sensor noise standard deviation of these observations (DoF units), replacing
+            the one the library was fitted with (:meth:`with_sensor_noise`).
 
         Returns
         -------
         Recognition
         """
+        if obs_noise is not None:
+            return self.with_sensor_noise(obs_noise).recognize(
+                t_obs, y_obs, n_alpha, rule, widen=widen
+            )
         t, y = check_observations(t_obs, y_obs, self.n_human)
         posteriors = tuple(
             phase_posterior(model, t, y, grid=alpha_grid(model, n_alpha, widen))

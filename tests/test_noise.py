@@ -93,3 +93,32 @@ def test_with_sensor_noise_replaces_the_sensor_part(toy_data):
     np.testing.assert_allclose(a.noise_var, b.noise_var, rtol=1e-9)
     with pytest.raises(ValueError, match="sensor_std finite and >= 0"):
         b.with_sensor_noise(-1.0)
+
+
+def test_sensor_noise_per_call_equals_a_library_with_that_noise(library, toy_data):
+    """recognize(obs_noise=) and OnlineFilter(obs_noise=) use the library re-noised."""
+    demo = toy_data["plate_handover"][0]
+    idx = np.arange(0, 40, 3)
+    t, y = demo.t[idx], demo.human[idx]
+    renoised = library.with_sensor_noise(0.02)
+    for model in renoised.values():
+        np.testing.assert_allclose(model.info["sensor_std"], 0.02)
+    a = library.recognize(t, y, obs_noise=0.02)
+    b = renoised.recognize(t, y)
+    np.testing.assert_allclose(a.log_probabilities, b.log_probabilities)
+    assert not np.allclose(a.log_probabilities, library.recognize(t, y).log_probabilities)
+    online = pf.OnlineFilter(library, obs_noise=0.02)
+    for tj, yj in zip(t, y, strict=True):
+        belief = online.update(tj, yj)
+    np.testing.assert_allclose(
+        [belief.probabilities[n] for n in library.names], np.exp(b.log_probabilities), atol=1e-9
+    )
+
+
+def test_load_accepts_what_save_was_given(library, tmp_path):
+    written = library.save(tmp_path / "mylib")
+    assert written.name == "mylib.npz"
+    again = pf.TaskLibrary.load(tmp_path / "mylib")
+    assert again.names == library.names
+    with pytest.raises(FileNotFoundError):
+        pf.TaskLibrary.load(tmp_path / "other")
