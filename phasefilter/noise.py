@@ -16,11 +16,17 @@ spread (:func:`human_spread`, the same for all DoFs; ``c`` has no units) and
   left-out human DoFs at their own (known) phases is summed over the folds
   (:func:`heldout_noise_scale`). This is empirical Bayes on data the model has not seen; it
   absorbs the shape variation that the few demonstrations do not span and the residuals'
-  correlation (measured on NuiSI v2: 1-6 cm on the wrist, by task);
-- ``NOISE_FLOOR`` is a prior on sensors: no tracker is assumed better than 2 % of the
-  motion's spread. On clean synthetic demonstrations the held-out choice is the smallest
-  value of the search, since nothing in them is noisy; the floor keeps noisier run-time
-  observations from collapsing the likelihood (5 mm mocap noise on the toy library).
+  correlation (measured on NuiSI v2: 1.3-4.9 cm on the wrist, by task);
+- ``NOISE_FLOOR`` is a prior on sensors and on how far a new trial is from the
+  demonstrations: no tracker is assumed better than 3 % of the motion's spread (5 mm on a
+  reach of 17 cm spread). On clean synthetic demonstrations the held-out choice is the
+  smallest value of the search, since nothing in them is noisy, and the floor decides. It
+  was chosen among 2, 3 and 5 % on the synthetic toy data observed with 5 mm noise
+  (experiments/calibration.py --defaults and experiments/loocv_toy.py): 2 % gave a phase
+  coverage of 0.80 for both filters at constant speed, 3 % the same coverage (0.88 grid,
+  0.93 Kalman) and recognition (0.98 at 25 % observed) as a library told the true 5 mm,
+  5 % more coverage (0.91 / 0.99) but recognition 0.96. On real data the held-out choice
+  lies far above the floor (8-32 % by task on NuiSI v2).
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from phasefilter._linalg import cholesky
 FloatArray = NDArray[np.float64]
 
 #: Smallest sensor noise of ``obs_noise="auto"``, relative to each human DoF's spread.
-NOISE_FLOOR = 0.02
+NOISE_FLOOR = 0.03
 #: Relative noise scales searched by the held-out evidence (log-spaced).
 SCALE_GRID = np.geomspace(1e-3, 1.0, 31)
 #: Human samples of each held-out demonstration that enter its evidence.

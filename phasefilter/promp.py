@@ -383,7 +383,7 @@ class InteractionProMP:
             Sensor noise standard deviation of each human DoF (DoF units), added in
             quadrature to the regression residual variance to form ``Sigma_y``. ``"auto"``
             (default): chosen by the held-out evidence of the demonstrations, never below
-            2 % of each DoF's spread (:mod:`phasefilter.noise`); the choice is kept in
+            3 % of the motion's spread (:mod:`phasefilter.noise`); the choice is kept in
             ``info`` (``sensor_std``, ``noise_scale``). Pass the sensor's known noise when
             you have it.
         min_alpha_std : float
