@@ -73,6 +73,9 @@ class TimeAlignedProMP:
         aligned = [dtw_align(reference, demo) for demo in demos]
         return cls(InteractionProMP.fit(aligned, n_basis, **fit_kwargs))
 
+    def __repr__(self) -> str:
+        return f"TimeAlignedProMP({self.promp!r})"
+
     @property
     def n_human(self) -> int:
         """Number of human DoFs P."""

@@ -366,6 +366,12 @@ class TimingProfile:
         profiles = np.array(profiles)
         return cls(z, profiles.mean(axis=0), profiles.std(axis=0), float(np.mean(q)))
 
+    def __repr__(self) -> str:
+        return (
+            f"TimingProfile(n_bins={self.z.size}, log_speed_std={self.log_speed_std.mean():.3g} "
+            f"(mean over phase), rate_noise={self.rate_noise:.4g} 1/s)"
+        )
+
     def to_info(self) -> dict[str, Any]:
         """JSON-serialisable form (kept in a model's ``info["timing"]``)."""
         return {

@@ -1,15 +1,30 @@
-"""The ``phasefilter`` command line."""
+"""The phasefilter command line: demo, train, recognize, smooth.
+
+Every command prints a one-line message and exits with status 2 on bad input, a missing
+file or a missing optional dependency (no traceback).
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+
+class UsageError(ValueError):
+    """A command-line argument that does not make sense (reported in one line)."""
 
 
 def _demo(args: argparse.Namespace) -> int:
     from phasefilter import demo
 
+    if args.fraction is not None and not args.toy:
+        raise UsageError("--fraction applies to the --toy demo only")
+    if args.fraction is None:
+        args.fraction = 0.25
     if args.toy:
         demo.run_toy_demo(out=args.out, seed=args.seed, fraction=args.fraction)
     else:
@@ -18,8 +33,6 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _smooth(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from phasefilter.online import filter_session
     from phasefilter.plotting import _pyplot, plot_smoothing
     from phasefilter.session import Session
@@ -48,12 +61,65 @@ def _smooth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train(args: argparse.Namespace) -> int:
+    from phasefilter.datasets import read_demonstrations
+    from phasefilter.tasks import TaskLibrary
+
+    data = read_demonstrations(args.data)
+    options: dict = {"n_basis": args.n_basis, "phase": args.phase}
+    if args.obs_noise is not None:
+        options["obs_noise"] = args.obs_noise
+    library = TaskLibrary.fit(data, **options)
+    written = library.save(args.out)
+    for name, model in library.items():
+        print(f"{name}: {len(data[name])} demos, {model!r}")
+    noise = library[library.names[0]].info["sensor_std"]
+    print(f"sensor noise {', '.join(f'{s:.4g}' for s in noise)}; wrote {written}")
+    return 0
+
+
+def _recognize(args: argparse.Namespace) -> int:
+    from phasefilter.session import Session
+    from phasefilter.tasks import TaskLibrary
+
+    library = TaskLibrary.load(args.library)
+    path = Path(args.observations)
+    session = Session.from_csv(path) if path.suffix == ".csv" else Session.load(path)
+    rec = library.recognize(session.t, session.y, obs_noise=args.obs_noise)
+    for name, p in rec.probabilities.items():
+        post = rec.phase_posterior(name)
+        print(f"{name:24s} p = {p:.3f}   alpha = {post.mean:.3f} ± {post.std:.3f}")
+    model = library[rec.task]
+    end = model.final_pose(rec.weight_posterior(average=True))
+    print(
+        f"most probable: {rec.task}; predicted final robot pose: {np.round(end.robot.mean[0], 4)}"
+    )
+    return 0
+
+
+EXAMPLES = {
+    "demo": "example: phasefilter demo --toy --fraction 0.3 --out demo-output",
+    "train": "example: phasefilter train demos.csv -o library.npz   (layout: phasefilter.datasets)",
+    "recognize": "example: phasefilter recognize partial.csv --library library.npz",
+    "smooth": "example: phasefilter smooth session.csv --library library.npz -o smoothed",
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Argument parser of the ``phasefilter`` command."""
-    parser = argparse.ArgumentParser(prog="phasefilter", description=__doc__)
+    from phasefilter import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="phasefilter",
+        description="Interaction ProMPs with phase estimation: recognise the task, the phase "
+        "and the robot trajectory from a person's partial motion.",
+    )
+    parser.add_argument("--version", action="version", version=f"phasefilter {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser(
-        "demo", help="simulated assembly: the arm hands over while the person still moves"
+        "demo",
+        help="simulated assembly: the arm hands over while the person still moves",
+        epilog=EXAMPLES["demo"],
     )
     demo.add_argument("--out", default="demo-output", help="folder for the pictures")
     demo.add_argument("--seed", type=int, default=0)
@@ -64,12 +130,35 @@ def build_parser() -> argparse.ArgumentParser:
         help="pure-numpy demo instead: recognise from part of a trial, plot robot bands",
     )
     demo.add_argument(
-        "--fraction", type=float, default=0.25, help="observed fraction of the trial (--toy)"
+        "--fraction", type=float, default=None, help="observed fraction of the trial (--toy; 0.25)"
     )
     demo.set_defaults(func=_demo)
+    tr = sub.add_parser(
+        "train",
+        help="fit a task library from a CSV of demonstrations (task,demo,t,human_*,robot_*)",
+        epilog=EXAMPLES["train"],
+    )
+    tr.add_argument("data", help="CSV file of demonstrations (see phasefilter.datasets)")
+    tr.add_argument("-o", "--out", required=True, help="library file to write (.npz)")
+    tr.add_argument("--n-basis", type=int, default=20, help="basis functions per DoF")
+    tr.add_argument("--phase", choices=("linear", "aligned"), default="linear")
+    tr.add_argument(
+        "--obs-noise", type=float, default=None, help="sensor noise std (DoF units); default auto"
+    )
+    tr.set_defaults(func=_train)
+    rc = sub.add_parser(
+        "recognize",
+        help="recognise the task and speed from one partial observation (.csv or .npz session)",
+        epilog=EXAMPLES["recognize"],
+    )
+    rc.add_argument("observations", help="session file: t (s since onset), human_* (NaN = unseen)")
+    rc.add_argument("--library", required=True, help="task library file (phasefilter train)")
+    rc.add_argument("--obs-noise", type=float, default=None, help="sensor noise std of these data")
+    rc.set_defaults(func=_recognize)
     sm = sub.add_parser(
         "smooth",
         help="smooth a recorded session (.npz or .csv): task, phase band, robot trajectory",
+        epilog=EXAMPLES["smooth"],
     )
     sm.add_argument("session", help="session file (Session.save .npz or Session.to_csv .csv)")
     sm.add_argument("--library", required=True, help="task library file (TaskLibrary.save)")
@@ -82,10 +171,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+EXTRAS = {"pybullet": "sim", "gtsam": "smooth", "PIL": "sim"}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the process exit code."""
+    """Entry point; returns the process exit code (2 with a one-line message on errors)."""
     args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except ModuleNotFoundError as exc:
+        extra = EXTRAS.get((exc.name or "").split(".")[0])
+        hint = f'; install it with pip install "phasefilter[{extra}]"' if extra else ""
+        print(f"phasefilter {args.command}: missing module {exc.name!r}{hint}", file=sys.stderr)
+    except (ValueError, TypeError, OSError) as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"phasefilter {args.command}: error: {message}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":

@@ -70,6 +70,12 @@ class Demonstration:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
+    def __repr__(self) -> str:
+        return (
+            f"Demonstration(n_steps={self.n_steps}, duration={self.duration:.4g} s, "
+            f"n_human={self.n_human}, n_robot={self.n_robot})"
+        )
+
     @property
     def n_steps(self) -> int:
         """Number of samples T."""

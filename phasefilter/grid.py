@@ -51,6 +51,12 @@ class AlphaGrid:
     log_prior: FloatArray
     log_prior_density: FloatArray | None = None
 
+    def __repr__(self) -> str:
+        return (
+            f"AlphaGrid(n_alpha={self.alphas.size}, alpha={self.alphas[0]:.4g}.."
+            f"{self.alphas[-1]:.4g})"
+        )
+
     @property
     def n_alpha(self) -> int:
         """Number of grid points A."""

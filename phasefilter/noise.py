@@ -70,6 +70,13 @@ class NoiseChoice:
     heldout_scale: float | None
     spread: FloatArray
 
+    def __repr__(self) -> str:
+        heldout = "None" if self.heldout_scale is None else f"{self.heldout_scale:.4g}"
+        return (
+            f"NoiseChoice(sensor_std={self.sensor_std[0]:.4g}, scale={self.scale:.4g}, "
+            f"heldout_scale={heldout})"
+        )
+
     def to_info(self) -> dict[str, object]:
         """JSON-serialisable summary for a model's ``info``."""
         return {

@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from phasefilter import _repr
 from phasefilter._validation import check_float_array, check_phase_times, check_scalar
 from phasefilter.estimators import Estimator, FilterResult, make_estimator
 from phasefilter.estimators.base import options_of
@@ -35,7 +36,10 @@ class Estimate(NamedTuple):
     std: float
 
     def __repr__(self) -> str:
-        return f"Estimate({self.value:.4g} ± {self.std:.4g})"
+        return f"Estimate({_repr.estimate(self.value, self.std)})"
+
+    def __str__(self) -> str:
+        return _repr.estimate(self.value, self.std)
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,6 +150,13 @@ class FilterHistory:
     phase: FloatArray
     phase_std: FloatArray
     method: str
+
+    def __repr__(self) -> str:
+        span = f", t={_repr.num(self.t[0])}-{_repr.num(self.t[-1])} s" if self.t.size else ""
+        return (
+            f"FilterHistory(n_samples={self.t.size}, tasks={list(self.names)}, "
+            f"method={self.method!r}{span})"
+        )
 
     def to_session(self, **metadata: Any) -> Session:
         """The recorded samples as a :class:`phasefilter.Session` (e.g. for offline smoothing)."""

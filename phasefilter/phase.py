@@ -32,6 +32,7 @@ from numpy.polynomial.hermite_e import hermegauss
 from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
+from phasefilter import _repr
 from phasefilter._validation import check_float_array, check_scalar
 
 FloatArray = NDArray[np.float64]
@@ -76,6 +77,14 @@ class GaussianTiming:
     t_ref: float
     mean: FloatArray
     cov: FloatArray
+
+    def __repr__(self) -> str:
+        rate, rate_std = self.rate_moments()
+        return (
+            f"GaussianTiming(t_ref={self.t_ref:.4g} s, "
+            f"phase={_repr.estimate(self.mean[0], np.sqrt(self.cov[0, 0]))}, "
+            f"rate={_repr.estimate(rate, rate_std)} 1/s)"
+        )
 
     def moments(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Exact mean and variance of ``z(t) = z + exp(r) (t - t_ref)``, shapes of ``t``.

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
-from phasefilter import io, noise
+from phasefilter import _repr, io, noise
 from phasefilter._linalg import cholesky, design_matrix, kalman_update
 from phasefilter._validation import (
     check_choice,
@@ -195,6 +195,14 @@ class TrajectoryDistribution:
                 f"Expected mean and var with shape ({self.t.shape[0]}, n_dofs), "
                 f"got {self.mean.shape} and {self.var.shape}"
             )
+
+    def __repr__(self) -> str:
+        span = f", t={self.t[0]:.4g}..{self.t[-1]:.4g}" if self.t.size else ""
+        cov = ", with cov" if self.cov is not None else ""
+        return (
+            f"TrajectoryDistribution(n_steps={self.t.size}, n_dofs={self.mean.shape[1]}, "
+            f"n_human={self.n_human}{span}{cov})"
+        )
 
     @property
     def std(self) -> FloatArray:
@@ -483,6 +491,17 @@ class InteractionProMP:
             alpha_mean,
             alpha_std,
             info,
+        )
+
+    def __repr__(self) -> str:
+        phase = self.info.get("phase", "linear")
+        demos = self.info.get("n_demos")
+        return (
+            f"InteractionProMP(n_human={self.n_human}, n_robot={self.n_robot}, "
+            f"n_basis={self.n_basis}, duration={self.duration:.4g} s, "
+            f"alpha={_repr.estimate(self.alpha_mean, self.alpha_std)}, phase={phase!r}"
+            + (f", n_demos={demos}" if demos is not None else "")
+            + ")"
         )
 
     def with_sensor_noise(self, sensor_std: float | ArrayLike) -> InteractionProMP:

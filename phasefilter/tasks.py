@@ -69,6 +69,13 @@ class Recognition:
     t_obs: FloatArray
     y_obs: FloatArray
 
+    def __repr__(self) -> str:
+        probs = ", ".join(f"{n!r}: {p:.3g}" for n, p in self.probabilities.items())
+        return (
+            f"Recognition(task={self.task!r}, probabilities={{{probs}}}, "
+            f"n_obs={self.t_obs.size}, rule={self.rule!r})"
+        )
+
     @property
     def task(self) -> str:
         """Name of the most probable task."""

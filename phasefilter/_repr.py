@@ -1,0 +1,25 @@
+"""Short, readable representations shared by the value objects (shapes and key numbers)."""
+
+from __future__ import annotations
+
+import math
+
+
+def num(x: float) -> str:
+    """A number at 4 significant digits."""
+    return f"{float(x):.4g}"
+
+
+def estimate(value: float, std: float) -> str:
+    """``value ± std`` with the std at 2 significant digits and the value to the same place.
+
+    ``estimate(0.80423, 0.01234) == "0.804 ± 0.012"``; a zero or non-finite std gives the
+    value at 4 significant digits.
+    """
+    value, std = float(value), float(std)
+    if not math.isfinite(std) or std <= 0.0 or not math.isfinite(value):
+        return f"{value:.4g} ± {std:.2g}"
+    decimals = max(0, 1 - math.floor(math.log10(std)))
+    if decimals > 8 or abs(value) >= 1e6:
+        return f"{value:.4g} ± {std:.2g}"
+    return f"{value:.{decimals}f} ± {std:.{decimals}f}"

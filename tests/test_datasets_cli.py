@@ -1,0 +1,80 @@
+"""Your own data in: the demonstration CSV, and the train / recognize commands."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import phasefilter as pf
+from phasefilter.cli import main
+from phasefilter.datasets import read_demonstrations, write_demonstrations
+
+
+@pytest.fixture()
+def demo_csv(tmp_path, toy_data):
+    return write_demonstrations(tmp_path / "demos.csv", toy_data)
+
+
+def test_csv_round_trip(demo_csv, toy_data):
+    back = read_demonstrations(demo_csv)
+    assert list(back) == list(toy_data)
+    for name, demos in toy_data.items():
+        assert len(back[name]) == len(demos)
+        for a, b in zip(back[name], demos, strict=True):
+            np.testing.assert_array_equal(a.t, b.t)
+            np.testing.assert_array_equal(a.human, b.human)
+            np.testing.assert_array_equal(a.robot, b.robot)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("", "empty"),
+        ("t,demo,task,human_0\n", "start with task,demo,t"),
+        ("task,demo,t,x\n", "human_\\* columns"),
+        ("task,demo,t,human_0\na,0,0.0,1.0\na,0,zero,1.0\n", "non-numeric cell in task 'a'"),
+        ("task,demo,t,human_0\na,0,0.0,1.0\na,0,0.0,2.0\n", "t strictly increasing"),
+        ("task,demo,t,human_0\na,0,0.0\n", "line 2 has 3 cells"),
+        ("task,demo,t,human_0\n", "no samples"),
+    ],
+)
+def test_bad_csv_is_a_clear_error(tmp_path, text, match):
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=match):
+        read_demonstrations(path)
+
+
+def test_train_then_recognize(demo_csv, tmp_path, toy_data, capsys):
+    out = tmp_path / "lib"
+    assert main(["train", str(demo_csv), "-o", str(out)]) == 0
+    library = pf.TaskLibrary.load(out)
+    assert library.names == tuple(toy_data)
+    trial = toy_data["screw_handover"][0]
+    pf.Session(trial.t[:60:3], trial.human[:60:3]).to_csv(tmp_path / "partial.csv")
+    capsys.readouterr()
+    assert main(["recognize", str(tmp_path / "partial.csv"), "--library", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "most probable: screw_handover" in printed
+
+
+def test_cli_errors_are_one_line_without_traceback(tmp_path):
+    runs = [
+        ["recognize", str(tmp_path / "missing.csv"), "--library", str(tmp_path / "none")],
+        ["demo", "--fraction", "0.3"],
+        ["train", str(tmp_path / "missing.csv"), "-o", str(tmp_path / "x")],
+    ]
+    for args in runs:
+        proc = subprocess.run(
+            [sys.executable, "-m", "phasefilter.cli", *args], capture_output=True, text=True
+        )
+        assert proc.returncode == 2, proc
+        assert "Traceback" not in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    version = subprocess.run(
+        [sys.executable, "-m", "phasefilter.cli", "--version"], capture_output=True, text=True
+    )
+    assert version.stdout.startswith("phasefilter ")
