@@ -12,6 +12,7 @@ online on a live stream (:class:`OnsetDetector`) and offline on demonstrations
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,6 +52,12 @@ class OnsetDetector:
     ----------
     onset : float or None
         Time of the onset once detected (the stream's clock).
+
+    Warns
+    -----
+    UserWarning
+        When the samples of the rest window already spread more than half the threshold:
+        the stream did not start at rest, and the onset may lie before its first sample.
     """
 
     threshold: float
@@ -58,6 +65,7 @@ class OnsetDetector:
     onset: float | None = None
     _t0: float | None = None
     _rest: list | None = None
+    _checked: bool = False
 
     def __post_init__(self) -> None:
         self.threshold = check_scalar(self.threshold, "threshold", 0.0, strict_min=True)
@@ -76,6 +84,17 @@ class OnsetDetector:
                 self._rest.append(y)
             return None
         rest = np.nanmean(np.array(self._rest), axis=0)
+        if not self._checked:
+            self._checked = True
+            spread = np.nanmax(np.linalg.norm(np.nan_to_num(np.array(self._rest) - rest), axis=1))
+            if spread > 0.5 * self.threshold:
+                warnings.warn(
+                    f"The stream does not start at rest: it moved {spread:.4g} (threshold "
+                    f"{self.threshold:.4g}) within its first {self.rest_window:.4g} s, so the "
+                    "onset may lie before its first sample",
+                    UserWarning,
+                    stacklevel=3,
+                )
         seen = ~np.isnan(y) & ~np.isnan(rest)
         if seen.any() and np.linalg.norm(y[seen] - rest[seen]) > self.threshold:
             self.onset = float(t)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -52,3 +54,15 @@ def test_no_movement_means_no_onset():
 def test_bad_threshold():
     with pytest.raises(ValueError, match="threshold"):
         OnsetDetector(0.0)
+
+
+def test_a_stream_that_does_not_start_at_rest_warns(toy_data):
+    demo = toy_data["plate_handover"][0]
+    threshold = default_threshold(toy_data["plate_handover"])
+    late = demo.t >= 0.4 * demo.duration  # cut into the middle of the movement
+    with pytest.warns(UserWarning, match="does not start at rest"):
+        detect_onset(demo.t[late], demo.human[late], threshold)
+    rested = delay_onset(demo, 0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a stream that starts at rest does not warn
+        detect_onset(rested.t, rested.human, threshold)
