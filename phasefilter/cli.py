@@ -97,11 +97,71 @@ def _recognize(args: argparse.Namespace) -> int:
     return 0
 
 
+def _filter(args: argparse.Namespace) -> int:
+    import csv
+    import io as stdio
+
+    from tqdm import tqdm
+
+    from phasefilter.io import atomic_write
+    from phasefilter.online import OnlineFilter
+    from phasefilter.plotting import _pyplot, plot_timeline
+    from phasefilter.session import Session
+    from phasefilter.tasks import TaskLibrary
+
+    library = TaskLibrary.load(args.library)
+    path = Path(args.session)
+    session = Session.from_csv(path) if path.suffix == ".csv" else Session.load(path)
+    online = OnlineFilter(library, args.method, record=True, obs_noise=args.obs_noise)
+    for t, y in tqdm(zip(session.t, session.y, strict=True), total=session.t.size, unit="sample"):
+        belief = online.update(t, y)
+    history = online.history()
+    out = Path(args.out)
+    text = stdio.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    names = list(history.names)
+    writer.writerow(
+        ["t"]
+        + [f"p_{n}" for n in names]
+        + [f"{q}_{n}" for n in names for q in ("phase", "phase_std", "alpha", "alpha_std")]
+    )
+    for j in range(history.t.size):
+        row = [history.t[j], *history.probabilities[j]]
+        for k in range(len(names)):
+            row += [history.phase[j, k], history.phase_std[j, k]]
+            row += [history.alpha[j, k], history.alpha_std[j, k]]
+        writer.writerow([f"{v:.6g}" for v in row])
+    data = text.getvalue().encode("utf-8")
+    table = atomic_write(out.with_suffix(".csv"), lambda handle: handle.write(data))
+    best = np.argmax(history.probabilities, axis=1)
+    phase = history.phase[np.arange(best.size), best]
+    axes = plot_timeline(history.t, history.probabilities, history.names, phase)
+    picture = out.with_suffix(".png")
+    axes[0].figure.savefig(picture, dpi=100)
+    _pyplot().close(axes[0].figure)
+    print(belief)
+    print(f"wrote {table} and {picture}")
+    return 0
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from phasefilter.datasets import write_demonstrations
+    from phasefilter.sim.synthetic import make_toy_dataset
+
+    data = make_toy_dataset(np.random.default_rng(args.seed))
+    written = write_demonstrations(args.out, data)
+    counts = ", ".join(f"{name}: {len(d)}" for name, d in data.items())
+    print(f"wrote {written} ({counts} demonstrations)")
+    return 0
+
+
 EXAMPLES = {
     "demo": "example: phasefilter demo --toy --fraction 0.3 --out demo-output",
     "train": "example: phasefilter train demos.csv -o library.npz   (layout: phasefilter.datasets)",
     "recognize": "example: phasefilter recognize partial.csv --library library.npz",
     "smooth": "example: phasefilter smooth session.csv --library library.npz -o smoothed",
+    "filter": "example: phasefilter filter session.csv --library library.npz -o beliefs",
+    "simulate": "example: phasefilter simulate -o demos.csv --seed 3",
 }
 
 
@@ -155,6 +215,25 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--library", required=True, help="task library file (phasefilter train)")
     rc.add_argument("--obs-noise", type=float, default=None, help="sensor noise std of these data")
     rc.set_defaults(func=_recognize)
+    fl = sub.add_parser(
+        "filter",
+        help="replay a session through the online filter: beliefs table (.csv) and figure",
+        epilog=EXAMPLES["filter"],
+    )
+    fl.add_argument("session", help="session file (.csv or .npz)")
+    fl.add_argument("--library", required=True, help="task library file (phasefilter train)")
+    fl.add_argument("-o", "--out", required=True, help="output name: writes OUT.csv and OUT.png")
+    fl.add_argument("--method", choices=("grid", "kalman"), default="grid")
+    fl.add_argument("--obs-noise", type=float, default=None, help="sensor noise std of the stream")
+    fl.set_defaults(func=_filter)
+    si = sub.add_parser(
+        "simulate",
+        help="write a seeded synthetic demonstration dataset (3 tasks) as a CSV",
+        epilog=EXAMPLES["simulate"],
+    )
+    si.add_argument("-o", "--out", required=True, help="CSV file to write")
+    si.add_argument("--seed", type=int, default=0)
+    si.set_defaults(func=_simulate)
     sm = sub.add_parser(
         "smooth",
         help="smooth a recorded session (.npz or .csv): task, phase band, robot trajectory",

@@ -78,3 +78,33 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path):
         [sys.executable, "-m", "phasefilter.cli", "--version"], capture_output=True, text=True
     )
     assert version.stdout.startswith("phasefilter ")
+
+
+def test_simulate_train_filter(tmp_path, capsys):
+    data = tmp_path / "sim.csv"
+    assert main(["simulate", "-o", str(data), "--seed", "4"]) == 0
+    demos = read_demonstrations(data)
+    assert [len(d) for d in demos.values()] == [15, 20, 13]
+    assert main(["train", str(data), "-o", str(tmp_path / "lib")]) == 0
+    trial = demos["plate_handover"][0]
+    pf.Session(trial.t[::4], trial.human[::4]).save(tmp_path / "session")
+    out = tmp_path / "beliefs" / "run"
+    code = main(
+        [
+            "filter",
+            str(tmp_path / "session.npz"),
+            "--library",
+            str(tmp_path / "lib.npz"),
+            "-o",
+            str(out),
+            "--method",
+            "kalman",
+        ]
+    )
+    assert code == 0
+    rows = (out.with_suffix(".csv")).read_text().splitlines()
+    assert rows[0].startswith("t,p_plate_handover") and len(rows) == 1 + trial.t[::4].size
+    last = np.array(rows[-1].split(","), dtype=float)
+    probs = last[1:4]
+    assert probs.sum() == pytest.approx(1.0, abs=1e-4) and np.argmax(probs) == 0
+    assert out.with_suffix(".png").stat().st_size > 0
