@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 export MPLBACKEND := Agg
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean notebooks notebooks-build
 
 # (Re)create the virtual environment when it is missing or pyproject.toml changed.
 $(STAMP): pyproject.toml
@@ -30,6 +30,15 @@ bench: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(PY) experiments/bench_recognize.py
 	$(PY) experiments/bench_fit.py
 	OPENBLAS_NUM_THREADS=1 $(PY) experiments/bench_fit.py
+
+# Open the tutorials in JupyterLab (installs the notebooks extra once).
+notebooks: $(STAMP)
+	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[notebooks]"
+	$(VENV)/bin/jupyter lab notebooks/
+
+# Rebuild the committed .ipynb files (with outputs) from their percent-script sources.
+notebooks-build: $(STAMP)
+	$(PY) notebooks/build.py
 
 clean:
 	rm -rf $(VENV) demo-output .pytest_cache

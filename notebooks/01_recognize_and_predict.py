@@ -1,8 +1,9 @@
 # %% [markdown]
 # # Recognise a task and predict the robot from a quarter of a movement
 #
-# This tutorial is a percent-format notebook (open it in Jupyter with jupytext, or run it
-# as a script). The test suite executes it, so every cell here works.
+# Open `01_recognize_and_predict.ipynb` beside this file (`make notebooks` starts JupyterLab),
+# or run this source as a script; `python notebooks/build.py` rebuilds the notebook from it.
+# The test suite executes it, so every cell here works.
 #
 # We generate seeded demonstrations of three assembly tasks, fit one Interaction ProMP per
 # task, watch the first 25 % of an unseen trial, and ask: which task, how fast, and what

@@ -55,12 +55,13 @@ q = filters["kalman"].predict_robot_mean(trial.t)
 axes[1].plot(trial.t, trial.robot, "k", lw=0.8)
 axes[1].plot(trial.t, q, lw=1.2)
 axes[1].set_ylabel("robot joints [rad]")
+axes[2].set_xlabel("time since onset [s]")
 plt.tight_layout()
 half = trial.n_steps // 2
 errors = {
     m: abs(o.history().phase[half, 1] - warp(trial.t[half] / trial.duration))
     for m, o in filters.items()
 }
-print("phase error at half time:", {m: round(e, 3) for m, e in errors.items()})
+print("phase error at half time:", ", ".join(f"{m} {e:.3f}" for m, e in errors.items()))
 assert filters["kalman"].belief.task == "screw_handover"
 assert errors["kalman"] < errors["grid"]

@@ -1,16 +1,26 @@
-"""Execute every tutorial in notebooks/ (percent scripts); any error fails the test."""
+"""The tutorials: every percent source runs, and its committed .ipynb is current and runs.
+
+``notebooks/NN_*.py`` are the sources (readable diffs); ``notebooks/NN_*.ipynb`` are built
+from them with outputs by ``python notebooks/build.py`` (jupytext + nbclient). A notebook
+whose code cells differ from its source is stale and fails here.
+"""
 
 import runpy
+import sys
 from pathlib import Path
 
 import matplotlib
 import pytest
 
-NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.py"))
+NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+sys.path.insert(0, str(NOTEBOOK_DIR))
+import build  # noqa: E402
+
+SOURCES = build.sources()
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_runs(path, tmp_path, monkeypatch):
+@pytest.mark.parametrize("path", SOURCES, ids=[p.stem for p in SOURCES])
+def test_notebook_source_runs(path, tmp_path, monkeypatch):
     matplotlib.use("Agg")
     monkeypatch.chdir(tmp_path)
     runpy.run_path(str(path), run_name="__main__")
@@ -20,5 +30,42 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     plt.close("all")
 
 
+@pytest.mark.parametrize("path", SOURCES, ids=[p.stem for p in SOURCES])
+def test_committed_notebook_is_current_and_has_figures(path):
+    import nbformat
+
+    committed = path.with_suffix(".ipynb")
+    assert committed.exists(), f"run python notebooks/build.py to create {committed.name}"
+    notebook = nbformat.read(committed, as_version=4)
+    assert build.code_cells(notebook) == build.code_cells(build.to_notebook(path)), (
+        f"{committed.name} is stale: rebuild it with python notebooks/build.py"
+    )
+    images = [
+        o
+        for c in notebook.cells
+        if c.cell_type == "code"
+        for o in c.outputs
+        if "image/png" in o.get("data", {})
+    ]
+    assert images, "the committed notebook should show its figures"
+    errors = [
+        o
+        for c in notebook.cells
+        if c.cell_type == "code"
+        for o in c.outputs
+        if o.get("output_type") == "error"
+    ]
+    assert not errors
+
+
+def test_one_notebook_executes_in_a_kernel(tmp_path):
+    """nbclient runs the built notebook in a fresh kernel (the route JupyterLab takes)."""
+    pytest.importorskip("nbclient")
+    pytest.importorskip("ipykernel")
+    notebook = build.execute(build.to_notebook(SOURCES[0]), tmp_path)
+    outputs = [o for c in notebook.cells if c.cell_type == "code" for o in c.outputs]
+    assert any("image/png" in o.get("data", {}) for o in outputs)
+
+
 def test_there_are_notebooks():
-    assert NOTEBOOKS
+    assert SOURCES
