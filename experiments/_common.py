@@ -11,8 +11,13 @@ Dask cluster without changing the scripts' logic::
     from dask.distributed import Client
     import joblib
     client = Client("tcp://scheduler:8786")
+    client.run(sys.path.insert, 0, "/path/to/phasefilter/experiments")  # workers import it
     with joblib.parallel_config(backend="dask"):
         main(["--n-jobs", "-1"])
+
+The workers need phasefilter installed and the experiments folder on their path (the
+``client.run`` line). ``tests/test_experiments.py`` runs a sweep this way on a local
+two-process cluster and checks it gives the same table as ``--n-jobs 1``.
 """
 
 from __future__ import annotations

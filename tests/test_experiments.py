@@ -106,3 +106,24 @@ def test_smoothing(tmp_path):
     table = load("smoothing").main(["--quick", "--out", str(tmp_path)])
     assert "batch smoother" in table and "online Kalman filter" in table
     assert (tmp_path / "smoothing.md").exists()
+
+
+def test_sweep_on_a_dask_cluster_equals_the_local_run(tmp_path, monkeypatch):
+    """The route the README gives for sweeps beyond one machine, on a local process cluster."""
+    distributed = pytest.importorskip("distributed")
+    import joblib
+
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+    module = importlib.import_module("calibration")  # importable by name, as on a cluster
+    local = module.main(["--quick", "--n-jobs", "1", "--out", str(tmp_path / "local")])
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+        joblib.parallel_config(backend="dask"),
+    ):
+        client.run(sys.path.insert, 0, str(EXPERIMENTS))  # the workers import the script
+        remote = module.main(["--quick", "--n-jobs", "-1", "--out", str(tmp_path / "dask")])
+    assert remote == local
+    assert len(table_rows(remote)) == 6
