@@ -113,8 +113,11 @@ def _filter(args: argparse.Namespace) -> int:
     path = Path(args.session)
     session = Session.from_csv(path) if path.suffix == ".csv" else Session.load(path)
     online = OnlineFilter(library, args.method, record=True, obs_noise=args.obs_noise)
+    robot = []
     for t, y in tqdm(zip(session.t, session.y, strict=True), total=session.t.size, unit="sample"):
         belief = online.update(t, y)
+        if args.mcap:
+            robot.append(online.predict_robot_mean(np.array([t]))[0])
     history = online.history()
     out = Path(args.out)
     text = stdio.StringIO()
@@ -141,6 +144,10 @@ def _filter(args: argparse.Namespace) -> int:
     _pyplot().close(axes[0].figure)
     print(belief)
     print(f"wrote {table} and {picture}")
+    if args.mcap:
+        from phasefilter.formats import write_beliefs_mcap
+
+        print(f"wrote {write_beliefs_mcap(out.with_suffix('.mcap'), history, np.array(robot))}")
     return 0
 
 
@@ -225,6 +232,11 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("-o", "--out", required=True, help="output name: writes OUT.csv and OUT.png")
     fl.add_argument("--method", choices=("grid", "kalman"), default="grid")
     fl.add_argument("--obs-noise", type=float, default=None, help="sensor noise std of the stream")
+    fl.add_argument(
+        "--mcap",
+        action="store_true",
+        help="also write OUT.mcap (beliefs and predicted robot joints, JSON; opens in Foxglove)",
+    )
     fl.set_defaults(func=_filter)
     si = sub.add_parser(
         "simulate",
@@ -250,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-EXTRAS = {"pybullet": "sim", "gtsam": "smooth", "PIL": "sim"}
+EXTRAS = {"pybullet": "sim", "gtsam": "smooth", "PIL": "sim", "mcap": "formats", "c3d": "formats"}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -99,6 +99,7 @@ def test_simulate_train_filter(tmp_path, capsys):
             str(out),
             "--method",
             "kalman",
+            "--mcap",
         ]
     )
     assert code == 0
@@ -108,3 +109,8 @@ def test_simulate_train_filter(tmp_path, capsys):
     probs = last[1:4]
     assert probs.sum() == pytest.approx(1.0, abs=1e-4) and np.argmax(probs) == 0
     assert out.with_suffix(".png").stat().st_size > 0
+    pytest.importorskip("mcap")
+    from phasefilter.formats import BELIEF_TOPIC, ROBOT_TOPIC, read_beliefs_mcap
+
+    messages = read_beliefs_mcap(out.with_suffix(".mcap"))
+    assert len(messages[BELIEF_TOPIC]) == len(messages[ROBOT_TOPIC]) == len(rows) - 1
