@@ -162,6 +162,27 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _experiment(args: argparse.Namespace) -> int:
+    import runpy
+
+    folder = Path(__file__).resolve().parents[1] / "experiments"
+    if not folder.is_dir():
+        raise FileNotFoundError(
+            "The experiments folder comes with a clone of the repository, not with the package"
+        )
+    names = sorted(p.stem for p in folder.glob("*.py") if not p.stem.startswith("_"))
+    if args.name not in names:
+        raise UsageError(f"Unknown experiment {args.name!r}; choose from {', '.join(names)}")
+    script = folder / f"{args.name}.py"
+    saved = sys.argv
+    sys.argv = [str(script), *args.args]
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    finally:
+        sys.argv = saved
+    return 0
+
+
 EXAMPLES = {
     "demo": "example: phasefilter demo --toy --fraction 0.3 --out demo-output",
     "train": "example: phasefilter train demos.csv -o library.npz   (layout: phasefilter.datasets)",
@@ -169,6 +190,7 @@ EXAMPLES = {
     "smooth": "example: phasefilter smooth session.csv --library library.npz -o smoothed",
     "filter": "example: phasefilter filter session.csv --library library.npz -o beliefs",
     "simulate": "example: phasefilter simulate -o demos.csv --seed 3",
+    "experiment": "example: phasefilter experiment calibration --quick --n-jobs 2",
 }
 
 
@@ -246,6 +268,14 @@ def build_parser() -> argparse.ArgumentParser:
     si.add_argument("-o", "--out", required=True, help="CSV file to write")
     si.add_argument("--seed", type=int, default=0)
     si.set_defaults(func=_simulate)
+    ex = sub.add_parser(
+        "experiment",
+        help="run one of the scripts in experiments/ (from a clone of the repository)",
+        epilog=EXAMPLES["experiment"],
+    )
+    ex.add_argument("name", help="script name without .py, e.g. calibration, nuisi, fig5_handover")
+    ex.add_argument("args", nargs=argparse.REMAINDER, help="the script's own arguments")
+    ex.set_defaults(func=_experiment)
     sm = sub.add_parser(
         "smooth",
         help="smooth a recorded session (.npz or .csv): task, phase band, robot trajectory",

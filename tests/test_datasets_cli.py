@@ -66,6 +66,7 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path):
         ["recognize", str(tmp_path / "missing.csv"), "--library", str(tmp_path / "none")],
         ["demo", "--fraction", "0.3"],
         ["train", str(tmp_path / "missing.csv"), "-o", str(tmp_path / "x")],
+        ["experiment", "no_such_script"],
     ]
     for args in runs:
         proc = subprocess.run(
@@ -114,3 +115,9 @@ def test_simulate_train_filter(tmp_path, capsys):
 
     messages = read_beliefs_mcap(out.with_suffix(".mcap"))
     assert len(messages[BELIEF_TOPIC]) == len(messages[ROBOT_TOPIC]) == len(rows) - 1
+
+
+def test_experiment_command_runs_a_script(tmp_path, capsys):
+    code = main(["experiment", "time_warp", "--quick", "--out", str(tmp_path)])
+    assert code == 0
+    assert (tmp_path / "time_warp.md").exists()

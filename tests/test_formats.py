@@ -28,6 +28,7 @@ def _write_c3d(path, wrist_mm, other_mm, rate=100.0, hidden=()):
         writer.write(handle)
 
 
+@pytest.mark.filterwarnings("ignore:No analog data")
 def test_c3d_marker_in_metres_with_gaps(tmp_path):
     rng = np.random.default_rng(0)
     wrist = 1000 * np.cumsum(rng.normal(0, 0.002, (50, 3)), axis=0) + 500.0
