@@ -42,10 +42,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import markdown_table, parallel_map, parser, pyplot, write_result  # noqa: E402
 
 import phasefilter as pf  # noqa: E402
+from phasefilter import datasets  # noqa: E402
 from phasefilter.onset import default_threshold, detect_onset, trim_to_onset  # noqa: E402
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "nuisi_v2" / "nuisi_v2.npz"
-#: (observed human columns, partner "robot" columns) of each role assignment.
+#: (observed human columns, partner "robot" columns) of each role assignment (docs/data.md).
 ROLES = {
     "agent1 observed": (slice(9, 12), slice(12, 24)),
     "agent2 observed": (slice(21, 24), slice(0, 12)),
@@ -96,25 +97,13 @@ VARIANTS = (
 def load_nuisi(
     path: Path, role: str, columns: dict = ROLES
 ) -> tuple[list[pf.Demonstration], np.ndarray, np.ndarray, list[str]]:
-    """Demonstrations, labels, split and class names of NuiSI v2 for one role assignment."""
-    if not Path(path).exists():
-        raise FileNotFoundError(
-            f"NuiSI v2 not found at {path}; get traj_data.npz from the public repository "
-            "souljaboy764/nuisi_dataset (AGPL-3.0) and repack it, or pass --data"
-        )
-    with np.load(path, allow_pickle=False) as data:
-        frames, offsets = data["frames"], data["offsets"]
-        labels, split = data["labels"], data["split"]
-        names = [str(n) for n in data["class_names"]]
-        rate = float(data["frame_rate_hz"])
-    human_cols, robot_cols = columns[role]
-    demos = []
-    for i in range(labels.size):
-        seg = frames[offsets[i] : offsets[i + 1]]
-        demos.append(
-            pf.Demonstration(np.arange(seg.shape[0]) / rate, seg[:, human_cols], seg[:, robot_cols])
-        )
-    return demos, labels, split, names
+    """Demonstrations, labels, split and class names of NuiSI v2 for one role assignment.
+
+    ``columns`` is :data:`ROLES` (the observed agent's wrist) or :data:`ARM_ROLES` (its
+    shoulder, elbow and wrist); the partner's arm (12 columns) is the "robot" in both.
+    """
+    joints = ("wrist",) if columns is ROLES else ("shoulder", "elbow", "wrist")
+    return datasets.load_nuisi(path, role.split()[0], joints)
 
 
 def fit_library(

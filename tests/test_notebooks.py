@@ -17,14 +17,21 @@ sys.path.insert(0, str(NOTEBOOK_DIR))
 import build  # noqa: E402
 
 SOURCES = build.sources()
+NUISI = NOTEBOOK_DIR.parents[1] / "shared" / "data" / "nuisi_v2" / "nuisi_v2.npz"
 
 
 @pytest.mark.parametrize("path", SOURCES, ids=[p.stem for p in SOURCES])
 def test_notebook_source_runs(path, tmp_path, monkeypatch):
     matplotlib.use("Agg")
     monkeypatch.chdir(tmp_path)
-    runpy.run_path(str(path), run_name="__main__")
+    if NUISI.exists():
+        monkeypatch.setenv("NUISI_V2", str(NUISI))
+    namespace = runpy.run_path(str(path), run_name="__main__")
     import matplotlib.pyplot as plt
+
+    if namespace.get("SKIP_REASON"):
+        assert not plt.get_fignums()
+        pytest.skip(namespace["SKIP_REASON"])
 
     assert plt.get_fignums(), "a tutorial should draw at least one figure"
     plt.close("all")
