@@ -1,13 +1,15 @@
 """Recordings from motion capture and robot logs in, beliefs out (C3D, MCAP).
 
 Optional dependencies (``pip install "phasefilter[formats]"``): ``c3d`` for C3D files,
-``mcap`` for MCAP files. Each is imported only by the function that needs it.
+``mcap`` for MCAP files, ``mcap-ros2-support`` for ROS 2 messages in them. Each is imported
+only by the function that needs it.
 
 - :func:`read_c3d_marker`: one marker's trajectory (e.g. a wrist marker) from a C3D motion
   capture file, in metres, with the frames where the marker was not seen as NaN;
-- :func:`read_mcap_positions`: a topic of positions from an MCAP file written with JSON
-  message encoding (fields ``x, y, z``, a ``position`` object with them, or a list
-  ``position``), as a :class:`phasefilter.Session`;
+- :func:`read_mcap_positions`: a topic of positions from an MCAP file, JSON-encoded (fields
+  ``x, y, z``, a ``position`` object with them, or a list ``position``) or a ROS 2 bag's
+  ``geometry_msgs`` Point / PointStamped / Pose / PoseStamped (``mcap-ros2-support``), as a
+  :class:`phasefilter.Session`;
 - :func:`write_beliefs_mcap`: the beliefs of an online-filter run (task probabilities, phase
   and alpha of every task with their stds, the predicted robot joints) as JSON messages with
   JSON schemas on ``/phasefilter/belief`` and ``/phasefilter/robot``, so a session can be
@@ -99,6 +101,7 @@ def read_c3d_marker(path: str | os.PathLike[str], marker: str) -> tuple[FloatArr
 
 
 def _position(message: Any, path: Path, topic: str) -> list[float]:
+    """x, y, z of a decoded message: a JSON dict or a ROS 2 message object."""
     if isinstance(message, dict):
         if all(k in message for k in "xyz"):
             return [message["x"], message["y"], message["z"]]
@@ -107,17 +110,43 @@ def _position(message: Any, path: Path, topic: str) -> list[float]:
             return [pos["x"], pos["y"], pos["z"]]
         if isinstance(pos, list):
             return pos
+    else:  # ROS 2: Point, PointStamped (.point), Pose (.position), PoseStamped (.pose.position)
+        for path_ in (("point",), ("pose", "position"), ("position",), ()):
+            obj = message
+            for attr in path_:
+                obj = getattr(obj, attr, None)
+            if obj is not None and all(hasattr(obj, k) for k in "xyz"):
+                return [obj.x, obj.y, obj.z]
     raise ValueError(
-        f"Cannot read {path}: messages on {topic!r} need x, y, z, a position object or a "
-        "position list"
+        f"Cannot read {path}: messages on {topic!r} need x, y, z, a position or point "
+        "(geometry_msgs Point, PointStamped, Pose, PoseStamped, or JSON)"
+    )
+
+
+def _decoder(channel: Any, schema: Any, path: Path, topic: str) -> Any:
+    """A function bytes -> message for the channel's encoding (JSON, or ROS 2 CDR)."""
+    if channel.message_encoding == "json":
+        return json.loads
+    if channel.message_encoding == "cdr":
+        _require("mcap_ros2", "formats")
+        from mcap_ros2.decoder import DecoderFactory
+
+        decode = DecoderFactory().decoder_for(channel.message_encoding, schema)
+        if decode is not None:
+            return decode
+    raise ValueError(
+        f"Cannot read {path}: {topic!r} is {channel.message_encoding!r}-encoded; JSON and "
+        "ROS 2 (cdr) messages are read"
     )
 
 
 def read_mcap_positions(path: str | os.PathLike[str], topic: str) -> Session:
-    """A session from one topic of JSON-encoded positions in an MCAP file.
+    """A session from one topic of positions in an MCAP file (JSON or ROS 2 messages).
 
-    Times are the messages' log times, re-based to the first message (seconds). A message
-    whose coordinates are ``null`` is a sample not seen (NaN).
+    ROS 2 bags recorded as MCAP (``ros2 bag record -s mcap``) work directly for
+    ``geometry_msgs`` Point, PointStamped, Pose and PoseStamped (needs ``mcap-ros2-support``,
+    in the ``formats`` extra). Times are the messages' log times, re-based to the first
+    message (seconds). A JSON coordinate that is ``null`` is a sample not seen (NaN).
     """
     _require("mcap")
     from mcap.reader import make_reader
@@ -125,23 +154,20 @@ def read_mcap_positions(path: str | os.PathLike[str], topic: str) -> Session:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"No such MCAP file: {path}")
-    t, y, topics = [], [], set()
+    t, y, topics, decoders = [], [], set(), {}
     with path.open("rb") as handle:
         try:
             reader = make_reader(handle)
-            for _schema, channel, message in reader.iter_messages():
+            for schema, channel, message in reader.iter_messages():
                 topics.add(channel.topic)
                 if channel.topic != topic:
                     continue
-                if channel.message_encoding != "json":
-                    raise ValueError(
-                        f"Cannot read {path}: {topic!r} is {channel.message_encoding!r}-encoded; "
-                        "only JSON messages are read here"
-                    )
-                pos = _position(json.loads(message.data), path, topic)
+                if channel.id not in decoders:
+                    decoders[channel.id] = _decoder(channel, schema, path, topic)
+                pos = _position(decoders[channel.id](message.data), path, topic)
                 t.append(message.log_time * 1e-9)
                 y.append([np.nan if v is None else float(v) for v in pos])
-        except ValueError:
+        except (ValueError, ModuleNotFoundError):
             raise
         except Exception as exc:
             raise ValueError(f"Cannot read {path}: not an MCAP file ({exc})") from exc

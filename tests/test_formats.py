@@ -94,3 +94,41 @@ def test_beliefs_round_trip_through_mcap(tmp_path, library, toy_data):
     with pytest.raises(ValueError, match="Expected robot with shape"):
         formats.write_beliefs_mcap(tmp_path / "bad.mcap", history, np.zeros((3, 7)))
     assert not (tmp_path / "bad.mcap").exists()
+
+
+POINT_STAMPED = """std_msgs/Header header
+geometry_msgs/Point point
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+================================================================================
+MSG: geometry_msgs/Point
+float64 x
+float64 y
+float64 z
+"""
+
+
+def test_ros2_point_stamped_bag_becomes_a_session(tmp_path):
+    ros2_writer = pytest.importorskip("mcap_ros2.writer")
+    t = np.linspace(0.0, 1.0, 11)
+    xyz = np.stack([np.cos(t), np.sin(t), t], axis=1)
+    with open(tmp_path / "ros2.mcap", "wb") as handle:
+        writer = ros2_writer.Writer(handle)
+        schema = writer.register_msgdef("geometry_msgs/msg/PointStamped", POINT_STAMPED)
+        for tj, p in zip(t, xyz, strict=True):
+            stamp = int(round((5.0 + tj) * 1e9))
+            message = {
+                "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "world"},
+                "point": {"x": p[0], "y": p[1], "z": p[2]},
+            }
+            writer.write_message("/wrist", schema, message, log_time=stamp, publish_time=stamp)
+        writer.finish()
+    session = formats.read_mcap_positions(tmp_path / "ros2.mcap", "/wrist")
+    np.testing.assert_allclose(session.t, t, atol=1e-9)
+    np.testing.assert_allclose(session.y, xyz, atol=1e-12)
