@@ -64,6 +64,13 @@ def save_archive(
     return atomic_write(path, lambda handle: np.savez(handle, **payload))
 
 
+def _umask() -> int:
+    """The process's file-creation mask (read by setting and restoring it)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], Any]) -> Path:
     """Call ``write(handle)`` on a temporary file beside ``path``, then move it into place.
 
@@ -78,6 +85,7 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], Any])
             write(handle)
             handle.flush()
             os.fsync(handle.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; files get the usual mode
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -253,3 +253,16 @@ def test_mixture_moments():
     np.testing.assert_allclose(mix.var, 2.0)  # 1 + variance of the means
     with pytest.raises(ValueError, match="weights"):
         pf.TrajectoryDistribution.mixture([a, b], [1.0])
+
+
+def test_saved_files_get_the_usual_permissions(small_model, tmp_path):
+    """Atomic writes go through a private temporary file; the result is not private."""
+    import os
+    import stat
+
+    mask = os.umask(0o022)
+    try:
+        written = small_model.save(tmp_path / "model")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(written.stat().st_mode) == 0o644
