@@ -102,6 +102,20 @@ def check_choice(x: Any, name: str, choices: tuple[str, ...]) -> str:
     return str(x)
 
 
+def check_noise_std(x: Any, name: str, n: int) -> FloatArray:
+    """A standard deviation for each of ``n`` DoFs: a scalar or a length-``n`` vector, >= 0."""
+    if isinstance(x, (str, bytes)) or x is None:
+        raise TypeError(f"Expected {name} as a number or {n} numbers, got {_describe(x)}")
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
+        raise ValueError(
+            f"Expected {name} as one value or {n} values (one per DoF), got shape {arr.shape}"
+        )
+    if not np.isfinite(arr).all() or (arr < 0).any():
+        raise ValueError(f"Expected {name} finite and >= 0, got {arr.tolist()}")
+    return np.array(np.broadcast_to(arr, (n,)))
+
+
 def check_observations(t_obs: Any, y_obs: Any, n_human: int) -> tuple[FloatArray, FloatArray]:
     """Check a batch of human observations.
 

@@ -46,7 +46,7 @@ class Demonstration:
             bad = int(np.argmax(steps <= 0))
             raise ValueError(
                 "Expected t strictly increasing, got "
-                f"t[{bad}] = {t[bad]!r} followed by t[{bad + 1}] = {t[bad + 1]!r}"
+                f"t[{bad}] = {float(t[bad]):.6g} followed by t[{bad + 1}] = {float(t[bad + 1]):.6g}"
             )
         human = check_float_array(self.human, "human", ndim=2)
         if human.shape[0] != t.shape[0]:

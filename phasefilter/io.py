@@ -131,7 +131,9 @@ def load_archive(
     if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
         raise ValueError(f"Cannot read {path}: not a phasefilter file")
     if header.get("kind") != kind:
-        raise ValueError(f"Expected a {kind} file at {path}, got kind {header.get('kind')!r}")
+        raise ValueError(
+            f"Expected a file of kind {kind!r} at {path}, got kind {header.get('kind')!r}"
+        )
     if header.get("version") not in supported_versions:
         raise ValueError(
             f"Unsupported {kind} file version {header.get('version')!r} in {path}; "

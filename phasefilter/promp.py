@@ -18,6 +18,7 @@ from phasefilter._validation import (
     check_choice,
     check_float_array,
     check_int,
+    check_noise_std,
     check_observations,
     check_phase_times,
     check_scalar,
@@ -429,9 +430,7 @@ class InteractionProMP:
         if auto and obs_noise != "auto":
             raise ValueError(f"Expected obs_noise 'auto' or a float >= 0, got {obs_noise!r}")
         if not auto:
-            sensor = np.broadcast_to(np.asarray(obs_noise, dtype=np.float64), (n_human,))
-            if not np.isfinite(sensor).all() or (sensor < 0).any():
-                raise ValueError(f"Expected obs_noise finite and >= 0, got {obs_noise!r}")
+            sensor = check_noise_std(obs_noise, "obs_noise", n_human)
         given = phases is not None
         if given:
             phases = check_demo_phases(phases, demos)
@@ -515,12 +514,7 @@ class InteractionProMP:
         sensor_std : float or array_like, shape (n_human,)
             Standard deviation (DoF units), >= 0.
         """
-        new = np.broadcast_to(np.asarray(sensor_std, dtype=np.float64), (self.n_human,))
-        if not np.isfinite(new).all() or (new < 0).any():
-            raise ValueError(
-                f"Expected sensor_std finite and >= 0 with shape ({self.n_human},), "
-                f"got {sensor_std!r}"
-            )
+        new = check_noise_std(sensor_std, "sensor_std", self.n_human)
         old = np.broadcast_to(
             np.asarray(self.info.get("sensor_std", self.info.get("obs_noise", 0.0)), float),
             (self.n_human,),

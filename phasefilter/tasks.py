@@ -344,6 +344,11 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
                 t_obs, y_obs, n_alpha, rule, widen=widen
             )
         t, y = check_observations(t_obs, y_obs, self.n_human)
+        if t.size and t.min() < 0:
+            raise ValueError(
+                f"Expected t_obs >= 0 (seconds since the onset), got {float(t.min()):.6g}; "
+                "re-base the times to the onset (phasefilter.detect_onset)"
+            )
         posteriors = tuple(
             phase_posterior(model, t, y, grid=alpha_grid(model, n_alpha, widen))
             for model in self._models.values()

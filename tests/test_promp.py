@@ -191,7 +191,7 @@ def test_load_rejects_truncated_wrong_version_and_wrong_kind(small_model, tmp_pa
     with pytest.raises(ValueError, match="version 99"):
         pf.InteractionProMP.load(tmp_path / "v99.npz")
     io.save_archive(tmp_path / "other.npz", "TaskLibrary", 1, arrays)
-    with pytest.raises(ValueError, match="Expected a InteractionProMP file"):
+    with pytest.raises(ValueError, match="Expected a file of kind .InteractionProMP."):
         pf.InteractionProMP.load(tmp_path / "other.npz")
     np.savez(tmp_path / "plain.npz", x=np.zeros(3))
     with pytest.raises(ValueError, match="no phasefilter header"):

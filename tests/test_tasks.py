@@ -110,7 +110,7 @@ def test_library_save_load_round_trip(library, tmp_path):
     (tmp_path / "cut.npz").write_bytes(data[:-200])
     with pytest.raises(ValueError, match="truncated"):
         pf.TaskLibrary.load(tmp_path / "cut.npz")
-    with pytest.raises(ValueError, match="Expected a TaskLibrary file"):
+    with pytest.raises(ValueError, match="Expected a file of kind .TaskLibrary."):
         pf.TaskLibrary.load(library["plate_handover"].save(tmp_path / "model.npz"))
 
 

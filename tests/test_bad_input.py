@@ -1,0 +1,68 @@
+"""Bad input gives a specific error naming the argument (a table, easy to extend)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import phasefilter as pf
+
+CASES = [
+    # (call on (library, demos), exception, message)
+    (
+        lambda lib, d: pf.InteractionProMP.fit(d, obs_noise=[0.1, 0.2]),
+        ValueError,
+        r"obs_noise as one value or 3 values \(one per DoF\), got shape \(2,\)",
+    ),
+    (
+        lambda lib, d: pf.InteractionProMP.fit(d, obs_noise=-0.1),
+        ValueError,
+        "obs_noise finite and >= 0",
+    ),
+    (lambda lib, d: pf.InteractionProMP.fit(d, obs_noise=None), TypeError, "obs_noise as a number"),
+    (
+        lambda lib, d: lib.with_sensor_noise([0.1, 0.2]),
+        ValueError,
+        "sensor_std as one value or 3 values",
+    ),
+    (
+        lambda lib, d: lib.recognize([-1.0, 0.1], d[0].human[:2]),
+        ValueError,
+        r"t_obs >= 0 \(seconds since the onset\), got -1",
+    ),
+    (
+        lambda lib, d: lib.recognize([0.1], [[0.1, 0.2, 0.3]], obs_noise=[1, 2]),
+        ValueError,
+        "sensor_std as one value or 3 values",
+    ),
+    (
+        lambda lib, d: pf.OnlineFilter(lib, obs_noise=[0.1, 0.2]),
+        ValueError,
+        "sensor_std as one value or 3 values",
+    ),
+    (
+        lambda lib, d: pf.Demonstration([2.0, 1.0], [[0.0], [1.0]]),
+        ValueError,
+        r"t strictly increasing, got t\[0\] = 2 followed by t\[1\] = 1$",
+    ),
+]
+
+
+@pytest.mark.parametrize(("call", "error", "match"), CASES)
+def test_bad_input(library, toy_data, call, error, match):
+    with pytest.raises(error, match=match):
+        call(library, toy_data["plate_handover"])
+
+
+def test_messages_print_plain_numbers(toy_data):
+    with pytest.raises(ValueError) as info:
+        pf.Demonstration(np.array([2.0, 1.0]), [[0.0], [1.0]])
+    assert "np.float64" not in str(info.value)
+
+
+def test_a_junk_file_does_not_suggest_pickle(tmp_path):
+    path = tmp_path / "junk.npz"
+    path.write_bytes(b"PK\x03\x04" + b"junk" * 50)
+    with pytest.raises(ValueError) as info:
+        pf.TaskLibrary.load(path)
+    assert "pickle" not in str(info.value)
