@@ -121,3 +121,33 @@ def test_experiment_command_runs_a_script(tmp_path, capsys):
     code = main(["experiment", "time_warp", "--quick", "--out", str(tmp_path)])
     assert code == 0
     assert (tmp_path / "time_warp.md").exists()
+
+
+def test_nuisi_repack_recipe_gives_what_the_loader_reads(tmp_path):
+    """A file in the original layout (object arrays of (n_frames, 72)) through the recipe."""
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "experiments" / "data" / "repack_nuisi.py"
+    spec = importlib.util.spec_from_file_location("repack_nuisi", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    rng = np.random.default_rng(0)
+    lengths = {"train": [30, 25, 40, 35], "test": [20, 28]}
+    labels = {"train": [0, 1, 2, 3], "test": [1, 3]}
+    original = {}
+    for part in ("train", "test"):
+        seqs = np.empty(len(lengths[part]), dtype=object)
+        for i, n in enumerate(lengths[part]):
+            seqs[i] = rng.normal(size=(n, 72))
+        original[f"{part}_data"] = seqs
+        original[f"{part}_labels"] = np.array(labels[part], dtype=float)
+    np.savez(tmp_path / "traj_data.npz", **original)
+    out = module.main([str(tmp_path / "traj_data.npz"), "-o", str(tmp_path / "nuisi_v2.npz")])
+    demos, got_labels, split, names = pf.datasets.load_nuisi(out, observed="agent2")
+    assert got_labels.tolist() == labels["train"] + labels["test"]
+    assert split.tolist() == ["train"] * 4 + ["test"] * 2
+    first = original["test_data"][1]  # the last recording: agent 2's wrist is joint 12 of 12
+    np.testing.assert_array_equal(demos[-1].human, first[:, 36 + 33 : 36 + 36])
+    np.testing.assert_array_equal(demos[-1].robot, first[:, 24:36])  # agent 1's right arm
+    assert names == list(module.CLASS_NAMES)
