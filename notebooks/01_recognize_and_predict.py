@@ -51,3 +51,27 @@ plt.tight_layout()
 final_error = np.degrees(np.sqrt(np.mean((dist.robot.mean[-1] - trial.robot[-1]) ** 2)))
 print(f"final robot joint error: {final_error:.1f} deg RMS")
 assert rec.task == "hold_screwdriver"
+
+# %% [markdown]
+# ## The alpha posterior as samples arrive, and the time-aligned baseline
+# With more of the movement seen the posterior over the speed narrows. The paper's previous
+# method, a ProMP on time-aligned (DTW) demonstrations, can only be conditioned once the
+# movement is over (phase 1 is then known): it is the baseline the early prediction races.
+
+# %%
+fig, ax = plt.subplots(figsize=(6, 2.8))
+for fraction in (0.1, 0.25, 0.5):
+    k = np.arange(0, int(fraction * trial.n_steps), 3)
+    y_k = trial.human[k] + rng.normal(0.0, 0.005, (k.size, 3))
+    post_k = library.recognize(trial.t[k], y_k).phase_posterior("hold_screwdriver")
+    ax.plot(post_k.alphas, post_k.prob, "o-", ms=3, label=f"{fraction:.0%} seen")
+ax.axvline(true_alpha, color="k", ls="--", lw=1, label="true alpha")
+ax.set_xlabel("alpha (temporal scaling)")
+ax.set_ylabel("posterior")
+ax.legend(fontsize=7)
+plt.tight_layout()
+
+aligned = pf.TimeAlignedProMP.fit(demos["hold_screwdriver"], obs_noise=0.005)
+end = aligned.predict(trial.t, aligned.condition(trial.t[-1:], trial.human[-1:])).robot
+aligned_error = np.degrees(np.sqrt(np.mean((end.mean[-1] - trial.robot[-1]) ** 2)))
+print(f"time-aligned baseline, conditioned at the end: {aligned_error:.1f} deg RMS")
