@@ -151,3 +151,16 @@ def test_nuisi_repack_recipe_gives_what_the_loader_reads(tmp_path):
     np.testing.assert_array_equal(demos[-1].human, first[:, 36 + 33 : 36 + 36])
     np.testing.assert_array_equal(demos[-1].robot, first[:, 24:36])  # agent 1's right arm
     assert names == list(module.CLASS_NAMES)
+
+
+def test_a_missing_extra_is_named(monkeypatch, capsys):
+    """Without pybullet the demo says which extra to install (the import is made to fail)."""
+    import phasefilter.demo
+
+    def no_pybullet(**kwargs):
+        raise ModuleNotFoundError("No module named 'pybullet'", name="pybullet")
+
+    monkeypatch.setattr(phasefilter.demo, "run_sim_demo", no_pybullet)
+    assert main(["demo"]) == 2
+    err = capsys.readouterr().err
+    assert 'pip install "phasefilter[sim]"' in err and len(err.strip().splitlines()) == 1
