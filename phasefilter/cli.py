@@ -10,12 +10,31 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from phasefilter.session import Session
 
 
 class UsageError(ValueError):
     """A command-line argument that does not make sense (reported in one line)."""
+
+
+def _load_session(name: str) -> Session:
+    """A session file: ``.csv`` (Session.to_csv) or ``.npz`` (Session.save)."""
+    from phasefilter.session import Session
+
+    path = Path(name)
+    return Session.from_csv(path) if path.suffix == ".csv" else Session.load(path)
+
+
+def _add_library_and_noise(parser: argparse.ArgumentParser, noise_help: str | None) -> None:
+    """The ``--library`` option (and ``--obs-noise`` when ``noise_help``) of a command."""
+    parser.add_argument("--library", required=True, help="task library file (phasefilter train)")
+    if noise_help:
+        parser.add_argument("--obs-noise", type=float, default=None, help=noise_help)
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -35,12 +54,10 @@ def _demo(args: argparse.Namespace) -> int:
 def _smooth(args: argparse.Namespace) -> int:
     from phasefilter.online import filter_session
     from phasefilter.plotting import _pyplot, plot_smoothing
-    from phasefilter.session import Session
     from phasefilter.smoother import smooth
     from phasefilter.tasks import TaskLibrary
 
-    path = Path(args.session)
-    session = Session.from_csv(path) if path.suffix == ".csv" else Session.load(path)
+    session = _load_session(args.session)
     library = TaskLibrary.load(args.library)
     options = {} if args.onset_std is None else {"onset_std": args.onset_std}
     result = smooth(
@@ -79,12 +96,10 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _recognize(args: argparse.Namespace) -> int:
-    from phasefilter.session import Session
     from phasefilter.tasks import TaskLibrary
 
     library = TaskLibrary.load(args.library)
-    path = Path(args.observations)
-    session = Session.from_csv(path) if path.suffix == ".csv" else Session.load(path)
+    session = _load_session(args.observations)
     rec = library.recognize(session.t, session.y, obs_noise=args.obs_noise)
     for name, p in rec.probabilities.items():
         post = rec.phase_posterior(name)
@@ -106,12 +121,10 @@ def _filter(args: argparse.Namespace) -> int:
     from phasefilter.io import atomic_write
     from phasefilter.online import OnlineFilter
     from phasefilter.plotting import _pyplot, plot_timeline
-    from phasefilter.session import Session
     from phasefilter.tasks import TaskLibrary
 
     library = TaskLibrary.load(args.library)
-    path = Path(args.session)
-    session = Session.from_csv(path) if path.suffix == ".csv" else Session.load(path)
+    session = _load_session(args.session)
     online = OnlineFilter(library, args.method, record=True, obs_noise=args.obs_noise)
     robot = []
     for t, y in tqdm(zip(session.t, session.y, strict=True), total=session.t.size, unit="sample"):
@@ -241,8 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EXAMPLES["recognize"],
     )
     rc.add_argument("observations", help="session file: t (s since onset), human_* (NaN = unseen)")
-    rc.add_argument("--library", required=True, help="task library file (phasefilter train)")
-    rc.add_argument("--obs-noise", type=float, default=None, help="sensor noise std of these data")
+    _add_library_and_noise(rc, "sensor noise std of these data")
     rc.set_defaults(func=_recognize)
     fl = sub.add_parser(
         "filter",
@@ -250,10 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EXAMPLES["filter"],
     )
     fl.add_argument("session", help="session file (.csv or .npz)")
-    fl.add_argument("--library", required=True, help="task library file (phasefilter train)")
+    _add_library_and_noise(fl, "sensor noise std of the stream")
     fl.add_argument("-o", "--out", required=True, help="output name: writes OUT.csv and OUT.png")
     fl.add_argument("--method", choices=("grid", "kalman"), default="grid")
-    fl.add_argument("--obs-noise", type=float, default=None, help="sensor noise std of the stream")
     fl.add_argument(
         "--mcap",
         action="store_true",
@@ -282,7 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EXAMPLES["smooth"],
     )
     sm.add_argument("session", help="session file (Session.save .npz or Session.to_csv .csv)")
-    sm.add_argument("--library", required=True, help="task library file (TaskLibrary.save)")
+    _add_library_and_noise(sm, None)
     sm.add_argument("-o", "--out", required=True, help="result file (.npz); a .png beside it")
     sm.add_argument("--method", choices=("batch", "fixed-lag"), default="batch")
     sm.add_argument("--lag", type=float, default=1.0, help="fixed-lag window (s)")
