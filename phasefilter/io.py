@@ -1,14 +1,17 @@
 """Versioned, pickle-free files: an ``.npz`` archive of arrays plus a JSON header.
 
 Layout of every phasefilter file: the archive member ``__header__`` holds a UTF-8 JSON
-object ``{"format": "phasefilter", "kind": <str>, "version": <int>, ...metadata}``;
-every other member is a plain numeric array. Files are written to a temporary name in
+object ``{"format": "phasefilter", "kind": <str>, "version": <int>, "checksums": {array
+name: SHA-256 of its dtype, shape and bytes}, ...metadata}``; every other member is a plain
+numeric array. Loading verifies every checksum (files written before checksums existed,
+without the field, still load). Files are written to a temporary name in
 the same folder and moved into place, so a crash never leaves a half-written file under
 the final name.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
@@ -60,8 +63,17 @@ def save_archive(
             raise ValueError(f"Expected array names without a leading '__', got {name!r}")
         if value.dtype == object:
             raise TypeError(f"Expected numeric array for {name!r}, got dtype object")
+    header["checksums"] = {name: array_checksum(value) for name, value in payload.items()}
     payload["__header__"] = np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8)
     return atomic_write(path, lambda handle: np.savez(handle, **payload))
+
+
+def array_checksum(array: NDArray[Any]) -> str:
+    """SHA-256 of an array's dtype, shape and C-ordered bytes (hex)."""
+    array = np.ascontiguousarray(array)
+    digest = hashlib.sha256(f"{array.dtype.str}{array.shape}".encode())
+    digest.update(array.tobytes())
+    return digest.hexdigest()
 
 
 def _umask() -> int:
@@ -139,6 +151,13 @@ def load_archive(
             f"Unsupported {kind} file version {header.get('version')!r} in {path}; "
             f"this phasefilter reads versions {supported_versions}"
         )
+    checksums = header.get("checksums")
+    if checksums is not None:  # files written before checksums existed have none
+        if not isinstance(checksums, dict) or set(checksums) != set(arrays):
+            raise ValueError(f"Cannot read {path}: its arrays do not match its checksum list")
+        for name, value in arrays.items():
+            if array_checksum(value) != checksums[name]:
+                raise ValueError(f"Cannot read {path}: array {name!r} fails its checksum")
     return arrays, header
 
 

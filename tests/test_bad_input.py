@@ -66,3 +66,22 @@ def test_a_junk_file_does_not_suggest_pickle(tmp_path):
     with pytest.raises(ValueError) as info:
         pf.TaskLibrary.load(path)
     assert "pickle" not in str(info.value)
+
+
+def test_a_changed_array_fails_its_checksum(library, tmp_path):
+    """An archive rewritten with one altered array (valid zip, valid CRCs) is refused."""
+    import zipfile
+
+    path = library.save(tmp_path / "lib")
+    altered = tmp_path / "altered.npz"
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(altered, "w") as dst:
+        names = src.namelist()
+        victim = next(n for n in names if n != "__header__.npy")
+        for name in names:
+            data = src.read(name)
+            if name == victim:
+                data = data[:-8] + (b"\x00" * 8 if data[-8:] != b"\x00" * 8 else b"\x01" * 8)
+            dst.writestr(name, data)
+    with pytest.raises(ValueError, match="fails its checksum"):
+        pf.TaskLibrary.load(altered)
+    assert pf.TaskLibrary.load(path).names == library.names  # the original still loads
