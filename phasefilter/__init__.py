@@ -14,7 +14,7 @@ from phasefilter.online import Belief, Estimate, FilterHistory, OnlineFilter, fi
 from phasefilter.onset import OnsetDetector, detect_onset, trim_to_onset
 from phasefilter.phase import PhaseMap
 from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
-from phasefilter.session import Session
+from phasefilter.session import Session, SessionRecorder
 from phasefilter.smoother import FixedLagSmoother, SmoothResult, smooth
 from phasefilter.tasks import Recognition, TaskLibrary
 
@@ -37,6 +37,7 @@ __all__ = [
     "PhasePosterior",
     "Recognition",
     "Session",
+    "SessionRecorder",
     "SmoothResult",
     "TaskLibrary",
     "TimeAlignedProMP",

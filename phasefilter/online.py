@@ -23,7 +23,7 @@ from phasefilter.estimators.base import options_of
 from phasefilter.grid import PhasePosterior
 from phasefilter.phase import PhaseMap, log_normalize
 from phasefilter.promp import TrajectoryDistribution, WeightPosterior
-from phasefilter.session import Session
+from phasefilter.session import Session, SessionRecorder
 from phasefilter.tasks import TaskLibrary
 
 FloatArray = NDArray[np.float64]
@@ -183,6 +183,9 @@ class OnlineFilter:
     obs_noise : float or array_like, shape (n_human,), optional
         Sensor noise standard deviation of the stream (DoF units), replacing the one the
         library was fitted with (:meth:`TaskLibrary.with_sensor_noise`).
+    recorder : SessionRecorder, optional
+        Every accepted sample is appended (and flushed) to it before the belief is updated,
+        so a crash leaves the stream on disk.
     **options
         The estimator's own settings: grid ``widen``, ``rule`` ("plugin" or "marginal");
         kalman ``onset_std``, ``rate_noise``, ``rate_std``
@@ -198,8 +201,18 @@ class OnlineFilter:
         *,
         record: bool = False,
         obs_noise: float | ArrayLike | None = None,
+        recorder: SessionRecorder | None = None,
         **options: Any,
     ) -> None:
+        if recorder is not None and not isinstance(recorder, SessionRecorder):
+            raise TypeError(
+                f"Expected recorder as a SessionRecorder, got {type(recorder).__name__}"
+            )
+        if recorder is not None and recorder.n_human != library.n_human:
+            raise ValueError(
+                f"Expected a recorder of {library.n_human} human DoFs, got {recorder.n_human}"
+            )
+        self.recorder = recorder
         if not isinstance(library, TaskLibrary):
             raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
         if obs_noise is not None:
@@ -272,6 +285,8 @@ class OnlineFilter:
         y = check_float_array(y, "y", ndim=1, allow_nan=True)
         if y.shape != (self.n_human,):
             raise ValueError(f"Expected y with shape ({self.n_human},), got {y.shape}")
+        if self.recorder is not None:  # on disk before the belief changes
+            self.recorder.append(t, y)
         state = self.estimator.update(self._state, t, y, self._spare)
         if getattr(state, "mean", None) is not getattr(self._state, "mean", None):
             self._spare = self._state

@@ -127,9 +127,19 @@ class Session:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Session:
-        """Read a file written by :meth:`save` (versions 1 and 2); ``ValueError`` on a bad file."""
+        """Read a file written by :meth:`save` (versions 1 and 2) or a :class:`SessionRecorder`.
+
+        A recorder's file (CSV, first line ``# phasefilter session``) may end in a sample cut
+        off by a crash; that sample is dropped. ``ValueError`` on a bad file.
+        """
         from phasefilter import io
 
+        path = Path(path)
+        if path.exists():
+            with open(path, "rb") as handle:
+                start = handle.read(len(CSV_MAGIC))
+            if start == CSV_MAGIC.encode():
+                return cls.from_csv(path, partial_last_line=True)
         arrays, header = io.load_archive(path, SESSION_KIND, (1, SESSION_VERSION))
         io.require_arrays(arrays, ("t", "y"), path)
         return cls(arrays["t"], arrays["y"], header.get("metadata", {}), arrays.get("robot"))
@@ -153,8 +163,11 @@ class Session:
         return io.atomic_write(path, lambda handle: handle.write(data))
 
     @classmethod
-    def from_csv(cls, path: str | os.PathLike[str]) -> Session:
+    def from_csv(cls, path: str | os.PathLike[str], partial_last_line: bool = False) -> Session:
         """Read a CSV session (format in the module docstring).
+
+        ``partial_last_line=True`` drops a last line that has no line end (a sample being
+        written when a :class:`SessionRecorder`'s process died).
 
         Raises
         ------
@@ -169,7 +182,10 @@ class Session:
         if not path.exists():
             raise FileNotFoundError(f"No such session file: {path}")
         with open(path, encoding="utf-8", newline="") as handle:
-            lines = handle.read().splitlines()
+            text = handle.read()
+        lines = text.splitlines()
+        if partial_last_line and lines and not text.endswith("\n"):
+            lines = lines[:-1]  # a sample the recorder was writing when the process died
         metadata: dict[str, Any] = {}
         rows = []
         header: list[str] | None = None
@@ -241,3 +257,100 @@ def _column_order(header: list[str], path: Path) -> dict[str, list[int]]:
             raise ValueError(f"{path}: missing column {group}_{missing[0]}")
         order[group] = [columns[i] for i in range(len(columns))]
     return order
+
+
+class SessionRecorder:
+    """Append-only, crash-safe recording of a live stream, one CSV row per sample.
+
+    The file is a session CSV (module docstring) written as samples arrive: the metadata
+    comment and the header first, then each sample's row, flushed to the operating system
+    before :meth:`append` returns. A process killed at any moment (even with SIGKILL)
+    leaves a file that :meth:`Session.load` reads, missing at most the sample being written.
+    ``fsync=True`` also forces every row to disk (survives a power cut; slower).
+
+    Parameters
+    ----------
+    path : path-like
+        The file to create (``.csv`` recommended); an existing file is refused.
+    n_human : int
+        Human DoFs per sample.
+    metadata : dict, optional
+        JSON-serialisable, on the first line.
+    n_robot : int
+        Robot DoFs recorded with each sample (0: none).
+    fsync : bool
+
+    Use as a context manager, or call :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        n_human: int,
+        metadata: dict | None = None,
+        *,
+        n_robot: int = 0,
+        fsync: bool = False,
+    ) -> None:
+        from phasefilter._validation import check_int
+
+        self.path = Path(path)
+        self.n_human = check_int(n_human, "n_human", minimum=1)
+        self.n_robot = check_int(n_robot, "n_robot", minimum=0)
+        self.fsync = bool(fsync)
+        self.n_samples = 0
+        self._last_t = -np.inf
+        header = ["t"] + [f"human_{i}" for i in range(self.n_human)]
+        header += [f"robot_{j}" for j in range(self.n_robot)]
+        try:
+            meta = json.dumps(metadata or {})
+        except TypeError as exc:
+            raise TypeError(f"Expected metadata JSON-serialisable, got {metadata!r}") from exc
+        self._handle = open(self.path, "x", encoding="utf-8", newline="")  # noqa: SIM115
+        self._handle.write(f"{CSV_MAGIC} {meta}\n{','.join(header)}\n")
+        self._flush()
+
+    def _flush(self) -> None:
+        self._handle.flush()
+        if self.fsync:
+            os.fsync(self._handle.fileno())
+
+    def append(self, t: float, y: Any, robot: Any = None) -> None:
+        """Record one sample: time (s, not before the previous), human DoFs (NaN = unseen)."""
+        if self._handle.closed:
+            raise ValueError(f"The recorder of {self.path} is closed")
+        t = float(t)
+        if not np.isfinite(t) or t < self._last_t:
+            raise ValueError(
+                f"Expected t finite and >= the previous sample's {self._last_t}, got {t}"
+            )
+        y = np.asarray(y, dtype=np.float64).reshape(-1)
+        if y.shape != (self.n_human,) or np.isinf(y).any():
+            raise ValueError(f"Expected y with shape ({self.n_human},), no inf, got {y.shape}")
+        cells = [repr(t)] + ["" if np.isnan(v) else repr(float(v)) for v in y]
+        if self.n_robot:
+            r = np.full(self.n_robot, np.nan) if robot is None else np.asarray(robot, float)
+            if r.shape != (self.n_robot,):
+                raise ValueError(f"Expected robot with shape ({self.n_robot},), got {r.shape}")
+            cells += ["" if np.isnan(v) else repr(float(v)) for v in r]
+        self._handle.write(",".join(cells) + "\n")
+        self._flush()
+        self._last_t = t
+        self.n_samples += 1
+
+    def close(self) -> None:
+        """Flush and close the file (idempotent)."""
+        if not self._handle.closed:
+            self._handle.flush()
+            os.fsync(self._handle.fileno())
+            self._handle.close()
+
+    def __enter__(self) -> SessionRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        state = "closed" if self._handle.closed else "open"
+        return f"SessionRecorder({str(self.path)!r}, n_samples={self.n_samples}, {state})"
