@@ -127,3 +127,13 @@ def test_sweep_on_a_dask_cluster_equals_the_local_run(tmp_path, monkeypatch):
         remote = module.main(["--quick", "--n-jobs", "-1", "--out", str(tmp_path / "dask")])
     assert remote == local
     assert len(table_rows(remote)) == 6
+
+
+def test_soak_quick(tmp_path):
+    table = load("soak").main(["--quick", "--out", str(tmp_path)])
+    rows = table_rows(table)
+    assert [r[0] for r in rows] == ["grid", "kalman"]
+    for r in rows:
+        assert int(r[1]) == 3000 and int(r[3]) == 0  # every belief finite
+        assert float(r[4]) > -1e-9  # covariances PSD
+    assert (tmp_path / "soak.md").exists()
