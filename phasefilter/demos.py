@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -9,6 +10,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from phasefilter._validation import check_float_array
+
+#: A demonstration longer than this (seconds) is probably timed in milliseconds.
+LONG_DEMONSTRATION_S = 600.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,6 +125,14 @@ def check_demonstrations(demos: Any, name: str = "demos", minimum: int = 2) -> l
             )
     if len(demos) < minimum:
         raise ValueError(f"Expected at least {minimum} demonstrations in {name}, got {len(demos)}")
+    longest = max(demo.duration for demo in demos)
+    if longest > LONG_DEMONSTRATION_S:
+        warnings.warn(
+            f"A demonstration in {name} lasts {longest:.4g} s; are its times in milliseconds? "
+            "Demonstration times are seconds",
+            UserWarning,
+            stacklevel=3,
+        )
     p, q = demos[0].n_human, demos[0].n_robot
     for i, demo in enumerate(demos):
         if (demo.n_human, demo.n_robot) != (p, q):

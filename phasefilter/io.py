@@ -130,8 +130,12 @@ def load_archive(
     if not path.exists():
         raise FileNotFoundError(f"No such phasefilter file: {path}")
     try:
-        with np.load(path, allow_pickle=False) as archive:
-            arrays = {name: archive[name] for name in archive.files}
+        with open(path, "rb") as handle:
+            archive = np.load(handle, allow_pickle=False)
+            if not isinstance(archive, np.lib.npyio.NpzFile):
+                raise ValueError("a single .npy array, not an .npz archive")
+            with archive:
+                arrays = {name: archive[name] for name in archive.files}
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
         raise ValueError(f"Cannot read {path}: truncated or not an .npz archive ({exc})") from exc
     if "__header__" not in arrays:

@@ -24,7 +24,7 @@ from phasefilter.grid import PhasePosterior
 from phasefilter.phase import PhaseMap, log_normalize
 from phasefilter.promp import TrajectoryDistribution, WeightPosterior
 from phasefilter.session import Session, SessionRecorder
-from phasefilter.tasks import TaskLibrary
+from phasefilter.tasks import TaskLibrary, warn_if_out_of_range
 
 FloatArray = NDArray[np.float64]
 
@@ -239,6 +239,7 @@ class OnlineFilter:
         self._spare = None  # a state whose buffers the next update may overwrite
         self._t = 0.0
         self._n_samples = 0
+        self._range_checked = False  # the units check runs on the first seen sample
         self._records: list[tuple[float, FloatArray, Belief]] = []
         self._belief = self._make_belief()
 
@@ -285,6 +286,8 @@ class OnlineFilter:
         y = check_float_array(y, "y", ndim=1, allow_nan=True)
         if y.shape != (self.n_human,):
             raise ValueError(f"Expected y with shape ({self.n_human},), got {y.shape}")
+        if not self._range_checked and not np.isnan(y).all():
+            self._range_checked = warn_if_out_of_range(self.library, y[None, :]) or True
         if self.recorder is not None:  # on disk before the belief changes
             self.recorder.append(t, y)
         state = self.estimator.update(self._state, t, y, self._spare)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -160,6 +161,40 @@ class Recognition:
             include_noise=include_noise,
             min_weight=min_weight,
         )
+
+
+#: Observations this many demonstrated spreads away from every task's range draw a warning.
+OUT_OF_RANGE_SPREADS = 10.0
+
+
+def warn_if_out_of_range(library: TaskLibrary, y: FloatArray) -> bool:
+    """Warn (UserWarning) when observations lie far outside every task's demonstrated range.
+
+    The range of a task is its prior mean trajectory's span per human DoF; a value more than
+    ``OUT_OF_RANGE_SPREADS`` times the span (at least its noise std) outside every task's
+    range is implausible: usually other units (millimetres against metres) or another frame.
+    Returns whether it warned.
+    """
+    seen = ~np.isnan(y)
+    if not seen.any():
+        return False
+    z = np.linspace(0.0, 1.0, 21)
+    worst = np.inf
+    for model in library.values():
+        mean = model.predict_phase(z).human.mean  # (21, P)
+        lo, hi = mean.min(axis=0), mean.max(axis=0)
+        scale = np.maximum(hi - lo, np.sqrt(model.noise_var[: model.n_human]))
+        dist = np.maximum(lo - y, y - hi) / scale
+        worst = min(worst, float(np.nanmax(np.where(seen, dist, -np.inf))))
+    if worst > OUT_OF_RANGE_SPREADS:
+        warnings.warn(
+            f"Observations lie {worst:.3g} demonstrated ranges outside every task's; are they "
+            "in other units (e.g. millimetres against metres) or another frame?",
+            UserWarning,
+            stacklevel=3,
+        )
+        return True
+    return False
 
 
 class TaskLibrary(Mapping[str, InteractionProMP]):
@@ -349,6 +384,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
                 f"Expected t_obs >= 0 (seconds since the onset), got {float(t.min()):.6g}; "
                 "re-base the times to the onset (phasefilter.detect_onset)"
             )
+        warn_if_out_of_range(self, y)
         posteriors = tuple(
             phase_posterior(model, t, y, grid=alpha_grid(model, n_alpha, widen))
             for model in self._models.values()

@@ -85,3 +85,35 @@ def test_a_changed_array_fails_its_checksum(library, tmp_path):
     with pytest.raises(ValueError, match="fails its checksum"):
         pf.TaskLibrary.load(altered)
     assert pf.TaskLibrary.load(path).names == library.names  # the original still loads
+
+
+def test_implausible_units_warn(library, toy_data):
+    """Millimetres against a model in metres, and demonstrations timed in milliseconds."""
+    import warnings
+
+    demo = toy_data["plate_handover"][0]
+    idx = np.arange(0, 40, 4)
+    with pytest.warns(UserWarning, match="millimetres against metres"):
+        library.recognize(demo.t[idx], 1000.0 * demo.human[idx])
+    online = pf.OnlineFilter(library)
+    with pytest.warns(UserWarning, match="other units"):
+        online.update(demo.t[0], 1000.0 * demo.human[0])
+    slow = [pf.Demonstration(1000.0 * d.t, d.human, d.robot) for d in toy_data["screw_handover"]]
+    with pytest.warns(UserWarning, match="times in milliseconds"):
+        pf.InteractionProMP.fit(slow, obs_noise=0.005)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # plausible data: silent
+        library.recognize(demo.t[idx], demo.human[idx])
+        pf.OnlineFilter(library).update(demo.t[0], demo.human[0])
+
+
+@pytest.mark.parametrize("content", [b"", "npy"])
+def test_empty_and_foreign_files_are_clear_errors(tmp_path, content):
+    path = tmp_path / "model.npz"
+    if content == "npy":
+        with open(path, "wb") as handle:
+            np.save(handle, np.zeros(3))
+    else:
+        path.write_bytes(content)
+    with pytest.raises(ValueError, match="not an .npz archive"):
+        pf.InteractionProMP.load(path)
