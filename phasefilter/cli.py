@@ -10,7 +10,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -207,6 +207,13 @@ EXAMPLES = {
 }
 
 
+def _command(sub: Any, name: str, func: Any, help: str) -> argparse.ArgumentParser:  # noqa: A002
+    """A subcommand with its help line, the example under its --help, and its function."""
+    parser = sub.add_parser(name, help=help, epilog=EXAMPLES[name])
+    parser.set_defaults(func=func)
+    return parser
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Argument parser of the ``phasefilter`` command."""
     from phasefilter import __version__
@@ -218,10 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"phasefilter {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser(
-        "demo",
-        help="simulated assembly: the arm hands over while the person still moves",
-        epilog=EXAMPLES["demo"],
+    demo = _command(
+        sub, "demo", _demo, "simulated assembly: the arm hands over while the person still moves"
     )
     demo.add_argument("--out", default="demo-output", help="folder for the pictures")
     demo.add_argument("--seed", type=int, default=0)
@@ -234,11 +239,11 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--fraction", type=float, default=None, help="observed fraction of the trial (--toy; 0.25)"
     )
-    demo.set_defaults(func=_demo)
-    tr = sub.add_parser(
+    tr = _command(
+        sub,
         "train",
-        help="fit a task library from a CSV of demonstrations (task,demo,t,human_*,robot_*)",
-        epilog=EXAMPLES["train"],
+        _train,
+        "fit a task library from a CSV of demonstrations (task,demo,t,human_*,robot_*)",
     )
     tr.add_argument("data", help="CSV file of demonstrations (see phasefilter.datasets)")
     tr.add_argument("-o", "--out", required=True, help="library file to write (.npz)")
@@ -247,19 +252,19 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument(
         "--obs-noise", type=float, default=None, help="sensor noise std (DoF units); default auto"
     )
-    tr.set_defaults(func=_train)
-    rc = sub.add_parser(
+    rc = _command(
+        sub,
         "recognize",
-        help="recognise the task and speed from one partial observation (.csv or .npz session)",
-        epilog=EXAMPLES["recognize"],
+        _recognize,
+        "recognise the task and speed from one partial observation (.csv or .npz session)",
     )
     rc.add_argument("observations", help="session file: t (s since onset), human_* (NaN = unseen)")
     _add_library_and_noise(rc, "sensor noise std of these data")
-    rc.set_defaults(func=_recognize)
-    fl = sub.add_parser(
+    fl = _command(
+        sub,
         "filter",
-        help="replay a session through the online filter: beliefs table (.csv) and figure",
-        epilog=EXAMPLES["filter"],
+        _filter,
+        "replay a session through the online filter: beliefs table (.csv) and figure",
     )
     fl.add_argument("session", help="session file (.csv or .npz)")
     _add_library_and_noise(fl, "sensor noise std of the stream")
@@ -270,27 +275,27 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also write OUT.mcap (beliefs and predicted robot joints, JSON; opens in Foxglove)",
     )
-    fl.set_defaults(func=_filter)
-    si = sub.add_parser(
+    si = _command(
+        sub,
         "simulate",
-        help="write a seeded synthetic demonstration dataset (3 tasks) as a CSV",
-        epilog=EXAMPLES["simulate"],
+        _simulate,
+        "write a seeded synthetic demonstration dataset (3 tasks) as a CSV",
     )
     si.add_argument("-o", "--out", required=True, help="CSV file to write")
     si.add_argument("--seed", type=int, default=0)
-    si.set_defaults(func=_simulate)
-    ex = sub.add_parser(
+    ex = _command(
+        sub,
         "experiment",
-        help="run one of the scripts in experiments/ (from a clone of the repository)",
-        epilog=EXAMPLES["experiment"],
+        _experiment,
+        "run one of the scripts in experiments/ (from a clone of the repository)",
     )
     ex.add_argument("name", help="script name without .py, e.g. calibration, nuisi, fig5_handover")
     ex.add_argument("args", nargs=argparse.REMAINDER, help="the script's own arguments")
-    ex.set_defaults(func=_experiment)
-    sm = sub.add_parser(
+    sm = _command(
+        sub,
         "smooth",
-        help="smooth a recorded session (.npz or .csv): task, phase band, robot trajectory",
-        epilog=EXAMPLES["smooth"],
+        _smooth,
+        "smooth a recorded session (.npz or .csv): task, phase band, robot trajectory",
     )
     sm.add_argument("session", help="session file (Session.save .npz or Session.to_csv .csv)")
     _add_library_and_noise(sm, None)
@@ -299,7 +304,6 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--lag", type=float, default=1.0, help="fixed-lag window (s)")
     sm.add_argument("--timing", choices=("variable", "constant"), default="variable")
     sm.add_argument("--onset-std", type=float, default=None, help="prior std of the phase at t = 0")
-    sm.set_defaults(func=_smooth)
     return parser
 
 
