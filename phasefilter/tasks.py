@@ -178,14 +178,9 @@ def warn_if_out_of_range(library: TaskLibrary, y: FloatArray) -> bool:
     seen = ~np.isnan(y)
     if not seen.any():
         return False
-    z = np.linspace(0.0, 1.0, 21)
-    worst = np.inf
-    for model in library.values():
-        mean = model.predict_phase(z).human.mean  # (21, P)
-        lo, hi = mean.min(axis=0), mean.max(axis=0)
-        scale = np.maximum(hi - lo, np.sqrt(model.noise_var[: model.n_human]))
-        dist = np.maximum(lo - y, y - hi) / scale
-        worst = min(worst, float(np.nanmax(np.where(seen, dist, -np.inf))))
+    lo, hi, scale = library.human_ranges  # (n_tasks, n_human) each, computed once
+    dist = np.maximum(lo[:, None, :] - y, y - hi[:, None, :]) / scale[:, None, :]
+    worst = float(np.where(seen, dist, -np.inf).max(axis=(1, 2)).min())
     if worst > OUT_OF_RANGE_SPREADS:
         warnings.warn(
             f"Observations lie {worst:.3g} demonstrated ranges outside every task's; are they "
@@ -195,6 +190,15 @@ def warn_if_out_of_range(library: TaskLibrary, y: FloatArray) -> bool:
         )
         return True
     return False
+
+
+def _human_ranges(models: tuple[InteractionProMP, ...]) -> tuple[FloatArray, ...]:
+    """Per task and human DoF: the prior mean trajectory's min, max and span (>= noise std)."""
+    z = np.linspace(0.0, 1.0, 21)
+    means = np.stack([m.predict_phase(z).human.mean for m in models])  # (K, 21, P)
+    lo, hi = means.min(axis=1), means.max(axis=1)
+    noise = np.stack([np.sqrt(m.noise_var[: m.n_human]) for m in models])
+    return lo, hi, np.maximum(hi - lo, noise)
 
 
 class TaskLibrary(Mapping[str, InteractionProMP]):
@@ -208,7 +212,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         Prior task probabilities (normalised here); default uniform.
     """
 
-    __slots__ = ("_names", "_models", "_log_prior")
+    __slots__ = ("_names", "_models", "_log_prior", "_human_ranges")
 
     def __init__(
         self, models: Mapping[str, InteractionProMP], prior: Mapping[str, float] | None = None
@@ -248,6 +252,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         self._models = dict(models)
         self._log_prior = log_prior
         self._log_prior.setflags(write=False)
+        self._human_ranges = _human_ranges(tuple(self._models.values()))
 
     # Mapping protocol
     def __getitem__(self, name: str) -> InteractionProMP:
@@ -264,6 +269,11 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
 
     def __repr__(self) -> str:  # noqa: D105
         return f"TaskLibrary({list(self._names)})"
+
+    @property
+    def human_ranges(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Each task's prior mean human trajectory: min, max, span; arrays (n_tasks, n_human)."""
+        return self._human_ranges
 
     @property
     def names(self) -> tuple[str, ...]:
