@@ -139,6 +139,8 @@ def kalman_update(
     m = y.shape[0]
     if m == 0:
         return mean.copy(), cov.copy(), 0.0
+    if m > mean.shape[0]:
+        return _kalman_update_weight_space(mean, cov, H, y, r_diag)
     HC = H @ cov
     S = HC @ H.T + np.diag(r_diag)
     L = cholesky(S)
@@ -151,6 +153,41 @@ def kalman_update(
     cov_new = 0.5 * (cov_new + cov_new.T)
     loglik = -0.5 * white @ white - np.log(np.diag(L)).sum() - 0.5 * m * LOG_2PI
     return mean_new, cov_new, float(loglik)
+
+
+def _kalman_update_weight_space(
+    mean: FloatArray, cov: FloatArray, H: FloatArray, y: FloatArray, r_diag: FloatArray
+) -> tuple[FloatArray, FloatArray, float]:
+    """:func:`kalman_update` for more observed values than weights (m > n).
+
+    With any square root ``cov = F F^T`` (from ``eigh``, so a singular prior is fine),
+    ``G = R^{-1/2} H F`` and ``rw = R^{-1/2} (y - H mean)``, the capacitance
+    ``C = I + G^T G`` is (n, n) with eigenvalues >= 1 and
+
+        mean_new = mean + F C^{-1} G^T rw,     cov_new = F C^{-1} F^T,
+
+    so memory and time are linear in m: dense sampling (10^4 samples) never forms an
+    (m, m) innovation covariance. The log-likelihood is :func:`lowrank_loglik_batched`'s.
+    """
+    eigval, eigvec = np.linalg.eigh(0.5 * (cov + cov.T))
+    F = eigvec * np.sqrt(np.clip(eigval, 0.0, None))
+    scale = 1.0 / np.sqrt(r_diag)
+    G = (H @ F) * scale[:, None]
+    rw = (y - H @ mean) * scale
+    n = mean.shape[0]
+    capacitance = G.T @ G
+    capacitance[np.arange(n), np.arange(n)] += 1.0
+    L = cholesky(capacitance, "capacitance matrix I + G^T G")
+    b = G.T @ rw
+    c = np.linalg.solve(L, b)
+    FLinvT = np.linalg.solve(L, F.T).T  # F L^{-T}
+    mean_new = mean + FLinvT @ c
+    cov_new = FLinvT @ FLinvT.T
+    cov_new = 0.5 * (cov_new + cov_new.T)
+    m = y.shape[0]
+    quad = rw @ rw - c @ c
+    logdet = np.log(r_diag).sum() + 2.0 * np.log(np.diag(L)).sum()
+    return mean_new, cov_new, float(-0.5 * quad - 0.5 * logdet - 0.5 * m * LOG_2PI)
 
 
 def batched_kalman_update(

@@ -122,7 +122,7 @@ def check_observations(t_obs: Any, y_obs: Any, n_human: int) -> tuple[FloatArray
     Parameters
     ----------
     t_obs : array_like, shape (n_obs,)
-        Seconds since the onset of the human movement; any order, finite.
+        Seconds since the onset of the human movement; any order, finite, >= 0.
     y_obs : array_like, shape (n_obs, n_human)
         Observed human DoFs; NaN marks an occluded component.
     n_human : int
@@ -134,6 +134,11 @@ def check_observations(t_obs: Any, y_obs: Any, n_human: int) -> tuple[FloatArray
     y_obs : array, shape (n_obs, n_human)
     """
     t = check_float_array(t_obs, "t_obs", ndim=1)
+    if t.size and t.min() < 0:
+        raise ValueError(
+            f"Expected t_obs >= 0 (seconds since the onset), got {float(t.min()):.6g}; "
+            "re-base the times to the onset (phasefilter.detect_onset)"
+        )
     y = np.asarray(y_obs, dtype=np.float64) if not isinstance(y_obs, (str, bytes)) else y_obs
     if isinstance(y, np.ndarray) and y.ndim == 1 and t.shape[0] == 1 and y.shape[0] == n_human:
         y = y[None, :]

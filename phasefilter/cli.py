@@ -119,12 +119,13 @@ def _filter(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from phasefilter.io import atomic_write
-    from phasefilter.online import OnlineFilter
+    from phasefilter.online import OnlineFilter, check_session
     from phasefilter.plotting import _pyplot, plot_timeline
     from phasefilter.tasks import TaskLibrary
 
     library = TaskLibrary.load(args.library)
     session = _load_session(args.session)
+    check_session(library, session)
     online = OnlineFilter(library, args.method, record=True, obs_noise=args.obs_noise)
     robot = []
     for t, y in tqdm(zip(session.t, session.y, strict=True), total=session.t.size, unit="sample"):

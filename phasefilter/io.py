@@ -90,6 +90,8 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], Any])
     (an existing file there stays untouched). Returns ``path`` as a :class:`Path`.
     """
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"Expected a file name to write, got the directory {path}")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:

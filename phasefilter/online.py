@@ -10,6 +10,7 @@ asks which estimator it drives. A rejected sample leaves it unchanged.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -434,12 +435,32 @@ class OnlineFilter:
         )
 
 
+#: Largest per-step covariance storage :func:`filter_session` keeps by default (bytes).
+MAX_COV_BYTES = 2**30
+
+
+def check_session(library: TaskLibrary, session: Session) -> None:
+    """Refuse a session the library's estimators cannot take (types, DoFs, times < 0)."""
+    if not isinstance(library, TaskLibrary):
+        raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
+    if not isinstance(session, Session):
+        raise TypeError(f"Expected session as a Session, got {type(session).__name__}")
+    if session.n_human != library.n_human:
+        raise ValueError(
+            f"Expected a session with {library.n_human} human DoFs (the library's), got "
+            f"{session.n_human}"
+        )
+    if session.n_samples and session.t[0] < 0:
+        raise ValueError(f"Expected session times >= 0 (since onset), got {session.t[0]:.6g}")
+
+
 def filter_session(
     library: TaskLibrary,
     session: Session,
     method: str = "kalman",
     *,
     progress: bool = False,
+    keep_cov: bool | None = None,
     **options: Any,
 ) -> FilterResult:
     """Run an estimator over a recorded session and keep every step.
@@ -453,6 +474,10 @@ def filter_session(
         A registered estimator (as in :class:`OnlineFilter`).
     progress : bool
         Show a progress bar (tqdm).
+    keep_cov : bool, optional
+        Keep the state covariance of every step (``predicted_cov``, ``filtered_cov``).
+        Default: when they take at most ``MAX_COV_BYTES`` (1 GiB); a longer session keeps
+        none (they are None) and warns, so a 10^5-sample session does not exhaust memory.
     **options
         The estimator's settings (as in :class:`OnlineFilter`).
 
@@ -462,27 +487,30 @@ def filter_session(
         Predicted and filtered moments and log-evidence increments of every step; equal
         to feeding the samples one by one to an :class:`OnlineFilter`.
     """
-    if not isinstance(library, TaskLibrary):
-        raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
-    if not isinstance(session, Session):
-        raise TypeError(f"Expected session as a Session, got {type(session).__name__}")
-    if session.n_human != library.n_human:
-        raise ValueError(
-            f"Expected a session with {library.n_human} human DoFs (the library's), got "
-            f"{session.n_human}"
-        )
-    if session.n_samples and session.t[0] < 0:
-        raise ValueError(f"Expected session times >= 0 (since onset), got {session.t[0]:.6g}")
+    check_session(library, session)
     models = tuple(library[name] for name in library.names)
     est = make_estimator(method, models, **options)
     state = est.init()
     n, K = session.n_samples, len(models)
     mean0, _ = est.moments(state)
     shape = (n, K, mean0.shape[1])
+    cov_bytes = 2 * n * K * mean0.shape[1] ** 2 * 8
+    if keep_cov is None:
+        keep_cov = cov_bytes <= MAX_COV_BYTES
+        if not keep_cov:
+            warnings.warn(
+                f"filter_session keeps no per-step covariances: they would take "
+                f"{cov_bytes / 2**30:.1f} GiB for {n} samples; pass keep_cov=True to keep them",
+                UserWarning,
+                stacklevel=2,
+            )
+    keys = ("predicted_mean", "filtered_mean") + (
+        ("predicted_cov", "filtered_cov") if keep_cov else ()
+    )
     out = {
-        key: np.empty(shape + ((mean0.shape[1],) if key.endswith("cov") else ()))
-        for key in ("predicted_mean", "predicted_cov", "filtered_mean", "filtered_cov")
+        key: np.empty(shape + ((mean0.shape[1],) if key.endswith("cov") else ())) for key in keys
     }
+    sink = np.empty(shape[1:] + (mean0.shape[1],))  # where unkept covariances go
     stats = {key: np.empty((n, K)) for key in ("inc", "logp", "z", "z_std", "a", "a_std")}
     evidence = est.log_evidence(state)
     steps = range(n)
@@ -493,9 +521,9 @@ def filter_session(
     for j in steps:
         t = float(session.t[j])
         state = est.predict(state, t)
-        out["predicted_mean"][j], out["predicted_cov"][j] = est.moments(state)
+        out["predicted_mean"][j], out.get("predicted_cov", {j: sink})[j] = est.moments(state)
         state = est.update(state, t, session.y[j])
-        out["filtered_mean"][j], out["filtered_cov"][j] = est.moments(state)
+        out["filtered_mean"][j], out.get("filtered_cov", {j: sink})[j] = est.moments(state)
         new_evidence = est.log_evidence(state)
         stats["inc"][j], evidence = new_evidence - evidence, new_evidence
         stats["logp"][j] = log_normalize(est.task_scores(state) + library.log_prior)
@@ -509,7 +537,10 @@ def filter_session(
         state_names=est.state_names,
         t=np.array(session.t),
         y=np.array(session.y),
-        **out,
+        predicted_cov=out.get("predicted_cov"),
+        filtered_cov=out.get("filtered_cov"),
+        predicted_mean=out["predicted_mean"],
+        filtered_mean=out["filtered_mean"],
         log_evidence_increments=stats["inc"],
         log_probabilities=stats["logp"],
         phase_mean=stats["z"],

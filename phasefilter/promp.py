@@ -431,6 +431,7 @@ class InteractionProMP:
             raise ValueError(f"Expected obs_noise 'auto' or a float >= 0, got {obs_noise!r}")
         if not auto:
             sensor = check_noise_std(obs_noise, "obs_noise", n_human)
+        _check_human_moves(demos)
         given = phases is not None
         if given:
             phases = check_demo_phases(phases, demos)
@@ -724,7 +725,14 @@ class InteractionProMP:
         """
         alpha = self._check_alpha(alpha)
         t, y = check_observations(t_obs, y_obs, self.n_human)
+        if prior is not None and not isinstance(prior, WeightPosterior):
+            raise TypeError(f"Expected prior as a WeightPosterior, got {type(prior).__name__}")
         start = self.prior if prior is None else prior
+        if start.mean.shape != self.mean.shape:
+            raise ValueError(
+                f"Expected prior with {self.mean.shape[0]} weights (this model's), "
+                f"got {start.mean.shape[0]}"
+            )
         observed = ~np.isnan(y)
         H_h = design_matrix(self.basis(self.phase(t, alpha)), observed)
         n_h = self.n_human * self.n_basis
@@ -938,6 +946,17 @@ def _auto_noise(
         )
     scale = max(heldout or 0.0, noise.NOISE_FLOOR)
     return noise.NoiseChoice(scale * spread, scale, heldout, spread)
+
+
+def _check_human_moves(demos: Sequence[Demonstration]) -> None:
+    """Refuse demonstrations in which every human DoF is constant (nothing to observe)."""
+    values = np.concatenate([demo.human for demo in demos])
+    span = values.max(axis=0) - values.min(axis=0)
+    if (span <= 1e-12 * (1.0 + np.abs(values).max(axis=0))).all():
+        raise ValueError(
+            "Expected demonstrations in which some human DoF moves, got every human DoF "
+            "constant (zero variance): nothing to recognise the task or phase from"
+        )
 
 
 def check_demo_phases(phases: Any, demos: Sequence[Demonstration]) -> list[FloatArray]:

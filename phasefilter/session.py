@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._validation import check_float_array
+from phasefilter._validation import check_float_array, check_scalar
 
 FloatArray = NDArray[np.float64]
 
@@ -319,17 +319,21 @@ class SessionRecorder:
         """Record one sample: time (s, not before the previous), human DoFs (NaN = unseen)."""
         if self._handle.closed:
             raise ValueError(f"The recorder of {self.path} is closed")
-        t = float(t)
-        if not np.isfinite(t) or t < self._last_t:
+        t = check_scalar(t, "t")
+        if t < self._last_t:
             raise ValueError(
                 f"Expected t finite and >= the previous sample's {self._last_t}, got {t}"
             )
-        y = np.asarray(y, dtype=np.float64).reshape(-1)
-        if y.shape != (self.n_human,) or np.isinf(y).any():
-            raise ValueError(f"Expected y with shape ({self.n_human},), no inf, got {y.shape}")
+        y = check_float_array(y, "y", ndim=1, allow_nan=True)
+        if y.shape != (self.n_human,):
+            raise ValueError(f"Expected y with shape ({self.n_human},), got {y.shape}")
         cells = [repr(t)] + ["" if np.isnan(v) else repr(float(v)) for v in y]
         if self.n_robot:
-            r = np.full(self.n_robot, np.nan) if robot is None else np.asarray(robot, float)
+            r = (
+                np.full(self.n_robot, np.nan)
+                if robot is None
+                else check_float_array(robot, "robot", ndim=1, allow_nan=True)
+            )
             if r.shape != (self.n_robot,):
                 raise ValueError(f"Expected robot with shape ({self.n_robot},), got {r.shape}")
             cells += ["" if np.isnan(v) else repr(float(v)) for v in r]

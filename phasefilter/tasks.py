@@ -192,6 +192,33 @@ def warn_if_out_of_range(library: TaskLibrary, y: FloatArray) -> bool:
     return False
 
 
+#: Posterior mass on the first or last alpha grid point above which the grid is too narrow.
+EDGE_MASS = 0.5
+
+
+def warn_if_at_grid_edge(task: str, posterior: PhasePosterior) -> bool:
+    """Warn (UserWarning) when the alpha posterior piles up on the grid's first or last point.
+
+    Then the person is slower (or faster) than the grid covers, e.g. slower than every
+    demonstration: the phase is clipped to the grid and its std is too small. Returns
+    whether it warned.
+    """
+    if posterior.n_observed == 0 or posterior.alphas.size < 2:
+        return False
+    prob = posterior.prob
+    for index, how in ((0, "slower"), (-1, "faster")):
+        if prob[index] > EDGE_MASS:
+            warnings.warn(
+                f"The alpha posterior of {task!r} sits at the edge of its grid "
+                f"(alpha = {posterior.alphas[index]:.3g} holds {prob[index]:.0%}): the person "
+                f"is {how} than the grid covers; pass a larger widen= (or n_alpha=)",
+                UserWarning,
+                stacklevel=3,
+            )
+            return True
+    return False
+
+
 def _human_ranges(models: tuple[InteractionProMP, ...]) -> tuple[FloatArray, ...]:
     """Per task and human DoF: the prior mean trajectory's min, max and span (>= noise std)."""
     z = np.linspace(0.0, 1.0, 21)
@@ -231,9 +258,9 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
                 raise TypeError(
                     f"Expected models[{name!r}] as an InteractionProMP, got {type(model).__name__}"
                 )
-        n_human = {model.n_human for model in models.values()}
-        if len(n_human) != 1:
-            raise ValueError(f"Expected every task with the same n_human, got {sorted(n_human)}")
+        n_human = {name: model.n_human for name, model in models.items()}
+        if len(set(n_human.values())) != 1:
+            raise ValueError(f"Expected every task with the same n_human, got {n_human}")
         if prior is None:
             log_prior = np.full(len(names), -np.log(len(names)))
         else:
@@ -389,17 +416,15 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
                 t_obs, y_obs, n_alpha, rule, widen=widen
             )
         t, y = check_observations(t_obs, y_obs, self.n_human)
-        if t.size and t.min() < 0:
-            raise ValueError(
-                f"Expected t_obs >= 0 (seconds since the onset), got {float(t.min()):.6g}; "
-                "re-base the times to the onset (phasefilter.detect_onset)"
-            )
-        warn_if_out_of_range(self, y)
+        far_out = warn_if_out_of_range(self, y)
         posteriors = tuple(
             phase_posterior(model, t, y, grid=alpha_grid(model, n_alpha, widen))
             for model in self._models.values()
         )
         log_probs = task_log_scores(posteriors, self._log_prior, rule)
+        best = int(np.argmax(log_probs))
+        if not far_out:  # a units mistake explains an edge too; one warning is enough
+            warn_if_at_grid_edge(self._names[best], posteriors[best])
         return Recognition(self._names, log_probs, posteriors, rule, self, t, y)
 
     # ---------------------------------------------------------------------- files

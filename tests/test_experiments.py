@@ -132,8 +132,10 @@ def test_sweep_on_a_dask_cluster_equals_the_local_run(tmp_path, monkeypatch):
 def test_soak_quick(tmp_path):
     table = load("soak").main(["--quick", "--out", str(tmp_path)])
     rows = table_rows(table)
-    assert [r[0] for r in rows] == ["grid", "kalman"]
+    assert [r[:2] for r in rows] == [
+        [stream, method] for stream in ("trials", "one session") for method in ("grid", "kalman")
+    ]
     for r in rows:
-        assert int(r[1]) == 3000 and int(r[3]) == 0  # every belief finite
-        assert float(r[4]) > -1e-9  # covariances PSD
+        assert int(r[2]) == 1500 and int(r[4]) == 0  # every belief finite
+        assert float(r[5]) > -1e-9  # covariances PSD
     assert (tmp_path / "soak.md").exists()

@@ -33,6 +33,23 @@ def test_condition_equals_plain_reference_with_masks(small_model, seed):
     assert post.n_observed == int((~np.isnan(y)).sum())
 
 
+def test_dense_observations_condition_in_weight_space(small_model):
+    """More observed values than weights (m = 160 > n = 20): the weight-space form."""
+    from phasefilter._linalg import kalman_update
+
+    rng = np.random.default_rng(21)
+    t, y = random_observations(rng, small_model, n_obs=80, alpha=1.1)
+    post = small_model.condition(t, y, 1.1)
+    mean, cov, H, R = reference_condition(small_model, t, y, 1.1)
+    assert H.shape[0] > small_model.mean.shape[0]
+    np.testing.assert_allclose(post.mean, mean, atol=1e-8, rtol=0)
+    np.testing.assert_allclose(post.cov, cov, atol=1e-10, rtol=0)
+    obs = y[~np.isnan(y)]
+    _, _, loglik = kalman_update(small_model.mean, small_model.cov, H, obs, np.diag(R))
+    expected = multivariate_normal(H @ small_model.mean, H @ small_model.cov @ H.T + R).logpdf(obs)
+    assert loglik == pytest.approx(expected, abs=1e-7)
+
+
 def test_design_matrix_equals_reference_rows(small_model):
     rng = np.random.default_rng(3)
     psi = rng.random((6, small_model.n_basis))

@@ -74,32 +74,72 @@ def test_bad_use(tmp_path, library):
         pf.OnlineFilter(library, recorder=pf.SessionRecorder(tmp_path / "y.csv", 2))
 
 
+def test_truncation_at_every_byte_of_the_last_record(tmp_path):
+    """Cut the file at each byte of its last row: at most that one sample is lost."""
+    path = tmp_path / "full.csv"
+    with pf.SessionRecorder(path, 3, {"subject": "s1"}) as rec:
+        for j in range(12):
+            rec.append(*_sample(j))
+    data = path.read_bytes()
+    last_start = data.rstrip(b"\n").rfind(b"\n") + 1
+    want = np.array([_sample(j)[1] for j in range(12)])
+    cut = tmp_path / "cut.csv"
+    for offset in range(last_start, len(data) + 1):
+        cut.write_bytes(data[:offset])
+        session = pf.Session.load(cut)
+        n = 12 if offset == len(data) else 11
+        assert session.n_samples == n, offset
+        np.testing.assert_array_equal(session.y, want[:n])
+        assert session.metadata == {"subject": "s1"}
+    assert len(data) - last_start > 10  # the row was long enough to cut mid-number
+
+
+_RECORDING_CHILD = textwrap.dedent(
+    """
+    import sys
+    import phasefilter as pf
+    rec = pf.SessionRecorder(sys.argv[1], 3)
+    j = 0
+    while True:
+        t, y = 0.01 * j, [float(j), 2.0 * j, float("nan") if j % 7 == 0 else -1.0 * j]
+        rec.append(t, y)
+        print(j + 1, flush=True)
+        j += 1
+    """
+)
+
+
 @pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
-def test_sigkill_mid_session_loses_at_most_the_last_sample(tmp_path):
-    path = tmp_path / "killed.csv"
-    child = textwrap.dedent(
-        f"""
-        import sys, time
-        import phasefilter as pf
-        rec = pf.SessionRecorder({str(path)!r}, 3)
-        j = 0
-        while True:
-            t, y = 0.01 * j, [float(j), 2.0 * j, float("nan") if j % 7 == 0 else -1.0 * j]
-            rec.append(t, y)
-            print(j + 1, flush=True)
-            j += 1
-            time.sleep(0.002)
-        """
-    )
-    proc = subprocess.Popen([sys.executable, "-c", child], stdout=subprocess.PIPE, text=True)
-    acknowledged = 0
-    while acknowledged < 150:
-        line = proc.stdout.readline()
-        assert line, "the recording process ended early"
-        acknowledged = int(line)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=10)
-    session = pf.Session.load(path)
-    assert session.n_samples >= acknowledged  # everything appended before the kill is there
-    want = np.array([_sample(j)[1] for j in range(session.n_samples)])
-    np.testing.assert_array_equal(session.y, want)
+def test_sigkill_at_random_points_loses_at_most_the_last_sample(tmp_path):
+    """24 recording processes, each killed after a random number of samples and delay."""
+    import time
+
+    rng = np.random.default_rng(2026)
+    n_kills, batch = 24, 4
+    survived = []
+    for first in range(0, n_kills, batch):
+        runs = []
+        for k in range(first, first + batch):
+            path = tmp_path / f"killed{k}.csv"
+            proc = subprocess.Popen(
+                [sys.executable, "-c", _RECORDING_CHILD, str(path)],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            runs.append((proc, path, int(rng.integers(1, 400)), float(rng.uniform(0, 0.003))))
+        for proc, path, target, delay in runs:
+            acknowledged = 0
+            while acknowledged < target:
+                line = proc.stdout.readline()
+                assert line, "the recording process ended early"
+                acknowledged = int(line)
+            time.sleep(delay)  # kill somewhere inside a later append, or between two
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
+            proc.stdout.close()
+            session = pf.Session.load(path)
+            assert session.n_samples >= acknowledged  # every acknowledged sample is there
+            want = np.array([_sample(j)[1] for j in range(session.n_samples)])
+            np.testing.assert_array_equal(session.y, want)
+            survived.append(session.n_samples - acknowledged)
+    assert len(survived) == n_kills

@@ -186,7 +186,8 @@ class FilterResult:
     t : array, shape (n_samples,)
     y : array, shape (n_samples, n_human)
     predicted_mean, filtered_mean : arrays, shape (n_samples, n_tasks, n_state)
-    predicted_cov, filtered_cov : arrays, shape (n_samples, n_tasks, n_state, n_state)
+    predicted_cov, filtered_cov : arrays, shape (n_samples, n_tasks, n_state, n_state), or None
+        None when :func:`phasefilter.filter_session` kept no covariances (long sessions).
     log_evidence_increments : array, shape (n_samples, n_tasks)
         ``log p(y_j | y_1..j-1, task)``; their cumulative sum is each task's log evidence.
     log_probabilities : array, shape (n_samples, n_tasks)
@@ -201,9 +202,9 @@ class FilterResult:
     t: FloatArray
     y: FloatArray
     predicted_mean: FloatArray
-    predicted_cov: FloatArray
+    predicted_cov: FloatArray | None
     filtered_mean: FloatArray
-    filtered_cov: FloatArray
+    filtered_cov: FloatArray | None
     log_evidence_increments: FloatArray
     log_probabilities: FloatArray
     phase_mean: FloatArray
