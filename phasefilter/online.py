@@ -11,6 +11,7 @@ asks which estimator it drives. A rejected sample leaves it unchanged.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -43,9 +44,12 @@ class Estimate(NamedTuple):
         return _repr.estimate(self.value, self.std)
 
 
-@dataclass(frozen=True, slots=True)
 class Belief:
     """What the filter believes after the latest sample.
+
+    The task probabilities are computed with the belief; the timing (phase maps, phase and
+    alpha estimates) on first access and then kept, so a controller that reads only
+    ``task`` or ``probabilities`` pays nothing for it.
 
     Attributes
     ----------
@@ -56,27 +60,35 @@ class Belief:
     names : tuple of str
     log_probabilities : array, shape (n_tasks,)
         Normalised ``log p(task | samples)``.
+    method : str
+    phase_maps : dict of str to PhaseMap
+        Per task: the whole timing belief (``phase_maps[name].phase(t)`` at any time).
     alpha : dict of str to Estimate
         Per task: posterior mean and standard deviation of the temporal scaling alpha.
     phase : dict of str to Estimate
         Per task: posterior mean and standard deviation of the phase at ``t``, clipped to
         [0, 1] (the moments of the clipped phase).
-    method : str
     map_alpha : dict of str to float
         Per task: the most probable alpha (the paper's ``alpha*`` for the grid).
-    phase_maps : dict of str to PhaseMap
-        Per task: the whole timing belief (``phase_maps[name].phase(t)`` at any time).
     """
 
-    t: float
-    n_samples: int
-    names: tuple[str, ...]
-    log_probabilities: FloatArray
-    alpha: dict[str, Estimate]
-    phase: dict[str, Estimate]
-    method: str
-    map_alpha: dict[str, float]
-    phase_maps: dict[str, PhaseMap]
+    __slots__ = ("t", "n_samples", "names", "log_probabilities", "method", "_maps", "_timing")
+
+    def __init__(
+        self,
+        t: float,
+        n_samples: int,
+        names: tuple[str, ...],
+        log_probabilities: FloatArray,
+        method: str,
+        phase_maps: dict[str, PhaseMap] | Callable[[], dict[str, PhaseMap]],
+    ) -> None:
+        log_probabilities = np.array(log_probabilities, dtype=np.float64)
+        log_probabilities.setflags(write=False)
+        self.t, self.n_samples, self.names = float(t), int(n_samples), tuple(names)
+        self.log_probabilities, self.method = log_probabilities, method
+        self._maps = phase_maps
+        self._timing: tuple[Any, ...] | None = None
 
     @classmethod
     def from_state(
@@ -87,26 +99,53 @@ class Belief:
         log_prior: FloatArray,
         n_samples: int,
     ) -> Belief:
-        """Read the belief off an estimator state."""
-        maps = {name: estimator.phase_map(state, k) for k, name in enumerate(names)}
-        alpha, phase = {}, {}
-        for name, pm in maps.items():
-            alpha[name] = Estimate(*pm.alpha())
-            z, z_std = pm.phase(state.t)
-            phase[name] = Estimate(float(z), float(z_std))
+        """Read the belief off an estimator state (timing read later, on first access).
+
+        Relies on the protocol's promise that ``estimator.phase_map`` reads only the parts
+        of a state that later updates never recycle (see :mod:`phasefilter.estimators`).
+        """
         log_probs = log_normalize(estimator.task_scores(state) + log_prior)
-        map_alpha = {name: pm.map_alpha for name, pm in maps.items()}
         return cls(
-            float(state.t),
+            state.t,
             n_samples,
             names,
             log_probs,
-            alpha,
-            phase,
             estimator.name,
-            map_alpha,
-            maps,
+            lambda: {name: estimator.phase_map(state, k) for k, name in enumerate(names)},
         )
+
+    def _timing_parts(self) -> tuple[Any, ...]:
+        if self._timing is None:
+            maps = self._maps() if callable(self._maps) else dict(self._maps)
+            alpha, phase = {}, {}
+            for name, pm in maps.items():
+                alpha[name] = Estimate(*map(float, pm.alpha()))
+                z, z_std = pm.phase(self.t)
+                phase[name] = Estimate(float(z), float(z_std))
+            map_alpha = {name: pm.map_alpha for name, pm in maps.items()}
+            self._timing = (maps, alpha, phase, map_alpha)
+            self._maps = maps  # drop the reference to the estimator state
+        return self._timing
+
+    @property
+    def phase_maps(self) -> dict[str, PhaseMap]:
+        """Per task: the whole timing belief."""
+        return self._timing_parts()[0]
+
+    @property
+    def alpha(self) -> dict[str, Estimate]:
+        """Per task: mean and std of the temporal scaling alpha."""
+        return self._timing_parts()[1]
+
+    @property
+    def phase(self) -> dict[str, Estimate]:
+        """Per task: mean and std of the (clipped) phase at ``t``."""
+        return self._timing_parts()[2]
+
+    @property
+    def map_alpha(self) -> dict[str, float]:
+        """Per task: the most probable alpha."""
+        return self._timing_parts()[3]
 
     def __repr__(self) -> str:
         best = self.task

@@ -57,7 +57,10 @@ def _frozen(arr: ArrayLike) -> FloatArray:
 def log_normalize(log_weights: ArrayLike, axis: int = -1) -> FloatArray:
     """``log_weights - logsumexp(log_weights)`` along ``axis`` (the package's one normaliser)."""
     log_weights = np.asarray(log_weights, dtype=np.float64)
-    return log_weights - special.logsumexp(log_weights, axis=axis, keepdims=True)
+    top = log_weights.max(axis=axis, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)  # no shift for a row without a finite value
+    shifted = log_weights - top
+    return shifted - np.log(np.exp(shifted).sum(axis=axis, keepdims=True))
 
 
 @dataclass(frozen=True, slots=True)

@@ -1070,7 +1070,7 @@ class FixedLagSmoother:
         The belief's phase and alpha are the smoother's at ``t``; its task probabilities
         the forward filter's.
         """
-        from phasefilter.online import Belief, Estimate
+        from phasefilter.online import Belief
 
         forward = self._forward.update(t, y)
         t = float(t)
@@ -1080,18 +1080,8 @@ class FixedLagSmoother:
             task.update(t, y)
             mean, cov = task.latest()
             maps[name] = PhaseMap.from_gaussian(t, mean, cov, task.model.duration)
-        phase = {n: Estimate(*map(float, m.phase(t))) for n, m in maps.items()}
-        alpha = {n: Estimate(*map(float, m.alpha())) for n, m in maps.items()}
         self._belief = Belief(
-            t,
-            forward.n_samples,
-            forward.names,
-            forward.log_probabilities,
-            alpha,
-            phase,
-            "fixed-lag",
-            {n: maps[n].map_alpha for n in maps},
-            maps,
+            t, forward.n_samples, forward.names, forward.log_probabilities, "fixed-lag", maps
         )
         return self._belief
 

@@ -675,3 +675,35 @@ def test_cli_bad_input_is_one_line_and_exit_2(cli_files, capsys, argv, message):
     assert code == 2
     assert len(err.splitlines()) == 1, err
     assert message in err, err
+
+
+@pytest.mark.parametrize("kind", ["library", "model", "session"])
+def test_every_flipped_bit_and_truncation_is_a_clear_error(library, toy_data, tmp_path, kind):
+    """Flip one bit at 40 places, truncate at 20 lengths: always ValueError, never garbage."""
+    demo = toy_data["plate_handover"][0]
+    obj = {
+        "library": library,
+        "model": library["plate_handover"],
+        "session": pf.Session(demo.t, demo.human),
+    }[kind]
+    loader = type(obj).load
+    data = obj.save(tmp_path / "good").read_bytes()
+    rng = np.random.default_rng(5)
+    bad = tmp_path / "bad.npz"
+    refused = 0
+    for position in rng.choice(len(data), 40, replace=False):
+        flipped = bytearray(data)
+        flipped[position] ^= 1 << int(rng.integers(8))
+        bad.write_bytes(bytes(flipped))
+        try:
+            loaded = loader(bad)
+        except ValueError:
+            refused += 1
+            continue
+        # a flip in bytes the archive does not read (zip metadata) must change nothing
+        assert loaded.save(tmp_path / "again").read_bytes() == data
+    assert refused >= 30
+    for length in np.linspace(0, len(data) - 1, 20).astype(int):
+        bad.write_bytes(data[:length])
+        with pytest.raises(ValueError):
+            loader(bad)

@@ -304,3 +304,17 @@ def test_reprs_are_short(library):
     online.update(0.3, [0.9, -0.2, 0.9])
     for obj in (online, online.belief, online.weight_posterior(), online.belief.phase_maps):
         assert len(repr(obj)) < 600, repr(obj)
+
+
+@pytest.mark.parametrize("method", ["grid", "kalman"])
+def test_a_belief_read_late_equals_one_read_at_once(library, toy_data, method):
+    """The timing of a belief is read on first access, after later updates recycled arrays."""
+    demo = toy_data["plate_handover"][1]
+    eager, lazy = pf.OnlineFilter(library, method), pf.OnlineFilter(library, method)
+    kept, read = [], []
+    for j in range(0, 60, 3):
+        b = eager.update(demo.t[j], demo.human[j])
+        read.append((dict(b.phase), dict(b.alpha)))
+        kept.append(lazy.update(demo.t[j], demo.human[j]))
+    for b, (phase, alpha) in zip(kept, read, strict=True):
+        assert b.phase == phase and b.alpha == alpha

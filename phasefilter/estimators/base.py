@@ -78,7 +78,12 @@ class Estimator(Protocol):
         ...
 
     def phase_map(self, state: Any, k: int) -> PhaseMap:
-        """The phase map of task ``k``."""
+        """The phase map of task ``k``.
+
+        May be called long after later updates (a :class:`phasefilter.Belief` reads it on
+        first access), so it must read only parts of ``state`` that :meth:`update` never
+        recycles (the grid recycles the weight means and covariances through ``spare``).
+        """
         ...
 
     def weight_posterior(self, state: Any, k: int, average: bool = True) -> WeightPosterior:

@@ -19,7 +19,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._linalg import batched_kalman_update, design_matrix
+from phasefilter._kernels import structured_update
 from phasefilter._validation import check_choice
 from phasefilter.estimators.base import register, stack_human_priors
 from phasefilter.grid import (
@@ -160,22 +160,23 @@ class GridBank:
         if not observed.any():
             return self.predict(state, t)
         psi = self.basis(self.rate * t)  # (n_hyp, N)
-        H = design_matrix(psi[:, None, :], observed[None, :])  # (n_hyp, m, n_h)
-        residual = y[observed][None, :] - (H @ state.mean[:, :, None])[:, :, 0]
         n_basis = psi.shape[1]
-        # H cov from the observed blocks' rows only: row r of H is psi in block d_r
-        HC = np.concatenate(
-            [
-                psi[:, None, :] @ state.cov[:, d * n_basis : (d + 1) * n_basis, :]
-                for d in np.flatnonzero(observed)
-            ],
-            axis=1,
-        )
+        dofs = np.flatnonzero(observed)
+        blocks = state.mean.reshape(state.mean.shape[0], -1, n_basis)[:, dofs, :]  # (B, m, N)
+        residual = y[dofs][None, :] - np.einsum("bn,bmn->bm", psi, blocks)
         out = None
         if spare is not None and spare.mean is not state.mean:
             out = (spare.mean, spare.cov)
-        mean, cov, increment = batched_kalman_update(
-            state.mean, state.cov, H, residual, self.noise_var[:, observed], out, HC
+        no_lead = np.empty((psi.shape[0], dofs.size, 0))
+        mean, cov, increment = structured_update(
+            state.mean,
+            state.cov,
+            no_lead,
+            psi,
+            dofs * n_basis,
+            residual,
+            self.noise_var[:, dofs],
+            out,
         )
         return GridFilterState(
             mean, cov, state.loglik + increment, state.n_observed + int(observed.sum()), t

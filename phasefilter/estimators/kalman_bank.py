@@ -34,7 +34,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._linalg import batched_kalman_update, design_matrix
+from phasefilter._kernels import structured_rows, structured_update
 from phasefilter._validation import check_choice, check_scalar
 from phasefilter.basis import GaussianBasis
 from phasefilter.estimators.base import register, stack_human_priors
@@ -143,34 +143,47 @@ def process_noise(mean: FloatArray, q: FloatArray, dt: float) -> FloatArray:
     return Q
 
 
-def observation_model(
-    basis: GaussianBasis, mean: FloatArray, observed: NDArray[np.bool_]
-) -> tuple[FloatArray, FloatArray]:
-    """Predicted observation and its Jacobian at the state means.
+def observation_rows(
+    basis: GaussianBasis, mean: FloatArray, dofs: NDArray[np.intp]
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Predicted observation and the parts of its Jacobian at the state means.
 
     Parameters
     ----------
     basis : GaussianBasis
     mean : array, shape (n_tasks, 2 + n_human * n_basis)
-    observed : array of bool, shape (n_human,)
+    dofs : array of int, shape (m,)
+        The observed human DoFs.
 
     Returns
     -------
     h : array, shape (n_tasks, m)
         ``psi(z)^T w_d`` for the m observed DoFs.
-    H : array, shape (n_tasks, m, 2 + n_human * n_basis)
-        ``dh/dz = dpsi(z)^T w_d`` in column 0, zero for the rate, ``psi(z)`` in block d.
+    lead : array, shape (n_tasks, m, 2)
+        The Jacobian on ``(z, log zdot)``: ``dpsi(z)^T w_d``, then zero.
+    psi : array, shape (n_tasks, n_basis)
+        ``psi(z)``, the Jacobian on the weight block of each observed DoF.
     """
-    n_tasks, n_state = mean.shape
-    n_basis = basis.n_basis
-    dofs = np.flatnonzero(observed)
+    n_tasks = mean.shape[0]
     psi, dpsi = basis.value_and_derivative(mean[:, 0])  # (K, N)
-    weights = mean[:, N_PHASE_STATES:].reshape(n_tasks, -1, n_basis)[:, dofs, :]  # (K, m, N)
-    h = np.einsum("kn,kmn->km", psi, weights)
-    H = np.zeros((n_tasks, dofs.size, n_state))
-    H[:, :, 0] = np.einsum("kn,kmn->km", dpsi, weights)
-    H[:, :, N_PHASE_STATES:] = design_matrix(psi[:, None, :], observed[None, :])
-    return h, H
+    weights = mean[:, N_PHASE_STATES:].reshape(n_tasks, -1, basis.n_basis)[:, dofs, :]
+    lead = np.zeros((n_tasks, dofs.size, N_PHASE_STATES))
+    lead[:, :, 0] = np.einsum("kn,kmn->km", dpsi, weights)
+    return np.einsum("kn,kmn->km", psi, weights), lead, psi
+
+
+def observation_model(
+    basis: GaussianBasis, mean: FloatArray, observed: NDArray[np.bool_]
+) -> tuple[FloatArray, FloatArray]:
+    """Predicted observation ``h`` (n_tasks, m) and its dense Jacobian ``H`` (n_tasks, m, n).
+
+    ``H`` has ``dh/dz`` in column 0, zero for the rate and ``psi(z)`` in block d: the rows
+    :func:`observation_rows` describe, as :func:`phasefilter._kernels.structured_rows`.
+    """
+    dofs = np.flatnonzero(observed)
+    h, lead, psi = observation_rows(basis, mean, dofs)
+    offsets = N_PHASE_STATES + dofs * basis.n_basis
+    return h, structured_rows(lead, psi, offsets, mean.shape[1])
 
 
 @register
@@ -285,10 +298,17 @@ class KalmanBank:
         observed = ~np.isnan(y)
         if not observed.any():
             return state
-        h, H = observation_model(self.basis, state.mean, observed)
-        residual = y[observed][None, :] - h
-        mean, cov, increment = batched_kalman_update(
-            state.mean, state.cov, H, residual, self.noise_var[:, observed]
+        dofs = np.flatnonzero(observed)
+        h, lead, psi = observation_rows(self.basis, state.mean, dofs)
+        residual = y[dofs][None, :] - h
+        mean, cov, increment = structured_update(
+            state.mean,
+            state.cov,
+            lead,
+            psi,
+            N_PHASE_STATES + dofs * self.basis.n_basis,
+            residual,
+            self.noise_var[:, dofs],
         )
         return KalmanBankState(
             mean, cov, state.loglik + increment, t, state.n_observed + int(observed.sum())

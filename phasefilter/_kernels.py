@@ -1,0 +1,232 @@
+"""Compiled per-sample update of a bank of Gaussians (numba), with the numpy reference.
+
+Both filter banks update B Gaussians over ``n`` states with one sample of ``m <= n_human``
+observed components whose observation rows have the same structure:
+
+    H[b, r] = [lead[b, r, :L], 0, ..., 0, psi[b] in the block at column offsets[r], 0, ...]
+
+a dense part on the first ``L`` states (the Kalman filter's phase derivative; ``L = 0`` for
+the alpha grid) and one basis row ``psi[b]`` (``N`` values) placed in the observed DoF's
+weight block. :func:`structured_update` does the whole Kalman step of every Gaussian in one
+pass over its covariance, touching only the blocks the rows hit for ``H cov`` and writing
+``cov - U^T U`` once, with no temporaries beyond a few ``m x n`` rows: numpy needs several
+passes and (B, m, n) temporaries for the same thing (:func:`reference_update`, the tests'
+reference, which is also used whenever numba is not installed).
+
+The kernel is compiled on first use and cached on disk (``cache=True``), so a clean checkout
+pays the compile once; ``numba`` is imported lazily, not with :mod:`phasefilter`.
+Set ``PHASEFILTER_KERNELS=numpy`` to force the reference.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter._linalg import LOG_2PI, batched_kalman_update
+
+FloatArray = NDArray[np.float64]
+
+
+def structured_rows(
+    lead: FloatArray, psi: FloatArray, offsets: NDArray[np.intp], n: int
+) -> FloatArray:
+    """The dense rows ``H``, array shape (B, m, n), of the structure above (for the reference)."""
+    B, m, L = lead.shape
+    N = psi.shape[1]
+    H = np.zeros((B, m, n))
+    H[:, :, :L] = lead
+    for r, offset in enumerate(offsets):
+        H[:, r, offset : offset + N] = psi
+    return H
+
+
+def reference_update(
+    mean: FloatArray,
+    cov: FloatArray,
+    lead: FloatArray,
+    psi: FloatArray,
+    offsets: NDArray[np.intp],
+    residual: FloatArray,
+    r_diag: FloatArray,
+    out: tuple[FloatArray, FloatArray] | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The numpy form of :func:`structured_update` (same arguments and results)."""
+    H = structured_rows(lead, psi, offsets, mean.shape[1])
+    N = psi.shape[1]
+    L = lead.shape[2]
+    # H cov from the hit rows only (block rows, plus the dense lead part)
+    HC = np.stack([psi[:, None, :] @ cov[:, o : o + N, :] for o in offsets], axis=1)[:, :, 0, :]
+    if L:
+        HC = HC + lead @ cov[:, :L, :]
+    return batched_kalman_update(mean, cov, H, residual, r_diag, out, HC)
+
+
+@functools.cache
+def _compiled() -> Any:
+    """The numba kernel, or None when numba is missing or switched off."""
+    if os.environ.get("PHASEFILTER_KERNELS", "numba") == "numpy":
+        return None
+    try:
+        import numba
+    except ImportError:
+        return None
+
+    @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+    def kernel(mean, cov, lead, psi, offsets, residual, r_diag, out_mean, out_cov, loglik):
+        B, n = mean.shape
+        m = offsets.shape[0]
+        L = lead.shape[2]
+        N = psi.shape[1]
+        HC = np.empty((m, n))
+        S = np.empty((m, m))
+        chol = np.zeros((m, m))
+        U = np.empty((m, n))
+        white = np.empty(m)
+        zero = np.zeros(n)
+        for b in range(B):
+            C = cov[b]
+            p = psi[b]
+            # HC[r] = lead[b, r] @ C[:L] + p @ C[offset_r : offset_r + N]
+            for r in range(m):
+                row = HC[r]
+                row[:] = 0.0
+                for l in range(L):
+                    a = lead[b, r, l]
+                    if a != 0.0:
+                        src = C[l]
+                        for j in range(n):
+                            row[j] += a * src[j]
+                o = offsets[r]
+                for i in range(N):
+                    a = p[i]
+                    src = C[o + i]
+                    for j in range(n):
+                        row[j] += a * src[j]
+            # S = HC H^T + R
+            for r in range(m):
+                for s in range(m):
+                    acc = 0.0
+                    for l in range(L):
+                        acc += HC[r, l] * lead[b, s, l]
+                    o = offsets[s]
+                    for i in range(N):
+                        acc += HC[r, o + i] * p[i]
+                    S[r, s] = acc
+                S[r, r] += r_diag[b, r]
+            # Cholesky of the (m, m) innovation covariance
+            half_logdet = 0.0
+            for r in range(m):
+                for s in range(r + 1):
+                    acc = 0.5 * (S[r, s] + S[s, r])
+                    for k in range(s):
+                        acc -= chol[r, k] * chol[s, k]
+                    if r == s:
+                        if not acc > 0.0:
+                            return False
+                        chol[r, r] = np.sqrt(acc)
+                        half_logdet += np.log(chol[r, r])
+                    else:
+                        chol[r, s] = acc / chol[s, s]
+            # forward substitution: U = chol^-1 HC, white = chol^-1 residual
+            quad = 0.0
+            for r in range(m):
+                w = residual[b, r]
+                for k in range(r):
+                    w -= chol[r, k] * white[k]
+                white[r] = w / chol[r, r]
+                quad += white[r] * white[r]
+                for j in range(n):
+                    acc = HC[r, j]
+                    for k in range(r):
+                        acc -= chol[r, k] * U[k, j]
+                    U[r, j] = acc / chol[r, r]
+            for j in range(n):
+                acc = mean[b, j]
+                for r in range(m):
+                    acc += U[r, j] * white[r]
+                out_mean[b, j] = acc
+            # cov - U^T U in one pass over the rows, three rows of U at a time (more rows
+            # continue in place); (i, j) and (j, i) subtract the same products in the same
+            # order, so the result is exactly symmetric
+            D = out_cov[b]
+            for r0 in range(0, m, 3):
+                u0 = U[r0]
+                u1 = U[r0 + 1] if r0 + 1 < m else zero
+                u2 = U[r0 + 2] if r0 + 2 < m else zero
+                for i in range(n):
+                    a0, a1, a2 = u0[i], u1[i], u2[i]
+                    src = C[i] if r0 == 0 else D[i]
+                    dst = D[i]
+                    for j in range(n):
+                        dst[j] = src[j] - a0 * u0[j] - a1 * u1[j] - a2 * u2[j]
+            loglik[b] = -0.5 * quad - half_logdet - 0.5 * m * LOG_2PI
+        return True
+
+    return kernel
+
+
+def kernel_available() -> bool:
+    """Whether the compiled kernel is in use (numba installed and not switched off)."""
+    return _compiled() is not None
+
+
+def structured_update(
+    mean: FloatArray,
+    cov: FloatArray,
+    lead: FloatArray,
+    psi: FloatArray,
+    offsets: NDArray[np.intp],
+    residual: FloatArray,
+    r_diag: FloatArray,
+    out: tuple[FloatArray, FloatArray] | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One Kalman step of each of B Gaussians on m observed components (structure above).
+
+    Parameters
+    ----------
+    mean : array, shape (B, n)
+    cov : array, shape (B, n, n), symmetric
+    lead : array, shape (B, m, L)
+        Dense part of each row on the first L states (L may be 0).
+    psi : array, shape (B, N)
+        The basis row of each Gaussian (the same for all its m rows).
+    offsets : array of int, shape (m,)
+        First column of the block each row's ``psi`` sits in.
+    residual : array, shape (B, m)
+        ``y - h(mean)``.
+    r_diag : array, shape (B, m)
+        Noise variances.
+    out : (array (B, n), array (B, n, n)), optional
+        Buffers for the result (must not alias ``mean`` / ``cov``).
+
+    Returns
+    -------
+    mean_new, cov_new, loglik
+        As :func:`phasefilter._linalg.batched_kalman_update`, equal to it to rounding.
+    """
+    kernel = _compiled()
+    if kernel is None:
+        return reference_update(mean, cov, lead, psi, offsets, residual, r_diag, out)
+    if out is None:
+        out = (np.empty_like(mean), np.empty_like(cov))
+    loglik = np.empty(mean.shape[0])
+    ok = kernel(
+        np.ascontiguousarray(mean),
+        np.ascontiguousarray(cov),
+        np.ascontiguousarray(lead),
+        np.ascontiguousarray(psi),
+        np.ascontiguousarray(offsets, dtype=np.int64),
+        np.ascontiguousarray(residual),
+        np.ascontiguousarray(np.broadcast_to(r_diag, residual.shape)),
+        out[0],
+        out[1],
+        loglik,
+    )
+    if not ok:  # let the reference raise its clear error
+        return reference_update(mean, cov, lead, psi, offsets, residual, r_diag)
+    return out[0], out[1], loglik
