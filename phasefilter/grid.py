@@ -16,9 +16,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import special, stats
 
-from phasefilter._linalg import design_matrix, gaussian_loglik_batched, lowrank_loglik_batched
+from phasefilter._linalg import (
+    LOG_2PI,
+    design_matrix,
+    gaussian_loglik_batched,
+    lowrank_loglik_batched,
+)
 from phasefilter._validation import check_choice, check_int, check_observations, check_scalar
 from phasefilter.phase import PhaseMap, log_normalize
 from phasefilter.promp import InteractionProMP, WeightPosterior
@@ -86,16 +90,22 @@ def alpha_grid(
     return _alpha_grid(model.alpha_mean, model.alpha_std, n_alpha, widen)
 
 
+def _normal_logpdf(x: FloatArray, mu: float, sigma: float) -> FloatArray:
+    return -0.5 * ((x - mu) / sigma) ** 2 - np.log(sigma) - 0.5 * LOG_2PI
+
+
 @functools.lru_cache(maxsize=256)
 def _alpha_grid(mu: float, sigma: float, n_alpha: int, widen: float) -> AlphaGrid:
+    from scipy.special import ndtri  # the normal quantile; scipy is imported on first use
+
     if n_alpha == 1:
         alphas = np.array([mu])
     else:
         levels = (np.arange(n_alpha) + 0.5) / n_alpha
-        alphas = mu + widen * sigma * stats.norm.ppf(levels)
+        alphas = mu + widen * sigma * ndtri(levels)
         alphas = np.maximum(alphas, MIN_ALPHA_FRACTION * mu)
-    density = stats.norm.logpdf(alphas, mu, sigma)
-    log_mass = log_normalize(density - stats.norm.logpdf(alphas, mu, widen * sigma))
+    density = _normal_logpdf(alphas, mu, sigma)
+    log_mass = log_normalize(density - _normal_logpdf(alphas, mu, widen * sigma))
     for arr in (alphas, log_mass, density):
         arr.setflags(write=False)
     return AlphaGrid(alphas, log_mass, density)
@@ -131,22 +141,32 @@ class PhasePosterior:
     n_observed: int
     log_prior_density: FloatArray | None = None
 
-    def phase_map(self, duration: float) -> tuple[PhaseMap, NDArray[np.intp]]:
+    def phase_map(
+        self, duration: float, max_components: int | None = None
+    ) -> tuple[PhaseMap, NDArray[np.intp]]:
         """The continuous posterior as a :class:`phasefilter.PhaseMap`, and each component's node.
 
         Parameters
         ----------
         duration : float
             The model's nominal duration ``D_nom`` (s).
+        max_components : int, optional
+            Compress the map for predictions (:meth:`PhaseMap.compressed`, never merging
+            components of different nodes); default the full refined map.
         """
         if self.log_prior_density is None:
             keep = np.flatnonzero(self.prob > 0)
             p = self.prob[keep]
             pm = PhaseMap(np.zeros(keep.size), self.alphas[keep] / duration, p / p.sum(), duration)
-            return pm, keep
-        return PhaseMap.from_grid(
-            self.alphas, self.log_likelihood + self.log_prior_density, duration
-        )
+            node = keep
+        else:
+            pm, node = PhaseMap.from_grid(
+                self.alphas, self.log_likelihood + self.log_prior_density, duration
+            )
+        if max_components is not None:
+            pm, representative = pm.compressed(max_components, node)
+            node = node[representative]
+        return pm, node
 
     def __repr__(self) -> str:
         return (
@@ -226,7 +246,8 @@ def grid_log_likelihood(
 def posterior_from_loglik(grid: AlphaGrid, loglik: FloatArray, n_observed: int) -> PhasePosterior:
     """Combine grid log-likelihoods with the grid's prior masses (log-sum-exp)."""
     joint = loglik + grid.log_prior
-    evidence = float(special.logsumexp(joint))
+    top = float(joint.max())
+    evidence = top + float(np.log(np.exp(joint - top).sum()))
     return PhasePosterior(
         grid.alphas,
         grid.log_prior,
@@ -276,6 +297,13 @@ def phase_posterior(
     return posterior_from_loglik(grid, loglik, n_observed)
 
 
+#: Mass groups of the continuous alpha posterior used for predictions (cut at node changes
+#: too). Against the full refined map (100-800 components) on the toy tasks the predicted
+#: mean moved by at most 0.06 % of its std and the std by at most 0.7 %
+#: (tests/test_tasks.py), at 5-25x less cost.
+PREDICTION_COMPONENTS = 16
+
+
 def grid_weight_posterior(
     model: InteractionProMP,
     posterior: PhasePosterior,
@@ -294,15 +322,16 @@ def grid_weight_posterior(
         value i, shapes (n_human * n_basis,) and (n_human * n_basis, n_human * n_basis).
     average : bool
         False: the MAP grid value with its known scaling (the paper's plug-in). True: the
-        continuous alpha posterior (:meth:`PhasePosterior.phase_map`) as a mixture whose
-        components use the weights of their nearest grid value.
+        continuous alpha posterior (:meth:`PhasePosterior.phase_map`, compressed to
+        ``PREDICTION_COMPONENTS`` mass groups per node) as a mixture whose components use
+        the weights of their nearest grid value.
     """
     n_obs = posterior.n_observed
     if not average:
         mean_h, cov_h = weights_at(posterior.map_index)
         pm = PhaseMap.constant(posterior.map_alpha, model.duration)
         return model.from_human_posterior(mean_h, cov_h, pm, n_obs)
-    pm, node = posterior.phase_map(model.duration)
+    pm, node = posterior.phase_map(model.duration, PREDICTION_COMPONENTS)
     nodes, cov_index = np.unique(node, return_inverse=True)
     moments = [weights_at(int(i)) for i in nodes]
     means_h = np.stack([moments[g][0] for g in cov_index])

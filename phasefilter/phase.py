@@ -30,7 +30,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
 from numpy.typing import ArrayLike, NDArray
-from scipy import special
 
 from phasefilter import _repr
 from phasefilter._validation import check_float_array, check_scalar
@@ -261,6 +260,57 @@ class PhaseMap:
         weights = np.outer(_GH_WEIGHTS, _GH_WEIGHTS).reshape(-1)
         return cls(offsets, rates, weights, duration, timing)
 
+    def compressed(
+        self, max_components: int, labels: ArrayLike | None = None
+    ) -> tuple[PhaseMap, NDArray[np.intp]]:
+        """The map with about ``max_components`` components, for cheaper predictions.
+
+        Components sorted by rate are split into consecutive groups of about equal mass
+        (and never across a change of ``labels``, e.g. the grid node whose weights a
+        component uses: then a group may be cut in two, up to ``max_components`` plus the
+        number of labels); each group becomes one component with the group's mass and its
+        weighted mean offset and rate. A linear map's phase is linear in (offset, rate), so
+        the mean phase at every time is exact; the spread within a group is lost (with 16
+        groups of a Gaussian, 2.2 % of the rate's variance; of a prediction's variance,
+        which also holds the weights' uncertainty, far less).
+
+        Returns
+        -------
+        phase_map : PhaseMap
+        representative : array of int, shape (n_new,)
+            Per new component the heaviest old component of its group.
+        """
+        if self.n_components <= max_components:
+            return self, np.arange(self.n_components)
+        key = self.rates if self.alphas is None else self.alphas
+        order = np.argsort(key, kind="stable")
+        w = self.weights[order]
+        centre = np.cumsum(w) - 0.5 * w  # cumulative mass at each component's middle
+        bins = np.minimum((centre * max_components).astype(np.intp), max_components - 1)
+        if labels is not None:
+            label = np.asarray(labels)[order]
+            cut = np.concatenate([[False], (np.diff(bins) != 0) | (label[1:] != label[:-1])])
+            bins = np.cumsum(cut)
+        _, group = np.unique(bins, return_inverse=True)
+        mass = np.bincount(group, w)
+
+        def merge(values: FloatArray) -> FloatArray:
+            return np.bincount(group, w * values[order]) / mass
+
+        heaviest = np.empty(mass.size, dtype=np.intp)
+        for g in range(mass.size):
+            members = np.flatnonzero(group == g)
+            heaviest[g] = order[members[np.argmax(w[members])]]
+        merged = PhaseMap(
+            merge(self.offsets),
+            merge(self.rates),
+            mass / mass.sum(),
+            self.duration,
+            None,
+            None if self.alphas is None else merge(self.alphas),
+        )
+        return merged, heaviest
+
     # ----------------------------------------------------------------- queries
     @property
     def n_components(self) -> int:
@@ -391,7 +441,9 @@ def _censored_moments(mean: FloatArray, std: FloatArray) -> tuple[FloatArray, Fl
     """Mean and variance of ``clip(x, 0, 1)`` for ``x ~ N(mean, std^2)`` (elementwise)."""
     safe = np.where(std > 0, std, 1.0)  # point masses are handled at the end
     a, b = (0.0 - mean) / safe, (1.0 - mean) / safe
-    pa, pb = special.ndtr(a), special.ndtr(b)
+    from scipy.special import ndtr  # scipy is imported on first use
+
+    pa, pb = ndtr(a), ndtr(b)
     da, db = np.exp(-0.5 * a**2), np.exp(-0.5 * b**2)
     da, db = da / np.sqrt(2 * np.pi), db / np.sqrt(2 * np.pi)
     inside = pb - pa

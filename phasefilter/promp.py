@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import linalg
 
 from phasefilter import _repr, io, noise
 from phasefilter._linalg import cholesky, design_matrix, kalman_update
@@ -343,7 +342,7 @@ class InteractionProMP:
         factor = cholesky(0.5 * (cov[:n_h, :n_h] + cov[:n_h, :n_h].T), "human weight covariance")
         object.__setattr__(self, "human_cov_factor", _frozen(factor))
         # w_R | w_H ~ N(mu_R + B (w_H - mu_H), Sigma_RR - B Sigma_HR), B = Sigma_RH Sigma_HH^-1
-        gain = linalg.cho_solve((factor, True), cov[:n_h, n_h:]).T
+        gain = np.linalg.solve(factor.T, np.linalg.solve(factor, cov[:n_h, n_h:])).T
         object.__setattr__(self, "robot_gain", _frozen(gain))
         object.__setattr__(
             self, "robot_residual_cov", _frozen(cov[n_h:, n_h:] - gain @ cov[:n_h, n_h:])

@@ -77,20 +77,33 @@ def test_predict_plugin_and_average(library, toy_data):
     np.testing.assert_allclose(plug.mean, ref.mean, atol=1e-10)
     np.testing.assert_allclose(plug.var, ref.var, atol=1e-10)
     avg = rec.predict(demo.t, average=True, min_weight=0.0)
-    # the continuous alpha posterior: each component at its own alpha, with the weights
-    # conditioned at its nearest grid value
+    # the continuous alpha posterior (compressed for predictions): each component at its
+    # own alpha, with the weights conditioned at its nearest grid value
     post = rec.phase_posterior()
-    pm, node = post.phase_map(model.duration)
+
+    def mixture(pm, node):
+        parts = [
+            model.predict(demo.t, model.condition(t, y, post.alphas[i]), alpha=r * model.duration)
+            for r, i in zip(pm.rates, node, strict=True)
+        ]
+        mean = np.tensordot(pm.weights, np.stack([p.mean for p in parts]), axes=1)
+        second = np.tensordot(pm.weights, np.stack([p.var + p.mean**2 for p in parts]), axes=1)
+        return mean, second - mean**2
+
+    from phasefilter.grid import PREDICTION_COMPONENTS
+
+    pm, node = post.phase_map(model.duration, PREDICTION_COMPONENTS)
     assert pm.n_components > 1 and abs(pm.weights.sum() - 1) < 1e-12
-    parts = [
-        model.predict(demo.t, model.condition(t, y, post.alphas[i]), alpha=rate * model.duration)
-        for rate, i in zip(pm.rates, node, strict=True)
-    ]
-    mean = np.tensordot(pm.weights, np.stack([p.mean for p in parts]), axes=1)
-    second = np.tensordot(pm.weights, np.stack([p.var + p.mean**2 for p in parts]), axes=1)
+    mean, var = mixture(pm, node)
     np.testing.assert_allclose(avg.mean, mean, atol=1e-10)
-    np.testing.assert_allclose(avg.var, second - mean**2, atol=1e-10)
+    np.testing.assert_allclose(avg.var, var, atol=1e-10)
     assert avg.robot.mean.shape == (demo.n_steps, 7)
+    # and the compression is faithful to the full refined map
+    full = post.phase_map(model.duration)
+    assert full[0].n_components > 3 * pm.n_components
+    full_mean, full_var = mixture(*full)
+    assert (np.abs(avg.mean - full_mean) <= 0.01 * np.sqrt(full_var)).all()
+    np.testing.assert_allclose(np.sqrt(avg.var), np.sqrt(full_var), rtol=0.01)
 
 
 def test_library_save_load_round_trip(library, tmp_path):

@@ -25,6 +25,7 @@ from phasefilter.estimators.base import register, stack_human_priors
 from phasefilter.grid import (
     DEFAULT_N_ALPHA,
     DEFAULT_WIDEN,
+    PREDICTION_COMPONENTS,
     RULES,
     PhasePosterior,
     alpha_grid,
@@ -242,7 +243,7 @@ class GridBank:
         model = self.models[k]
         post = self.phase_posterior(state, k)
         if average:
-            pm, node = post.phase_map(model.duration)
+            pm, node = post.phase_map(model.duration, PREDICTION_COMPONENTS)
         else:
             pm, node = PhaseMap.constant(post.map_alpha, model.duration), [post.map_index]
         mean_r = model.robot_mean_given_human(state.mean[k * self.n_alpha + np.asarray(node)])

@@ -1,0 +1,177 @@
+"""Per-sample cost of the online filter against the performance targets, and its scaling.
+
+Problem: K = 3 tasks, A = 25 alphas, P = 3, Q = 7, N = 20; trials of 150 samples at 50 Hz
+(>= 1500 updates per method). Reported: medians (and p99 for the update), each against its
+target; the import time and the first update in a fresh process, with the compile cache
+empty (cold) and filled (warm); a scaling table of the grid update against K, A and N.
+
+Run: ``OPENBLAS_NUM_THREADS=1 python experiments/bench_kernel.py`` (and without the
+variable). ``--quick``: fewer trials and a smaller scaling table (a smoke test).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import blas_threads, markdown_table, time_call  # noqa: E402
+
+import phasefilter as pf  # noqa: E402
+from phasefilter import _kernels  # noqa: E402
+from phasefilter.sim.synthetic import make_toy_dataset, toy_trial  # noqa: E402
+
+N_SAMPLES = 150
+TARGETS_MS = {  # the performance issue's targets (ms)
+    "grid update": 0.35,
+    "grid update p99": 0.6,
+    "kalman update per task": 0.1,
+    "robot mean": 0.05,
+    "full predict": 0.3,
+    "batch recognize m=50": 5.0,
+    "import": 500.0,
+    "first update, warm cache": 50.0,
+}
+
+
+def update_times(library: pf.TaskLibrary, method: str, trials: list, noise: list, **kw):
+    """Seconds of every ``update`` call, a fresh filter per trial."""
+    import time
+
+    out = []
+    for trial, eps in zip(trials, noise, strict=True):
+        online = pf.OnlineFilter(library, method, **kw)
+        for j in range(N_SAMPLES):
+            y = trial.human[j] + eps[j]
+            start = time.perf_counter()
+            online.update(trial.t[j], y)
+            out.append(time.perf_counter() - start)
+    return np.array(out)
+
+
+def fresh_process_ms(cache_dir: str) -> tuple[float, float]:
+    """Import time and first-update time (ms) in a new interpreter using ``cache_dir``."""
+    code = textwrap.dedent(
+        """
+        import time
+        start = time.perf_counter()
+        import numpy as np
+        import phasefilter as pf
+        imported = time.perf_counter() - start
+        from phasefilter.sim.synthetic import make_toy_dataset
+        library = pf.TaskLibrary.fit(make_toy_dataset(np.random.default_rng(0)), obs_noise=0.005)
+        online = pf.OnlineFilter(library)
+        start = time.perf_counter()
+        online.update(0.1, [0.1, 0.2, 0.3])
+        print(imported * 1e3, (time.perf_counter() - start) * 1e3)
+        """
+    )
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    imported, first = map(float, out.stdout.split())
+    return imported, first
+
+
+def renamed_library(base: dict, n_tasks: int, n_basis: int) -> pf.TaskLibrary:
+    """``n_tasks`` tasks cycling through the toy tasks' demos (distinct names)."""
+    names = list(base)
+    demos = {f"task{k}": base[names[k % len(names)]] for k in range(n_tasks)}
+    return pf.TaskLibrary.fit(demos, n_basis=n_basis, obs_noise=0.005)
+
+
+def verdict(name: str, value_ms: float) -> str:
+    target = TARGETS_MS[name]
+    return f"≤ {target:g}: {'met' if value_ms <= target else 'missed'}"
+
+
+def main(argv: list[str] | None = None) -> str:
+    """Run the benchmark; print and return the tables."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=10, help="trials per method")
+    parser.add_argument("--quick", action="store_true", help="smoke test: small and fast")
+    args = parser.parse_args(argv)
+    repeats = 2 if args.quick else args.repeats
+    rng = np.random.default_rng(0)
+    data = make_toy_dataset(rng)
+    library = pf.TaskLibrary.fit(data, n_basis=20, obs_noise=0.005)
+    trials = [
+        toy_trial(library.names[i % 3], rng, duration=(N_SAMPLES - 1) / 50.0)
+        for i in range(repeats)
+    ]
+    noise = [rng.normal(0.0, 0.005, (N_SAMPLES, 3)) for _ in trials]
+    t_query = np.linspace(0.0, trials[0].duration, 150)
+    trial, m = trials[0], 50
+    rows = []
+
+    def row(name, value_ms, target=None):
+        rows.append([name, f"{value_ms:.3f}", verdict(target, value_ms) if target else ""])
+
+    grid = update_times(library, "grid", trials, noise)
+    kalman = update_times(library, "kalman", trials, noise)
+    row(f"grid update (median of {grid.size})", np.median(grid) * 1e3, "grid update")
+    row("grid update p99", np.percentile(grid, 99) * 1e3, "grid update p99")
+    per_task = np.median(kalman) * 1e3 / len(library)
+    row(f"kalman update per task (median of {kalman.size})", per_task, "kalman update per task")
+    row("kalman update p99 (3 tasks)", np.percentile(kalman, 99) * 1e3)
+    for method in ("grid", "kalman"):
+        online = pf.OnlineFilter(library, method)
+        for j in range(m):
+            online.update(trial.t[j], trial.human[j])
+        for average, label in ((True, "over the timing belief"), (False, "at the MAP timing")):
+            mean_ms = np.median(
+                time_call(lambda o=online, a=average: o.predict_robot_mean(t_query, average=a), 200)
+            )
+            row(f"{method}: robot mean, 150 steps, {label}", mean_ms * 1e3, "robot mean")
+            full_ms = np.median(
+                time_call(lambda o=online, a=average: o.predict(t_query, average=a), 50)
+            )
+            row(f"{method}: full predict, 150 steps, {label}", full_ms * 1e3, "full predict")
+    recognize = time_call(lambda: library.recognize(trial.t[:m], trial.human[:m]), 30)
+    row("batch recognize, 3 x 25, m = 50", np.median(recognize) * 1e3, "batch recognize m=50")
+    with tempfile.TemporaryDirectory() as cache:
+        imported_cold, first_cold = fresh_process_ms(cache)
+        runs = [fresh_process_ms(cache) for _ in range(2 if args.quick else 5)]
+    row("import phasefilter (fresh process, median)", np.median([r[0] for r in runs]), "import")
+    row("first update, compile cache empty", first_cold)
+    row(
+        "first update, compile cache warm (median)",
+        np.median([r[1] for r in runs]),
+        "first update, warm cache",
+    )
+    kernel = "numba" if _kernels.kernel_available() else "numpy (numba missing or switched off)"
+    head = f"K=3, A=25, P=3, Q=7, N=20; BLAS threads: {blas_threads()}; bank kernel: {kernel}"
+    table = markdown_table(["quantity", "ms", "target"], rows)
+
+    scaling = []
+    sizes = (
+        [("K", k, 25, 20) for k in (1, 3)] + [("A", 3, a, 20) for a in (10, 25)]
+        if args.quick
+        else [("K", k, 25, 20) for k in (1, 2, 3, 5, 10)]
+        + [("A", 3, a, 20) for a in (10, 25, 50, 100)]
+        + [("N", 3, 25, n) for n in (10, 20, 30, 40)]
+    )
+    short = trials[:2]
+    for varied, K, A, N in sizes:
+        lib = renamed_library(data, K, N)
+        times = update_times(lib, "grid", short, noise[:2], n_alpha=A)
+        ms = float(np.median(times)) * 1e3
+        scaling.append([varied, K, A, N, K * A, f"{ms:.3f}", f"{ms / (K * A) * 1e3:.2f}"])
+    scale_table = markdown_table(
+        ["varied", "K", "A", "N", "K·A", "grid update [ms]", "per hypothesis [µs]"], scaling
+    )
+    text = f"{head}\n\n{table}\n\nGrid update against the problem size:\n\n{scale_table}"
+    print(text)
+    return text
+
+
+if __name__ == "__main__":
+    main()
