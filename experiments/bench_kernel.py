@@ -56,8 +56,8 @@ def update_times(library: pf.TaskLibrary, method: str, trials: list, noise: list
     return np.array(out)
 
 
-def fresh_process_ms(cache_dir: str) -> tuple[float, float]:
-    """Import time and first-update time (ms) in a new interpreter using ``cache_dir``."""
+def fresh_process_ms(cache_dir: str) -> tuple[float, float, float]:
+    """Import, filter construction and first update (ms) in a new interpreter."""
     code = textwrap.dedent(
         """
         import time
@@ -67,18 +67,20 @@ def fresh_process_ms(cache_dir: str) -> tuple[float, float]:
         imported = time.perf_counter() - start
         from phasefilter.sim.synthetic import make_toy_dataset
         library = pf.TaskLibrary.fit(make_toy_dataset(np.random.default_rng(0)), obs_noise=0.005)
+        start = time.perf_counter()
         online = pf.OnlineFilter(library)
+        built = time.perf_counter() - start
         start = time.perf_counter()
         online.update(0.1, [0.1, 0.2, 0.3])
-        print(imported * 1e3, (time.perf_counter() - start) * 1e3)
+        print(imported * 1e3, built * 1e3, (time.perf_counter() - start) * 1e3)
         """
     )
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
     out = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
     )
-    imported, first = map(float, out.stdout.split())
-    return imported, first
+    imported, built, first = map(float, out.stdout.split())
+    return imported, built, first
 
 
 def renamed_library(base: dict, n_tasks: int, n_basis: int) -> pf.TaskLibrary:
@@ -138,15 +140,14 @@ def main(argv: list[str] | None = None) -> str:
     recognize = time_call(lambda: library.recognize(trial.t[:m], trial.human[:m]), 30)
     row("batch recognize, 3 x 25, m = 50", np.median(recognize) * 1e3, "batch recognize m=50")
     with tempfile.TemporaryDirectory() as cache:
-        imported_cold, first_cold = fresh_process_ms(cache)
-        runs = [fresh_process_ms(cache) for _ in range(2 if args.quick else 5)]
-    row("import phasefilter (fresh process, median)", np.median([r[0] for r in runs]), "import")
-    row("first update, compile cache empty", first_cold)
-    row(
-        "first update, compile cache warm (median)",
-        np.median([r[1] for r in runs]),
-        "first update, warm cache",
-    )
+        cold = fresh_process_ms(cache)
+        runs = np.array([fresh_process_ms(cache) for _ in range(2 if args.quick else 5)])
+    warm = np.median(runs, axis=0)
+    row("import phasefilter (fresh process, median)", warm[0], "import")
+    row("OnlineFilter construction, compile cache empty (compiles the kernel)", cold[1])
+    row("OnlineFilter construction, compile cache warm (loads it)", warm[1])
+    row("first update after a cold start", cold[2])
+    row("first update, compile cache warm", warm[2], "first update, warm cache")
     kernel = "numba" if _kernels.kernel_available() else "numpy (numba missing or switched off)"
     head = f"K=3, A=25, P=3, Q=7, N=20; BLAS threads: {blas_threads()}; bank kernel: {kernel}"
     table = markdown_table(["quantity", "ms", "target"], rows)

@@ -170,6 +170,22 @@ def _compiled() -> Any:
     return kernel
 
 
+def warm_up() -> None:
+    """Load (or compile) the kernel now, so that the first sample does not pay for it."""
+    kernel = _compiled()
+    if kernel is not None:
+        mean, cov = np.zeros((1, 2)), np.eye(2)[None]
+        structured_update(
+            mean,
+            cov,
+            np.zeros((1, 1, 0)),
+            np.ones((1, 1)),
+            np.zeros(1, np.intp),
+            np.zeros((1, 1)),
+            np.ones((1, 1)),
+        )
+
+
 def kernel_available() -> bool:
     """Whether the compiled kernel is in use (numba installed and not switched off)."""
     return _compiled() is not None

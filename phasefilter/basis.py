@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,6 +38,7 @@ class GaussianBasis:
     n_basis: int = 20
     width: float | None = None
     outside: str = "clamp"
+    _centres: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n = check_int(self.n_basis, "n_basis", minimum=2)
@@ -49,11 +50,14 @@ class GaussianBasis:
                 self, "width", check_scalar(self.width, "width", minimum=0.0, strict_min=True)
             )
         check_choice(self.outside, "outside", OUTSIDE_MODES)
+        centres = np.linspace(0.0, 1.0, n)
+        centres.setflags(write=False)
+        object.__setattr__(self, "_centres", centres)
 
     @property
     def centres(self) -> NDArray[np.float64]:
         """Centres ``c_i``, array shape (n_basis,)."""
-        return np.linspace(0.0, 1.0, self.n_basis)
+        return self._centres
 
     def _prepare(self, z: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         z = np.asarray(z, dtype=np.float64)

@@ -233,11 +233,19 @@ def grid_log_likelihood(
         return np.zeros(alphas.shape[0]), 0
     n_h = model.n_human * model.n_basis
     psi = model.basis(alphas[:, None] * t[None, :] / model.duration)  # (A, m, N)
-    H = design_matrix(psi, observed)  # (A, n_obs, n_h)
-    residual = y[observed][None, :] - H @ model.mean[:n_h]
-    r_diag = model.noise_var[np.nonzero(observed)[1]]
+    j_idx, d_idx = np.nonzero(observed)
+    rows = psi[:, j_idx, :]  # (A, n_obs, N): row r of H is rows[:, r] in block d_idx[r]
+    mean_blocks = model.mean[:n_h].reshape(model.n_human, model.n_basis)
+    residual = y[observed][None, :] - np.einsum("arn,rn->ar", rows, mean_blocks[d_idx])
+    r_diag = model.noise_var[d_idx]
     if n_obs > n_h:
-        return lowrank_loglik_batched(residual, H @ model.human_cov_factor, r_diag), n_obs
+        # G = H L from each DoF's rows and its block of rows of L (no (A, n_obs, n_h) H)
+        factor = model.human_cov_factor.reshape(model.n_human, model.n_basis, n_h)
+        G = np.empty((alphas.shape[0], n_obs, n_h))
+        for d in np.unique(d_idx):
+            G[:, d_idx == d, :] = rows[:, d_idx == d, :] @ factor[d]
+        return lowrank_loglik_batched(residual, G, r_diag), n_obs
+    H = design_matrix(psi, observed)  # (A, n_obs, n_h)
     S = H @ model.cov[:n_h, :n_h] @ H.transpose(0, 2, 1)
     S[:, np.arange(n_obs), np.arange(n_obs)] += r_diag
     return gaussian_loglik_batched(residual, S), n_obs

@@ -19,7 +19,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._kernels import structured_update
+from phasefilter._kernels import structured_update, warm_up
 from phasefilter._validation import check_choice
 from phasefilter.estimators.base import register, stack_human_priors
 from phasefilter.grid import (
@@ -102,6 +102,7 @@ class GridBank:
         rule: str = "plugin",
     ) -> None:
         self.models = tuple(models)
+        warm_up()  # load the compiled kernel now, not on the first sample
         self.rule = check_choice(rule, "rule", RULES)
         self.basis = self.models[0].basis
         grids = [alpha_grid(model, n_alpha, widen) for model in self.models]

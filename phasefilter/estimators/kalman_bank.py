@@ -34,7 +34,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._kernels import structured_rows, structured_update
+from phasefilter._kernels import structured_rows, structured_update, warm_up
 from phasefilter._validation import check_choice, check_scalar
 from phasefilter.basis import GaussianBasis
 from phasefilter.estimators.base import register, stack_human_priors
@@ -224,6 +224,7 @@ class KalmanBank:
         rate_std: float | None = None,
     ) -> None:
         self.models = tuple(models)
+        warm_up()  # load the compiled kernel now, not on the first sample
         self.basis = self.models[0].basis
         self.onset_std = check_scalar(onset_std, "onset_std", minimum=0.0)
         if isinstance(rate_noise, str):
