@@ -1,12 +1,22 @@
-"""Reaction time in the closed loop: act on the online belief versus wait for the end.
+"""Reaction time in the closed loop: act on the online belief, or wait for the end.
 
-Many seeded unseen trials of each task are played through the simulated arm
-(``phasefilter.sim.scenario``): the phase policy (grid filter, default thresholds) and the
-baseline that waits for the end of the human movement and replays the time-aligned
-prediction. Reported per task: when the arm starts, when the handover happens (arm at its
-pose and the hand arrived), how much sooner than the baseline (s and % of the baseline's
-task duration), final joint error and end-effector-to-hand distance. The paper reports the
-handover about 2 s (25 % of the task) sooner.
+Seeded unseen trials of each task are played through the simulated arm
+(``phasefilter.sim.scenario``) under three policies, all within the same joint speed and
+acceleration limits (the iiwa's, ``phasefilter.sim.limits``):
+
+- *phase*: the online filter (grid, default go thresholds) and the arm following the
+  predicted robot motion from the moment the belief is confident;
+- *wait, replay*: wait for the end of the human movement, then replay the time-aligned
+  model's robot motion at the demonstrated pace;
+- *wait, fastest*: wait for the end, then go straight to the same conditioned final pose
+  as fast as the limits allow (each joint's time-optimal motion) - the fair baseline.
+
+Reported per task: arm start and handover times (the handover: the arm at its final pose
+and the hand arrived), the gain over each baseline (s and % of that baseline's handover
+time), joint error and hand distance at the handover, and how often the limits changed the
+phase policy's motion. Then the trade-off: the go thresholds (task probability, relative
+phase std) swept on the same seeded trials; per threshold the mean handover time, the rate
+of starts towards a wrong task and the final hand distance (figure ``tradeoff.png``).
 
 Run: ``python experiments/reaction_time.py [--quick] [--n-jobs 2]``.
 """
@@ -31,40 +41,186 @@ from _common import (  # noqa: E402
 
 import phasefilter as pf  # noqa: E402
 
+P_THRESHOLDS = (0.5, 0.7, 0.9, 0.97, 0.995)
+STD_THRESHOLDS = (0.05, 0.1, 0.2)
+DEFAULT = (0.9, 0.1)  # LoopConfig's defaults
+
+
+def _summary(result) -> dict:
+    return {
+        "start": result.reaction_time,
+        "handover": result.handover_time,
+        "task": result.task,
+        "error": result.final_joint_error_deg,
+        "distance": result.handover_distance_cm,
+        "limited": result.limited_fraction,
+    }
+
 
 def run(args: tuple) -> dict:
-    """One trial through both policies (its own simulator: safe in a worker process)."""
+    """One trial through the policies asked for (its own simulator: safe in a worker)."""
     from phasefilter.sim.arm import ArmSimulator
     from phasefilter.sim.assembly import assembly_trial
     from phasefilter.sim.scenario import LoopConfig, run_phase_policy, run_wait_policy
 
-    library, aligned, name, seed, method = args
+    library, aligned, name, seed, method, thresholds, baselines = args
     rng = np.random.default_rng(seed)
+    out = {"task_true": name, "seed": seed, "thresholds": list(thresholds)}
     with ArmSimulator() as sim:
         trial = assembly_trial(sim, name, rng)
-        phase = run_phase_policy(
-            sim, library, trial, name, np.random.default_rng(seed + 1), LoopConfig(method=method)
-        )
-        wait = run_wait_policy(sim, library, aligned, trial, name, np.random.default_rng(seed + 1))
-    return {
-        "task": name,
-        "duration": trial.duration,
-        "start": phase.reaction_time,
-        "handover": phase.handover_time,
-        "wait_start": wait.reaction_time,
-        "wait_handover": wait.handover_time,
-        "correct": phase.task == name,
-        "error": phase.final_joint_error_deg,
-        "distance": phase.handover_distance_cm,
-        "wait_error": wait.final_joint_error_deg,
-        "wait_distance": wait.handover_distance_cm,
-    }
+        out["duration"] = trial.duration
+        out["limits"] = sim.limits
+        for p, s in thresholds:
+            config = LoopConfig(method=method, p_threshold=p, phase_rel_std_threshold=s)
+            result = run_phase_policy(
+                sim, library, trial, name, np.random.default_rng(seed + 1), config
+            )
+            out[("phase", p, s)] = _summary(result)
+        if baselines:
+            for motion in ("replay", "direct"):
+                result = run_wait_policy(
+                    sim,
+                    library,
+                    aligned,
+                    trial,
+                    name,
+                    np.random.default_rng(seed + 1),
+                    motion=motion,
+                )
+                out[motion] = _summary(result)
+    return out
+
+
+def main_table(results: list[dict], names: tuple[str, ...]) -> str:
+    """Per task: the phase policy at the default thresholds against both baselines."""
+    rows = []
+    key = ("phase", *DEFAULT)
+    for name in (*names, "all"):
+        sel = [r for r in results if name in ("all", r["task_true"])]
+        phase = np.array([r[key]["handover"] for r in sel])
+        row = [name, len(sel), f"{np.mean([r[key]['task'] == r['task_true'] for r in sel]):.2f}"]
+        row += [mean_std([r["duration"] for r in sel]), mean_std([r[key]["start"] for r in sel])]
+        row.append(mean_std(phase))
+        for motion in ("replay", "direct"):
+            wait = np.array([r[motion]["handover"] for r in sel])
+            gain = wait - phase
+            row += [mean_std(wait), mean_std(gain), mean_std(100 * gain / wait, 0)]
+        row += [
+            mean_std([r[key]["error"] for r in sel]),
+            mean_std([r["direct"]["error"] for r in sel]),
+            mean_std([r[key]["distance"] for r in sel], 1),
+            mean_std([100 * r[key]["limited"] for r in sel], 0),
+        ]
+        rows.append(row)
+    return markdown_table(
+        [
+            "task",
+            "trials",
+            "recognised",
+            "human movement [s]",
+            "arm starts [s]",
+            "handover [s]",
+            "wait, replay: handover [s]",
+            "sooner than replay [s]",
+            "sooner than replay [%]",
+            "wait, fastest: handover [s]",
+            "sooner than fastest [s]",
+            "sooner than fastest [%]",
+            "joint error [deg]",
+            "wait, fastest: joint error [deg]",
+            "hand distance [cm]",
+            "steps limited [%]",
+        ],
+        rows,
+    )
+
+
+def tradeoff(results: list[dict]) -> tuple[list[dict], str]:
+    """Per threshold pair: mean handover, wrong-start rate, hand distance."""
+    points = []
+    for p in P_THRESHOLDS:
+        for s in STD_THRESHOLDS:
+            if not all(("phase", p, s) in r for r in results):
+                continue
+            runs = [r[("phase", p, s)] for r in results]
+            handover = np.array([x["handover"] for x in runs])
+            started = [x for x in runs if np.isfinite(x["start"])]
+            wrong = np.mean([r[("phase", p, s)]["task"] != r["task_true"] for r in results])
+            points.append(
+                {
+                    "p": p,
+                    "s": s,
+                    "handover": float(np.nanmean(handover)),
+                    "reached": float(np.isfinite(handover).mean()),
+                    "start": float(np.mean([x["start"] for x in started])) if started else np.nan,
+                    "wrong": float(wrong),
+                    "distance": float(np.mean([x["distance"] for x in runs])),
+                }
+            )
+    table = markdown_table(
+        [
+            "p threshold",
+            "phase std threshold",
+            "arm starts [s]",
+            "handover [s]",
+            "reached",
+            "started towards a wrong task",
+            "hand distance [cm]",
+        ],
+        [
+            [
+                f"{q['p']:g}" + (" (default)" if (q["p"], q["s"]) == DEFAULT else ""),
+                f"{q['s']:g}",
+                f"{q['start']:.2f}",
+                f"{q['handover']:.2f}",
+                f"{q['reached']:.2f}",
+                f"{q['wrong']:.3f}",
+                f"{q['distance']:.2f}",
+            ]
+            for q in points
+        ],
+    )
+    return points, table
+
+
+def plot_tradeoff(points: list[dict], baselines: dict[str, float], path: Path) -> None:
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    for k, s in enumerate(STD_THRESHOLDS):
+        sel = [q for q in points if q["s"] == s]
+        x = [q["handover"] for q in sel]
+        for ax, key in zip(axes, ("wrong", "distance"), strict=True):
+            ax.plot(x, [q[key] for q in sel], "o-", color=f"C{k}", label=f"phase std ≤ {s:g}")
+            for q in sel:
+                ax.annotate(
+                    f"{q['p']:g}",
+                    (q["handover"], q[key]),
+                    fontsize=6,
+                    xytext=(2, 2),
+                    textcoords="offset points",
+                )
+    default = next(q for q in points if (q["p"], q["s"]) == DEFAULT)
+    for ax, key, label in (
+        (axes[0], "wrong", "trials started towards a wrong task"),
+        (axes[1], "distance", "final hand - end-effector distance [cm]"),
+    ):
+        ax.plot(default["handover"], default[key], "*", ms=14, color="k", label="default")
+        for name, t in baselines.items():
+            ax.axvline(t, ls="--", lw=1, color="grey")
+            ax.annotate(name, (t, ax.get_ylim()[1]), fontsize=7, rotation=90, va="top")
+        ax.set_xlabel("mean handover time [s]")
+        ax.set_ylabel(label)
+    axes[0].legend(fontsize=7, title="labels: p threshold", title_fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> str:
-    """Run, write ``reaction_time.md`` / ``.png``; return the table."""
+    """Run, write ``reaction_time.md`` and the figures; return the main table."""
     p = parser(__doc__)
-    p.add_argument("--trials", type=int, default=20, help="trials per task")
+    p.add_argument("--trials", type=int, default=20, help="trials per task (main table)")
+    p.add_argument("--sweep-trials", type=int, default=10, help="trials per task (trade-off)")
     p.add_argument("--method", choices=("grid", "kalman"), default="grid")
     args = p.parse_args(argv)
     from phasefilter.sim.assembly import make_assembly_dataset
@@ -73,84 +229,72 @@ def main(argv: list[str] | None = None) -> str:
     library = pf.TaskLibrary.fit(data, obs_noise=MOCAP_NOISE)
     aligned = {n: pf.TimeAlignedProMP.fit(d, obs_noise=MOCAP_NOISE) for n, d in data.items()}
     n_trials = 1 if args.quick else args.trials
-    jobs = [
-        (library, aligned, name, 10_000 + 97 * k + 7919 * j, args.method)
-        for j, name in enumerate(library.names)
-        for k in range(n_trials)
-    ]
+    n_sweep = 1 if args.quick else args.sweep_trials
+    sweep = [(q, s) for q in P_THRESHOLDS for s in STD_THRESHOLDS]
+    if args.quick:
+        sweep = [(0.5, 0.2), DEFAULT, (0.995, 0.05)]
+    jobs = []
+    for j, name in enumerate(library.names):
+        for k in range(n_trials):
+            thresholds = sweep if k < n_sweep else [DEFAULT]
+            seed = 10_000 + 97 * k + 7919 * j
+            jobs.append((library, aligned, name, seed, args.method, thresholds, True))
     results = parallel_map(run, jobs, args.n_jobs, "closed-loop trials")
-    rows = []
-    for name in (*library.names, "all"):
-        sel = [r for r in results if name in ("all", r["task"])]
-        gain = np.array([r["wait_handover"] - r["handover"] for r in sel])
-        pct = 100 * gain / np.array([r["wait_handover"] for r in sel])
-        rows.append(
-            [
-                name,
-                len(sel),
-                f"{np.mean([r['correct'] for r in sel]):.2f}",
-                mean_std([r["duration"] for r in sel]),
-                mean_std([r["start"] for r in sel]),
-                mean_std([r["handover"] for r in sel]),
-                mean_std([r["wait_handover"] for r in sel]),
-                mean_std(gain),
-                mean_std(pct, 0),
-                mean_std([r["error"] for r in sel]),
-                mean_std([r["wait_error"] for r in sel]),
-                mean_std([r["distance"] for r in sel], 1),
-            ]
-        )
-    table = markdown_table(
-        [
-            "task",
-            "trials",
-            "recognised",
-            "human movement [s]",
-            "arm starts [s]",
-            "handover [s]",
-            "wait: handover [s]",
-            "sooner by [s]",
-            "sooner by [%]",
-            "joint error [deg]",
-            "wait: joint error [deg]",
-            "hand distance [cm]",
-        ],
-        rows,
+    limits = results[0]["limits"]
+    table = main_table(results, library.names)
+    swept = [r for r in results if len(r["thresholds"]) == len(sweep)]  # every pair ran
+    points, sweep_table = tradeoff(swept)
+    baselines = {
+        "wait, replay": float(np.nanmean([r["replay"]["handover"] for r in swept])),
+        "wait, fastest": float(np.nanmean([r["direct"]["handover"] for r in swept])),
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    if any((q["p"], q["s"]) == DEFAULT for q in points):
+        plot_tradeoff(points, baselines, args.out / "tradeoff.png")
+    plot_times(results, library.names, args.out / "reaction_time.png")
+    speeds = ", ".join(f"{np.degrees(v):.0f}" for v in limits.velocity)
+    accels = ", ".join(f"{a:.2f}" for a in limits.acceleration)
+    cmd = "python experiments/reaction_time.py" + (" --quick" if args.quick else "")
+    body = (
+        f"Command: `{cmd}` (method {args.method}); mean ± std over trials. Joint limits of "
+        f"every policy: speed {speeds} deg/s, acceleration {accels} rad/s² ({limits.source}).\n\n"
+        f"{table}\n\n![start and handover times](reaction_time.png)\n\n"
+        f"Trade-off of the go thresholds ({len(swept)} trials, the same for every pair; "
+        f"baselines on them: wait-replay {baselines['wait, replay']:.2f} s, wait-fastest "
+        f"{baselines['wait, fastest']:.2f} s):\n\n{sweep_table}\n\n"
+        "![trade-off](tradeoff.png)"
     )
+    write_result(args.out, "reaction_time", "Reaction time in the closed loop", body)
+    return table
+
+
+def plot_times(results: list[dict], names: tuple[str, ...], path: Path) -> None:
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6, 3.2))
-    for k, name in enumerate(library.names):
-        sel = [r for r in results if r["task"] == name]
-        for key, marker, label in (
-            ("start", "o", "arm starts"),
-            ("handover", "s", "handover"),
-            ("wait_handover", "x", "wait: handover"),
-        ):
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    key = ("phase", *DEFAULT)
+    series = (
+        ("arm starts", lambda r: r[key]["start"], "o"),
+        ("handover", lambda r: r[key]["handover"], "s"),
+        ("wait, fastest: handover", lambda r: r["direct"]["handover"], "^"),
+        ("wait, replay: handover", lambda r: r["replay"]["handover"], "x"),
+    )
+    for k, name in enumerate(names):
+        sel = [r for r in results if r["task_true"] == name]
+        for c, (label, get, marker) in enumerate(series):
             ax.scatter(
-                [r[key] for r in sel],
-                np.full(len(sel), k)
-                + {"start": -0.15, "handover": 0.0, "wait_handover": 0.15}[key],
+                [get(r) for r in sel],
+                np.full(len(sel), k) + 0.12 * (c - 1.5),
                 marker=marker,
-                color=f"C{['start', 'handover', 'wait_handover'].index(key)}",
+                color=f"C{c}",
                 label=label if k == 0 else None,
                 s=14,
             )
-    ax.set_yticks(range(len(library.names)), library.names)
+    ax.set_yticks(range(len(names)), names)
     ax.set_xlabel("time since the onset of the human movement [s]")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out / "reaction_time.png", dpi=90)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
-    cmd = "python experiments/reaction_time.py" + (" --quick" if args.quick else "")
-    write_result(
-        args.out,
-        "reaction_time",
-        "Reaction time in the closed loop",
-        f"Command: `{cmd}` (method {args.method}); mean ± std over trials.\n\n{table}\n\n"
-        "![start and handover times](reaction_time.png)",
-    )
-    return table
 
 
 if __name__ == "__main__":

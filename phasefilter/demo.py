@@ -70,8 +70,8 @@ def run_sim_demo(
             images = frames_of(sim, phase, every)
             save_gif(images, out / f"handover_{name}.gif")
             save_strip(images, out / f"strip_{name}.png")
-            wait = run_wait_policy(
-                sim, library, aligned, trial, name, rng, LoopConfig(method=method)
+            wait = run_wait_policy(  # the fair baseline: wait, then move as fast as allowed
+                sim, library, aligned, trial, name, rng, LoopConfig(method=method), motion="direct"
             )
             axes = plot_timeline(
                 phase.t,
@@ -81,7 +81,7 @@ def run_sim_demo(
                 {
                     "arm starts": phase.reaction_time,
                     "handover": phase.handover_time,
-                    "baseline handover": wait.handover_time,
+                    "fastest waiting robot: handover": wait.handover_time,
                 },
             )
             axes[0].set_title(f"{name}: belief while the person moves ({method} filter)")
@@ -111,7 +111,7 @@ def run_sim_demo(
         "human [s]",
         "arm starts [s]",
         "handover [s]",
-        "wait: handover [s]",
+        "fastest wait: handover [s]",
         "sooner by",
         "joint err [deg]",
         "wait: joint err",

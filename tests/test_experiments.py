@@ -69,7 +69,10 @@ def test_reaction_time(tmp_path):
     rows = table_rows(load("reaction_time").main(["--quick", "--out", str(tmp_path)]))
     assert [r[0] for r in rows] == ["plate_handover", "screw_handover", "hold_screwdriver", "all"]
     assert first_number(rows[-1][7]) > 0  # the handover happens sooner than when waiting
-    assert (tmp_path / "reaction_time.png").exists()
+    assert first_number(rows[-1][10]) > 0  # ... also than the fastest waiting robot
+    assert first_number(rows[-1][9]) < first_number(rows[-1][6])  # fastest beats replay
+    assert 0 <= first_number(rows[-1][15]) <= 100  # steps in which the limits acted [%]
+    assert (tmp_path / "reaction_time.png").exists() and (tmp_path / "tradeoff.png").exists()
 
 
 def test_time_warp(tmp_path):

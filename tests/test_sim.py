@@ -127,9 +127,18 @@ def test_closed_loop_recognises_reaches_and_beats_waiting(sim, models, name):
     trial = assembly_trial(sim, name, rng)
     phase = run_phase_policy(sim, library, trial, name, np.random.default_rng(10))
     wait = run_wait_policy(sim, library, aligned, trial, name, np.random.default_rng(10))
-    assert phase.task == name and wait.task == name
+    fast = run_wait_policy(
+        sim, library, aligned, trial, name, np.random.default_rng(10), motion="direct"
+    )
+    assert phase.task == name and wait.task == name and fast.task == name
     assert phase.reaction_time < wait.reaction_time
-    assert phase.handover_time < wait.handover_time
+    assert phase.handover_time < fast.handover_time < wait.handover_time
+    # the fastest waiting robot: no sooner than the limits allow after the person stops
+    assert fast.handover_time >= trial.duration + sim.limits.min_time(sim.home, fast.q[-1]) - 0.1
+    assert fast.final_joint_error_deg < 5.0 and fast.policy == "wait-direct"
+    for run in (phase, wait, fast):  # every command within the speed limits
+        speed = np.abs(np.diff(run.q_ref, axis=0)) * 50.0
+        assert (speed <= sim.limits.velocity * (1 + 1e-9)).all()
     assert phase.handover_distance_cm < 5.0
     assert phase.final_joint_error_deg < 5.0
     assert (phase.q >= sim.lower - 1e-6).all() and (phase.q <= sim.upper + 1e-6).all()

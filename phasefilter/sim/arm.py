@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from phasefilter._validation import check_choice, check_float_array, check_scalar
+from phasefilter.sim.limits import arm_limits
 
 FloatArray = NDArray[np.float64]
 
@@ -119,6 +120,9 @@ class ArmSimulator:
             self.lower = np.array([i[8] for i in info])
             self.upper = np.array([i[9] for i in info])
             self.max_force = np.array([i[10] for i in info])
+            self.urdf_velocity = np.array([i[11] for i in info])
+            #: speed and acceleration limits (:mod:`phasefilter.sim.limits`)
+            self.limits = arm_limits(self.urdf_velocity)
             if ((self.home < self.lower) | (self.home > self.upper)).any():
                 raise ValueError("Expected home inside the joint limits")
             self.reset(self.home)

@@ -22,10 +22,14 @@ from phasefilter.demos import Demonstration
 from phasefilter.estimators import estimator_names
 from phasefilter.online import OnlineFilter
 from phasefilter.sim.arm import ArmSimulator
+from phasefilter.sim.limits import JointFollower, JointLimits
 from phasefilter.sim.observe import MocapModel
 from phasefilter.tasks import TaskLibrary
 
 FloatArray = NDArray[np.float64]
+
+#: How the waiting baseline moves once the person has stopped.
+WAIT_MOTIONS = ("replay", "direct")
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,8 +47,11 @@ class LoopConfig:
         grid this is the relative uncertainty of the speed, alpha's std / mean) ...
     min_samples : int
         ... and at least this many samples have arrived.
-    max_joint_speed : float
-        Rate limit of the commanded joints (rad/s).
+    limits : JointLimits, optional
+        Joint speed and acceleration limits of every motion, of every policy (default the
+        simulator's: the iiwa data sheet, :mod:`phasefilter.sim.limits`).
+    max_joint_speed : float, optional
+        An extra cap on every joint's speed (rad/s), e.g. a collaborative speed reduction.
     control_rate : float
         Control and observation rate (Hz).
     reach_tol_deg : float
@@ -64,7 +71,8 @@ class LoopConfig:
     p_threshold: float = 0.9
     phase_rel_std_threshold: float = 0.1
     min_samples: int = 5
-    max_joint_speed: float = 1.2
+    limits: JointLimits | None = None
+    max_joint_speed: float | None = None
     control_rate: float = 50.0
     reach_tol_deg: float = 2.0
     settle_time: float = 6.0
@@ -77,7 +85,18 @@ class LoopConfig:
         check_scalar(self.p_threshold, "p_threshold", 0.0, 1.0)
         check_scalar(self.phase_rel_std_threshold, "phase_rel_std_threshold", 0.0, strict_min=True)
         check_int(self.min_samples, "min_samples", minimum=1)
-        check_scalar(self.max_joint_speed, "max_joint_speed", 0.0, strict_min=True)
+        if self.max_joint_speed is not None:
+            check_scalar(self.max_joint_speed, "max_joint_speed", 0.0, strict_min=True)
+        if self.limits is not None and not isinstance(self.limits, JointLimits):
+            raise TypeError(f"Expected limits as a JointLimits, got {type(self.limits).__name__}")
+
+    def arm_limits(self, sim: ArmSimulator) -> JointLimits:
+        """The limits in force on ``sim``: ``limits`` or the simulator's, with the cap."""
+        limits = self.limits or sim.limits
+        if self.max_joint_speed is None:
+            return limits
+        capped = np.minimum(limits.velocity, self.max_joint_speed)
+        return JointLimits(capped, limits.acceleration, f"{limits.source}; capped")
         check_scalar(self.control_rate, "control_rate", 0.0, strict_min=True)
         check_scalar(self.reach_tol_deg, "reach_tol_deg", 0.0, strict_min=True)
         check_scalar(self.settle_time, "settle_time", minimum=0.0)
@@ -91,7 +110,8 @@ class LoopResult:
     Attributes
     ----------
     policy : str
-        ``"phase"`` (act on the online belief) or ``"wait"`` (baseline).
+        ``"phase"`` (act on the online belief), ``"wait"`` (baseline, replaying the
+        demonstrated motion) or ``"wait-direct"`` (baseline, fastest motion).
     true_task, task : str
         The trial's task and the recognised one (at the start of the motion).
     reaction_time : float
@@ -124,6 +144,9 @@ class LoopResult:
     names : tuple of str
     frames : list of (array uint8 (h, w, 3), array (n_path, 3))
         Rendered frames with the predicted end-effector path at that moment.
+    limited_fraction : float
+        Of the control steps after the arm started, the fraction in which the speed or
+        acceleration limits changed the commanded motion (NaN: the arm never started).
     """
 
     policy: str
@@ -145,6 +168,7 @@ class LoopResult:
     phase: FloatArray
     names: tuple[str, ...]
     frames: list = field(default_factory=list, repr=False)
+    limited_fraction: float = np.nan
 
 
 class _Recorder:
@@ -152,7 +176,7 @@ class _Recorder:
 
     def __init__(self) -> None:
         self.rows: dict[str, list] = {
-            k: [] for k in ("t", "q", "q_ref", "ee", "hand", "y", "p", "phase")
+            k: [] for k in ("t", "q", "q_ref", "ee", "hand", "y", "p", "phase", "limited")
         }
         self.frames: list = []
 
@@ -171,8 +195,7 @@ def _rms_deg(a: FloatArray, b: FloatArray) -> float:
 def _advance(
     sim: ArmSimulator,
     rec: _Recorder,
-    config: LoopConfig,
-    q_cmd: FloatArray,
+    follower: JointFollower,
     q_target: FloatArray,
     tau: float,
     hand: FloatArray,
@@ -180,15 +203,13 @@ def _advance(
     probabilities: object,
     phase: float,
 ) -> tuple[FloatArray, FloatArray]:
-    """One control step: rate-limited command, physics, hand marker, record.
+    """One control step: limited command, physics, hand marker, record.
 
     Returns the new command and the arm's joint angles after the step.
     """
-    dt = 1.0 / config.control_rate
-    limit = config.max_joint_speed * dt
-    q_cmd = q_cmd + np.clip(q_target - q_cmd, -limit, limit)
+    q_cmd, limited = follower.step(q_target)
     sim.command(q_cmd)
-    sim.step(max(int(round(dt / sim.time_step)), 1))
+    sim.step(max(int(round(follower.dt / sim.time_step)), 1))
     sim.set_hand(hand)
     q_now = sim.joints()
     rec.add(
@@ -200,6 +221,7 @@ def _advance(
         y=y,
         p=probabilities,
         phase=phase,
+        limited=limited,
     )
     return q_cmd, q_now
 
@@ -242,6 +264,9 @@ def _finish(
         phase=a["phase"],
         names=names,
         frames=rec.frames,
+        limited_fraction=(
+            float(a["limited"][a["t"] >= t_start].mean()) if np.isfinite(t_start) else np.nan
+        ),
     )
 
 
@@ -282,6 +307,7 @@ def run_phase_policy(
     dt = 1.0 / config.control_rate
     n_steps = int(np.ceil((trial.duration + config.settle_time) / dt)) + 1
     rec = _Recorder()
+    follower = JointFollower(sim.home, config.arm_limits(sim), dt)
     q_cmd = sim.home.copy()
     t_start = t_reach = np.nan
     i_reach = None
@@ -306,8 +332,7 @@ def run_phase_policy(
         q_cmd, q_now = _advance(
             sim,
             rec,
-            config,
-            q_cmd,
+            follower,
             q_target,
             tau,
             trial.human[min(i, trial.n_steps - 1)],
@@ -354,13 +379,22 @@ def run_wait_policy(
     rng: np.random.Generator,
     config: LoopConfig | None = None,
     mocap: MocapModel | None = None,
+    motion: str = "replay",
 ) -> LoopResult:
     """Baseline: wait for the end of the human movement, then act (time-aligned method).
 
-    At the end the task is recognised on all samples; that task's :class:`TimeAlignedProMP`
-    is conditioned on the last sample (phase 1) and its robot trajectory is replayed from
-    the start over the observed duration, with the same rate-limited tracking.
+    At the end the task is recognised on all samples and that task's
+    :class:`TimeAlignedProMP` is conditioned on them (the last one at phase 1). Then
+
+    - ``motion="replay"``: its robot trajectory is replayed from the start over the
+      observed duration (the demonstrated pace);
+    - ``motion="direct"``: the arm goes straight to the conditioned final pose as fast as
+      the joint limits allow (each joint's time-optimal bang-bang motion): the fastest a
+      robot that waits can be.
+
+    Both within the same speed and acceleration limits as the phase policy.
     """
+    motion = check_choice(motion, "motion", WAIT_MOTIONS)
     config = LoopConfig() if config is None else config
     mocap = MocapModel() if mocap is None else mocap
     sim.reset(sim.home)
@@ -368,6 +402,7 @@ def run_wait_policy(
     dt = 1.0 / config.control_rate
     n_steps = int(np.ceil((2 * trial.duration + config.settle_time) / dt)) + 1
     rec = _Recorder()
+    follower = JointFollower(sim.home, config.arm_limits(sim), dt)
     q_cmd = sim.home.copy()
     t_start = t_reach = np.nan
     i_reach = None
@@ -388,7 +423,9 @@ def run_wait_policy(
             duration_obs = model.promp.duration / post.alpha
             q_final = model.promp.final_pose(post).robot.mean[0]
         q_target = q_cmd
-        if task is not None:
+        if task is not None and motion == "direct":
+            q_target = np.clip(q_final, sim.lower, sim.upper)
+        elif task is not None:
             elapsed = min(tau - t_start + dt, duration_obs)
             q_target = np.clip(
                 model.predict(np.array([elapsed]), post).robot.mean[0], sim.lower, sim.upper
@@ -396,8 +433,7 @@ def run_wait_policy(
         q_cmd, q_now = _advance(
             sim,
             rec,
-            config,
-            q_cmd,
+            follower,
             q_target,
             tau,
             trial.human[min(i, trial.n_steps - 1)],
@@ -411,5 +447,14 @@ def run_wait_policy(
             t_reach, i_reach = tau, i
             break
     return _finish(
-        "wait", sim, trial, true_task, task or "", library.names, rec, t_start, t_reach, i_reach
+        "wait" if motion == "replay" else "wait-direct",
+        sim,
+        trial,
+        true_task,
+        task or "",
+        library.names,
+        rec,
+        t_start,
+        t_reach,
+        i_reach,
     )
