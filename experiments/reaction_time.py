@@ -44,6 +44,9 @@ import phasefilter as pf  # noqa: E402
 P_THRESHOLDS = (0.5, 0.7, 0.9, 0.97, 0.995)
 STD_THRESHOLDS = (0.05, 0.1, 0.2)
 DEFAULT = (0.9, 0.1)  # LoopConfig's defaults
+#: The arm at its limits, and at a quarter of them (a collaborative speed reduction): the
+#: go threshold matters only once the arm's motion is as long as what is left of the human's.
+SPEED_SCALES = (1.0, 0.25)
 
 
 def _summary(result) -> dict:
@@ -63,31 +66,34 @@ def run(args: tuple) -> dict:
     from phasefilter.sim.assembly import assembly_trial
     from phasefilter.sim.scenario import LoopConfig, run_phase_policy, run_wait_policy
 
-    library, aligned, name, seed, method, thresholds, baselines = args
+    library, aligned, name, seed, method, thresholds, scale = args
     rng = np.random.default_rng(seed)
-    out = {"task_true": name, "seed": seed, "thresholds": list(thresholds)}
+    out = {"task_true": name, "seed": seed, "thresholds": list(thresholds), "scale": scale}
     with ArmSimulator() as sim:
         trial = assembly_trial(sim, name, rng)
+        limits = sim.limits.scaled(scale) if scale != 1.0 else sim.limits
         out["duration"] = trial.duration
-        out["limits"] = sim.limits
+        out["limits"] = limits
         for p, s in thresholds:
-            config = LoopConfig(method=method, p_threshold=p, phase_rel_std_threshold=s)
+            config = LoopConfig(
+                method=method, p_threshold=p, phase_rel_std_threshold=s, limits=limits
+            )
             result = run_phase_policy(
                 sim, library, trial, name, np.random.default_rng(seed + 1), config
             )
             out[("phase", p, s)] = _summary(result)
-        if baselines:
-            for motion in ("replay", "direct"):
-                result = run_wait_policy(
-                    sim,
-                    library,
-                    aligned,
-                    trial,
-                    name,
-                    np.random.default_rng(seed + 1),
-                    motion=motion,
-                )
-                out[motion] = _summary(result)
+        for motion in ("replay", "direct"):
+            result = run_wait_policy(
+                sim,
+                library,
+                aligned,
+                trial,
+                name,
+                np.random.default_rng(seed + 1),
+                LoopConfig(method=method, limits=limits),
+                motion=motion,
+            )
+            out[motion] = _summary(result)
     return out
 
 
@@ -183,9 +189,17 @@ def tradeoff(results: list[dict]) -> tuple[list[dict], str]:
     return points, table
 
 
-def plot_tradeoff(points: list[dict], baselines: dict[str, float], path: Path) -> None:
+def plot_tradeoff(
+    points: list[dict], baselines: dict[str, float], path: Path, scale: float
+) -> None:
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    waits = ", ".join(f"{name} {t:.2f} s" for name, t in baselines.items())
+    fig.suptitle(
+        f"go thresholds, arm at {100 * scale:.0f} % of its limits (mean handover when waiting: "
+        f"{waits})",
+        fontsize=9,
+    )
     for k, s in enumerate(STD_THRESHOLDS):
         sel = [q for q in points if q["s"] == s]
         x = [q["handover"] for q in sel]
@@ -205,10 +219,8 @@ def plot_tradeoff(points: list[dict], baselines: dict[str, float], path: Path) -
         (axes[1], "distance", "final hand - end-effector distance [cm]"),
     ):
         ax.plot(default["handover"], default[key], "*", ms=14, color="k", label="default")
-        for name, t in baselines.items():
-            ax.axvline(t, ls="--", lw=1, color="grey")
-            ax.annotate(name, (t, ax.get_ylim()[1]), fontsize=7, rotation=90, va="top")
         ax.set_xlabel("mean handover time [s]")
+        ax.ticklabel_format(axis="x", useOffset=False)
         ax.set_ylabel(label)
     axes[0].legend(fontsize=7, title="labels: p threshold", title_fontsize=7)
     fig.tight_layout()
@@ -234,35 +246,44 @@ def main(argv: list[str] | None = None) -> str:
     if args.quick:
         sweep = [(0.5, 0.2), DEFAULT, (0.995, 0.05)]
     jobs = []
-    for j, name in enumerate(library.names):
-        for k in range(n_trials):
-            thresholds = sweep if k < n_sweep else [DEFAULT]
-            seed = 10_000 + 97 * k + 7919 * j
-            jobs.append((library, aligned, name, seed, args.method, thresholds, True))
+    for scale in SPEED_SCALES:
+        for j, name in enumerate(library.names):
+            for k in range(n_trials if scale == 1.0 else n_sweep):
+                thresholds = sweep if k < n_sweep else [DEFAULT]
+                seed = 10_000 + 97 * k + 7919 * j
+                jobs.append((library, aligned, name, seed, args.method, thresholds, scale))
     results = parallel_map(run, jobs, args.n_jobs, "closed-loop trials")
-    limits = results[0]["limits"]
-    table = main_table(results, library.names)
-    swept = [r for r in results if len(r["thresholds"]) == len(sweep)]  # every pair ran
-    points, sweep_table = tradeoff(swept)
-    baselines = {
-        "wait, replay": float(np.nanmean([r["replay"]["handover"] for r in swept])),
-        "wait, fastest": float(np.nanmean([r["direct"]["handover"] for r in swept])),
-    }
+    full_speed = [r for r in results if r["scale"] == 1.0]
+    limits = full_speed[0]["limits"]
+    table = main_table(full_speed, library.names)
     args.out.mkdir(parents=True, exist_ok=True)
-    if any((q["p"], q["s"]) == DEFAULT for q in points):
-        plot_tradeoff(points, baselines, args.out / "tradeoff.png")
-    plot_times(results, library.names, args.out / "reaction_time.png")
+    plot_times(full_speed, library.names, args.out / "reaction_time.png")
+    sweeps = []
+    for scale in SPEED_SCALES:
+        swept = [r for r in results if r["scale"] == scale and len(r["thresholds"]) == len(sweep)]
+        points, sweep_table = tradeoff(swept)
+        baselines = {
+            "wait, replay": float(np.nanmean([r["replay"]["handover"] for r in swept])),
+            "wait, fastest": float(np.nanmean([r["direct"]["handover"] for r in swept])),
+        }
+        suffix = "" if scale == 1.0 else f"_speed{scale:g}"
+        if any((q["p"], q["s"]) == DEFAULT for q in points):
+            plot_tradeoff(points, baselines, args.out / f"tradeoff{suffix}.png", scale)
+        sweeps.append(
+            f"Trade-off of the go thresholds, arm at {100 * scale:.0f} % of its speed and "
+            f"acceleration limits ({len(swept)} trials, the same for every pair; the baselines "
+            f"on them: wait-replay {baselines['wait, replay']:.2f} s, wait-fastest "
+            f"{baselines['wait, fastest']:.2f} s; the person stops at "
+            f"{np.mean([r['duration'] for r in swept]):.2f} s):\n\n{sweep_table}\n\n"
+            f"![trade-off](tradeoff{suffix}.png)"
+        )
     speeds = ", ".join(f"{np.degrees(v):.0f}" for v in limits.velocity)
     accels = ", ".join(f"{a:.2f}" for a in limits.acceleration)
     cmd = "python experiments/reaction_time.py" + (" --quick" if args.quick else "")
     body = (
         f"Command: `{cmd}` (method {args.method}); mean ± std over trials. Joint limits of "
         f"every policy: speed {speeds} deg/s, acceleration {accels} rad/s² ({limits.source}).\n\n"
-        f"{table}\n\n![start and handover times](reaction_time.png)\n\n"
-        f"Trade-off of the go thresholds ({len(swept)} trials, the same for every pair; "
-        f"baselines on them: wait-replay {baselines['wait, replay']:.2f} s, wait-fastest "
-        f"{baselines['wait, fastest']:.2f} s):\n\n{sweep_table}\n\n"
-        "![trade-off](tradeoff.png)"
+        f"{table}\n\n![start and handover times](reaction_time.png)\n\n" + "\n\n".join(sweeps)
     )
     write_result(args.out, "reaction_time", "Reaction time in the closed loop", body)
     return table

@@ -795,6 +795,8 @@ class InteractionProMP:
         pm = posterior.phase_map.resolve(self.duration)
         keep = np.flatnonzero(pm.weights >= min_weight * pm.weights.max())
         z = pm.component_phases(t)
+        if not full_cov and keep.size > 1:
+            return self._mixture_prediction(posterior, pm.weights, keep, z[keep], noise, t)
         parts = []
         for c in keep:
             mean, cov = posterior.component(int(c))
@@ -806,6 +808,45 @@ class InteractionProMP:
         if len(parts) == 1:
             return parts[0]
         return TrajectoryDistribution.mixture(parts, pm.weights[keep])
+
+    def _mixture_prediction(
+        self,
+        posterior: WeightPosterior,
+        weights: FloatArray,
+        keep: NDArray[np.intp],
+        z: FloatArray,
+        noise: FloatArray | None,
+        t: FloatArray,
+    ) -> TrajectoryDistribution:
+        """The moment-matched mixture of :meth:`predict` in one pass over the components.
+
+        Equal to mixing :func:`trajectory_from_weights` of every kept component (tested);
+        the bases are evaluated once for all components and each covariance group's
+        diagonal blocks are used for all its components.
+        """
+        w = weights[keep] / weights[keep].sum()
+        N = self.n_basis
+        D = self.mean.shape[0] // N
+        psi = self.basis(z)  # (C, n_t, N)
+        if posterior.component_means is None:
+            means = np.broadcast_to(posterior.mean, (keep.size, posterior.mean.shape[0]))
+            covs, group = posterior.cov[None], np.zeros(keep.size, np.intp)
+        else:
+            means = posterior.component_means[keep]
+            covs, group = posterior.component_covs, posterior.cov_index[keep]
+        mu = np.einsum("ctn,cdn->ctd", psi, means.reshape(-1, D, N))  # (C, n_t, D)
+        var = np.empty_like(mu)
+        for g in np.unique(group):
+            members = np.flatnonzero(group == g)
+            blocks = covs[g].reshape(D, N, D, N)[np.arange(D), :, np.arange(D), :]  # (D, N, N)
+            rows = psi[members].reshape(-1, N)  # (C_g n_t, N)
+            var_g = ((rows @ blocks) * rows).sum(axis=-1)  # (D, C_g n_t)
+            var[members] = var_g.T.reshape(members.size, -1, D)
+        if noise is not None:
+            var = var + noise
+        mean = np.tensordot(w, mu, axes=1)
+        second = np.tensordot(w, np.maximum(var, 0.0) + mu**2, axes=1)
+        return TrajectoryDistribution(t, mean, np.maximum(second - mean**2, 0.0), self.n_human)
 
     # ---------------------------------------------------------------------- files
     def to_arrays(self) -> tuple[dict[str, FloatArray], dict[str, Any]]:

@@ -239,3 +239,22 @@ class FilterResult:
 def options_of(mapping: Mapping[str, Any]) -> dict[str, Any]:
     """The options whose value is not None (None means "the estimator's default")."""
     return {key: value for key, value in mapping.items() if value is not None}
+
+
+def mixture_robot_mean(weights: FloatArray, psi: FloatArray, blocks: FloatArray) -> FloatArray:
+    """``sum_c weights_c psi_c(t) blocks_c^T``: a mixture's robot mean, shape (n_t, n_robot).
+
+    Parameters
+    ----------
+    weights : array, shape (C,)
+    psi : array, shape (C, n_t, N)
+        Each component's bases at the query times.
+    blocks : array, shape (C, n_robot, N)
+        Each component's robot weight means.
+
+    One matrix product over the (component, basis) pairs.
+    """
+    C, n_t, N = psi.shape
+    weighted = psi * weights[:, None, None]
+    lhs = weighted.transpose(1, 0, 2).reshape(n_t, C * N)
+    return lhs @ blocks.transpose(0, 2, 1).reshape(C * N, -1)

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from phasefilter._kernels import structured_update, warm_up
 from phasefilter._validation import check_choice
-from phasefilter.estimators.base import register, stack_human_priors
+from phasefilter.estimators.base import mixture_robot_mean, register, stack_human_priors
 from phasefilter.grid import (
     DEFAULT_N_ALPHA,
     DEFAULT_WIDEN,
@@ -250,7 +250,7 @@ class GridBank:
         mean_r = model.robot_mean_given_human(state.mean[k * self.n_alpha + np.asarray(node)])
         psi = self.basis(pm.component_phases(t))  # (C, n_t, N)
         blocks = mean_r.reshape(len(pm.weights), model.n_robot, model.n_basis)
-        return np.einsum("c,ctn,cqn->tq", pm.weights, psi, blocks)
+        return mixture_robot_mean(pm.weights, psi, blocks)
 
     def moments(self, state: GridFilterState) -> tuple[FloatArray, FloatArray]:
         """Per task the moment-matched Gaussian over ``(alpha, w_H)`` of its hypotheses."""

@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from phasefilter._kernels import structured_rows, structured_update, warm_up
 from phasefilter._validation import check_choice, check_scalar
 from phasefilter.basis import GaussianBasis
-from phasefilter.estimators.base import register, stack_human_priors
+from phasefilter.estimators.base import mixture_robot_mean, register, stack_human_priors
 from phasefilter.phase import PhaseMap, condition_on_nodes, gauss_hermite_points
 from phasefilter.promp import InteractionProMP, WeightPosterior
 
@@ -364,7 +364,7 @@ class KalmanBank:
         pm, means_h, _ = self._components(state, k, average)
         psi = self.basis(pm.component_phases(t))  # (C, n_t, N)
         blocks = model.robot_mean_given_human(means_h).reshape(-1, model.n_robot, model.n_basis)
-        return np.einsum("c,ctn,cqn->tq", pm.weights, psi, blocks)
+        return mixture_robot_mean(pm.weights, psi, blocks)
 
     def moments(self, state: KalmanBankState) -> tuple[FloatArray, FloatArray]:
         """The state itself: ``[z, log zdot, w_H]`` per task."""
