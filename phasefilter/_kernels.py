@@ -231,14 +231,19 @@ def structured_update(
     if out is None:
         out = (np.empty_like(mean), np.empty_like(cov))
     loglik = np.empty(mean.shape[0])
+
+    def arg(x: Any, dtype: Any = np.float64) -> Any:
+        # one compiled signature: C-contiguous and writable (a read-only array copies)
+        return np.require(x, dtype, ["C", "W"])
+
     ok = kernel(
-        np.ascontiguousarray(mean),
-        np.ascontiguousarray(cov),
-        np.ascontiguousarray(lead),
-        np.ascontiguousarray(psi),
-        np.ascontiguousarray(offsets, dtype=np.int64),
-        np.ascontiguousarray(residual),
-        np.ascontiguousarray(np.broadcast_to(r_diag, residual.shape)),
+        arg(mean),
+        arg(cov),
+        arg(lead),
+        arg(psi),
+        arg(offsets, np.int64),
+        arg(residual),
+        arg(np.broadcast_to(r_diag, residual.shape)),
         out[0],
         out[1],
         loglik,

@@ -834,7 +834,7 @@ class InteractionProMP:
         else:
             means = posterior.component_means[keep]
             covs, group = posterior.component_covs, posterior.cov_index[keep]
-        mu = np.einsum("ctn,cdn->ctd", psi, means.reshape(-1, D, N))  # (C, n_t, D)
+        mu = psi @ means.reshape(-1, D, N).transpose(0, 2, 1)  # (C, n_t, D)
         var = np.empty_like(mu)
         for g in np.unique(group):
             members = np.flatnonzero(group == g)
