@@ -30,6 +30,8 @@ bench: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(PY) experiments/bench_recognize.py
 	$(PY) experiments/bench_fit.py
 	OPENBLAS_NUM_THREADS=1 $(PY) experiments/bench_fit.py
+	$(PY) experiments/bench_kernel.py
+	OPENBLAS_NUM_THREADS=1 $(PY) experiments/bench_kernel.py
 
 # Open the tutorials in JupyterLab (installs the notebooks extra once).
 notebooks: $(STAMP)

@@ -142,3 +142,14 @@ def test_soak_quick(tmp_path):
         assert int(r[2]) == 1500 and int(r[4]) == 0  # every belief finite
         assert float(r[5]) > -1e-9  # covariances PSD
     assert (tmp_path / "soak.md").exists()
+
+
+def test_bench_kernel_quick_prints_every_target():
+    text = load("bench_kernel").main(["--quick"])
+    timings, scaling = text.split("Grid update against the problem size")
+    rows = table_rows(timings)
+    assert "bank kernel: numba" in text
+    targets = [r for r in rows if r[2].startswith("≤")]
+    assert len(targets) == 14 and all(r[2].endswith(("met", "missed")) for r in targets)
+    assert all(float(r[1]) > 0 for r in rows)
+    assert [r[0] for r in table_rows(scaling)] == ["K", "K", "A", "A"]
