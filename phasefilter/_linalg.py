@@ -101,16 +101,18 @@ def lowrank_loglik_batched(residual: FloatArray, G: FloatArray, r_diag: FloatArr
     if m == 0:
         return np.zeros(residual.shape[:-1])
     scale = 1.0 / np.sqrt(r_diag)
-    Gw = G * scale[:, None]
-    rw = residual * scale
     k = G.shape[-1]
-    inner = np.swapaxes(Gw, -1, -2) @ Gw
-    inner[..., np.arange(k), np.arange(k)] += 1.0
+    # Z = [Gw | rw]: one product gives the capacitance, b and rw^T rw; the Cholesky factor of
+    # [[I + Gw^T Gw, b], [b^T, 1 + rw^T rw]] holds log det(I + Gw^T Gw) in its first k
+    # diagonal entries and 1 + (the quadratic form) as the square of its last one, so one
+    # factorisation replaces a factorisation and a solve (the 1 keeps it definite at rw = 0)
+    Z = np.concatenate([G, residual[..., None]], axis=-1) * scale[:, None]
+    inner = np.swapaxes(Z, -1, -2) @ Z  # (..., k + 1, k + 1)
+    inner[..., np.arange(k + 1), np.arange(k + 1)] += 1.0
     L = cholesky(inner, "capacitance matrix I + G^T R^-1 G")
-    b = (np.swapaxes(Gw, -1, -2) @ rw[..., None])[..., 0]
-    c = np.linalg.solve(L, b[..., None])[..., 0]
-    quad = (rw**2).sum(axis=-1) - (c**2).sum(axis=-1)
-    logdet = np.log(r_diag).sum() + 2.0 * np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(axis=-1)
+    diag = np.diagonal(L, axis1=-2, axis2=-1)
+    quad = diag[..., k] ** 2 - 1.0
+    logdet = np.log(r_diag).sum() + 2.0 * np.log(diag[..., :k]).sum(axis=-1)
     return -0.5 * quad - 0.5 * logdet - 0.5 * m * LOG_2PI
 
 
