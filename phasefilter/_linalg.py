@@ -100,13 +100,20 @@ def lowrank_loglik_batched(residual: FloatArray, G: FloatArray, r_diag: FloatArr
     m = residual.shape[-1]
     if m == 0:
         return np.zeros(residual.shape[:-1])
-    scale = 1.0 / np.sqrt(r_diag)
-    k = G.shape[-1]
-    # Z = [Gw | rw]: one product gives the capacitance, b and rw^T rw; the Cholesky factor of
-    # [[I + Gw^T Gw, b], [b^T, 1 + rw^T rw]] holds log det(I + Gw^T Gw) in its first k
-    # diagonal entries and 1 + (the quadratic form) as the square of its last one, so one
-    # factorisation replaces a factorisation and a solve (the 1 keeps it definite at rw = 0)
-    Z = np.concatenate([G, residual[..., None]], axis=-1) * scale[:, None]
+    Z = np.concatenate([G, residual[..., None]], axis=-1)
+    return lowrank_loglik_stacked(Z, r_diag)
+
+
+def lowrank_loglik_stacked(Z: FloatArray, r_diag: FloatArray) -> FloatArray:
+    """:func:`lowrank_loglik_batched` of ``Z = [G | residual]``, shape (..., m, k + 1).
+
+    ``Z`` is scaled in place by ``R^{-1/2}``. The Cholesky factor of
+    ``[[I + Gw^T Gw, b], [b^T, 1 + rw^T rw]]`` holds ``log det(I + Gw^T Gw)`` in its first
+    k diagonal entries and ``1 +`` the quadratic form as the square of its last one, so one
+    factorisation gives both (the 1 keeps the matrix definite when the residual is zero).
+    """
+    m, k = Z.shape[-2], Z.shape[-1] - 1
+    Z *= (1.0 / np.sqrt(r_diag))[:, None]  # in place: a second large temporary costs more
     inner = np.swapaxes(Z, -1, -2) @ Z  # (..., k + 1, k + 1)
     inner[..., np.arange(k + 1), np.arange(k + 1)] += 1.0
     L = cholesky(inner, "capacitance matrix I + G^T R^-1 G")

@@ -21,7 +21,7 @@ from phasefilter._linalg import (
     LOG_2PI,
     design_matrix,
     gaussian_loglik_batched,
-    lowrank_loglik_batched,
+    lowrank_loglik_stacked,
 )
 from phasefilter._validation import check_choice, check_int, check_observations, check_scalar
 from phasefilter.phase import PhaseMap, log_normalize
@@ -239,12 +239,18 @@ def grid_log_likelihood(
     residual = y[observed][None, :] - np.einsum("arn,rn->ar", rows, mean_blocks[d_idx])
     r_diag = model.noise_var[d_idx]
     if n_obs > n_h:
-        # G = H L from each DoF's rows and its block of rows of L (no (A, n_obs, n_h) H)
+        # Z = [H L | residual] with the rows grouped by DoF (the likelihood does not depend
+        # on their order): each DoF's rows times its block of rows of L, no (A, n_obs, n_h) H
         factor = model.human_cov_factor.reshape(model.n_human, model.n_basis, n_h)
-        G = np.empty((alphas.shape[0], n_obs, n_h))
-        for d in np.unique(d_idx):
-            G[:, d_idx == d, :] = rows[:, d_idx == d, :] @ factor[d]
-        return lowrank_loglik_batched(residual, G, r_diag), n_obs
+        order = np.argsort(d_idx, kind="stable")
+        bounds = np.searchsorted(d_idx[order], np.arange(model.n_human + 1))
+        Z = np.empty((alphas.shape[0], n_obs, n_h + 1))
+        for d in range(model.n_human):
+            a, b = bounds[d], bounds[d + 1]
+            if b > a:
+                np.matmul(rows[:, order[a:b], :], factor[d], out=Z[:, a:b, :n_h])
+        Z[:, :, n_h] = residual[:, order]
+        return lowrank_loglik_stacked(Z, r_diag[order]), n_obs
     H = design_matrix(psi, observed)  # (A, n_obs, n_h)
     S = H @ model.cov[:n_h, :n_h] @ H.transpose(0, 2, 1)
     S[:, np.arange(n_obs), np.arange(n_obs)] += r_diag
