@@ -85,10 +85,19 @@ class Belief:
     ) -> None:
         log_probabilities = np.array(log_probabilities, dtype=np.float64)
         log_probabilities.setflags(write=False)
-        self.t, self.n_samples, self.names = float(t), int(n_samples), tuple(names)
-        self.log_probabilities, self.method = log_probabilities, method
-        self._maps = phase_maps
-        self._timing: tuple[Any, ...] | None = None
+        for name, value in (
+            ("t", float(t)),
+            ("n_samples", int(n_samples)),
+            ("names", tuple(names)),
+            ("log_probabilities", log_probabilities),
+            ("method", method),
+            ("_maps", phase_maps),
+            ("_timing", None),
+        ):
+            object.__setattr__(self, name, value)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"A Belief is a snapshot; its {name!r} cannot be set")
 
     @classmethod
     def from_state(
@@ -123,8 +132,8 @@ class Belief:
                 z, z_std = pm.phase(self.t)
                 phase[name] = Estimate(float(z), float(z_std))
             map_alpha = {name: pm.map_alpha for name, pm in maps.items()}
-            self._timing = (maps, alpha, phase, map_alpha)
-            self._maps = maps  # drop the reference to the estimator state
+            object.__setattr__(self, "_timing", (maps, alpha, phase, map_alpha))
+            object.__setattr__(self, "_maps", maps)  # drop the reference to the state
         return self._timing
 
     @property

@@ -318,3 +318,5 @@ def test_a_belief_read_late_equals_one_read_at_once(library, toy_data, method):
         kept.append(lazy.update(demo.t[j], demo.human[j]))
     for b, (phase, alpha) in zip(kept, read, strict=True):
         assert b.phase == phase and b.alpha == alpha
+    with pytest.raises(AttributeError, match="snapshot"):
+        kept[0].t = 1.0
