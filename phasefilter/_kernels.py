@@ -234,6 +234,13 @@ def structured_update(
 
     def arg(x: Any, dtype: Any = np.float64) -> Any:
         # one compiled signature: C-contiguous and writable (a read-only array copies)
+        if (
+            type(x) is np.ndarray
+            and x.dtype == dtype
+            and x.flags.c_contiguous
+            and x.flags.writeable
+        ):
+            return x
         return np.require(x, dtype, ["C", "W"])
 
     ok = kernel(
