@@ -192,36 +192,44 @@ def tradeoff(results: list[dict]) -> tuple[list[dict], str]:
 def plot_tradeoff(
     points: list[dict], baselines: dict[str, float], path: Path, scale: float
 ) -> None:
+    """Per threshold pair: wrong starts and hand distance against the handover time, and
+    wrong starts against the start time (which moves even when the handover cannot)."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
     waits = ", ".join(f"{name} {t:.2f} s" for name, t in baselines.items())
     fig.suptitle(
         f"go thresholds, arm at {100 * scale:.0f} % of its limits (mean handover when waiting: "
         f"{waits})",
         fontsize=9,
     )
-    for k, s in enumerate(STD_THRESHOLDS):
-        sel = [q for q in points if q["s"] == s]
-        x = [q["handover"] for q in sel]
-        for ax, key in zip(axes, ("wrong", "distance"), strict=True):
-            ax.plot(x, [q[key] for q in sel], "o-", color=f"C{k}", label=f"phase std ≤ {s:g}")
+    panels = (
+        ("handover", "wrong", "mean handover time [s]", "trials started towards a wrong task"),
+        ("handover", "distance", "mean handover time [s]", "final hand - end-effector [cm]"),
+        ("start", "wrong", "mean time the arm starts [s]", "trials started towards a wrong task"),
+    )
+    default = next(q for q in points if (q["p"], q["s"]) == DEFAULT)
+    for ax, (xkey, ykey, xlabel, ylabel) in zip(axes, panels, strict=True):
+        for k, s in enumerate(STD_THRESHOLDS):
+            sel = [q for q in points if q["s"] == s]
+            ax.plot(
+                [q[xkey] for q in sel],
+                [q[ykey] for q in sel],
+                "o-",
+                color=f"C{k}",
+                label=f"phase std ≤ {s:g}",
+            )
             for q in sel:
                 ax.annotate(
                     f"{q['p']:g}",
-                    (q["handover"], q[key]),
+                    (q[xkey], q[ykey]),
                     fontsize=6,
                     xytext=(2, 2),
                     textcoords="offset points",
                 )
-    default = next(q for q in points if (q["p"], q["s"]) == DEFAULT)
-    for ax, key, label in (
-        (axes[0], "wrong", "trials started towards a wrong task"),
-        (axes[1], "distance", "final hand - end-effector distance [cm]"),
-    ):
-        ax.plot(default["handover"], default[key], "*", ms=14, color="k", label="default")
-        ax.set_xlabel("mean handover time [s]")
+        ax.plot(default[xkey], default[ykey], "*", ms=14, color="k", label="default")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
         ax.ticklabel_format(axis="x", useOffset=False)
-        ax.set_ylabel(label)
     axes[0].legend(fontsize=7, title="labels: p threshold", title_fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
