@@ -99,6 +99,11 @@ class Belief:
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError(f"A Belief is a snapshot; its {name!r} cannot be set")
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle (and copy) with the timing read, not the estimator state behind it."""
+        fields = (self.t, self.n_samples, self.names, self.log_probabilities, self.method)
+        return (Belief, (*fields, self.phase_maps))
+
     @classmethod
     def from_state(
         cls,

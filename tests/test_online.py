@@ -320,3 +320,8 @@ def test_a_belief_read_late_equals_one_read_at_once(library, toy_data, method):
         assert b.phase == phase and b.alpha == alpha
     with pytest.raises(AttributeError, match="snapshot"):
         kept[0].t = 1.0
+    import copy
+    import pickle
+
+    for clone in (pickle.loads(pickle.dumps(kept[-1])), copy.deepcopy(kept[-1])):
+        assert clone.phase == read[-1][0] and clone.probabilities == kept[-1].probabilities
