@@ -2,10 +2,11 @@
 
 :func:`run_phase_policy` feeds each motion-capture sample to an :class:`OnlineFilter` as it
 arrives and, once the belief is confident, lets the arm follow the predicted robot mean
-(time-scaled by the estimated speed), re-planned at every control step and rate-limited so
-that changes of the prediction stay smooth. :func:`run_wait_policy` is the baseline: wait
-for the end of the human movement, then condition the time-aligned (DTW) model on the last
-sample and replay its robot trajectory.
+(time-scaled by the estimated speed), re-planned at every control step. :func:`run_wait_policy`
+is the baseline: wait for the end of the human movement, condition the time-aligned (DTW)
+model on all samples, then replay its robot trajectory or go straight to its final pose.
+Every motion goes through a :class:`phasefilter.sim.limits.JointFollower`, so all policies
+respect the same joint speed and acceleration limits.
 """
 
 from __future__ import annotations
@@ -131,7 +132,7 @@ class LoopResult:
     q : array, shape (n_steps, 7)
         Arm joint angles (rad).
     q_ref : array, shape (n_steps, 7)
-        Commanded joints after rate limiting (rad).
+        Commanded joints after the speed and acceleration limits (rad).
     ee : array, shape (n_steps, 3)
         End-effector positions (m).
     hand : array, shape (n_steps, 3)
