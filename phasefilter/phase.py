@@ -297,10 +297,9 @@ class PhaseMap:
         def merge(values: FloatArray) -> FloatArray:
             return np.bincount(group, w * values[order]) / mass
 
-        heaviest = np.empty(mass.size, dtype=np.intp)
-        for g in range(mass.size):
-            members = np.flatnonzero(group == g)
-            heaviest[g] = order[members[np.argmax(w[members])]]
+        by_weight = np.lexsort((-w, group))  # groups in order, heaviest member first
+        first = np.concatenate([[True], np.diff(group[by_weight]) != 0])
+        heaviest = order[by_weight[first]]
         merged = PhaseMap(
             merge(self.offsets),
             merge(self.rates),
