@@ -548,6 +548,8 @@ def filter_session(
     mean0, _ = est.moments(state)
     shape = (n, K, mean0.shape[1])
     cov_bytes = 2 * n * K * mean0.shape[1] ** 2 * 8
+    if keep_cov is not None and not isinstance(keep_cov, bool):
+        raise TypeError(f"Expected keep_cov as True, False or None, got {keep_cov!r}")
     if keep_cov is None:
         keep_cov = cov_bytes <= MAX_COV_BYTES
         if not keep_cov:
@@ -557,13 +559,12 @@ def filter_session(
                 UserWarning,
                 stacklevel=2,
             )
-    keys = ("predicted_mean", "filtered_mean") + (
-        ("predicted_cov", "filtered_cov") if keep_cov else ()
-    )
-    out = {
-        key: np.empty(shape + ((mean0.shape[1],) if key.endswith("cov") else ())) for key in keys
+    n_state = mean0.shape[1]
+    means = {key: np.empty(shape) for key in ("predicted_mean", "filtered_mean")}
+    covs = {
+        key: np.empty(shape + (n_state,)) if keep_cov else None
+        for key in ("predicted_cov", "filtered_cov")
     }
-    sink = np.empty(shape[1:] + (mean0.shape[1],))  # where unkept covariances go
     stats = {key: np.empty((n, K)) for key in ("inc", "logp", "z", "z_std", "a", "a_std")}
     evidence = est.log_evidence(state)
     steps = range(n)
@@ -574,9 +575,13 @@ def filter_session(
     for j in steps:
         t = float(session.t[j])
         state = est.predict(state, t)
-        out["predicted_mean"][j], out.get("predicted_cov", {j: sink})[j] = est.moments(state)
-        state = est.update(state, t, session.y[j])
-        out["filtered_mean"][j], out.get("filtered_cov", {j: sink})[j] = est.moments(state)
+        for when in ("predicted", "filtered"):
+            if when == "filtered":
+                state = est.update(state, t, session.y[j])
+            mean, cov = est.moments(state)
+            means[f"{when}_mean"][j] = mean
+            if keep_cov:
+                covs[f"{when}_cov"][j] = cov
         new_evidence = est.log_evidence(state)
         stats["inc"][j], evidence = new_evidence - evidence, new_evidence
         stats["logp"][j] = log_normalize(est.task_scores(state) + library.log_prior)
@@ -590,10 +595,8 @@ def filter_session(
         state_names=est.state_names,
         t=np.array(session.t),
         y=np.array(session.y),
-        predicted_cov=out.get("predicted_cov"),
-        filtered_cov=out.get("filtered_cov"),
-        predicted_mean=out["predicted_mean"],
-        filtered_mean=out["filtered_mean"],
+        **means,
+        **covs,
         log_evidence_increments=stats["inc"],
         log_probabilities=stats["logp"],
         phase_mean=stats["z"],

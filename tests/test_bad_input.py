@@ -389,6 +389,12 @@ CASES = [
         ValueError,
         "alpha grid",
     ),
+    (
+        "filter_session-keep_cov",
+        lambda lib, d: pf.filter_session(lib, pf.Session(*_obs(d)), keep_cov="yes"),
+        TypeError,
+        "keep_cov as True, False or None",
+    ),
     ("filter_session-tuple", lambda lib, d: pf.filter_session(lib, _obs(d)), TypeError, "Session"),
     (
         "filter_session-other-P",

@@ -50,6 +50,10 @@ def test_min_time_profiles():
     assert limits.min_time([0.0], [2.0]) == pytest.approx(2.0 / 1.0 + 1.0 / 2.0)  # trapezoid
 
 
+def test_short_repr_in_data_sheet_units():
+    assert repr(IIWA14).startswith("JointLimits(speed=[85, 85, 100, 75, 130, 135, 135] deg/s")
+
+
 def test_urdf_speeds_apply_only_where_tighter():
     limits = arm_limits(np.full(7, 10.0))  # the pybullet model's placeholder
     np.testing.assert_array_equal(limits.velocity, IIWA14.velocity)

@@ -59,6 +59,11 @@ class JointLimits:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
+    def __repr__(self) -> str:
+        speed = ", ".join(f"{v:.0f}" for v in np.degrees(self.velocity))
+        accel = ", ".join(f"{a:.3g}" for a in self.acceleration)
+        return f"JointLimits(speed=[{speed}] deg/s, acceleration=[{accel}] rad/s^2)"
+
     def scaled(self, factor: float) -> JointLimits:
         """Both limits times ``factor`` (> 0), e.g. a collaborative speed reduction."""
         factor = check_scalar(factor, "factor", 0.0, strict_min=True)
