@@ -11,11 +11,11 @@ Dask cluster without changing the scripts' logic::
     from dask.distributed import Client
     import joblib
     client = Client("tcp://scheduler:8786")
-    client.run(sys.path.insert, 0, "/path/to/phasefilter/experiments")  # workers import it
+    client.run(sys.path.insert, 0, "/path/to/phasefilter")  # workers import experiments
     with joblib.parallel_config(backend="dask"):
         main(["--n-jobs", "-1"])
 
-The workers need phasefilter installed and the experiments folder on their path (the
+The workers need phasefilter installed and the repository root on their path (the
 ``client.run`` line). ``tests/test_experiments.py`` runs a sweep this way on a local
 two-process cluster and checks it gives the same table as ``--n-jobs 1``.
 """
@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 
 RESULTS = Path(__file__).resolve().parent / "results"
-MOCAP_NOISE = 0.005  # metres
 
 
 def time_call(fn: Callable[[], object], repeats: int, warmup: int = 3) -> np.ndarray:

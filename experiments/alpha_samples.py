@@ -4,20 +4,17 @@ Plate handover, leave-one-out, first 50 % observed through the motion-capture mo
 10 Hz; recognition among the three tasks (plug-in rule), final robot pose of the recognised
 task. Time: one ``recognize`` call (3 tasks x A alphas) plus the final prediction, median.
 
-Run: ``python experiments/alpha_samples.py [--quick] [--n-jobs 2]``.
+Run: ``python -m experiments.alpha_samples [--quick] [--n-jobs 2]``.
 """
 
 from __future__ import annotations
 
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import (  # noqa: E402
-    MOCAP_NOISE,
+import phasefilter as pf
+from experiments._common import (
     assembly_data,
     markdown_table,
     mean_std,
@@ -27,9 +24,7 @@ from _common import (  # noqa: E402
     rms_deg,
     write_result,
 )
-
-import phasefilter as pf  # noqa: E402
-from phasefilter.sim.observe import MocapModel  # noqa: E402
+from phasefilter.sim.observe import MOCAP_NOISE, MocapModel
 
 TASK = "plate_handover"
 GRID_SIZES = (2, 3, 5, 10, 25, 50, 100)
@@ -52,7 +47,7 @@ def fold(args: tuple) -> list[dict]:
         library.recognize(t, y, n_alpha=size)  # warm the grid cache
         start = time.perf_counter()
         rec = library.recognize(t, y, n_alpha=size)
-        final = rec.final_pose().robot.mean[0]
+        final = rec.final_pose(average=False).robot.mean[0]
         elapsed = time.perf_counter() - start
         rows.append(
             {
@@ -60,7 +55,7 @@ def fold(args: tuple) -> list[dict]:
                 "error": rms_deg(final, test.robot[-1]),
                 "time": elapsed,
                 "correct": rec.task == TASK,
-                "alpha_error": abs(rec.alpha[TASK] - true_alpha),
+                "alpha_error": abs(rec.map_alpha[TASK] - true_alpha),
             }
         )
     return rows

@@ -1,6 +1,6 @@
 """Time fitting a task library: linear phase vs phase-aligned, default noise vs given.
 
-Run: ``python experiments/bench_fit.py [--data PATH]`` (and with ``OPENBLAS_NUM_THREADS=1``).
+Run: ``python -m experiments.bench_fit [--data PATH]`` (and with ``OPENBLAS_NUM_THREADS=1``).
 Datasets: the seeded synthetic 3-task toy data (48 demonstrations), and all 44 NuiSI v2
 recordings (4 tasks; agent 1's wrist observed, agent 2's arm predicted) when the data are
 found (see ``experiments/nuisi.py``). Prints a markdown table of median wall-clock times.
@@ -9,17 +9,14 @@ found (see ``experiments/nuisi.py``). Prints a markdown table of median wall-clo
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import blas_threads, markdown_table, time_call  # noqa: E402
-from nuisi import DEFAULT_DATA, load_nuisi  # noqa: E402
-
-import phasefilter as pf  # noqa: E402
-from phasefilter.sim.synthetic import make_toy_dataset  # noqa: E402
+import phasefilter as pf
+from experiments._common import blas_threads, markdown_table, time_call
+from experiments.nuisi import DEFAULT_DATA, load_nuisi
+from phasefilter.sim.synthetic import make_toy_dataset
 
 SETTINGS = {
     "linear phase, obs_noise=0.005": {"obs_noise": 0.005},

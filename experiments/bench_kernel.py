@@ -17,16 +17,14 @@ import subprocess
 import sys
 import tempfile
 import textwrap
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import blas_threads, markdown_table, time_call  # noqa: E402
-
-import phasefilter as pf  # noqa: E402
-from phasefilter import _kernels  # noqa: E402
-from phasefilter.sim.synthetic import make_toy_dataset, toy_trial  # noqa: E402
+import phasefilter as pf
+from experiments._common import blas_threads, markdown_table, time_call
+from phasefilter import _kernels
+from phasefilter.inference import estimator_names
+from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
 
 N_SAMPLES = 150
 TARGETS_MS = {  # the performance issue's targets (ms)
@@ -124,7 +122,7 @@ def main(argv: list[str] | None = None) -> str:
     per_task = np.median(kalman) * 1e3 / len(library)
     row(f"kalman update per task (median of {kalman.size})", per_task, "kalman update per task")
     row("kalman update p99 (3 tasks)", np.percentile(kalman, 99) * 1e3)
-    for method in ("grid", "kalman"):
+    for method in estimator_names():
         online = pf.OnlineFilter(library, method)
         for j in range(m):
             online.update(trial.t[j], trial.human[j])

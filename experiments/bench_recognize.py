@@ -1,22 +1,18 @@
 """Time one ``TaskLibrary.recognize`` call: 3 tasks x 25 alphas, m = 5 and 50 observations.
 
-Run: ``python experiments/bench_recognize.py`` (and with ``OPENBLAS_NUM_THREADS=1``).
+Run: ``python -m experiments.bench_recognize`` (and with ``OPENBLAS_NUM_THREADS=1``).
 Prints a markdown table of median and p90 wall-clock times.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import blas_threads, markdown_table, time_call  # noqa: E402
-
-import phasefilter as pf  # noqa: E402
-from phasefilter.sim.synthetic import make_toy_dataset, toy_trial  # noqa: E402
+import phasefilter as pf
+from experiments._common import blas_threads, markdown_table, time_call
+from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
 
 
 def main(argv: list[str] | None = None) -> str:

@@ -7,26 +7,22 @@ the forward Kalman pass that initialises Levenberg-Marquardt and the marginals o
 phase state. The fixed-lag row is the per-sample ``FixedLagSmoother.update`` (one task and
 3 tasks) at a 1 s lag, over a 150-sample session.
 
-Run: ``python experiments/bench_smoother.py`` and ``OPENBLAS_NUM_THREADS=1 python ...``.
+Run: ``python -m experiments.bench_smoother`` and ``OPENBLAS_NUM_THREADS=1 python ...``.
 Prints a markdown table (medians over ``--repeats`` sessions).
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import blas_threads, markdown_table  # noqa: E402
-
-import phasefilter as pf  # noqa: E402
-from phasefilter.sim.observe import MocapModel  # noqa: E402
-from phasefilter.sim.synthetic import make_toy_dataset, toy_trial  # noqa: E402
-from phasefilter.smoother import FixedLagSmoother, smooth  # noqa: E402
+import phasefilter as pf
+from experiments._common import blas_threads, markdown_table
+from phasefilter.inference.smoother import FixedLagSmoother, smooth
+from phasefilter.sim.observe import MocapModel
+from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
 
 SIZES = (50, 150, 500)
 RATE_HZ = 50.0

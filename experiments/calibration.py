@@ -4,26 +4,23 @@ Seeded toy assembly trials (library fitted with obs_noise = 5 mm), every 2nd sam
 5 mm noise, checked at 25 / 50 / 75 % of the movement: the fraction of checks with the true
 phase (and alpha) inside the belief's +-2 std (honest: about 0.95), and the mean NEES
 (honest: 1). Cases: constant speed, a time warp of strength 0.7 within each movement, and
-an onset 0.3-0.8 s after the clock starts (see :mod:`phasefilter.sim.calibration`).
+an onset 0.3-0.8 s after the clock starts (see :mod:`experiments.harness.coverage`).
 
-Run: ``python experiments/calibration.py [--quick] [--n-jobs 2]``.
+Run: ``python -m experiments.calibration [--quick] [--n-jobs 2]``.
 """
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import MOCAP_NOISE, markdown_table, parallel_map, parser, write_result  # noqa: E402
+import phasefilter as pf
+from experiments._common import markdown_table, parallel_map, parser, write_result
+from experiments.harness.coverage import CASES, measure_coverage
+from phasefilter.inference import estimator_names
+from phasefilter.sim.observe import MOCAP_NOISE
+from phasefilter.sim.synthetic import make_toy_dataset
 
-import phasefilter as pf  # noqa: E402
-from phasefilter.sim.calibration import CASES, measure_coverage  # noqa: E402
-from phasefilter.sim.synthetic import make_toy_dataset  # noqa: E402
-
-METHODS = ("grid", "kalman")
+METHODS = estimator_names()
 
 
 def run(args: tuple) -> object:

@@ -5,19 +5,15 @@ estimation from 5 randomly spaced samples within (b) the first 25 % and (c) the 
 of the movement (5 mm noise, 25 alpha grid points, MAP alpha). Error: RMS over the 7 robot
 joints of the predicted final pose against the held-out demonstration's, in degrees.
 
-Run: ``python experiments/fig4_screwdriver.py [--quick] [--n-jobs 2]``.
+Run: ``python -m experiments.fig4_screwdriver [--quick] [--n-jobs 2]``.
 """
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import (  # noqa: E402
-    MOCAP_NOISE,
+import phasefilter as pf
+from experiments._common import (
     assembly_data,
     markdown_table,
     mean_std,
@@ -27,8 +23,7 @@ from _common import (  # noqa: E402
     rms_deg,
     write_result,
 )
-
-import phasefilter as pf  # noqa: E402
+from phasefilter.sim.observe import MOCAP_NOISE
 
 TASK = "hold_screwdriver"
 PAPER = {

@@ -9,19 +9,15 @@ marginal rule with the prediction averaged over the alpha posterior, the joint
 phase-and-weights Kalman filter, and the time-aligned model conditioned at the end.
 Reported: final joint error (RMS over 7 joints) and the final ±2σ width (mean over joints).
 
-Run: ``python experiments/fig5_handover.py [--quick] [--n-jobs 2]``.
+Run: ``python -m experiments.fig5_handover [--quick] [--n-jobs 2]``.
 """
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import (  # noqa: E402
-    MOCAP_NOISE,
+import phasefilter as pf
+from experiments._common import (
     assembly_data,
     markdown_table,
     mean_std,
@@ -31,9 +27,7 @@ from _common import (  # noqa: E402
     rms_deg,
     write_result,
 )
-
-import phasefilter as pf  # noqa: E402
-from phasefilter.sim.observe import MocapModel  # noqa: E402
+from phasefilter.sim.observe import MOCAP_NOISE, MocapModel
 
 TASK = "plate_handover"
 FRACTIONS = (0.1, 0.25, 0.5, 0.8)

@@ -1,6 +1,6 @@
 """Leave-one-out task recognition on the seeded synthetic 3-task data.
 
-Run: ``python experiments/loocv_toy.py``. For each observed fraction, every demonstration
+Run: ``python -m experiments.loocv_toy``. For each observed fraction, every demonstration
 of every task is held out in turn (its task refitted without it), and recognised from
 every second sample of its first part with 5 mm noise: by a library fitted with the
 sensor noise known (``obs_noise=0.005``) and by one fitted with no noise argument (the
@@ -10,16 +10,12 @@ defaults, ``obs_noise="auto"``). Prints a markdown table.
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import markdown_table  # noqa: E402
-
-import phasefilter as pf  # noqa: E402
-from phasefilter.sim.synthetic import make_toy_dataset  # noqa: E402
+import phasefilter as pf
+from experiments._common import markdown_table
+from phasefilter.sim.synthetic import make_toy_dataset
 
 NOISE = 0.005
 
@@ -47,11 +43,11 @@ def main(argv: list[str] | None = None) -> str:
                 for rule in ("plugin", "marginal"):
                     rec = library.recognize(demo.t[idx], y, rule=rule)
                     hits[rule] += rec.task == name
-                # library defaults: no noise argument (obs_noise="auto", phasefilter.noise)
+                # library defaults: no noise argument (obs_noise="auto", phasefilter.model.noise)
                 fold_demos = {**data, name: demos[:i] + demos[i + 1 :]}
                 default = pf.TaskLibrary.fit(fold_demos).recognize(demo.t[idx], y)
                 hits["defaults"] += default.task == name
-                alpha_err.append(abs(rec.alpha[name] - fold[name].duration / demo.duration))
+                alpha_err.append(abs(rec.map_alpha[name] - fold[name].duration / demo.duration))
                 n += 1
         rows.append(
             [

@@ -15,7 +15,7 @@ Two protocols:
    at the true constant timing. Variants: the noise default of the first round (the fit
    residual), the library defaults (``obs_noise="auto"``), phase-aligned learning, the
    grid (MAP alpha or averaged over the alpha posterior) and the Kalman filter, and time
-   measured from the onset detected in the stream (``phasefilter.onset``: the first sample
+   measured from the onset detected in the stream (``phasefilter.model.onset``: the first sample
    10 % of the motion's spread away from rest; the same rule trims the training recordings).
 2. **The dataset authors'** (per action the first 80 % of recordings train, the rest test).
    Observed: one agent's shoulder, elbow and wrist (P = 9), every frame; predicted: the
@@ -24,13 +24,12 @@ Two protocols:
    [cm^2], per action mean +/- std over all windows of its test recordings; the online
    filter (grid and Kalman) with library defaults, and the prior mean at the true timing.
 
-Run: ``python experiments/nuisi.py [--quick] [--n-jobs 2] [--data PATH]``. A ``--quick`` run
+Run: ``python -m experiments.nuisi [--quick] [--n-jobs 2] [--data PATH]``. A ``--quick`` run
 writes to ``experiments/results/quick`` (never over the committed results).
 """
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,12 +37,11 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import markdown_table, parallel_map, parser, pyplot, write_result  # noqa: E402
-
-import phasefilter as pf  # noqa: E402
-from phasefilter import datasets  # noqa: E402
-from phasefilter.onset import default_threshold, detect_onset, trim_to_onset  # noqa: E402
+import phasefilter as pf
+from experiments._common import markdown_table, parallel_map, parser, pyplot, write_result
+from phasefilter.inference import estimator_names
+from phasefilter.io import nuisi
+from phasefilter.model.onset import default_threshold, detect_onset, trim_to_onset
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "nuisi_v2" / "nuisi_v2.npz"
 #: (observed human columns, partner "robot" columns) of each role assignment (docs/data.md).
@@ -60,7 +58,7 @@ PARTNER_WRIST = slice(9, 12)  # within the partner's 12 columns
 PARTNER_JOINTS = slice(3, 12)  # shoulder, elbow, wrist within the partner's 12 columns
 FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 STEP = 3  # every 3rd frame is observed
-AUTHORS_METHODS = ("grid", "kalman")  # the online filter's default first
+AUTHORS_METHODS = estimator_names()  # the online filter's default first
 
 
 @dataclass(frozen=True)
@@ -72,7 +70,7 @@ class Variant:
     method: str = "grid"
     average: bool = False
     options: dict[str, Any] = field(default_factory=dict)
-    onset: bool = False  # time from the detected onset (phasefilter.onset), train and test
+    onset: bool = False  # time from the detected onset (phasefilter.model.onset), train and test
 
 
 VARIANTS = (
@@ -103,7 +101,7 @@ def load_nuisi(
     shoulder, elbow and wrist); the partner's arm (12 columns) is the "robot" in both.
     """
     joints = ("wrist",) if columns is ROLES else ("shoulder", "elbow", "wrist")
-    return datasets.load_nuisi(path, role.split()[0], joints)
+    return nuisi.load_nuisi(path, role.split()[0], joints)
 
 
 def fit_library(
@@ -159,8 +157,8 @@ def evaluate_recording(args: tuple) -> list[dict]:
         else:
             rec = library.recognize(t, y)
             recognised = rec.task
-            post = rec.phase_posterior(task)
-            alpha = post.mean if variant.average else rec.alpha[task]
+            post = rec.alpha_posterior(task)
+            alpha = post.mean if variant.average else rec.map_alpha[task]
             alpha_std = post.std
             pred = rec.predict(query, task, average=variant.average).robot.mean
         row = {

@@ -18,19 +18,17 @@ phase policy's motion. Then the trade-off: the go thresholds (task probability, 
 phase std) swept on the same seeded trials; per threshold the mean handover time, the rate
 of starts towards a wrong task and the final hand distance (figure ``tradeoff.png``).
 
-Run: ``python experiments/reaction_time.py [--quick] [--n-jobs 2]``.
+Run: ``python -m experiments.reaction_time [--quick] [--n-jobs 2]``.
 """
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import (  # noqa: E402
-    MOCAP_NOISE,
+import phasefilter as pf
+from experiments._common import (
     markdown_table,
     mean_std,
     parallel_map,
@@ -38,8 +36,8 @@ from _common import (  # noqa: E402
     pyplot,
     write_result,
 )
-
-import phasefilter as pf  # noqa: E402
+from phasefilter.inference import DEFAULT_METHOD, estimator_names
+from phasefilter.sim.observe import MOCAP_NOISE
 
 P_THRESHOLDS = (0.5, 0.7, 0.9, 0.97, 0.995)
 STD_THRESHOLDS = (0.05, 0.1, 0.2)
@@ -241,7 +239,7 @@ def main(argv: list[str] | None = None) -> str:
     p = parser(__doc__)
     p.add_argument("--trials", type=int, default=20, help="trials per task (main table)")
     p.add_argument("--sweep-trials", type=int, default=10, help="trials per task (trade-off)")
-    p.add_argument("--method", choices=("grid", "kalman"), default="grid")
+    p.add_argument("--method", choices=estimator_names(), default=DEFAULT_METHOD)
     args = p.parse_args(argv)
     from phasefilter.sim.assembly import make_assembly_dataset
 

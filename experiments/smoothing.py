@@ -1,27 +1,23 @@
 """Smoothing recorded sessions against the online filter's causal estimate.
 
-20 seeded sessions (see :mod:`phasefilter.sim.smoothing`): toy trials time-warped with
+20 seeded sessions (see :mod:`experiments.harness.sessions`): toy trials time-warped with
 strength 0.6, the clock started 0-0.6 s before the onset, 25 Hz motion capture with 5 mm
 noise, dropouts and occlusions. The true task's model alone, ``onset_std=0.1`` for both the
 smoother and the Kalman filter. Scored: phase RMSE over every sample, robot error at
 mid-session, the fraction of samples with the truth inside +-2 std.
 
-Run: ``python experiments/smoothing.py [--quick]``.
+Run: ``python -m experiments.smoothing [--quick]``.
 """
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import MOCAP_NOISE, markdown_table, parser, write_result  # noqa: E402
-
-import phasefilter as pf  # noqa: E402
-from phasefilter.sim.smoothing import compare_with_filter  # noqa: E402
-from phasefilter.sim.synthetic import make_toy_dataset  # noqa: E402
+import phasefilter as pf
+from experiments._common import markdown_table, parser, write_result
+from experiments.harness.sessions import compare_with_filter
+from phasefilter.sim.observe import MOCAP_NOISE
+from phasefilter.sim.synthetic import make_toy_dataset
 
 ONSET_STD = 0.1
 

@@ -12,27 +12,25 @@ trial (smallest eigenvalue reported); the process's resident memory at the start
 end; the update latency, median of the first and of the last 10 % of the samples (drift),
 and its 99th percentile.
 
-Run: ``python experiments/soak.py [--samples 100000] [--quick]`` (``--quick``: 1500
+Run: ``python -m experiments.soak [--samples 100000] [--quick]`` (``--quick``: 1500
 samples per method, written to ``results/quick``).
 """
 
 from __future__ import annotations
 
 import itertools
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import MOCAP_NOISE, markdown_table, parser, write_result  # noqa: E402
+import phasefilter as pf
+from experiments._common import markdown_table, parser, write_result
+from phasefilter.inference import estimator_names
+from phasefilter.sim.observe import MOCAP_NOISE, MocapModel
+from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
 
-import phasefilter as pf  # noqa: E402
-from phasefilter.sim.observe import MocapModel  # noqa: E402
-from phasefilter.sim.synthetic import make_toy_dataset, toy_trial  # noqa: E402
-
-METHODS = ("grid", "kalman")
+METHODS = estimator_names()
 
 
 def rss_mb() -> float:
@@ -94,7 +92,7 @@ def soak(library: pf.TaskLibrary, method: str, n_samples: int, seed: int, stream
         latency[fed] = time.perf_counter() - begin
         values = [belief.probabilities[n] for n in names]
         for n in names:
-            values += [*belief.phase[n], *belief.alpha[n]]
+            values += [*belief.phase(task=n), *belief.alpha[n]]
         bad += not np.isfinite(values).all()
         if fed % 1000 == 999:
             bar.update(1000)

@@ -8,19 +8,15 @@ Observed through the motion-capture
 model at 10 Hz up to 50 % of the duration. Reported: the phase error at that moment (the
 true phase is the warped progress), the recognition rate, and the final robot joint error.
 
-Run: ``python experiments/time_warp.py [--quick] [--n-jobs 2]``.
+Run: ``python -m experiments.time_warp [--quick] [--n-jobs 2]``.
 """
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import (  # noqa: E402
-    MOCAP_NOISE,
+import phasefilter as pf
+from experiments._common import (
     markdown_table,
     mean_std,
     parallel_map,
@@ -28,11 +24,10 @@ from _common import (  # noqa: E402
     rms_deg,
     write_result,
 )
-
-import phasefilter as pf  # noqa: E402
-from phasefilter.sim.human import constant_speed, random_time_warp  # noqa: E402
-from phasefilter.sim.observe import MocapModel  # noqa: E402
-from phasefilter.sim.synthetic import delay_onset  # noqa: E402
+from phasefilter.inference import estimator_names
+from phasefilter.sim.human import constant_speed, random_time_warp
+from phasefilter.sim.observe import MOCAP_NOISE, MocapModel
+from phasefilter.sim.synthetic import delay_onset
 
 CONDITIONS = ("constant speed", "time-warped", "onset 0.3-0.8 s after the clock starts")
 
@@ -55,7 +50,7 @@ def run(args: tuple) -> list[dict]:
     idx = np.arange(0, int(fraction * trial.n_steps) + extra, 5)
     true_phase = float(warp(np.array((seen.t[idx[-1]] - offset) / trial.duration)))
     rows = []
-    for method in ("grid", "kalman"):
+    for method in estimator_names():
         online = pf.OnlineFilter(library, method)
         for j in idx:
             belief = online.update(seen.t[j], y_all[j])
@@ -64,7 +59,7 @@ def run(args: tuple) -> list[dict]:
                 "method": method,
                 "condition": condition,
                 "correct": belief.task == name,
-                "phase_error": abs(belief.phase[name].value - true_phase),
+                "phase_error": abs(belief.phase(task=name).value - true_phase),
                 "error": rms_deg(online.final_pose().robot.mean[0], trial.robot[-1]),
             }
         )
@@ -88,7 +83,7 @@ def main(argv: list[str] | None = None) -> str:
     rows = [r for rs in parallel_map(run, jobs, args.n_jobs, "trials") for r in rs]
     table_rows = []
     for condition in CONDITIONS:
-        for method in ("grid", "kalman"):
+        for method in estimator_names():
             sel = [r for r in rows if r["method"] == method and r["condition"] == condition]
             table_rows.append(
                 [

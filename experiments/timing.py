@@ -5,20 +5,17 @@ trajectory (150 steps). Recursive: the same from an ``OnlineFilter`` that has ta
 samples one by one (total of the 50 updates, and the per-sample latency). The paper: 0.20 s
 in MATLAB on a 1.7 GHz laptop for the batch version.
 
-Run: ``python experiments/timing.py [--quick]`` (and with ``OPENBLAS_NUM_THREADS=1``).
+Run: ``python -m experiments.timing [--quick]`` (and with ``OPENBLAS_NUM_THREADS=1``).
 """
 
 from __future__ import annotations
 
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import (  # noqa: E402
-    MOCAP_NOISE,
+import phasefilter as pf
+from experiments._common import (
     assembly_data,
     blas_threads,
     markdown_table,
@@ -26,8 +23,8 @@ from _common import (  # noqa: E402
     time_call,
     write_result,
 )
-
-import phasefilter as pf  # noqa: E402
+from phasefilter.inference import estimator_names
+from phasefilter.sim.observe import MOCAP_NOISE
 
 
 def main(argv: list[str] | None = None) -> str:
@@ -43,7 +40,7 @@ def main(argv: list[str] | None = None) -> str:
     t_query = np.linspace(0.0, trial.duration, 150)
     batch = time_call(lambda: library.recognize(t, y).predict(t_query), repeats)
     rows = [["batch recognize + predict", t.size, f"{np.median(batch) * 1e3:.2f}", "200"]]
-    for method in ("grid", "kalman"):
+    for method in estimator_names():
         totals, per_sample = [], []
         for _ in range(repeats):
             online = pf.OnlineFilter(library, method)

@@ -43,7 +43,7 @@ print("sensor noise chosen:", f"{1000 * library['lift'].info['sensor_std'][0]:.1
 new = trial(1, 2.4)
 seen = np.arange(0, 40, 4)
 rec = library.recognize(new.t[seen], new.human[seen])
-post = rec.phase_posterior("lift")
+post = rec.alpha_posterior("lift")
 true_alpha = library["lift"].duration / new.duration
 print(rec)
 print(f"alpha {pf.Estimate(post.mean, post.std)} (true {true_alpha:.3f})")

@@ -37,13 +37,13 @@ rec = library.recognize(t_obs, y_obs, n_alpha=25)
 print("most probable task:", rec.task)
 print({name: round(p, 3) for name, p in rec.probabilities.items()})
 true_alpha = library[rec.task].duration / trial.duration
-print(f"alpha* = {rec.alpha[rec.task]:.3f}, true alpha = {true_alpha:.3f}")
+print(f"alpha* = {rec.map_alpha[rec.task]:.3f}, true alpha = {true_alpha:.3f}")
 
 # %% [markdown]
 # ## The alpha posterior and the predicted robot trajectory
 
 # %%
-post = rec.phase_posterior()
+post = rec.alpha_posterior()
 plot_phase_posterior(post.alphas, post.prob, true_alpha)
 dist = rec.predict(trial.t, average=True)  # averaged over the alpha posterior
 axes = plot_bands(dist, trial, part="robot", labels=[f"joint {j + 1}" for j in range(7)])

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import phasefilter as pf
+from phasefilter.inference import estimator_names
 from phasefilter.plotting import plot_timeline
 from phasefilter.sim.human import random_time_warp
 from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
@@ -23,7 +24,7 @@ y = trial.human + rng.normal(0.0, 0.005, trial.human.shape)
 y[rng.random(y.shape) < 0.15] = np.nan  # occlusions: NaN marks what was not seen
 
 # %%
-filters = {m: pf.OnlineFilter(library, method=m, record=True) for m in ("grid", "kalman")}
+filters = {m: pf.OnlineFilter(library, method=m, record=True) for m in estimator_names()}
 for t, sample in zip(trial.t, y, strict=True):
     for online in filters.values():
         belief = online.update(t, sample)
@@ -31,7 +32,7 @@ for method, online in filters.items():
     b = online.belief
     print(
         f"{method:>6}: {b.task} p={b.probabilities[b.task]:.3f} "
-        f"phase={b.phase[b.task].value:.2f}±{b.phase[b.task].std:.2f} after {b.n_samples} samples"
+        f"phase={b.phase()} after {b.n_samples} samples"
     )
 
 # %% [markdown]

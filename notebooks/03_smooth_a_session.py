@@ -15,11 +15,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import phasefilter as pf
+from phasefilter.inference.smoother import FixedLagSmoother, smooth
 from phasefilter.plotting import plot_smoothing
 from phasefilter.sim.human import random_time_warp
 from phasefilter.sim.observe import MocapModel
 from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
-from phasefilter.smoother import FixedLagSmoother, smooth
 
 rng = np.random.default_rng(4)
 library = pf.TaskLibrary.fit(make_toy_dataset(rng), obs_noise=0.005)

@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import phasefilter as pf
-from phasefilter.datasets import load_nuisi
+from phasefilter.io.nuisi import load_nuisi
 from phasefilter.plotting import plot_phase_posterior
 
 # the repacked file: $NUISI_V2, or the layout beside this repository's checkout
@@ -49,7 +49,7 @@ if DATA:
     seen = np.flatnonzero(test.t <= 0.5 * test.duration)[::3]
     rec = library.recognize(test.t[seen], test.human[seen])
     true_alpha = library["handshake"].duration / test.duration
-    post = rec.phase_posterior("handshake")
+    post = rec.alpha_posterior("handshake")
     print(f"recognised {rec.task} (p = {rec.probabilities[rec.task]:.3f})")
     print(f"alpha {post.mean:.3f} ± {post.std:.3f}, true {true_alpha:.3f}")
     pred = rec.predict(test.t, "handshake", average=True).robot

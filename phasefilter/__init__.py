@@ -2,37 +2,53 @@
 
 Recognise which task a person is doing, how far along and how fast they are, from sparse
 and occluded samples, and predict the robot's trajectory by Gaussian conditioning.
+
+The sub-packages follow the architecture: :mod:`phasefilter.model` (what is learnt),
+:mod:`phasefilter.inference` (what is estimated, online and offline),
+:mod:`phasefilter.baselines`, :mod:`phasefilter.io` (files and data sets),
+:mod:`phasefilter.sim` (the simulated human and arm), :mod:`phasefilter.cli`; the names
+below are the public API.
 """
 
-from phasefilter.aligned import TimeAlignedProMP
-from phasefilter.alignment import Alignment, TimingProfile
-from phasefilter.basis import GaussianBasis
-from phasefilter.demos import Demonstration
-from phasefilter.estimators import FilterResult
-from phasefilter.grid import AlphaGrid, PhasePosterior, alpha_grid, phase_posterior
-from phasefilter.online import Belief, Estimate, FilterHistory, OnlineFilter, filter_session
-from phasefilter.onset import OnsetDetector, detect_onset, trim_to_onset
-from phasefilter.phase import PhaseMap
-from phasefilter.promp import InteractionProMP, TrajectoryDistribution, WeightPosterior
-from phasefilter.session import Session, SessionRecorder
-from phasefilter.smoother import FixedLagSmoother, SmoothResult, smooth
-from phasefilter.tasks import Recognition, TaskLibrary
+from phasefilter.baselines.time_aligned import TimeAlignedProMP
+from phasefilter.inference.alpha_grid import (
+    AlphaGrid,
+    AlphaPosterior,
+    PhasePosterior,
+    alpha_grid,
+    phase_posterior,
+)
+from phasefilter.inference.online import Belief, FilterHistory, OnlineFilter
+from phasefilter.inference.posterior import Estimate, TaskPosterior
+from phasefilter.inference.result import FilterResult
+from phasefilter.inference.run import Recognition, filter_session
+from phasefilter.inference.smoother import FixedLagSmoother, SmoothResult, smooth
+from phasefilter.io.session import Session, SessionRecorder
+from phasefilter.model.alignment import Alignment, TimingProfile
+from phasefilter.model.basis import GaussianBasis
+from phasefilter.model.demonstration import Demonstration
+from phasefilter.model.library import TaskLibrary
+from phasefilter.model.onset import OnsetDetector, detect_onset, trim_to_onset
+from phasefilter.model.phase_map import PhaseMap
+from phasefilter.model.posterior import TrajectoryDistribution, WeightPosterior
+from phasefilter.model.promp import InteractionProMP
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Alignment",
     "AlphaGrid",
+    "AlphaPosterior",
     "Belief",
+    "Demonstration",
     "Estimate",
     "FilterHistory",
     "FilterResult",
     "FixedLagSmoother",
-    "OnlineFilter",
-    "OnsetDetector",
-    "Demonstration",
     "GaussianBasis",
     "InteractionProMP",
+    "OnlineFilter",
+    "OnsetDetector",
     "PhaseMap",
     "PhasePosterior",
     "Recognition",
@@ -40,6 +56,7 @@ __all__ = [
     "SessionRecorder",
     "SmoothResult",
     "TaskLibrary",
+    "TaskPosterior",
     "TimeAlignedProMP",
     "TimingProfile",
     "TrajectoryDistribution",

@@ -31,7 +31,7 @@ def design_matrix(psi: FloatArray, observed: NDArray[np.bool_]) -> FloatArray:
     -------
     H : array, shape (..., n_observed, n_human * n_basis)
         Row r is ``psi[j_r]`` placed in block ``d_r``; rows in row-major order of
-        ``observed`` (the same order as :func:`phasefilter.gaussian.observation_matrix`).
+        ``observed`` (the same order as :func:`phasefilter.testing.references.observation_matrix`).
     """
     n_human = observed.shape[1]
     n_basis = psi.shape[-1]
@@ -262,3 +262,22 @@ def batched_kalman_update(
     half_logdet = np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(axis=-1)
     loglik = -0.5 * (white**2).sum(axis=-1) - half_logdet - 0.5 * m * LOG_2PI
     return mean_out, cov_out, loglik
+
+
+def mixture_robot_mean(weights: FloatArray, psi: FloatArray, blocks: FloatArray) -> FloatArray:
+    """``sum_c weights_c psi_c(t) blocks_c^T``: a mixture's robot mean, shape (n_t, n_robot).
+
+    Parameters
+    ----------
+    weights : array, shape (C,)
+    psi : array, shape (C, n_t, N)
+        Each component's bases at the query times.
+    blocks : array, shape (C, n_robot, N)
+        Each component's robot weight means.
+
+    One matrix product over the (component, basis) pairs.
+    """
+    C, n_t, N = psi.shape
+    weighted = psi * weights[:, None, None]
+    lhs = weighted.transpose(1, 0, 2).reshape(n_t, C * N)
+    return lhs @ blocks.transpose(0, 2, 1).reshape(C * N, -1)

@@ -23,3 +23,13 @@ def estimate(value: float, std: float) -> str:
     if decimals > 8 or abs(value) >= 1e6:
         return f"{value:.4g} ± {std:.2g}"
     return f"{value:.{decimals}f} ± {std:.{decimals}f}"
+
+
+def array(values: object) -> str:
+    """An array by its shape and range, never its whole contents."""
+    import numpy as np
+
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.size == 0:
+        return f"array(shape={arr.shape})"
+    return f"array(shape={arr.shape}, {num(arr.min())}..{num(arr.max())})"

@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from phasefilter.demos import Demonstration
-from phasefilter.promp import TrajectoryDistribution
+from phasefilter.model.demonstration import Demonstration
+from phasefilter.model.posterior import TrajectoryDistribution
 
 
 def _pyplot() -> Any:
@@ -168,7 +168,7 @@ def plot_smoothing(result: Any, filtered: Any = None, n_joints: int = 3) -> Any:
 
     Parameters
     ----------
-    result : phasefilter.smoother.SmoothResult
+    result : phasefilter.inference.smoother.SmoothResult
     filtered : phasefilter.FilterResult, optional
         The online filter over the same session: its causal phase (best task) and final
         task probabilities are drawn for comparison.

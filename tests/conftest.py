@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 import phasefilter as pf
+from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import make_toy_dataset
-
-MOCAP_NOISE = 0.005
 
 
 @pytest.fixture(scope="session")

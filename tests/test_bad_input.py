@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import phasefilter as pf
+from phasefilter.inference import estimator_names
 
 NAN, INF = float("nan"), float("inf")
 
@@ -547,7 +548,7 @@ def _bad_samples(n_human):
     ]
 
 
-@pytest.mark.parametrize("method", ["grid", "kalman"])
+@pytest.mark.parametrize("method", estimator_names())
 def test_a_refused_sample_leaves_the_filter_unchanged(library, toy_data, method):
     demo = toy_data["plate_handover"][0]
     clean, dirty = pf.OnlineFilter(library, method=method), pf.OnlineFilter(library, method=method)
@@ -602,7 +603,7 @@ def test_a_refused_sample_leaves_the_recording_unchanged(tmp_path):
 @pytest.fixture(scope="module")
 def cli_files(tmp_path_factory, library, toy_data):
     """A library, a good session, a session with 2 DoFs and a junk file."""
-    from phasefilter.datasets import write_demonstrations
+    from phasefilter.io.demonstrations import write_demonstrations
 
     root = tmp_path_factory.mktemp("cli")
     demo = toy_data["plate_handover"][0]

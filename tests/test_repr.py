@@ -53,5 +53,5 @@ def test_public_objects_print_short(library, toy_data):
         assert len(text) <= 300, text
         assert "array(" not in text and "np.float64" not in text, text
     assert "n_steps=" in repr(demo) and "duration=" in repr(demo)
-    assert "'plate_handover'" in repr(rec) and "n_obs=14" in repr(rec)
+    assert "'plate_handover'" in repr(rec) and "n_samples=14" in repr(rec)
     assert "n_basis=20" in repr(model)

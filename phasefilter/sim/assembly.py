@@ -13,7 +13,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from phasefilter.demos import Demonstration
+from phasefilter.model.demonstration import Demonstration
 from phasefilter.sim.arm import ArmSimulator
 from phasefilter.sim.human import TimeWarp, constant_speed
 from phasefilter.sim.synthetic import DEFAULT_COUNTS, paired_trial

@@ -12,6 +12,10 @@ from phasefilter._validation import check_scalar
 FloatArray = NDArray[np.float64]
 
 
+#: Noise std of a motion-capture marker (m): the package's one value for simulated streams.
+MOCAP_NOISE = 0.005
+
+
 @dataclass(frozen=True, slots=True)
 class MocapModel:
     """How a 50 Hz marker system sees the wrist.
@@ -31,7 +35,7 @@ class MocapModel:
         instead of all of them.
     """
 
-    noise_std: float = 0.005
+    noise_std: float = MOCAP_NOISE
     dropout: float = 0.05
     burst_rate: float = 0.3
     burst_duration: tuple[float, float] = (0.1, 0.4)

@@ -18,14 +18,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from phasefilter._validation import check_choice, check_int, check_scalar
-from phasefilter.aligned import TimeAlignedProMP
-from phasefilter.demos import Demonstration
-from phasefilter.estimators import estimator_names
-from phasefilter.online import OnlineFilter
+from phasefilter.baselines.time_aligned import TimeAlignedProMP
+from phasefilter.inference import estimator_names
+from phasefilter.inference.online import OnlineFilter
+from phasefilter.model.demonstration import Demonstration
+from phasefilter.model.library import TaskLibrary
 from phasefilter.sim.arm import ArmSimulator
 from phasefilter.sim.limits import JointFollower, JointLimits
 from phasefilter.sim.observe import MocapModel
-from phasefilter.tasks import TaskLibrary
 
 FloatArray = NDArray[np.float64]
 
@@ -86,6 +86,10 @@ class LoopConfig:
         check_scalar(self.p_threshold, "p_threshold", 0.0, 1.0)
         check_scalar(self.phase_rel_std_threshold, "phase_rel_std_threshold", 0.0, strict_min=True)
         check_int(self.min_samples, "min_samples", minimum=1)
+        check_scalar(self.control_rate, "control_rate", 0.0, strict_min=True)
+        check_scalar(self.reach_tol_deg, "reach_tol_deg", 0.0, strict_min=True)
+        check_scalar(self.settle_time, "settle_time", minimum=0.0)
+        check_int(self.record_frames, "record_frames", minimum=0)
         if self.max_joint_speed is not None:
             check_scalar(self.max_joint_speed, "max_joint_speed", 0.0, strict_min=True)
         if self.limits is not None and not isinstance(self.limits, JointLimits):
@@ -98,10 +102,6 @@ class LoopConfig:
             return limits
         capped = np.minimum(limits.velocity, self.max_joint_speed)
         return JointLimits(capped, limits.acceleration, f"{limits.source}; capped")
-        check_scalar(self.control_rate, "control_rate", 0.0, strict_min=True)
-        check_scalar(self.reach_tol_deg, "reach_tol_deg", 0.0, strict_min=True)
-        check_scalar(self.settle_time, "settle_time", minimum=0.0)
-        check_int(self.record_frames, "record_frames", minimum=0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -318,10 +318,10 @@ def run_phase_policy(
         moving = i < trial.n_steps
         y = y_all[i] if moving else np.full(trial.n_human, np.nan)
         belief = online.update(tau, y) if moving else online.belief
-        best = belief.task
+        best, phase = belief.task, belief.phase()
         if np.isnan(t_start) and (
             belief.probabilities[best] >= config.p_threshold
-            and belief.phase[best].std <= config.phase_rel_std_threshold * belief.phase[best].value
+            and phase.std <= config.phase_rel_std_threshold * phase.value
             and belief.n_samples >= config.min_samples
         ):
             t_start, task = tau, best
@@ -339,7 +339,7 @@ def run_phase_policy(
             trial.human[min(i, trial.n_steps - 1)],
             y,
             list(belief.probabilities.values()),
-            belief.phase[best].value,
+            phase.value,
         )
         if config.record_frames and i % config.record_frames == 0:
             path = np.zeros((0, 3))

@@ -13,7 +13,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter.demos import Demonstration
+from phasefilter.model.demonstration import Demonstration
 from phasefilter.sim.human import (
     ASSEMBLY_TASKS,
     TimeWarp,

@@ -1,0 +1,118 @@
+"""Is a reported std a promise kept? Coverage of the true phase by an online filter.
+
+Seeded synthetic trials (the toy assembly tasks) are streamed through an
+:class:`phasefilter.OnlineFilter`; at 25, 50 and 75 % of the movement the belief's
+``phase`` (and ``alpha``) of the true task is compared with the truth. An honest filter
+has the truth inside ``mean +- 2 std`` about 95 % of the time, and normalised squared
+errors (NEES) averaging 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter._validation import check_choice, check_int
+from phasefilter.inference.online import OnlineFilter
+from phasefilter.model.library import TaskLibrary
+from phasefilter.sim.human import constant_speed, random_time_warp
+from phasefilter.sim.observe import MOCAP_NOISE
+from phasefilter.sim.synthetic import delay_onset, toy_trial
+
+FloatArray = NDArray[np.float64]
+
+CASES = ("constant", "warped", "onset")
+CHECK_FRACTIONS = (0.25, 0.5, 0.75)
+WARP_STRENGTH = 0.7
+ONSET_DELAY = (0.3, 0.8)  # s
+
+
+@dataclass(frozen=True, slots=True)
+class Coverage:
+    """Phase and alpha errors of one method on one case, normalised by the reported std.
+
+    Attributes
+    ----------
+    method, case : str
+    phase_z, alpha_z : arrays, shape (n_checks,)
+        ``(estimate - truth) / std`` at every check.
+    phase_error : array, shape (n_checks,)
+        ``|estimate - truth|`` of the phase.
+    """
+
+    method: str
+    case: str
+    phase_z: FloatArray
+    alpha_z: FloatArray
+    phase_error: FloatArray
+
+    @property
+    def phase_coverage(self) -> float:
+        """Fraction of checks with the true phase inside +-2 std."""
+        return float(np.mean(np.abs(self.phase_z) <= 2.0))
+
+    @property
+    def alpha_coverage(self) -> float:
+        """Fraction of checks with the true alpha inside +-2 std (constant-speed cases)."""
+        return float(np.mean(np.abs(self.alpha_z) <= 2.0))
+
+    @property
+    def phase_nees(self) -> float:
+        """Mean normalised squared phase error (1 for an honest Gaussian)."""
+        return float(np.mean(self.phase_z**2))
+
+
+def measure_coverage(
+    library: TaskLibrary,
+    method: str,
+    case: str,
+    n_trials: int = 30,
+    seed: int = 0,
+    **options: Any,
+) -> Coverage:
+    """Stream ``n_trials`` seeded trials (every 2nd sample, 5 mm noise) and check the belief.
+
+    Parameters
+    ----------
+    library : TaskLibrary
+        Fitted on the toy assembly tasks (:func:`phasefilter.sim.synthetic.make_toy_dataset`).
+    method : str
+        A registered estimator.
+    case : {"constant", "warped", "onset"}
+        Constant speed; a random time warp of strength 0.7 within each movement; or the
+        clock started 0.3-0.8 s before the onset (the hand rests meanwhile).
+    n_trials : int
+    seed : int
+    **options
+        Estimator options (e.g. ``onset_std`` for the late-onset case).
+    """
+    case = check_choice(case, "case", CASES)
+    n_trials = check_int(n_trials, "n_trials", minimum=1)
+    rng = np.random.default_rng(seed)
+    phase_z, alpha_z, phase_err = [], [], []
+    for i in range(n_trials):
+        name = library.names[i % len(library)]
+        warp = random_time_warp(rng, WARP_STRENGTH) if case == "warped" else constant_speed
+        trial = toy_trial(name, rng, warp=warp)
+        delay = rng.uniform(*ONSET_DELAY) if case == "onset" else 0.0
+        seen = delay_onset(trial, delay) if delay else trial
+        offset = seen.duration - trial.duration  # the true onset on the observation clock
+        n_rest = seen.n_steps - trial.n_steps
+        checks = {n_rest + int(round(f * trial.n_steps)) for f in CHECK_FRACTIONS}
+        true_alpha = library[name].duration / trial.duration
+        online = OnlineFilter(library, method, **options)
+        for j in range(0, seen.n_steps, 2):
+            y = seen.human[j] + rng.normal(0.0, MOCAP_NOISE, seen.n_human)
+            belief = online.update(seen.t[j], y)
+            if j in checks or j + 1 in checks:
+                u = np.clip((seen.t[j] - offset) / trial.duration, 0.0, 1.0)
+                z_true = float(warp(np.array(u)))
+                z = belief.phase(task=name)
+                a = belief.alpha[name]
+                phase_z.append((z.value - z_true) / max(z.std, 1e-12))
+                phase_err.append(abs(z.value - z_true))
+                alpha_z.append((a.value - true_alpha) / max(a.std, 1e-12))
+    return Coverage(method, case, np.array(phase_z), np.array(alpha_z), np.array(phase_err))

@@ -1,0 +1,145 @@
+"""Does smoothing a recorded session beat the online filter? Seeded sessions with truth.
+
+Each session is one toy trial of a task (:func:`phasefilter.sim.synthetic.toy_trial`),
+seen by the default motion-capture model (5 mm noise, dropouts, occlusion bursts;
+:class:`phasefilter.sim.observe.MocapModel`) at 25 Hz, with a random time warp within the
+movement and a clock started 0-0.6 s before the onset. The smoother
+(:func:`phasefilter.inference.smoother.smooth`, batch) and the online Kalman filter (causal: its
+belief right after each sample) are scored against the true phase at every sample and the
+true robot joints at mid-session.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter._validation import check_choice, check_int
+from phasefilter.inference.online import OnlineFilter
+from phasefilter.io.session import Session
+from phasefilter.model.library import TaskLibrary
+from phasefilter.sim.human import random_time_warp
+from phasefilter.sim.observe import MocapModel
+from phasefilter.sim.synthetic import delay_onset, toy_trial
+
+FloatArray = NDArray[np.float64]
+
+WARP_STRENGTH = 0.6
+MAX_DELAY = 0.6  # s
+EVERY = 2  # of the 50 Hz trial samples: 25 Hz
+
+
+@dataclass(frozen=True, slots=True)
+class SessionScores:
+    """Smoother against online filter on a set of seeded sessions.
+
+    Attributes
+    ----------
+    method : str
+        Smoother method (``"batch"`` or ``"fixed-lag"``).
+    smooth_rmse, filter_rmse : arrays, shape (n_sessions,)
+        Phase RMSE over every sample of a session.
+    smooth_robot, filter_robot : arrays, shape (n_sessions,)
+        RMS over the joints of the robot mean error at mid-session (rad).
+    smooth_z : array, shape (n_checks,)
+        ``(smoothed phase - truth) / std`` at every sample of every session.
+    filter_z : array, shape (n_checks,)
+        The same for the online filter.
+    """
+
+    method: str
+    smooth_rmse: FloatArray
+    filter_rmse: FloatArray
+    smooth_robot: FloatArray
+    filter_robot: FloatArray
+    smooth_z: FloatArray
+    filter_z: FloatArray
+
+    @property
+    def smooth_coverage(self) -> float:
+        """Fraction of samples with the true phase inside the smoother's +-2 std."""
+        return float(np.mean(np.abs(self.smooth_z) <= 2.0))
+
+    @property
+    def filter_coverage(self) -> float:
+        """The same for the online filter."""
+        return float(np.mean(np.abs(self.filter_z) <= 2.0))
+
+
+def recorded_session(
+    library: TaskLibrary, name: str, rng: np.random.Generator
+) -> tuple[Session, FloatArray, FloatArray]:
+    """One seeded session of task ``name``; also the true phase and robot at its samples.
+
+    Returns
+    -------
+    session : Session
+        Observations and the true robot joints (``session.robot``).
+    z_true : array, shape (n_samples,)
+    robot_true : array, shape (n_samples, n_robot)
+    """
+    warp = random_time_warp(rng, WARP_STRENGTH)
+    trial = toy_trial(name, rng, warp=warp)
+    delay = rng.uniform(0.0, MAX_DELAY)
+    seen = delay_onset(trial, delay)
+    offset = seen.duration - trial.duration
+    t = seen.t[::EVERY]
+    y = MocapModel().observe(t, seen.human[::EVERY], rng)
+    robot = seen.robot[::EVERY]
+    z_true = warp(np.clip((t - offset) / trial.duration, 0.0, 1.0))
+    session = Session(t, y, {"task": name, "delay_s": delay}, robot)
+    return session, np.asarray(z_true, dtype=np.float64), robot
+
+
+def compare_with_filter(
+    library: TaskLibrary,
+    n_sessions: int = 20,
+    seed: int = 0,
+    method: str = "batch",
+    **options: Any,
+) -> SessionScores:
+    """Smooth ``n_sessions`` seeded sessions (the true task's model) and score both.
+
+    Both estimators use the true task's model alone, so the comparison is about timing and
+    weights, not recognition; both get the same ``options`` (Kalman filter options such as
+    ``onset_std``).
+    """
+    from phasefilter.inference.smoother import smooth
+
+    n_sessions = check_int(n_sessions, "n_sessions", minimum=1)
+    method = check_choice(method, "method", ("batch", "fixed-lag"))
+    rng = np.random.default_rng(seed)
+    out: dict[str, list] = {k: [] for k in ("sr", "fr", "sq", "fq", "sz", "fz")}
+    for i in range(n_sessions):
+        name = library.names[i % len(library)]
+        single = TaskLibrary({name: library[name]})
+        session, z_true, robot_true = recorded_session(library, name, rng)
+        mid = session.n_samples // 2
+        result = smooth(single, session, method, **options)
+        z, z_std = result.phase(session.t)
+        online = OnlineFilter(single, "kalman", **options)
+        fz, fz_std = np.empty(session.n_samples), np.empty(session.n_samples)
+        for j in range(session.n_samples):
+            belief = online.update(session.t[j], session.y[j])
+            fz[j], fz_std[j] = belief.phase(task=name)
+            if j == mid:
+                causal = online.predict(session.t[mid : mid + 1]).robot.mean[0]
+        smoothed = result.predict(session.t[mid : mid + 1]).robot.mean[0]
+        out["sr"].append(np.sqrt(np.mean((z - z_true) ** 2)))
+        out["fr"].append(np.sqrt(np.mean((fz - z_true) ** 2)))
+        out["sq"].append(np.sqrt(np.mean((smoothed - robot_true[mid]) ** 2)))
+        out["fq"].append(np.sqrt(np.mean((causal - robot_true[mid]) ** 2)))
+        out["sz"].append((z - z_true) / np.maximum(z_std, 1e-12))
+        out["fz"].append((fz - z_true) / np.maximum(fz_std, 1e-12))
+    return SessionScores(
+        method,
+        np.array(out["sr"]),
+        np.array(out["fr"]),
+        np.array(out["sq"]),
+        np.array(out["fq"]),
+        np.concatenate(out["sz"]),
+        np.concatenate(out["fz"]),
+    )

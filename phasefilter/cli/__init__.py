@@ -1,0 +1,162 @@
+"""The phasefilter command line: the parser and ``main`` (the commands: :mod:`.commands`).
+
+Every command prints a one-line message and exits with status 2 on bad input, a missing
+file or a missing optional dependency (no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from phasefilter.cli import commands
+from phasefilter.cli.commands import UsageError  # noqa: F401  (re-exported)
+from phasefilter.inference import DEFAULT_METHOD, estimator_names
+
+
+def _add_library_and_noise(parser: argparse.ArgumentParser, noise_help: str | None) -> None:
+    """The ``--library`` option (and ``--obs-noise`` when ``noise_help``) of a command."""
+    parser.add_argument("--library", required=True, help="task library file (phasefilter train)")
+    if noise_help:
+        parser.add_argument("--obs-noise", type=float, default=None, help=noise_help)
+
+
+EXAMPLES = {
+    "demo": "example: phasefilter demo --toy --fraction 0.3 --out demo-output",
+    "train": (
+        "example: phasefilter train demos.csv -o library.npz "
+        "(layout: phasefilter.io.demonstrations)"
+    ),
+    "recognize": "example: phasefilter recognize partial.csv --library library.npz",
+    "smooth": "example: phasefilter smooth session.csv --library library.npz -o smoothed",
+    "filter": "example: phasefilter filter session.csv --library library.npz -o beliefs",
+    "simulate": "example: phasefilter simulate -o demos.csv --seed 3",
+    "experiment": "example: phasefilter experiment calibration --quick --n-jobs 2",
+}
+
+
+def _command(sub: Any, name: str, func: Any, help: str) -> argparse.ArgumentParser:  # noqa: A002
+    """A subcommand with its help line, the example under its --help, and its function."""
+    parser = sub.add_parser(name, help=help, epilog=EXAMPLES[name])
+    parser.set_defaults(func=func)
+    return parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Argument parser of the ``phasefilter`` command."""
+    from phasefilter import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="phasefilter",
+        description="Interaction ProMPs with phase estimation: recognise the task, the phase "
+        "and the robot trajectory from a person's partial motion.",
+    )
+    parser.add_argument("--version", action="version", version=f"phasefilter {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = _command(
+        sub,
+        "demo",
+        commands.demo,
+        "simulated assembly: the arm hands over while the person still moves",
+    )
+    demo.add_argument("--out", default="demo-output", help="folder for the pictures")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--method", choices=estimator_names(), default=DEFAULT_METHOD)
+    demo.add_argument(
+        "--toy",
+        action="store_true",
+        help="pure-numpy demo instead: recognise from part of a trial, plot robot bands",
+    )
+    demo.add_argument(
+        "--fraction", type=float, default=None, help="observed fraction of the trial (--toy; 0.25)"
+    )
+    tr = _command(
+        sub,
+        "train",
+        commands.train,
+        "fit a task library from a CSV of demonstrations (task,demo,t,human_*,robot_*)",
+    )
+    tr.add_argument("data", help="CSV file of demonstrations (see phasefilter.io.demonstrations)")
+    tr.add_argument("-o", "--out", required=True, help="library file to write (.npz)")
+    tr.add_argument("--n-basis", type=int, default=20, help="basis functions per DoF")
+    tr.add_argument("--phase", choices=("linear", "aligned"), default="linear")
+    tr.add_argument(
+        "--obs-noise", type=float, default=None, help="sensor noise std (DoF units); default auto"
+    )
+    rc = _command(
+        sub,
+        "recognize",
+        commands.recognize,
+        "recognise the task and speed from one partial observation (.csv or .npz session)",
+    )
+    rc.add_argument("observations", help="session file: t (s since onset), human_* (NaN = unseen)")
+    _add_library_and_noise(rc, "sensor noise std of these data")
+    fl = _command(
+        sub,
+        "filter",
+        commands.filter_,
+        "replay a session through the online filter: beliefs table (.csv) and figure",
+    )
+    fl.add_argument("session", help="session file (.csv or .npz)")
+    _add_library_and_noise(fl, "sensor noise std of the stream")
+    fl.add_argument("-o", "--out", required=True, help="output name: writes OUT.csv and OUT.png")
+    fl.add_argument("--method", choices=estimator_names(), default=DEFAULT_METHOD)
+    fl.add_argument(
+        "--mcap",
+        action="store_true",
+        help="also write OUT.mcap (beliefs and predicted robot joints, JSON; opens in Foxglove)",
+    )
+    si = _command(
+        sub,
+        "simulate",
+        commands.simulate,
+        "write a seeded synthetic demonstration dataset (3 tasks) as a CSV",
+    )
+    si.add_argument("-o", "--out", required=True, help="CSV file to write")
+    si.add_argument("--seed", type=int, default=0)
+    ex = _command(
+        sub,
+        "experiment",
+        commands.experiment,
+        "run one of the scripts in experiments/ (from a clone of the repository)",
+    )
+    ex.add_argument("name", help="script name without .py, e.g. calibration, nuisi, fig5_handover")
+    ex.add_argument("args", nargs=argparse.REMAINDER, help="the script's own arguments")
+    sm = _command(
+        sub,
+        "smooth",
+        commands.smooth,
+        "smooth a recorded session (.npz or .csv): task, phase band, robot trajectory",
+    )
+    sm.add_argument("session", help="session file (Session.save .npz or Session.to_csv .csv)")
+    _add_library_and_noise(sm, None)
+    sm.add_argument("-o", "--out", required=True, help="result file (.npz); a .png beside it")
+    sm.add_argument("--method", choices=("batch", "fixed-lag"), default="batch")
+    sm.add_argument("--lag", type=float, default=1.0, help="fixed-lag window (s)")
+    sm.add_argument("--timing", choices=("variable", "constant"), default="variable")
+    sm.add_argument("--onset-std", type=float, default=None, help="prior std of the phase at t = 0")
+    return parser
+
+
+EXTRAS = {"pybullet": "sim", "gtsam": "smooth", "PIL": "sim", "mcap": "formats", "c3d": "formats"}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the process exit code (2 with a one-line message on errors)."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ModuleNotFoundError as exc:
+        extra = EXTRAS.get((exc.name or "").split(".")[0])
+        hint = f'; install it with pip install "phasefilter[{extra}]"' if extra else ""
+        print(f"phasefilter {args.command}: missing module {exc.name!r}{hint}", file=sys.stderr)
+    except (ValueError, TypeError, OSError) as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"phasefilter {args.command}: error: {message}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

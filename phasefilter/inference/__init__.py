@@ -1,0 +1,52 @@
+"""What is estimated from samples: task, phase, speed and weights.
+
+- :mod:`~phasefilter.inference.protocol`: the estimator protocol and its registry
+  (``make_estimator(name, models)``, :func:`estimator_names`: the only list of estimators);
+- :mod:`~phasefilter.inference.grid`, :mod:`~phasefilter.inference.kalman`: the registered
+  recursive estimators (the alpha grid of the paper; the joint phase-and-weights EKF), over
+  the batch alpha grid of :mod:`~phasefilter.inference.alpha_grid`;
+- :mod:`~phasefilter.inference.posterior`: the one interface of every result a user reads;
+- :mod:`~phasefilter.inference.online` (:class:`OnlineFilter`, :class:`Belief`),
+  :mod:`~phasefilter.inference.run` (batch recognition, :func:`filter_session`),
+  :mod:`~phasefilter.inference.result` (:class:`FilterResult`);
+- :mod:`~phasefilter.inference.smoother`: GTSAM factor-graph smoothing of recorded sessions
+  (gtsam imported only when a graph is built).
+"""
+
+from phasefilter.inference import grid, kalman  # noqa: F401  (registers them)
+from phasefilter.inference.grid import GridBank, GridFilterState
+from phasefilter.inference.kalman import KalmanBank, KalmanBankState
+from phasefilter.inference.online import Belief, FilterHistory, OnlineFilter
+from phasefilter.inference.posterior import Estimate, TaskPosterior
+from phasefilter.inference.protocol import (
+    DEFAULT_METHOD,
+    Estimator,
+    EstimatorState,
+    estimator_names,
+    make_estimator,
+    register,
+)
+from phasefilter.inference.result import FilterResult
+from phasefilter.inference.run import Recognition, filter_session, recognize
+
+__all__ = [
+    "DEFAULT_METHOD",
+    "Belief",
+    "Estimate",
+    "Estimator",
+    "EstimatorState",
+    "FilterHistory",
+    "FilterResult",
+    "GridBank",
+    "GridFilterState",
+    "KalmanBank",
+    "KalmanBankState",
+    "OnlineFilter",
+    "Recognition",
+    "TaskPosterior",
+    "estimator_names",
+    "filter_session",
+    "make_estimator",
+    "recognize",
+    "register",
+]

@@ -1,0 +1,376 @@
+"""Posterior over the temporal scaling alpha on a grid (SPEC section 5; the paper's method).
+
+The grid is made of deterministic quantiles of the alpha prior, optionally widened. The
+grid points are therefore themselves a (stratified) sample of a widened prior ``q``; the
+prior mass of point k is the importance weight ``N(alpha_k; mu, s^2) / q(alpha_k)``,
+normalised. With ``widen = 1`` all masses are equal and the posterior is the normalised
+likelihood over a prior sample, as in the paper. Adding the prior density on top of a
+quantile grid (as a literal reading of SPEC section 5 suggests) would count the prior twice.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from phasefilter._linalg import (
+    LOG_2PI,
+    design_matrix,
+    gaussian_loglik_batched,
+    lowrank_loglik_stacked,
+)
+from phasefilter._validation import check_choice, check_int, check_observations, check_scalar
+from phasefilter.model.phase_map import PhaseMap, log_normalize
+from phasefilter.model.posterior import WeightPosterior
+from phasefilter.model.promp import InteractionProMP
+
+FloatArray = NDArray[np.float64]
+
+DEFAULT_N_ALPHA = 25
+#: Task-recognition rules of a grid estimate (SPEC section 6).
+RULES = ("plugin", "marginal")
+DEFAULT_WIDEN = 1.5
+MIN_ALPHA_FRACTION = 0.05
+
+
+@dataclass(frozen=True, slots=True)
+class AlphaGrid:
+    """Grid of temporal scalings with their prior log-masses.
+
+    Attributes
+    ----------
+    alphas : array, shape (n_alpha,)
+        Increasing, positive.
+    log_prior : array, shape (n_alpha,)
+        Normalised log prior mass of each grid point.
+    log_prior_density : array, shape (n_alpha,), optional
+        ``log N(alpha_k; mu_alpha, sigma_alpha^2)``: the prior density at the points, from
+        which the posterior is made continuous between them (:class:`phasefilter.PhaseMap`).
+    """
+
+    alphas: FloatArray
+    log_prior: FloatArray
+    log_prior_density: FloatArray | None = None
+
+    def __repr__(self) -> str:
+        return (
+            f"AlphaGrid(n_alpha={self.alphas.size}, alpha={self.alphas[0]:.4g}.."
+            f"{self.alphas[-1]:.4g})"
+        )
+
+    @property
+    def n_alpha(self) -> int:
+        """Number of grid points A."""
+        return int(self.alphas.shape[0])
+
+
+def alpha_grid(
+    model: InteractionProMP, n_alpha: int = DEFAULT_N_ALPHA, widen: float = DEFAULT_WIDEN
+) -> AlphaGrid:
+    """Deterministic alpha grid from the model's prior (cached per prior and size).
+
+    Parameters
+    ----------
+    model : InteractionProMP
+    n_alpha : int
+        Number of grid points A >= 1; A = 1 gives the prior mean.
+    widen : float >= 1
+        The grid is the ``(k + 0.5) / A`` quantiles of ``N(mu, (widen sigma)^2)``, so it
+        covers the prior's tails; points are kept above ``0.05 mu``.
+
+    Returns
+    -------
+    AlphaGrid
+    """
+    n_alpha = check_int(n_alpha, "n_alpha", minimum=1)
+    widen = check_scalar(widen, "widen", minimum=1.0)
+    return _alpha_grid(model.alpha_mean, model.alpha_std, n_alpha, widen)
+
+
+def _normal_logpdf(x: FloatArray, mu: float, sigma: float) -> FloatArray:
+    return -0.5 * ((x - mu) / sigma) ** 2 - np.log(sigma) - 0.5 * LOG_2PI
+
+
+@functools.lru_cache(maxsize=256)
+def _alpha_grid(mu: float, sigma: float, n_alpha: int, widen: float) -> AlphaGrid:
+    from scipy.special import ndtri  # the normal quantile; scipy is imported on first use
+
+    if n_alpha == 1:
+        alphas = np.array([mu])
+    else:
+        levels = (np.arange(n_alpha) + 0.5) / n_alpha
+        alphas = mu + widen * sigma * ndtri(levels)
+        alphas = np.maximum(alphas, MIN_ALPHA_FRACTION * mu)
+    density = _normal_logpdf(alphas, mu, sigma)
+    log_mass = log_normalize(density - _normal_logpdf(alphas, mu, widen * sigma))
+    for arr in (alphas, log_mass, density):
+        arr.setflags(write=False)
+    return AlphaGrid(alphas, log_mass, density)
+
+
+@dataclass(frozen=True, slots=True)
+class AlphaPosterior:
+    """Posterior over the alpha grid for one task.
+
+    Attributes
+    ----------
+    alphas : array, shape (n_alpha,)
+    log_prior : array, shape (n_alpha,)
+    log_likelihood : array, shape (n_alpha,)
+        ``log p(y* | alpha_k, theta)``.
+    log_prob : array, shape (n_alpha,)
+        Normalised ``log p(alpha_k | y*)``.
+    log_evidence : float
+        ``log sum_k p(y* | alpha_k) p(alpha_k)`` (the marginal likelihood of the task).
+    n_observed : int
+        Scalar components the posterior is conditioned on.
+    log_prior_density : array, shape (n_alpha,), optional
+        Prior density at the grid points (see :class:`AlphaGrid`); with it, :attr:`mean`,
+        :attr:`std` and :meth:`phase_map` describe the continuous posterior between the
+        grid points rather than the point masses.
+    """
+
+    alphas: FloatArray
+    log_prior: FloatArray
+    log_likelihood: FloatArray
+    log_prob: FloatArray
+    log_evidence: float
+    n_observed: int
+    log_prior_density: FloatArray | None = None
+
+    def phase_map(
+        self, duration: float, max_components: int | None = None
+    ) -> tuple[PhaseMap, NDArray[np.intp]]:
+        """The continuous posterior as a :class:`phasefilter.PhaseMap`, and each component's node.
+
+        Parameters
+        ----------
+        duration : float
+            The model's nominal duration ``D_nom`` (s).
+        max_components : int, optional
+            Compress the map for predictions (:meth:`PhaseMap.compressed`, never merging
+            components of different nodes); default the full refined map.
+        """
+        if self.log_prior_density is None:
+            keep = np.flatnonzero(self.prob > 0)
+            p = self.prob[keep]
+            pm = PhaseMap(np.zeros(keep.size), self.alphas[keep] / duration, p / p.sum(), duration)
+            node = keep
+        else:
+            pm, node = PhaseMap.from_grid(
+                self.alphas, self.log_likelihood + self.log_prior_density, duration
+            )
+        if max_components is not None:
+            pm, representative = pm.compressed(max_components, node)
+            node = node[representative]
+        return pm, node
+
+    def __repr__(self) -> str:
+        return (
+            f"AlphaPosterior(n_alpha={self.alphas.size}, alpha={self.mean:.4g} ± {self.std:.4g}, "
+            f"map_alpha={self.map_alpha:.4g}, n_observed={self.n_observed})"
+        )
+
+    @property
+    def map_index(self) -> int:
+        """Index of the most probable grid point."""
+        return int(np.argmax(self.log_prob))
+
+    @property
+    def map_alpha(self) -> float:
+        """``alpha*``: the most probable grid value."""
+        return float(self.alphas[self.map_index])
+
+    @property
+    def map_log_likelihood(self) -> float:
+        """``log p(y* | alpha*, theta)``, the paper's plug-in task score."""
+        return float(self.log_likelihood[self.map_index])
+
+    @property
+    def prob(self) -> FloatArray:
+        """Posterior probabilities, array shape (n_alpha,), summing to one."""
+        return np.exp(self.log_prob)
+
+    @property
+    def mean(self) -> float:
+        """Posterior mean of alpha."""
+        return self.phase_map(1.0)[0].alpha()[0]
+
+    @property
+    def std(self) -> float:
+        """Posterior standard deviation of alpha."""
+        return self.phase_map(1.0)[0].alpha()[1]
+
+
+def grid_log_likelihood(
+    model: InteractionProMP, t: FloatArray, y: FloatArray, alphas: FloatArray
+) -> tuple[FloatArray, int]:
+    """``log p(y* | alpha_k)`` for every grid value at once (no loop over alphas).
+
+    With fewer observed components than human weights the (n_obs, n_obs) innovation
+    covariance ``H Sigma_HH H^T + Sigma_y`` is factorised directly; with more, the same
+    likelihood is evaluated in weight space (:func:`lowrank_loglik_batched`), whose cost
+    grows only linearly with the number of observations. Both are exact.
+
+    Parameters
+    ----------
+    model : InteractionProMP
+    t : array, shape (n_obs,)
+    y : array, shape (n_obs, n_human), NaN = not observed
+    alphas : array, shape (n_alpha,)
+
+    Returns
+    -------
+    log_likelihood : array, shape (n_alpha,)
+    n_observed : int
+    """
+    observed = ~np.isnan(y)
+    n_obs = int(observed.sum())
+    if n_obs == 0:
+        return np.zeros(alphas.shape[0]), 0
+    n_h = model.n_human * model.n_basis
+    psi = model.basis(alphas[:, None] * t[None, :] / model.duration)  # (A, m, N)
+    j_idx, d_idx = np.nonzero(observed)
+    rows = psi[:, j_idx, :]  # (A, n_obs, N): row r of H is rows[:, r] in block d_idx[r]
+    mean_blocks = model.mean[:n_h].reshape(model.n_human, model.n_basis)
+    residual = y[observed][None, :] - np.einsum("arn,rn->ar", rows, mean_blocks[d_idx])
+    r_diag = model.noise_var[d_idx]
+    if n_obs > n_h:
+        # Z = [H L | residual] with the rows grouped by DoF (the likelihood does not depend
+        # on their order): each DoF's rows times its block of rows of L, no (A, n_obs, n_h) H
+        factor = model.human_cov_factor.reshape(model.n_human, model.n_basis, n_h)
+        order = np.argsort(d_idx, kind="stable")
+        bounds = np.searchsorted(d_idx[order], np.arange(model.n_human + 1))
+        Z = np.empty((alphas.shape[0], n_obs, n_h + 1))
+        for d in range(model.n_human):
+            a, b = bounds[d], bounds[d + 1]
+            if b > a:
+                np.matmul(rows[:, order[a:b], :], factor[d], out=Z[:, a:b, :n_h])
+        Z[:, :, n_h] = residual[:, order]
+        return lowrank_loglik_stacked(Z, r_diag[order]), n_obs
+    H = design_matrix(psi, observed)  # (A, n_obs, n_h)
+    S = H @ model.cov[:n_h, :n_h] @ H.transpose(0, 2, 1)
+    S[:, np.arange(n_obs), np.arange(n_obs)] += r_diag
+    return gaussian_loglik_batched(residual, S), n_obs
+
+
+def posterior_from_loglik(grid: AlphaGrid, loglik: FloatArray, n_observed: int) -> AlphaPosterior:
+    """Combine grid log-likelihoods with the grid's prior masses (log-sum-exp)."""
+    joint = loglik + grid.log_prior
+    top = float(joint.max())
+    evidence = top + float(np.log(np.exp(joint - top).sum()))
+    return AlphaPosterior(
+        grid.alphas,
+        grid.log_prior,
+        loglik,
+        joint - evidence,
+        evidence,
+        n_observed,
+        grid.log_prior_density,
+    )
+
+
+def phase_posterior(
+    model: InteractionProMP,
+    t_obs: ArrayLike,
+    y_obs: ArrayLike,
+    n_alpha: int = DEFAULT_N_ALPHA,
+    *,
+    widen: float = DEFAULT_WIDEN,
+    grid: AlphaGrid | None = None,
+) -> AlphaPosterior:
+    """Posterior over the temporal scaling given human observations (SPEC section 5).
+
+    Parameters
+    ----------
+    model : InteractionProMP
+    t_obs : array_like, shape (n_obs,)
+        Seconds since onset.
+    y_obs : array_like, shape (n_obs, n_human)
+        NaN marks occluded components; with nothing observed the posterior is the prior.
+    n_alpha : int
+        Grid size A (ignored when ``grid`` is given).
+    widen : float
+        Grid widening, see :func:`alpha_grid`.
+    grid : AlphaGrid, optional
+        A precomputed grid (e.g. shared across many calls).
+
+    Returns
+    -------
+    AlphaPosterior
+    """
+    if not isinstance(model, InteractionProMP):
+        raise TypeError(f"Expected model as an InteractionProMP, got {type(model).__name__}")
+    t, y = check_observations(t_obs, y_obs, model.n_human)
+    if grid is None:
+        grid = alpha_grid(model, n_alpha, widen)
+    loglik, n_observed = grid_log_likelihood(model, t, y, grid.alphas)
+    return posterior_from_loglik(grid, loglik, n_observed)
+
+
+#: Mass groups of the continuous alpha posterior used for predictions (cut at node changes
+#: too). Against the full refined map (100-800 components) on the toy tasks the predicted
+#: mean moved by at most 0.06 % of its std and the std by at most 0.7 %
+#: (tests/test_tasks.py), at 5-25x less cost.
+PREDICTION_COMPONENTS = 16
+
+
+def grid_weight_posterior(
+    model: InteractionProMP,
+    posterior: AlphaPosterior,
+    weights_at: Callable[[int], tuple[FloatArray, FloatArray]],
+    average: bool,
+) -> WeightPosterior:
+    """The weight posterior of a grid estimate, at the MAP alpha or over the alpha posterior.
+
+    Parameters
+    ----------
+    model : InteractionProMP
+    posterior : AlphaPosterior
+        The task's alpha posterior.
+    weights_at : callable
+        ``weights_at(i)``: mean and covariance of the human weight blocks conditioned at grid
+        value i, shapes (n_human * n_basis,) and (n_human * n_basis, n_human * n_basis).
+    average : bool
+        False: the MAP grid value with its known scaling (the paper's plug-in). True: the
+        continuous alpha posterior (:meth:`AlphaPosterior.phase_map`, compressed to
+        ``PREDICTION_COMPONENTS`` mass groups per node) as a mixture whose components use
+        the weights of their nearest grid value.
+    """
+    n_obs = posterior.n_observed
+    if not average:
+        mean_h, cov_h = weights_at(posterior.map_index)
+        pm = PhaseMap.constant(posterior.map_alpha, model.duration)
+        return model.from_human_posterior(mean_h, cov_h, pm, n_obs)
+    pm, node = posterior.phase_map(model.duration, PREDICTION_COMPONENTS)
+    nodes, cov_index = np.unique(node, return_inverse=True)
+    moments = [weights_at(int(i)) for i in nodes]
+    means_h = np.stack([moments[g][0] for g in cov_index])
+    covs_h = np.stack([m[1] for m in moments])
+    return model.mixture_from_human(pm, means_h, covs_h, cov_index, n_obs)
+
+
+def rule_scores(rule: str, map_log_likelihood: FloatArray, log_evidence: FloatArray) -> FloatArray:
+    """Per-task recognition scores of a grid estimate (SPEC section 6).
+
+    Parameters
+    ----------
+    rule : {"plugin", "marginal"}
+        ``"plugin"``: the log-likelihood at each task's MAP alpha (the paper);
+        ``"marginal"``: the evidence, the likelihood averaged over the alpha prior.
+    map_log_likelihood, log_evidence : arrays, shape (n_tasks,)
+
+    Returns
+    -------
+    array, shape (n_tasks,)
+    """
+    rule = check_choice(rule, "rule", RULES)
+    return np.asarray(map_log_likelihood if rule == "plugin" else log_evidence, dtype=np.float64)
+
+
+#: The former name of :class:`AlphaPosterior` (it is a posterior over alpha, not phase).
+PhasePosterior = AlphaPosterior

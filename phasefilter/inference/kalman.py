@@ -1,0 +1,369 @@
+"""Joint phase-and-weights extended Kalman filter, one per task (SPEC section 7).
+
+State of task k: ``s = [z, r, w_H]`` with the phase z (dimensionless), the log phase rate
+``r = log zdot`` (zdot = alpha / D_nom in 1/s) and the human weight blocks ``w_H``. The
+rate lives in log space so that it cannot become negative (the movement does not run
+backwards) without a projection that would leave the covariance inconsistent with the
+mean. The robot weights are not part of the state: observations never touch them, so they
+keep their prior conditional given ``w_H`` and are recovered exactly on demand.
+
+- Transition over ``dt`` (:func:`transition`): ``z += exp(r) dt``, ``r`` a random walk of
+  intensity ``q`` (1/s), ``w_H`` constant. Linearised at the mean:
+  ``F = [[1, exp(r) dt], [0, 1]]`` and the process noise (:func:`process_noise`)
+  ``q [[e^{2r} dt^3 / 3, e^r dt^2 / 2], [e^r dt^2 / 2, dt]]`` on ``(z, r)``.
+- Update: ``y_d = psi(z)^T w_d + v_d`` for each observed human DoF d, linearised at the
+  predicted mean with the analytic basis derivative (SPEC section 2).
+- Range: the phase is not clipped, so ``z(tau) = z + zdot (tau - t)`` stays a consistent
+  timeline; outside [0, 1] the bases hold the start / end pose and their derivative is
+  zero, so observations move z only while it is inside.
+- Prior: ``z_0 ~ N(0, onset_std^2)`` (unknown onset); ``r_0`` Gaussian with the log-normal
+  rate matching the alpha prior's mean and standard deviation; ``w_H ~ N(mu_H, Sigma_HH)``.
+
+All tasks are filtered as one batch (a filter bank, as filterpy's MMAE): each task's
+evidence is the product of its filter's predictive likelihoods. The filters are a small own
+implementation rather than filterpy's ``ExtendedKalmanFilter``: that class forms an
+explicit inverse of S, runs one task per Python object and computes likelihoods through
+scipy, which costs several times our latency budget; the tests check our steps against it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter._kernels import structured_rows, structured_update, warm_up
+from phasefilter._linalg import mixture_robot_mean
+from phasefilter._validation import check_choice, check_scalar
+from phasefilter.inference.protocol import register, stack_human_priors
+from phasefilter.model.basis import GaussianBasis
+from phasefilter.model.phase_map import PhaseMap, gaussian_components
+from phasefilter.model.posterior import WeightPosterior
+from phasefilter.model.promp import InteractionProMP
+
+FloatArray = NDArray[np.float64]
+
+DEFAULT_ONSET_STD = 0.02
+N_PHASE_STATES = 2
+
+
+@dataclass(frozen=True, slots=True)
+class KalmanBankState:
+    """Mean and covariance of every task's state ``[z, log zdot, w_H]`` at time ``t``.
+
+    Attributes
+    ----------
+    mean : array, shape (n_tasks, 2 + n_human * n_basis)
+    cov : array, shape (n_tasks, 2 + n_human * n_basis, 2 + n_human * n_basis)
+    loglik : array, shape (n_tasks,)
+        Sum of the predictive log-likelihoods so far.
+    t : float
+        Time of the state (s since onset).
+    n_observed : int
+    """
+
+    mean: FloatArray
+    cov: FloatArray
+    loglik: FloatArray
+    t: float = 0.0
+    n_observed: int = 0
+
+
+def default_rate_noise(model: InteractionProMP) -> float:
+    """``q = (2 cv)^2 / D_nom`` with ``cv = alpha_std / alpha_mean`` (1/s).
+
+    Over one nominal movement the log rate can wander by about twice the relative spread of
+    speeds seen across the demonstrations. Chosen by calibration
+    (:mod:`experiments.harness.coverage`, 30 seeded toy trials per case, truth inside +-2
+    std): with ``(cv / 2)^2 / D_nom`` the phase coverage was 0.93 at constant speed but 0.69
+    on time-warped trials (NEES 5.4); with this value 0.92 and 0.92 (NEES 1.2 and 1.1), and
+    the mean phase error on warped trials fell from 0.013 to 0.009 while that at constant
+    speed rose from 0.0075 to 0.0098. The rate lives in log space, so a large ``q`` cannot
+    make it negative while the hand decelerates.
+    """
+    cv = model.alpha_std / model.alpha_mean
+    return (2.0 * cv) ** 2 / model.duration
+
+
+def _rate_noise(model: InteractionProMP, rate_noise: float | str | None) -> float:
+    """The ``q`` of one task: given, learnt from aligned demonstrations, or the default."""
+    if rate_noise is None:
+        return default_rate_noise(model)
+    if isinstance(rate_noise, str):
+        timing = model.info.get("timing")
+        return default_rate_noise(model) if timing is None else float(timing["rate_noise"])
+    return float(rate_noise)
+
+
+def log_rate_prior(alpha_mean: float, alpha_std: float, duration: float) -> tuple[float, float]:
+    """Mean and variance of ``r = log(alpha / D_nom)`` whose log-normal has the given moments."""
+    var = float(np.log1p((alpha_std / alpha_mean) ** 2))
+    return float(np.log(alpha_mean / duration) - 0.5 * var), var
+
+
+def transition(mean: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+    """Propagate the means over ``dt`` and the Jacobian of the phase block.
+
+    Parameters
+    ----------
+    mean : array, shape (n_tasks, n_state)
+    dt : float
+        Seconds, >= 0.
+
+    Returns
+    -------
+    mean_new : array, shape (n_tasks, n_state)
+    F : array, shape (n_tasks, 2, 2)
+        ``d(z', r') / d(z, r)``; the weights' block of the Jacobian is the identity.
+    """
+    rate = np.exp(mean[:, 1])
+    out = mean.copy()
+    out[:, 0] += rate * dt
+    F = np.zeros((mean.shape[0], 2, 2))
+    F[:, 0, 0] = F[:, 1, 1] = 1.0
+    F[:, 0, 1] = rate * dt
+    return out, F
+
+
+def process_noise(mean: FloatArray, q: FloatArray, dt: float) -> FloatArray:
+    """Process noise of ``(z, r)`` over ``dt`` at the means, array shape (n_tasks, 2, 2).
+
+    Parameters
+    ----------
+    mean : array, shape (n_tasks, n_state)
+    q : array, shape (n_tasks,)
+        Random-walk intensity of the log rate (1/s).
+    dt : float
+    """
+    e = np.exp(mean[:, 1])
+    Q = np.empty((mean.shape[0], 2, 2))
+    Q[:, 0, 0] = q * e**2 * dt**3 / 3.0
+    Q[:, 0, 1] = Q[:, 1, 0] = q * e * dt**2 / 2.0
+    Q[:, 1, 1] = q * dt
+    return Q
+
+
+def observation_rows(
+    basis: GaussianBasis, mean: FloatArray, dofs: NDArray[np.intp]
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Predicted observation and the parts of its Jacobian at the state means.
+
+    Parameters
+    ----------
+    basis : GaussianBasis
+    mean : array, shape (n_tasks, 2 + n_human * n_basis)
+    dofs : array of int, shape (m,)
+        The observed human DoFs.
+
+    Returns
+    -------
+    h : array, shape (n_tasks, m)
+        ``psi(z)^T w_d`` for the m observed DoFs.
+    lead : array, shape (n_tasks, m, 2)
+        The Jacobian on ``(z, log zdot)``: ``dpsi(z)^T w_d``, then zero.
+    psi : array, shape (n_tasks, n_basis)
+        ``psi(z)``, the Jacobian on the weight block of each observed DoF.
+    """
+    n_tasks = mean.shape[0]
+    psi, dpsi = basis.value_and_derivative(mean[:, 0])  # (K, N)
+    weights = mean[:, N_PHASE_STATES:].reshape(n_tasks, -1, basis.n_basis)[:, dofs, :]
+    lead = np.zeros((n_tasks, dofs.size, N_PHASE_STATES))
+    lead[:, :, 0] = np.einsum("kn,kmn->km", dpsi, weights)
+    return np.einsum("kn,kmn->km", psi, weights), lead, psi
+
+
+def observation_model(
+    basis: GaussianBasis, mean: FloatArray, observed: NDArray[np.bool_]
+) -> tuple[FloatArray, FloatArray]:
+    """Predicted observation ``h`` (n_tasks, m) and its dense Jacobian ``H`` (n_tasks, m, n).
+
+    ``H`` has ``dh/dz`` in column 0, zero for the rate and ``psi(z)`` in block d: the rows
+    :func:`observation_rows` describe, as :func:`phasefilter._kernels.structured_rows`.
+    """
+    dofs = np.flatnonzero(observed)
+    h, lead, psi = observation_rows(basis, mean, dofs)
+    offsets = N_PHASE_STATES + dofs * basis.n_basis
+    return h, structured_rows(lead, psi, offsets, mean.shape[1])
+
+
+@register
+class KalmanBank:
+    """Joint phase-and-weights EKF per task: ``OnlineFilter(library, method="kalman")``.
+
+    Follows speed changes within a movement and an uncertain onset.
+
+    Parameters
+    ----------
+    models : tuple of InteractionProMP, sharing one basis
+    onset_std : float
+        Prior standard deviation of the phase at t = 0 (unknown onset).
+    rate_noise : float or "learnt", optional
+        ``q`` of the log rate for every task (1/s); default :func:`default_rate_noise`.
+        ``"learnt"``: each model's timing profile learnt from its aligned demonstrations
+        (``InteractionProMP.fit(phase="aligned")``, :class:`phasefilter.TimingProfile`),
+        the default for a model fitted without alignment.
+    rate_std : float, optional
+        Prior standard deviation of alpha; default each model's ``alpha_std``.
+
+    Attributes
+    ----------
+    duration : array, shape (n_tasks,)
+    noise_var : array, shape (n_tasks, n_human)
+    rate_noise : array, shape (n_tasks,)
+    """
+
+    name: ClassVar[str] = "kalman"
+    state_names: ClassVar[tuple[str, ...]] = ("phase", "log_rate")
+    option_names: ClassVar[tuple[str, ...]] = ("onset_std", "rate_noise", "rate_std")
+
+    def __init__(
+        self,
+        models: tuple[InteractionProMP, ...],
+        onset_std: float = DEFAULT_ONSET_STD,
+        rate_noise: float | str | None = None,
+        rate_std: float | None = None,
+    ) -> None:
+        self.models = tuple(models)
+        warm_up()  # load the compiled kernel now, not on the first sample
+        self.basis = self.models[0].basis
+        self.onset_std = check_scalar(onset_std, "onset_std", minimum=0.0)
+        if isinstance(rate_noise, str):
+            check_choice(rate_noise, "rate_noise", ("learnt",))
+        elif rate_noise is not None:
+            rate_noise = check_scalar(rate_noise, "rate_noise", minimum=0.0)
+        if rate_std is not None:
+            rate_std = check_scalar(rate_std, "rate_std", minimum=0.0)
+        self._mean_h, self._cov_h, self.noise_var, self.duration = stack_human_priors(self.models)
+        self.rate_noise = np.array([_rate_noise(m, rate_noise) for m in self.models])
+        self._rate_prior = np.array(
+            [
+                log_rate_prior(
+                    m.alpha_mean, m.alpha_std if rate_std is None else rate_std, m.duration
+                )
+                for m in self.models
+            ]
+        )
+
+    @property
+    def n_tasks(self) -> int:
+        """Number of tasks K."""
+        return len(self.models)
+
+    def __repr__(self) -> str:
+        return f"KalmanBank(n_tasks={self.n_tasks}, onset_std={self.onset_std:.4g})"
+
+    # ------------------------------------------------------------------ state
+    def init(self) -> KalmanBankState:
+        """The independent priors of phase, log rate and human weights."""
+        n_h = self._mean_h.shape[1]
+        mean = np.zeros((self.n_tasks, N_PHASE_STATES + n_h))
+        cov = np.zeros((self.n_tasks, N_PHASE_STATES + n_h, N_PHASE_STATES + n_h))
+        mean[:, 1] = self._rate_prior[:, 0]
+        mean[:, 2:] = self._mean_h
+        cov[:, 0, 0] = self.onset_std**2
+        cov[:, 1, 1] = self._rate_prior[:, 1]
+        cov[:, 2:, 2:] = self._cov_h
+        return KalmanBankState(mean, cov, np.zeros(self.n_tasks), 0.0, 0)
+
+    def predict(self, state: KalmanBankState, t: float) -> KalmanBankState:
+        """EKF time update of every task to ``t >= state.t``."""
+        dt = t - state.t
+        if dt == 0.0:
+            return state
+        mean, F = transition(state.mean, dt)
+        cov = state.cov.copy()
+        cov[:, :2, :] = F @ cov[:, :2, :]
+        cov[:, :, :2] = cov[:, :, :2] @ np.swapaxes(F, 1, 2)
+        cov[:, :2, :2] += process_noise(state.mean, self.rate_noise, dt)
+        return KalmanBankState(mean, cov, state.loglik, t, state.n_observed)
+
+    def update(
+        self,
+        state: KalmanBankState,
+        t: float,
+        y: FloatArray,
+    ) -> KalmanBankState:
+        """Predict to ``t`` and update every task's filter with the sample ``y``.
+
+        Parameters
+        ----------
+        state : KalmanBankState
+        t : float
+            Seconds since onset, ``>= state.t``.
+        y : array, shape (n_human,)
+            NaN marks occluded components; all-NaN only advances time.
+        """
+        state = self.predict(state, t)
+        observed = ~np.isnan(y)
+        if not observed.any():
+            return state
+        dofs = np.flatnonzero(observed)
+        h, lead, psi = observation_rows(self.basis, state.mean, dofs)
+        residual = y[dofs][None, :] - h
+        mean, cov, increment = structured_update(
+            state.mean,
+            state.cov,
+            lead,
+            psi,
+            N_PHASE_STATES + dofs * self.basis.n_basis,
+            residual,
+            self.noise_var[:, dofs],
+        )
+        return KalmanBankState(
+            mean, cov, state.loglik + increment, t, state.n_observed + int(observed.sum())
+        )
+
+    # ---------------------------------------------------------------- beliefs
+    def log_evidence(self, state: KalmanBankState) -> FloatArray:
+        """Sum of each filter's predictive log-likelihoods."""
+        return state.loglik.copy()
+
+    def task_scores(self, state: KalmanBankState) -> FloatArray:
+        """The evidence (the filter's own predictive likelihoods)."""
+        return self.log_evidence(state)
+
+    def phase_map(self, state: KalmanBankState, k: int) -> PhaseMap:
+        """Gaussian over ``(z, log zdot)`` at the state's time."""
+        return PhaseMap.from_gaussian(
+            state.t, state.mean[k, :2], state.cov[k, :2, :2], self.duration[k]
+        )
+
+    def _components(
+        self, state: KalmanBankState, k: int, average: bool
+    ) -> tuple[PhaseMap, FloatArray, FloatArray]:
+        """Phase map and the human-weight means (n_components, n_h) and covariance."""
+        mean, cov = state.mean[k], state.cov[k]
+        # w_H given the phase state at each Gauss-Hermite node (exact Gaussian conditioning)
+        return gaussian_components(
+            state.t,
+            mean[:2],
+            cov[:2, :2],
+            mean[2:],
+            cov[2:, 2:],
+            cov[:2, 2:],
+            self.duration[k],
+            average,
+        )
+
+    def weight_posterior(
+        self, state: KalmanBankState, k: int, average: bool = True
+    ) -> WeightPosterior:
+        """Mixture over the phase state's Gauss-Hermite nodes, or the marginal at its mean."""
+        pm, means_h, cov_h = self._components(state, k, average)
+        return self.models[k].mixture_from_human(pm, means_h, cov_h[None], None, state.n_observed)
+
+    def robot_mean(
+        self, state: KalmanBankState, k: int, t: FloatArray, average: bool = True
+    ) -> FloatArray:
+        """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
+        model = self.models[k]
+        pm, means_h, _ = self._components(state, k, average)
+        psi = self.basis(pm.component_phases(t))  # (C, n_t, N)
+        blocks = model.robot_mean_given_human(means_h).reshape(-1, model.n_robot, model.n_basis)
+        return mixture_robot_mean(pm.weights, psi, blocks)
+
+    def moments(self, state: KalmanBankState) -> tuple[FloatArray, FloatArray]:
+        """The state itself: ``[z, log zdot, w_H]`` per task."""
+        return state.mean, state.cov

@@ -1,0 +1,471 @@
+"""The stateful online filter a robot program calls in its control loop.
+
+``OnlineFilter`` is the only mutable object of the package: it holds the current state of
+a pure estimator (:mod:`phasefilter.inference`: the recursive alpha grid or the joint
+phase-and-weights Kalman bank, chosen by name from a registry) and returns immutable
+:class:`Belief` snapshots. It validates samples, keeps time order and records; it never
+asks which estimator it drives. A rejected sample leaves it unchanged.
+:func:`phasefilter.filter_session` (:mod:`phasefilter.inference.run`) runs an estimator over a
+recorded session and keeps every step.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as stdio
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from phasefilter import _repr
+from phasefilter._validation import check_float_array, check_phase_times, check_scalar
+from phasefilter.inference.alpha_grid import AlphaPosterior
+from phasefilter.inference.posterior import DEFAULT_AVERAGE, Estimate, TaskPosterior
+from phasefilter.inference.protocol import DEFAULT_METHOD, Estimator, make_estimator, options_of
+from phasefilter.io import archive
+from phasefilter.io.session import Session, SessionRecorder
+from phasefilter.model.library import TaskLibrary, warn_if_out_of_range
+from phasefilter.model.phase_map import PhaseMap, log_normalize
+from phasefilter.model.posterior import WeightPosterior
+from phasefilter.model.promp import InteractionProMP
+
+FloatArray = NDArray[np.float64]
+
+
+class Belief(TaskPosterior):
+    """What the filter believes after the latest sample (a read-only snapshot).
+
+    A :class:`phasefilter.inference.posterior.TaskPosterior`: ``task``, ``probabilities``,
+    ``alpha``, ``phase(t=None, task=None)``, ``phase_map``, ``weight_posterior``,
+    ``predict`` and ``final_pose`` read the filter as it was after this sample, however many
+    samples came later. The task probabilities are computed with the belief; the timing
+    (phase maps, phase and alpha estimates) and the weights on first access, so a
+    controller that reads only ``task`` or ``probabilities`` pays nothing for them.
+
+    Attributes
+    ----------
+    t : float
+        Time of the latest sample (s since onset); 0 before any sample.
+    n_samples : int
+        Samples received (including all-NaN ones).
+    names : tuple of str
+    log_probabilities : array, shape (n_tasks,)
+        Normalised ``log p(task | samples)``.
+    method : str
+    phase_maps : dict of str to PhaseMap
+        Per task: the whole timing belief (``phase_maps[name].phase(t)`` at any time).
+    alpha : dict of str to Estimate
+        Per task: posterior mean and standard deviation of the temporal scaling alpha.
+    map_alpha : dict of str to float
+        Per task: the most probable alpha (the paper's ``alpha*`` for the grid).
+    """
+
+    __slots__ = (
+        "t",
+        "n_samples",
+        "names",
+        "log_probabilities",
+        "method",
+        "_maps",
+        "_timing",
+        "_models",
+        "_weights",
+    )
+
+    def __init__(
+        self,
+        t: float,
+        n_samples: int,
+        names: tuple[str, ...],
+        log_probabilities: FloatArray,
+        method: str,
+        phase_maps: dict[str, PhaseMap] | Callable[[], dict[str, PhaseMap]],
+        models: tuple[InteractionProMP, ...] | None = None,
+        weights: Callable[[int, bool], WeightPosterior] | None = None,
+    ) -> None:
+        log_probabilities = np.array(log_probabilities, dtype=np.float64)
+        log_probabilities.setflags(write=False)
+        for name, value in (
+            ("t", float(t)),
+            ("n_samples", int(n_samples)),
+            ("names", tuple(names)),
+            ("log_probabilities", log_probabilities),
+            ("method", method),
+            ("_maps", phase_maps),
+            ("_timing", None),
+            ("_models", models),
+            ("_weights", weights),
+        ):
+            object.__setattr__(self, name, value)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"A Belief is a snapshot; its {name!r} cannot be set")
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle (and copy) with the timing read, not the estimator state behind it.
+
+        The weights are not carried over: an unpickled belief's ``weight_posterior`` and
+        ``predict`` raise a ``ValueError``.
+        """
+        fields = (self.t, self.n_samples, self.names, self.log_probabilities, self.method)
+        return (Belief, (*fields, self.phase_maps, self._models))
+
+    @classmethod
+    def from_state(
+        cls,
+        estimator: Estimator,
+        state: Any,
+        names: tuple[str, ...],
+        log_prior: FloatArray,
+        n_samples: int,
+    ) -> Belief:
+        """Read the belief off an (immutable) estimator state; timing and weights read later."""
+        log_probs = log_normalize(estimator.task_scores(state) + log_prior)
+        return cls(
+            state.t,
+            n_samples,
+            names,
+            log_probs,
+            estimator.name,
+            lambda: {name: estimator.phase_map(state, k) for k, name in enumerate(names)},
+            estimator.models,
+            lambda k, average: estimator.weight_posterior(state, k, average),
+        )
+
+    def _timing_parts(self) -> tuple[Any, ...]:
+        if self._timing is None:
+            maps = self._maps() if callable(self._maps) else dict(self._maps)
+            alpha = {name: Estimate(*map(float, pm.alpha())) for name, pm in maps.items()}
+            map_alpha = {name: pm.map_alpha for name, pm in maps.items()}
+            object.__setattr__(self, "_timing", (maps, alpha, map_alpha))
+            object.__setattr__(self, "_maps", maps)  # drop the reference to the state
+        return self._timing
+
+    @property
+    def phase_maps(self) -> dict[str, PhaseMap]:
+        """Per task: the whole timing belief."""
+        return self._timing_parts()[0]
+
+    @property
+    def alpha(self) -> dict[str, Estimate]:
+        """Per task: mean and std of the temporal scaling alpha."""
+        return self._timing_parts()[1]
+
+    @property
+    def map_alpha(self) -> dict[str, float]:
+        """Per task: the most probable alpha."""
+        return self._timing_parts()[2]
+
+    def _phase_map(self, k: int) -> PhaseMap:
+        return self.phase_maps[self.names[k]]
+
+    def _model(self, k: int) -> InteractionProMP:
+        if self._models is None:
+            raise ValueError("Expected a Belief with its task models (from a filter)")
+        return self._models[k]
+
+    def _weight_posterior(self, k: int, average: bool) -> WeightPosterior:
+        if self._weights is None:
+            raise ValueError(
+                "Expected a Belief read from a filter for weights and predictions; this one "
+                "was copied or unpickled and keeps only its task and timing"
+            )
+        return self._weights(k, average)
+
+    def __repr__(self) -> str:
+        best = self.task
+        p = np.exp(self.log_probabilities.max())
+        return (
+            f"Belief(t={self.t:.4g} s, n_samples={self.n_samples}, task={best!r} (p={p:.3g}), "
+            f"phase={self.phase()!r}, alpha={self.alpha[best]!r}, method={self.method!r})"
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class FilterHistory:
+    """Beliefs over time, one row per sample (``OnlineFilter(record=True)``).
+
+    Attributes
+    ----------
+    names : tuple of str
+    t : array, shape (n_samples,)
+    y : array, shape (n_samples, n_human)
+        The raw samples, NaN where occluded: together with ``t`` a recorded session.
+    probabilities : array, shape (n_samples, n_tasks)
+    alpha, alpha_std, phase, phase_std : arrays, shape (n_samples, n_tasks)
+    method : str
+    """
+
+    names: tuple[str, ...]
+    t: FloatArray
+    y: FloatArray
+    probabilities: FloatArray
+    alpha: FloatArray
+    alpha_std: FloatArray
+    phase: FloatArray
+    phase_std: FloatArray
+    method: str
+
+    def __repr__(self) -> str:
+        span = f", t={_repr.num(self.t[0])}-{_repr.num(self.t[-1])} s" if self.t.size else ""
+        return (
+            f"FilterHistory(n_samples={self.t.size}, tasks={list(self.names)}, "
+            f"method={self.method!r}{span})"
+        )
+
+    def to_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write the beliefs as a CSV table (atomically); returns the path written.
+
+        Columns: ``t``, ``p_<task>`` per task, then per task ``phase_<task>``,
+        ``phase_std_<task>``, ``alpha_<task>``, ``alpha_std_<task>``; 6 significant digits.
+        """
+        names = list(self.names)
+        text = stdio.StringIO()
+        writer = csv.writer(text, lineterminator="\n")
+        writer.writerow(
+            ["t"]
+            + [f"p_{n}" for n in names]
+            + [f"{q}_{n}" for n in names for q in ("phase", "phase_std", "alpha", "alpha_std")]
+        )
+        for j in range(self.t.size):
+            row = [self.t[j], *self.probabilities[j]]
+            for k in range(len(names)):
+                row += [self.phase[j, k], self.phase_std[j, k]]
+                row += [self.alpha[j, k], self.alpha_std[j, k]]
+            writer.writerow([f"{v:.6g}" for v in row])
+        data = text.getvalue().encode("utf-8")
+        return archive.atomic_write(Path(path), lambda handle: handle.write(data))
+
+    def to_session(self, **metadata: Any) -> Session:
+        """The recorded samples as a :class:`phasefilter.Session` (e.g. for offline smoothing)."""
+        return Session(self.t, self.y, {"filter": self.method, **metadata})
+
+
+class OnlineFilter:
+    """Feed human samples as they arrive; read task, phase, speed and robot prediction.
+
+    Parameters
+    ----------
+    library : TaskLibrary
+        Task models; they must share one basis (fit them with the same ``n_basis``).
+    method : str
+        A registered estimator (:func:`phasefilter.inference.estimator_names`):
+        ``"grid"``: the paper's alpha grid, one Gaussian per (task, alpha) updated per
+        sample; after every sample it equals the batch :meth:`TaskLibrary.recognize` on all
+        samples so far. ``"kalman"``: the joint phase-and-weights EKF per task, which
+        follows speed changes within a movement and an uncertain onset.
+    n_alpha : int, optional
+        Grid size per task (grid method; default 25).
+    record : bool
+        Keep every sample and belief; :meth:`history` returns them as arrays.
+    obs_noise : float or array_like, shape (n_human,), optional
+        Sensor noise standard deviation of the stream (DoF units), replacing the one the
+        library was fitted with (:meth:`TaskLibrary.with_sensor_noise`).
+    recorder : SessionRecorder, optional
+        Every accepted sample is appended (and flushed) to it before the belief is updated,
+        so a crash leaves the stream on disk.
+    **options
+        The estimator's own settings: grid ``widen``, ``rule`` ("plugin" or "marginal");
+        kalman ``onset_std``, ``rate_noise``, ``rate_std``
+        (:class:`phasefilter.inference.GridBank`, :class:`phasefilter.inference.KalmanBank`).
+        An option the estimator does not take is a ``TypeError``.
+    """
+
+    def __init__(
+        self,
+        library: TaskLibrary,
+        method: str = DEFAULT_METHOD,
+        n_alpha: int | None = None,
+        *,
+        record: bool = False,
+        obs_noise: float | ArrayLike | None = None,
+        recorder: SessionRecorder | None = None,
+        **options: Any,
+    ) -> None:
+        if recorder is not None and not isinstance(recorder, SessionRecorder):
+            raise TypeError(
+                f"Expected recorder as a SessionRecorder, got {type(recorder).__name__}"
+            )
+        if recorder is not None and recorder.n_human != library.n_human:
+            raise ValueError(
+                f"Expected a recorder of {library.n_human} human DoFs, got {recorder.n_human}"
+            )
+        self.recorder = recorder
+        if not isinstance(library, TaskLibrary):
+            raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
+        if obs_noise is not None:
+            library = library.with_sensor_noise(obs_noise)
+        self.library = library
+        self._models = tuple(library[name] for name in library.names)
+        self.estimator = make_estimator(
+            method, self._models, **options_of({"n_alpha": n_alpha, **options})
+        )
+        self.method = self.estimator.name
+        self.record = bool(record)
+        self.reset()
+
+    def __repr__(self) -> str:
+        return (
+            f"OnlineFilter({self.estimator!r}, tasks={list(self.library.names)}, "
+            f"n_samples={self._n_samples}, t={self._t:.4g} s)"
+        )
+
+    # ---------------------------------------------------------------- state
+    def reset(self) -> None:
+        """Forget every sample (and the recorded history)."""
+        self._state = self.estimator.init()
+        self._t = 0.0
+        self._n_samples = 0
+        self._range_checked = False  # the units check runs on the first seen sample
+        self._records: list[tuple[float, FloatArray, Belief]] = []
+        self._belief = self._make_belief()
+
+    @property
+    def state(self) -> Any:
+        """The estimator's current (immutable) state."""
+        return self._state
+
+    @property
+    def belief(self) -> Belief:
+        """The latest belief (the prior before any sample)."""
+        return self._belief
+
+    @property
+    def n_human(self) -> int:
+        """Number of human DoFs P a sample must have."""
+        return self.library.n_human
+
+    def update(self, t: float, y: ArrayLike) -> Belief:
+        """Take one sample.
+
+        Parameters
+        ----------
+        t : float
+            Seconds since onset, >= 0 and not before the previous sample.
+        y : array_like, shape (n_human,)
+            NaN marks occluded components; an all-NaN sample advances time only.
+
+        Returns
+        -------
+        Belief
+
+        Raises
+        ------
+        ValueError, TypeError
+            On a bad sample; the filter state is then unchanged.
+        """
+        t = check_scalar(t, "t", minimum=0.0)
+        if t < self._t:
+            raise ValueError(
+                f"Expected t >= {self._t:.6g} (the previous sample's time; time must not go "
+                f"backwards), got {t:.6g}"
+            )
+        y = check_float_array(y, "y", ndim=1, allow_nan=True)
+        if y.shape != (self.n_human,):
+            raise ValueError(f"Expected y with shape ({self.n_human},), got {y.shape}")
+        if not self._range_checked and not np.isnan(y).all():
+            self._range_checked = warn_if_out_of_range(self.library, y[None, :]) or True
+        if self.recorder is not None:  # on disk before the belief changes
+            self.recorder.append(t, y)
+        state = self.estimator.update(self._state, t, y)
+        self._state, self._t = state, t
+        self._n_samples += 1
+        self._belief = self._make_belief()
+        if self.record:
+            self._records.append((t, y.copy(), self._belief))
+        return self._belief
+
+    def _make_belief(self) -> Belief:
+        return Belief.from_state(
+            self.estimator,
+            self._state,
+            self.library.names,
+            self.library.log_prior,
+            self._n_samples,
+        )
+
+    # --------------------------------------------------------------- beliefs
+    def alpha_posteriors(self) -> tuple[AlphaPosterior, ...]:
+        """Alpha posterior of every task on its grid (estimators with an alpha grid only)."""
+        posterior = getattr(self.estimator, "alpha_posterior", None)
+        if posterior is None:
+            raise ValueError(
+                f"Expected an estimator with an alpha grid for alpha_posteriors, got "
+                f"{self.method!r}; use belief.phase_maps"
+            )
+        return tuple(posterior(self._state, k) for k in range(len(self._models)))
+
+    #: The former name of :meth:`alpha_posteriors`.
+    phase_posteriors = alpha_posteriors
+
+    def _task_index(self, task: str | None) -> int:
+        return self._belief.index(task)
+
+    def weight_posterior(
+        self, task: str | None = None, average: bool = DEFAULT_AVERAGE
+    ) -> WeightPosterior:
+        """The latest belief's :meth:`~Belief.weight_posterior`."""
+        return self._belief.weight_posterior(task, average)
+
+    def predict(self, t_query: ArrayLike, task: str | None = None, **kwargs: Any) -> Any:
+        """The latest belief's :meth:`~Belief.predict` (same arguments and defaults)."""
+        return self._belief.predict(check_phase_times(t_query, "t_query"), task, **kwargs)
+
+    def predict_robot_mean(
+        self, t_query: ArrayLike, task: str | None = None, *, average: bool = True
+    ) -> FloatArray:
+        """Only the robot mean trajectory, the cheap path for a control loop.
+
+        Parameters
+        ----------
+        t_query : array_like, shape (n_steps,)
+        task : str, optional
+        average : bool
+            As in :meth:`predict`.
+
+        Returns
+        -------
+        array, shape (n_steps, n_robot)
+            Equal to ``predict(t_query, task, average=average, min_weight=0).robot.mean``.
+        """
+        t_query = check_phase_times(t_query, "t_query")
+        k = self._task_index(task)
+        return self.estimator.robot_mean(self._state, k, t_query, average)
+
+    def final_pose(self, task: str | None = None, **kwargs: Any) -> Any:
+        """The latest belief's :meth:`~Belief.final_pose`."""
+        return self._belief.final_pose(task, **kwargs)
+
+    # --------------------------------------------------------------- history
+    def history(self) -> FilterHistory:
+        """Every sample and belief so far, as arrays (requires ``record=True``)."""
+        if not self.record:
+            raise ValueError(
+                "Expected an OnlineFilter created with record=True to return a history"
+            )
+        names = self.library.names
+        rows = self._records
+
+        def column(get: Any) -> FloatArray:
+            return np.array([[get(b, n) for n in names] for _, _, b in rows]).reshape(
+                len(rows), len(names)
+            )
+
+        return FilterHistory(
+            names=names,
+            t=np.array([r[0] for r in rows]),
+            y=np.array([r[1] for r in rows]).reshape(len(rows), self.n_human),
+            probabilities=np.exp(
+                np.array([b.log_probabilities for _, _, b in rows]).reshape(len(rows), len(names))
+            ),
+            alpha=column(lambda b, n: b.alpha[n].value),
+            alpha_std=column(lambda b, n: b.alpha[n].std),
+            phase=column(lambda b, n: b.phase(task=n).value),
+            phase_std=column(lambda b, n: b.phase(task=n).std),
+            method=self.method,
+        )

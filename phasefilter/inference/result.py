@@ -1,0 +1,131 @@
+"""What an estimator run over a session keeps: every step's moments and beliefs.
+
+:class:`FilterResult` is the output of :func:`phasefilter.filter_session` and the input of
+:func:`phasefilter.smooth` (as filterpy's ``batch_filter`` output is ``rts_smoother``'s). Read
+as a :class:`phasefilter.inference.posterior.TaskPosterior` it is the belief at its last
+sample (equal to an :class:`phasefilter.OnlineFilter` fed the same samples).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter.inference.posterior import TaskPosterior
+from phasefilter.model.phase_map import PhaseMap
+from phasefilter.model.posterior import WeightPosterior
+from phasefilter.model.promp import InteractionProMP
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class FilterResult(TaskPosterior):
+    """Every step of an estimator run over a session (the input of a smoother).
+
+    Step ``j`` is the sample at ``t[j]``: the *predicted* moments are the state at ``t[j]``
+    before the sample, the *filtered* ones after it (as filterpy's ``batch_filter`` output
+    is ``rts_smoother``'s input).
+
+    Attributes
+    ----------
+    method : str
+    names : tuple of str
+        Task names.
+    state_names : tuple of str
+        The leading entries of the state vector; the human weights follow.
+    t : array, shape (n_samples,)
+    y : array, shape (n_samples, n_human)
+    predicted_mean, filtered_mean : arrays, shape (n_samples, n_tasks, n_state)
+    predicted_cov, filtered_cov : arrays, shape (n_samples, n_tasks, n_state, n_state), or None
+        None when :func:`phasefilter.filter_session` kept no covariances (long sessions).
+    log_evidence_increments : array, shape (n_samples, n_tasks)
+        ``log p(y_j | y_1..j-1, task)``; their cumulative sum is each task's log evidence.
+    log_probabilities : array, shape (n_samples, n_tasks)
+        Normalised ``log p(task | y_1..j)``.
+    phase_mean, phase_std, alpha_mean, alpha_std : arrays, shape (n_samples, n_tasks)
+        Posterior moments of the phase at ``t[j]`` and of the temporal scaling.
+    belief : Belief, optional
+        The belief after the last sample; the posterior interface (``task``,
+        ``phase(t)``, ``weight_posterior``, ``predict``, ...) reads it.
+    """
+
+    method: str
+    names: tuple[str, ...]
+    state_names: tuple[str, ...]
+    t: FloatArray
+    y: FloatArray
+    predicted_mean: FloatArray
+    predicted_cov: FloatArray | None
+    filtered_mean: FloatArray
+    filtered_cov: FloatArray | None
+    log_evidence_increments: FloatArray
+    log_probabilities: FloatArray
+    phase_mean: FloatArray
+    phase_std: FloatArray
+    alpha_mean: FloatArray
+    alpha_std: FloatArray
+    belief: Any = field(default=None, repr=False, compare=False)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of steps."""
+        return int(self.t.shape[0])
+
+    @property
+    def log_evidence(self) -> FloatArray:
+        """Each task's total log evidence, array shape (n_tasks,)."""
+        return self.log_evidence_increments.sum(axis=0)
+
+    def __repr__(self) -> str:
+        p = np.exp(self.log_probabilities[-1]) if self.n_samples else np.array([])
+        final = ", ".join(f"{n}={v:.3g}" for n, v in zip(self.names, p, strict=True))
+        return (
+            f"FilterResult(method={self.method!r}, n_samples={self.n_samples}, "
+            f"n_state={self.filtered_mean.shape[-1]}, final p: {final})"
+        )
+
+    def timing_path(self, k: int, duration: float) -> FloatArray:
+        """Task ``k``'s filtered ``(z, log zdot)`` at every step, array shape (n_samples, 2).
+
+        The estimator's own phase state where it has one (``state_names`` starting with
+        ``phase, log_rate``); otherwise the constant-speed map of its alpha mean,
+        ``z = alpha t / D_nom`` (``duration`` is ``D_nom``, s).
+        """
+        if self.state_names[:2] == ("phase", "log_rate"):
+            return self.filtered_mean[:, k, :2].copy()
+        rate = np.maximum(self.alpha_mean[:, k], 1e-9) / duration
+        return np.stack([rate * self.t, np.log(rate)], axis=1)
+
+    def final_human_weights(self, k: int) -> FloatArray:
+        """Task ``k``'s human-weight mean after the last sample, shape (n_human * n_basis,)."""
+        return self.filtered_mean[-1, k, len(self.state_names) :].copy()
+
+    # ------------------------------------------------ the posterior interface
+    def _final(self) -> Any:
+        if self.belief is None:
+            raise ValueError(
+                "Expected a FilterResult from filter_session (it holds the final belief); "
+                "this one was built without it"
+            )
+        return self.belief
+
+    @property
+    def _log_probs(self) -> FloatArray:
+        return self._final().log_probabilities
+
+    @property
+    def _time(self) -> float:
+        return self._final().t
+
+    def _model(self, k: int) -> InteractionProMP:
+        return self._final()._model(k)
+
+    def _phase_map(self, k: int) -> PhaseMap:
+        return self._final()._phase_map(k)
+
+    def _weight_posterior(self, k: int, average: bool) -> WeightPosterior:
+        return self._final()._weight_posterior(k, average)

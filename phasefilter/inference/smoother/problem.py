@@ -1,0 +1,134 @@
+"""What one task's factor graph is made of, as plain arrays (no gtsam objects).
+
+The variables (``gtsam`` is imported only when a graph is built, :func:`gtsam_module`):
+
+- ``eps`` (key ``w0``): the human weights, whitened, ``w_H = mu_H + L eps`` with
+  ``L L^T = Sigma_HH`` from an eigendecomposition (directions of zero prior variance are
+  dropped, so a rank-deficient covariance cannot give a silently wrong MAP) and a unit
+  Gaussian prior on ``eps``. The robot weights are recovered exactly from ``w_H``.
+- ``timing="variable"``: a phase state ``x_i = (z_i, log zdot_i)`` per sample (keys
+  ``x0, x1, ..``), the Kalman filter's process model between consecutive samples
+  (:func:`phasefilter.inference.kalman.transition`; the noise of
+  :func:`~phasefilter.inference.kalman.process_noise` with ``dt`` floored at
+  :data:`DT_FLOOR`, evaluated once at the initial estimate) and the filter's prior
+  predicted to the first sample.
+- ``timing="constant"``: the paper's model, one temporal scaling ``alpha`` (key ``a0``)
+  with the model's ``N(alpha_mean, alpha_std^2)`` prior and ``z_i = alpha t_i / D_nom``; with
+  ``alpha=`` given it is known and the graph is linear in ``eps``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter.inference.kalman import KalmanBank
+from phasefilter.model.promp import InteractionProMP
+
+FloatArray = NDArray[np.float64]
+
+RANK_TOL = 1e-10  # relative eigenvalue below which a prior direction counts as zero
+
+
+def gtsam_module() -> Any:
+    """``gtsam``, imported on first use, or an ImportError naming the extra to install."""
+    try:
+        import gtsam
+    except ImportError as exc:  # pragma: no cover - gtsam is in [all]
+        raise ImportError(
+            "Smoothing needs gtsam: pip install 'phasefilter[smooth]' (or '[all]')"
+        ) from exc
+    return gtsam
+
+
+@dataclass(frozen=True, eq=False)
+class TaskProblem:
+    """Everything one task's graph needs, as plain arrays (no gtsam objects).
+
+    Attributes
+    ----------
+    model : InteractionProMP
+    t : array, shape (n_samples,)
+        Seconds since onset.
+    y : array, shape (n_samples, n_human), NaN = not seen
+    factor : array, shape (n_human * n_basis, rank)
+        ``L`` with ``L L^T = Sigma_HH``.
+    prior_mean, prior_cov : arrays, shapes (2,) and (2, 2)
+        Prior of the first phase state ``(z, log zdot)`` at ``t[0]`` (variable timing).
+    rate_noise : float
+        ``q`` of the log rate (1/s).
+    """
+
+    model: InteractionProMP
+    t: FloatArray
+    y: FloatArray
+    factor: FloatArray
+    prior_mean: FloatArray
+    prior_cov: FloatArray
+    rate_noise: float
+    rows: tuple[FloatArray, FloatArray] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        sample, dof = np.nonzero(~np.isnan(self.y))
+        object.__setattr__(self, "rows", (sample, dof))
+
+    @property
+    def rank(self) -> int:
+        """Dimension of ``eps``."""
+        return int(self.factor.shape[1])
+
+    @property
+    def n_observed(self) -> int:
+        """Observed scalar components."""
+        return int(self.rows[0].size)
+
+    def weights_h(self, eps: FloatArray) -> FloatArray:
+        """``w_H = mu_H + L eps``, shape (n_human * n_basis,)."""
+        return self.model.mean[: self.factor.shape[0]] + self.factor @ eps
+
+    def eps_of(self, w_h: FloatArray) -> FloatArray:
+        """Least-squares ``eps`` with ``mu_H + L eps`` closest to ``w_h``."""
+        return np.linalg.lstsq(self.factor, w_h - self.model.mean[: self.factor.shape[0]])[0]
+
+    def log_normalizer(self) -> float:
+        """Sum of ``-0.5 log det(2 pi C)`` of the observation noise of every observed row."""
+        var = self.model.noise_var[self.rows[1]]
+        return float(-0.5 * np.sum(np.log(2 * np.pi * var)))
+
+
+def whitening_factor(cov: FloatArray) -> FloatArray:
+    """``L`` (n, rank) with ``L L^T = cov`` from the eigenvalues above ``RANK_TOL`` * max."""
+    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    keep = vals > RANK_TOL * max(float(vals.max()), 0.0)
+    return vecs[:, keep] * np.sqrt(vals[keep])
+
+
+def make_problem(
+    model: InteractionProMP,
+    t: FloatArray,
+    y: FloatArray,
+    onset_std: float | None = None,
+    rate_noise: float | None = None,
+    rate_std: float | None = None,
+) -> TaskProblem:
+    """The graph data of one task; the phase prior and ``q`` are the Kalman filter's."""
+    options = {
+        key: value
+        for key, value in (("onset_std", onset_std), ("rate_noise", rate_noise))
+        if value is not None
+    }
+    bank = KalmanBank((model,), rate_std=rate_std, **options)
+    state = bank.predict(bank.init(), float(t[0]) if t.size else 0.0)
+    n_h = model.n_human_weights
+    return TaskProblem(
+        model,
+        t,
+        y,
+        whitening_factor(model.cov[:n_h, :n_h]),
+        state.mean[0, :2].copy(),
+        state.cov[0, :2, :2].copy(),
+        float(bank.rate_noise[0]),
+    )

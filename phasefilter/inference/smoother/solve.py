@@ -1,0 +1,417 @@
+"""Batch smoothing: build a task's graph, solve it by Levenberg-Marquardt, read the posterior.
+
+:func:`smooth` is the front end. The batch smoother is Levenberg-Marquardt with tight
+tolerances, started from a forward pass (a :class:`phasefilter.FilterResult`); the posterior
+is the Laplace approximation at the MAP, from ``gtsam.Marginals``, and each task's evidence
+the Laplace-approximate ``log p(session | task)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter._validation import check_choice, check_int, check_scalar
+from phasefilter.inference.kalman import KalmanBank
+from phasefilter.inference.result import FilterResult
+from phasefilter.inference.smoother.factors import (
+    clipped_log_rate,
+    constant_factor,
+    graph_keys,
+    motion_log_normalizer,
+    motion_whitener,
+    row_segments,
+    segment_factor,
+    unit_noise,
+)
+from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module, make_problem
+from phasefilter.inference.smoother.result import SmoothResult, TaskSmooth
+from phasefilter.io.session import Session
+from phasefilter.model.library import TaskLibrary
+from phasefilter.model.phase_map import log_normalize
+from phasefilter.model.promp import InteractionProMP
+
+FloatArray = NDArray[np.float64]
+
+METHODS = ("batch", "fixed-lag")
+TIMINGS = ("variable", "constant")
+DEFAULT_SEGMENT = 20
+DEFAULT_LAG = 1.0  # s
+# Levenberg-Marquardt: stop when the cost (about 0.5 chi^2) changes by < 1e-9 relative or
+# 1e-9 absolute; gtsam's defaults (1e-5) stop short of the MAP on the weight-phase coupling
+RELATIVE_TOL = 1e-9
+ABSOLUTE_TOL = 1e-9
+MAX_ITERATIONS = 200
+START_LOG_RATIO = 7.0  # nats: start at grid nodes with >= 1e-3 of the best's posterior
+
+
+@dataclass(frozen=True, eq=False)
+class Graph:
+    """A task's factor graph with its initial values and bookkeeping (gtsam objects)."""
+
+    problem: TaskProblem
+    timing: str
+    graph: Any
+    initial: Any
+    log_normalizer: float
+    alpha: float | None
+
+
+def build_graph(
+    problem: TaskProblem,
+    timing: str = "variable",
+    init_states: FloatArray | None = None,
+    init_weights_h: FloatArray | None = None,
+    alpha: float | None = None,
+    segment: int = DEFAULT_SEGMENT,
+    noise_log_rates: FloatArray | None = None,
+) -> Graph:
+    """The factor graph of one task.
+
+    Parameters
+    ----------
+    problem : TaskProblem
+    timing : {"variable", "constant"}
+    init_states : array, shape (n_samples, 2), optional
+        Initial ``(z, log zdot)`` per sample (variable timing); also where the motion noise
+        is evaluated. Default: the prior mean run forward at its rate.
+    init_weights_h : array, shape (n_human * n_basis,), optional
+        Initial human weights; default the prior mean.
+    alpha : float, optional
+        Constant timing only: a known temporal scaling (no alpha variable).
+    segment : int
+        Samples per factor.
+    noise_log_rates : array, shape (n_samples - 1,), optional
+        Log rates at which each step's motion noise is evaluated (it is then fixed).
+        Default the initial states' log rates, clipped to the prior mean
+        +- ``NOISE_RATE_SPREAD`` prior stds (a forward filter that has lost a wrong task
+        can report rates of e^-10, whose noise would make the system singular).
+    """
+    gtsam = gtsam_module()
+    w_key, x_key, a_key = graph_keys()
+    model, n = problem.model, problem.t.size
+    graph, initial = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    graph.add(gtsam.PriorFactorVector(w_key, np.zeros(problem.rank), unit_noise(problem.rank)))
+    eps0 = np.zeros(problem.rank) if init_weights_h is None else problem.eps_of(init_weights_h)
+    initial.insert(w_key, eps0)
+    log_norm = -0.5 * problem.rank * np.log(2 * np.pi) + problem.log_normalizer()
+    if timing == "constant":
+        if alpha is None:
+            noise = gtsam.noiseModel.Isotropic.Sigma(1, model.alpha_std)
+            graph.add(gtsam.PriorFactorVector(a_key, np.array([model.alpha_mean]), noise))
+            initial.insert(a_key, np.array([model.alpha_mean]))
+            log_norm += -0.5 * np.log(2 * np.pi * model.alpha_std**2)
+        rows = np.arange(problem.n_observed)
+        for chunk in np.array_split(rows, max(1, int(np.ceil(rows.size / (4 * segment))))):
+            if chunk.size:
+                graph.add(constant_factor(problem, chunk, alpha))
+        return Graph(problem, timing, graph, initial, float(log_norm), alpha)
+    if init_states is None:
+        rate = np.exp(problem.prior_mean[1])
+        init_states = np.stack(
+            [
+                problem.prior_mean[0] + rate * (problem.t - problem.t[0]),
+                np.full(n, problem.prior_mean[1]),
+            ],
+            axis=1,
+        )
+    init_states = np.asarray(init_states, dtype=np.float64)
+    graph.add(
+        gtsam.PriorFactorVector(
+            x_key(0), problem.prior_mean, gtsam.noiseModel.Gaussian.Covariance(problem.prior_cov)
+        )
+    )
+    log_norm += -0.5 * np.linalg.slogdet(2 * np.pi * problem.prior_cov)[1]
+    if noise_log_rates is None:
+        noise_log_rates = clipped_log_rate(problem, init_states[:-1, 1])
+    whitener = motion_whitener(problem, np.asarray(noise_log_rates), np.diff(problem.t))
+    log_norm += motion_log_normalizer(whitener)
+    for i in range(n):
+        initial.insert(x_key(i), init_states[i].copy())
+    for states, rows in row_segments(problem, segment):
+        graph.add(segment_factor(problem, states, rows, whitener[states[:-1]]))
+    return Graph(problem, timing, graph, initial, float(log_norm), None)
+
+
+def optimize(g: Graph, max_iterations: int = MAX_ITERATIONS) -> tuple[Any, int]:
+    """Levenberg-Marquardt with tight tolerances; returns (values, iterations)."""
+    gtsam = gtsam_module()
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(RELATIVE_TOL)
+    params.setAbsoluteErrorTol(ABSOLUTE_TOL)
+    params.setMaxIterations(max_iterations)
+    optimizer = gtsam.LevenbergMarquardtOptimizer(g.graph, g.initial, params)
+    values = optimizer.optimize()
+    return values, int(optimizer.iterations())
+
+
+def laplace_log_evidence(g: Graph, values: Any) -> float:
+    """``log p(y)`` by the Laplace approximation at ``values`` (exact for a linear graph).
+
+    ``log p(y, x*) + d/2 log 2 pi - 1/2 log det(J^T J)``, with ``J`` the whitened Jacobian of
+    every factor at ``x*`` (the Gauss-Newton Hessian) and ``d`` the number of unknowns.
+    """
+    linear = g.graph.linearize(values)
+    dim = sum(values.atVector(k).size for k in values.keys())  # noqa: SIM118 (gtsam Values)
+    # an explicit COLAMD ordering: the default one of ``eliminateMultifrontal()`` reported
+    # well-conditioned systems here (eigenvalues 1 .. 1.6e7) as indeterminate
+    ordering = gtsam_module().Ordering.ColamdGaussianFactorGraph(linear)
+    try:
+        logdet_r = linear.eliminateMultifrontal(ordering).logDeterminant()  # = 1/2 log det H
+    except RuntimeError:  # "indeterminate" on some stiff but well-posed chains: go dense
+        sign, logdet = np.linalg.slogdet(linear.hessian()[0])
+        if sign <= 0:
+            raise ValueError("The smoothed posterior is not positive definite") from None
+        logdet_r = 0.5 * logdet
+    log_joint = g.log_normalizer - g.graph.error(values)
+    return float(log_joint + 0.5 * dim * np.log(2 * np.pi) - logdet_r)
+
+
+def joint_marginals(
+    g: Graph, values: Any, keys: Sequence[int]
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Laplace marginals of ``eps`` and, jointly with it, of each key in ``keys``.
+
+    From ``gtsam.Marginals``; when gtsam's elimination declares the system indeterminate
+    (it does for some stiff, well-posed chains of 500 phase states) the same quantities
+    come from the dense Gauss-Newton Hessian (``GaussianFactorGraph.hessian``), inverted
+    by its eigendecomposition.
+
+    Returns
+    -------
+    cov_eps : array, shape (rank, rank)
+    cov_keys : array, shape (n_keys, d, d)
+    cross : array, shape (n_keys, d, rank)
+        ``Cov(key, eps)``.
+    """
+    gtsam = gtsam_module()
+    w_key = graph_keys()[0]
+    rank = g.problem.rank
+    dims = [values.atVector(k).size for k in keys]
+    try:
+        marginals = gtsam.Marginals(g.graph, values)
+        if not keys:
+            return marginals.marginalCovariance(w_key), np.zeros((0, 0, 0)), np.zeros((0, 0, rank))
+        blocks = [marginals.jointMarginalCovariance(gtsam.KeyVector([w_key, k])) for k in keys]
+        cov_eps = blocks[0].at(w_key, w_key)
+        cov_keys = np.stack([b.at(k, k) for b, k in zip(blocks, keys, strict=True)])
+        cross = np.stack([b.at(k, w_key) for b, k in zip(blocks, keys, strict=True)])
+        return cov_eps, cov_keys, cross
+    except RuntimeError:
+        pass
+    ordering = gtsam.Ordering()
+    for k in [w_key, *keys]:
+        ordering.push_back(k)
+    hessian, _ = g.graph.linearize(values).hessian(ordering)
+    vals, vecs = np.linalg.eigh(0.5 * (hessian + hessian.T))
+    if vals.min() <= 0:
+        raise ValueError("The smoothed posterior is not positive definite (degenerate graph)")
+    cov = (vecs / vals) @ vecs.T
+    if not keys:
+        return cov[:rank, :rank], np.zeros((0, 0, 0)), np.zeros((0, 0, rank))
+    d = dims[0]
+    starts = rank + d * np.arange(len(keys))
+    idx = starts[:, None] + np.arange(d)[None, :]
+    cov_keys = cov[idx[:, :, None], idx[:, None, :]]
+    cross = cov[idx, :rank]
+    return cov[:rank, :rank], cov_keys, cross
+
+
+def _task_smooth(
+    name: str, g: Graph, values: Any, iterations: int, log_evidence: float
+) -> TaskSmooth:
+    """Read the MAP and the joint marginals (weights with each anchor) out of gtsam."""
+    w_key, x_key, a_key = graph_keys()
+    problem = g.problem
+    eps = values.atVector(w_key)
+    L = problem.factor
+    if g.timing == "constant" and g.alpha is not None:
+        keys = []
+        state_mean = np.array([[g.alpha]])
+    else:
+        keys = [a_key] if g.timing == "constant" else [x_key(i) for i in range(problem.t.size)]
+        state_mean = np.stack([values.atVector(k) for k in keys])
+    cov_eps, state_cov, cross_eps = joint_marginals(g, values, keys)
+    if not keys:
+        state_cov, cross_eps = np.zeros((1, 1, 1)), np.zeros((1, 1, problem.rank))
+    state_cross = cross_eps @ L.T
+    cov_h = L @ cov_eps @ L.T
+    return TaskSmooth(
+        name,
+        problem.model,
+        g.timing,
+        problem.t.copy() if g.timing == "variable" else np.zeros(1),
+        state_mean,
+        0.5 * (state_cov + np.swapaxes(state_cov, 1, 2)),
+        state_cross,
+        problem.weights_h(eps),
+        0.5 * (cov_h + cov_h.T),
+        log_evidence,
+        problem.n_observed,
+        iterations,
+    )
+
+
+def smooth_task(
+    model: InteractionProMP,
+    t: FloatArray,
+    y: FloatArray,
+    *,
+    name: str = "task",
+    timing: str = "variable",
+    alpha: float | None = None,
+    init_states: FloatArray | None = None,
+    init_weights_h: FloatArray | None = None,
+    segment: int = DEFAULT_SEGMENT,
+    **options: Any,
+) -> TaskSmooth:
+    """Batch-smooth one task's observations (see :func:`smooth`).
+
+    Constant timing with alpha unknown starts Levenberg-Marquardt at every node of the
+    alpha grid (:func:`phasefilter.phase_posterior`) with at least 1e-3 of the best node's
+    posterior and keeps the best MAP: the joint posterior of alpha and the weights can have
+    near-equal modes a cell apart, and one start finds either.
+    """
+    problem = make_problem(model, t, y, **options)
+    g = build_graph(problem, timing, init_states, init_weights_h, alpha, segment)
+    if timing == "constant" and alpha is None:
+        best = None
+        for start in _grid_modes(model, t, y):
+            g.initial.update(graph_keys()[2], np.array([start]))
+            values, iterations = optimize(g)
+            if best is None or g.graph.error(values) < g.graph.error(best[0]):
+                best = (values, iterations)
+        values, iterations = best
+    else:
+        values, iterations = optimize(g)
+    return _task_smooth(name, g, values, iterations, laplace_log_evidence(g, values))
+
+
+def _grid_modes(model: InteractionProMP, t: FloatArray, y: FloatArray) -> FloatArray:
+    """Start alphas: grid nodes within ``START_LOG_RATIO`` of the grid posterior's best."""
+    from phasefilter.inference.alpha_grid import phase_posterior
+
+    post = phase_posterior(model, t, y)
+    return post.alphas[post.log_prob >= post.log_prob.max() - START_LOG_RATIO]
+
+
+def _as_library(library_or_model: TaskLibrary | InteractionProMP) -> TaskLibrary:
+    if isinstance(library_or_model, TaskLibrary):
+        return library_or_model
+    if isinstance(library_or_model, InteractionProMP):
+        return TaskLibrary({"task": library_or_model})
+    raise TypeError(
+        "Expected library_or_model as a TaskLibrary or an InteractionProMP, got "
+        f"{type(library_or_model).__name__}"
+    )
+
+
+def smooth(
+    library_or_model: TaskLibrary | InteractionProMP,
+    session: Session | FilterResult,
+    method: str = "batch",
+    *,
+    lag: float = DEFAULT_LAG,
+    timing: str = "variable",
+    alpha: float | None = None,
+    segment: int = DEFAULT_SEGMENT,
+    progress: bool = False,
+    **options: Any,
+) -> SmoothResult:
+    """Smooth a recorded session under every task: task, phase over time, weights, robot.
+
+    Parameters
+    ----------
+    library_or_model : TaskLibrary or InteractionProMP
+        A single model is smoothed as a one-task library named ``"task"``.
+    session : Session or FilterResult
+        A recorded session (times in seconds since onset, >= 0, the library's human DoFs,
+        NaN = not seen), or a forward pass over one (:func:`phasefilter.filter_session`
+        with any estimator), which the smoother then starts from instead of running the
+        Kalman filter itself.
+    method : {"batch", "fixed-lag"}
+        ``"batch"``: Levenberg-Marquardt over the whole session, initialised from the
+        forward pass; tasks compared by their Laplace-approximate evidence.
+        ``"fixed-lag"``: every sample's timing as :class:`FixedLagSmoother` knew it ``lag``
+        seconds after it (its weight-timing correlation dropped), the weights from the
+        last update and the task probabilities of the forward Kalman filter.
+    lag : float
+        Fixed-lag window (s).
+    timing : {"variable", "constant"}
+        A phase state per sample (speed may change, unknown onset) or the paper's single
+        alpha (batch only).
+    alpha : float, optional
+        ``timing="constant"``: a known alpha (the phase is then known).
+    segment : int
+        Samples per gtsam factor (speed only; the result does not depend on it).
+    progress : bool
+        Progress bar over tasks.
+    **options
+        ``onset_std``, ``rate_noise``, ``rate_std``: as for the Kalman filter.
+
+    Returns
+    -------
+    SmoothResult
+    """
+    from phasefilter.inference.run import filter_session
+
+    library = _as_library(library_or_model)
+    method = check_choice(method, "method", METHODS)
+    timing = check_choice(timing, "timing", TIMINGS)
+    segment = check_int(segment, "segment", minimum=1)
+    lag = check_scalar(lag, "lag", minimum=0.0, strict_min=True)
+    if alpha is not None:
+        if timing != "constant":
+            raise ValueError("Expected alpha only with timing='constant' (a known alpha)")
+        alpha = check_scalar(alpha, "alpha", minimum=0.0, strict_min=True)
+    if method == "fixed-lag" and timing != "variable":
+        raise ValueError("Expected timing='variable' with method='fixed-lag'")
+    unknown = set(options) - set(KalmanBank.option_names)
+    if unknown:
+        raise TypeError(
+            f"Unexpected options {sorted(unknown)}; smooth takes {list(KalmanBank.option_names)}"
+        )
+    if isinstance(session, FilterResult):
+        forward = session
+        if forward.names != library.names:
+            raise ValueError(
+                f"Expected a forward pass over the library's tasks {list(library.names)}, got "
+                f"{list(forward.names)}"
+            )
+        session = Session(forward.t, forward.y)
+    else:
+        forward = filter_session(library, session, "kalman", **options)  # validates it
+    if session.n_samples == 0 or not np.isfinite(session.y).any():
+        raise ValueError("Expected a session with at least one observed sample")
+    if method == "fixed-lag":
+        from phasefilter.inference.smoother.fixed_lag import smooth_fixed_lag
+
+        return smooth_fixed_lag(library, session, lag, forward, progress, options)
+    tasks = {}
+    names = library.names
+    steps = enumerate(names)
+    if progress:
+        from tqdm.auto import tqdm
+
+        steps = tqdm(list(steps), desc="smoothing", unit="task")
+    for k, name in steps:
+        tasks[name] = smooth_task(
+            library[name],
+            session.t,
+            session.y,
+            name=name,
+            timing=timing,
+            alpha=alpha,
+            init_states=forward.timing_path(k, library[name].duration),
+            init_weights_h=forward.final_human_weights(k),
+            segment=segment,
+            **options,
+        )
+    evidence = np.array([tasks[n].log_evidence for n in names])
+    return SmoothResult(
+        names, method, timing, tasks, log_normalize(evidence + library.log_prior), session
+    )

@@ -1,0 +1,141 @@
+"""Demonstrations in and out as one CSV table: your own recordings into a task library.
+
+Layout (one row per sample; the header names the columns; ``#`` lines are comments)::
+
+    task,demo,t,human_0,human_1,human_2,robot_0,...,robot_6
+    plate_handover,0,0.00,0.41,0.02,0.13,0.10,...
+    plate_handover,0,0.02,0.41,0.02,0.14,0.10,...
+    ...
+    screw_handover,7,0.00,...
+
+- ``task``: the task's name; ``demo``: any label of the trial within its task (rows of one
+  trial together, in time order);
+- ``t``: seconds; a trial's first row is its onset (times are re-based to start at 0, so
+  start each trial at the onset of the human movement, or trim it with
+  :func:`phasefilter.trim_to_onset`);
+- ``human_*``: the observed human DoFs (e.g. a wrist's XYZ in metres), at least one;
+  ``robot_*``: the robot DoFs (e.g. joint angles in radians), possibly none. Every cell of a
+  demonstration must be a finite number.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as stdio
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from phasefilter.io import archive
+from phasefilter.model.demonstration import Demonstration
+
+KEY_COLUMNS = ("task", "demo", "t")
+
+
+def _split_header(header: list[str], path: Path) -> tuple[list[int], list[int]]:
+    if [h.strip() for h in header[:3]] != list(KEY_COLUMNS):
+        raise ValueError(
+            f"Cannot read {path}: expected the header to start with task,demo,t, got "
+            f"{','.join(header[:3])!r}"
+        )
+    human = [i for i, h in enumerate(header) if h.strip().startswith("human")]
+    robot = [i for i, h in enumerate(header) if h.strip().startswith("robot")]
+    other = set(range(3, len(header))) - set(human) - set(robot)
+    if not human or other:
+        raise ValueError(
+            f"Cannot read {path}: expected human_* columns (at least one) and robot_* columns "
+            f"after task,demo,t, got {header[3:]}"
+        )
+    return human, robot
+
+
+def read_demonstrations(path: str | os.PathLike[str]) -> dict[str, list[Demonstration]]:
+    """Demonstrations grouped by task from a CSV file in the layout of the module doc.
+
+    Returns
+    -------
+    dict of task name -> list of Demonstration, in order of first appearance.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    ValueError
+        Wrong header, a non-numeric or missing cell (with its line number), or a trial
+        that is not a valid :class:`Demonstration` (e.g. times not increasing).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"No such demonstration file: {path}")
+    rows: dict[tuple[str, str], list[tuple[int, list[str]]]] = {}
+    with path.open(newline="") as fh:
+        lines = (line for line in fh if not line.lstrip().startswith("#"))
+        reader = csv.reader(lines)
+        header = next(reader, None)
+        if header is None:
+            raise ValueError(f"Cannot read {path}: the file is empty")
+        human, robot = _split_header(header, path)
+        for number, row in enumerate(reader, start=2):
+            if not row:
+                continue
+            if len(row) != len(header):
+                raise ValueError(
+                    f"Cannot read {path}: line {number} has {len(row)} cells, the header "
+                    f"{len(header)}"
+                )
+            rows.setdefault((row[0].strip(), row[1].strip()), []).append((number, row))
+    out: dict[str, list[Demonstration]] = {}
+    for (task, label), trial in rows.items():
+        try:
+            values = np.array([[float(row[i]) for i in [2, *human, *robot]] for _, row in trial])
+        except ValueError as exc:
+            raise ValueError(
+                f"Cannot read {path}: a non-numeric cell in task {task!r}, demo {label!r} "
+                f"(lines {trial[0][0]}-{trial[-1][0]}): {exc}"
+            ) from exc
+        try:
+            demo = Demonstration(
+                values[:, 0],
+                values[:, 1 : 1 + len(human)],
+                values[:, 1 + len(human) :] if robot else None,
+            )
+        except ValueError as exc:
+            raise ValueError(f"Cannot read {path}: task {task!r}, demo {label!r}: {exc}") from exc
+        out.setdefault(task, []).append(demo)
+    if not out:
+        raise ValueError(f"Cannot read {path}: no samples after the header")
+    return out
+
+
+def write_demonstrations(
+    path: str | os.PathLike[str], demos_by_task: Mapping[str, Sequence[Demonstration]]
+) -> Path:
+    """Write demonstrations grouped by task as one CSV file (atomically); returns the path."""
+    path = Path(path)
+    items = [(task, d) for task, demos in demos_by_task.items() for d in demos]
+    if not items:
+        raise ValueError("Expected at least one demonstration to write")
+    n_human, n_robot = items[0][1].n_human, items[0][1].n_robot
+    header = list(KEY_COLUMNS) + [f"human_{i}" for i in range(n_human)]
+    header += [f"robot_{j}" for j in range(n_robot)]
+
+    text = stdio.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(header)
+    counters: dict[str, int] = {}
+    for task, demo in items:
+        if (demo.n_human, demo.n_robot) != (n_human, n_robot):
+            raise ValueError(
+                f"Expected every demonstration with ({n_human}, {n_robot}) DoFs, got "
+                f"({demo.n_human}, {demo.n_robot}) in task {task!r}"
+            )
+        label = counters.get(task, 0)
+        counters[task] = label + 1
+        for j in range(demo.n_steps):
+            cells = [demo.t[j], *demo.human[j], *demo.robot[j]]
+            writer.writerow([task, label, *(repr(float(c)) for c in cells)])
+    data = text.getvalue().encode("utf-8")
+    archive.atomic_write(path, lambda handle: handle.write(data))
+    return path

@@ -1,0 +1,278 @@
+"""Recordings from motion capture and robot logs in, beliefs out (C3D, MCAP).
+
+Optional dependencies (``pip install "phasefilter[formats]"``): ``c3d`` for C3D files,
+``mcap`` for MCAP files, ``mcap-ros2-support`` for ROS 2 messages in them. Each is imported
+only by the function that needs it.
+
+- :func:`read_c3d_marker`: one marker's trajectory (e.g. a wrist marker) from a C3D motion
+  capture file, in metres, with the frames where the marker was not seen as NaN;
+- :func:`read_mcap_positions`: a topic of positions from an MCAP file, JSON-encoded (fields
+  ``x, y, z``, a ``position`` object with them, or a list ``position``) or a ROS 2 bag's
+  ``geometry_msgs`` Point / PointStamped / Pose / PoseStamped (``mcap-ros2-support``), as a
+  :class:`phasefilter.Session`;
+- :func:`write_beliefs_mcap`: the beliefs of an online-filter run (task probabilities, phase
+  and alpha of every task with their stds, the predicted robot joints) as JSON messages with
+  JSON schemas on ``/phasefilter/belief`` and ``/phasefilter/robot``, so a session can be
+  replayed and inspected in Foxglove; :func:`read_beliefs_mcap` reads them back.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter.io import archive
+from phasefilter.io.session import Session
+
+FloatArray = NDArray[np.float64]
+
+BELIEF_TOPIC = "/phasefilter/belief"
+ROBOT_TOPIC = "/phasefilter/robot"
+_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
+
+
+def _require(module: str, extra: str = "formats") -> Any:
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        raise ModuleNotFoundError(
+            f'{module} is needed here; install it with pip install "phasefilter[{extra}]"',
+            name=module,
+        ) from exc
+
+
+def read_c3d_marker(path: str | os.PathLike[str], marker: str) -> tuple[FloatArray, FloatArray]:
+    """One marker's trajectory from a C3D file.
+
+    Parameters
+    ----------
+    path : path-like
+    marker : str
+        The marker's label (``POINT:LABELS``), compared without surrounding blanks.
+
+    Returns
+    -------
+    t : array, shape (n_frames,)
+        Seconds from the first frame (frame rate ``POINT:RATE``).
+    xyz : array, shape (n_frames, 3)
+        Metres (converted from ``POINT:UNITS``); NaN where the marker was not seen.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        No such file, not a C3D file, or no marker of that name (the message lists them).
+    """
+    c3d = _require("c3d")
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"No such C3D file: {path}")
+    with path.open("rb") as handle:
+        try:
+            reader = c3d.Reader(handle)
+        except Exception as exc:  # the library raises plain errors on foreign files
+            raise ValueError(f"Cannot read {path}: not a C3D file ({exc})") from exc
+        labels = [str(label).strip() for label in reader.point_labels]
+        if marker not in labels:
+            raise ValueError(f"No marker {marker!r} in {path}; it has {labels}")
+        index = labels.index(marker)
+        try:
+            units = str(reader.get_string("POINT:UNITS")).strip().lower()
+        except Exception:  # no POINT:UNITS parameter: C3D's default is millimetres
+            units = "mm"
+        if units not in _UNITS:
+            raise ValueError(f"Cannot read {path}: unknown POINT:UNITS {units!r}")
+        scale = _UNITS[units]
+        rate = float(reader.point_rate)
+        rows = []
+        for _, points, _ in reader.read_frames():
+            xyz = np.array(points[index, :3], dtype=np.float64)
+            if points[index, 3] < 0:  # the residual is -1 where the marker was not seen
+                xyz[:] = np.nan
+            rows.append(xyz)
+    xyz = np.array(rows) * scale
+    return np.arange(xyz.shape[0]) / rate, xyz
+
+
+def _position(message: Any, path: Path, topic: str) -> list[float]:
+    """x, y, z of a decoded message: a JSON dict or a ROS 2 message object."""
+    if isinstance(message, dict):
+        if all(k in message for k in "xyz"):
+            return [message["x"], message["y"], message["z"]]
+        pos = message.get("position")
+        if isinstance(pos, dict) and all(k in pos for k in "xyz"):
+            return [pos["x"], pos["y"], pos["z"]]
+        if isinstance(pos, list):
+            return pos
+    else:  # ROS 2: Point, PointStamped (.point), Pose (.position), PoseStamped (.pose.position)
+        for path_ in (("point",), ("pose", "position"), ("position",), ()):
+            obj = message
+            for attr in path_:
+                obj = getattr(obj, attr, None)
+            if obj is not None and all(hasattr(obj, k) for k in "xyz"):
+                return [obj.x, obj.y, obj.z]
+    raise ValueError(
+        f"Cannot read {path}: messages on {topic!r} need x, y, z, a position or point "
+        "(geometry_msgs Point, PointStamped, Pose, PoseStamped, or JSON)"
+    )
+
+
+def _decoder(channel: Any, schema: Any, path: Path, topic: str) -> Any:
+    """A function bytes -> message for the channel's encoding (JSON, or ROS 2 CDR)."""
+    if channel.message_encoding == "json":
+        return json.loads
+    if channel.message_encoding == "cdr":
+        _require("mcap_ros2", "formats")
+        from mcap_ros2.decoder import DecoderFactory
+
+        decode = DecoderFactory().decoder_for(channel.message_encoding, schema)
+        if decode is not None:
+            return decode
+    raise ValueError(
+        f"Cannot read {path}: {topic!r} is {channel.message_encoding!r}-encoded; JSON and "
+        "ROS 2 (cdr) messages are read"
+    )
+
+
+def read_mcap_positions(path: str | os.PathLike[str], topic: str) -> Session:
+    """A session from one topic of positions in an MCAP file (JSON or ROS 2 messages).
+
+    ROS 2 bags recorded as MCAP (``ros2 bag record -s mcap``) work directly for
+    ``geometry_msgs`` Point, PointStamped, Pose and PoseStamped (needs ``mcap-ros2-support``,
+    in the ``formats`` extra). Times are the messages' log times, re-based to the first
+    message (seconds). A JSON coordinate that is ``null`` is a sample not seen (NaN).
+    """
+    _require("mcap")
+    from mcap.reader import make_reader
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"No such MCAP file: {path}")
+    t, y, topics, decoders = [], [], set(), {}
+    with path.open("rb") as handle:
+        try:
+            reader = make_reader(handle)
+            for schema, channel, message in reader.iter_messages():
+                topics.add(channel.topic)
+                if channel.topic != topic:
+                    continue
+                if channel.id not in decoders:
+                    decoders[channel.id] = _decoder(channel, schema, path, topic)
+                pos = _position(decoders[channel.id](message.data), path, topic)
+                t.append(message.log_time * 1e-9)
+                y.append([np.nan if v is None else float(v) for v in pos])
+        except (ValueError, ModuleNotFoundError):
+            raise
+        except Exception as exc:
+            raise ValueError(f"Cannot read {path}: not an MCAP file ({exc})") from exc
+    if not t:
+        raise ValueError(f"No messages on {topic!r} in {path}; its topics are {sorted(topics)}")
+    t_arr = np.array(t)
+    return Session(t_arr - t_arr[0], np.array(y, dtype=np.float64), {"source": str(path)})
+
+
+def _belief_schema(names: list[str]) -> dict[str, Any]:
+    per_task = {
+        "type": "object",
+        "properties": {
+            k: {"type": "number"}
+            for k in ("probability", "phase", "phase_std", "alpha", "alpha_std")
+        },
+    }
+    return {
+        "type": "object",
+        "title": "phasefilter.Belief",
+        "properties": {
+            "t": {"type": "number", "description": "seconds since onset"},
+            "task": {"type": "string", "enum": names},
+            "tasks": {"type": "object", "properties": {n: per_task for n in names}},
+        },
+    }
+
+
+ROBOT_SCHEMA = {
+    "type": "object",
+    "title": "phasefilter.RobotPrediction",
+    "properties": {
+        "t": {"type": "number", "description": "seconds since onset"},
+        "task": {"type": "string"},
+        "joints": {"type": "array", "items": {"type": "number"}},
+    },
+}
+
+
+def write_beliefs_mcap(
+    path: str | os.PathLike[str], history: Any, robot: FloatArray | None = None
+) -> Path:
+    """Write an online-filter run as MCAP (atomically); returns the path.
+
+    Parameters
+    ----------
+    path : path-like
+    history : FilterHistory
+        ``OnlineFilter(..., record=True).history()``.
+    robot : array, shape (n_samples, n_robot), optional
+        The robot joints the filter predicts at each sample's time (e.g.
+        ``online.predict_robot_mean([t])`` after each update), on ``/phasefilter/robot``.
+    """
+    _require("mcap")
+    from mcap.writer import Writer
+
+    names = list(history.names)
+    n = history.t.size
+    if robot is not None:
+        robot = np.asarray(robot, dtype=np.float64)
+        if robot.ndim != 2 or robot.shape[0] != n:
+            raise ValueError(f"Expected robot with shape ({n}, n_robot), got {robot.shape}")
+
+    def write(handle: Any) -> None:
+        writer = Writer(handle)
+        writer.start(profile="", library="phasefilter")
+        belief_schema = writer.register_schema(
+            "phasefilter.Belief", "jsonschema", json.dumps(_belief_schema(names)).encode()
+        )
+        belief_channel = writer.register_channel(BELIEF_TOPIC, "json", belief_schema)
+        if robot is not None:
+            robot_schema = writer.register_schema(
+                "phasefilter.RobotPrediction", "jsonschema", json.dumps(ROBOT_SCHEMA).encode()
+            )
+            robot_channel = writer.register_channel(ROBOT_TOPIC, "json", robot_schema)
+        for j in range(n):
+            stamp = int(round(float(history.t[j]) * 1e9))
+            best = names[int(np.argmax(history.probabilities[j]))]
+            tasks = {
+                name: {
+                    "probability": float(history.probabilities[j, k]),
+                    "phase": float(history.phase[j, k]),
+                    "phase_std": float(history.phase_std[j, k]),
+                    "alpha": float(history.alpha[j, k]),
+                    "alpha_std": float(history.alpha_std[j, k]),
+                }
+                for k, name in enumerate(names)
+            }
+            body = {"t": float(history.t[j]), "task": best, "tasks": tasks}
+            writer.add_message(belief_channel, stamp, json.dumps(body).encode(), stamp, j)
+            if robot is not None:
+                joints = {"t": float(history.t[j]), "task": best, "joints": robot[j].tolist()}
+                writer.add_message(robot_channel, stamp, json.dumps(joints).encode(), stamp, j)
+        writer.finish()
+
+    return archive.atomic_write(path, write)
+
+
+def read_beliefs_mcap(path: str | os.PathLike[str]) -> dict[str, list[dict[str, Any]]]:
+    """The messages of :func:`write_beliefs_mcap` by topic, decoded (JSON)."""
+    _require("mcap")
+    from mcap.reader import make_reader
+
+    out: dict[str, list[dict[str, Any]]] = {}
+    with Path(path).open("rb") as handle:
+        for _, channel, message in make_reader(handle).iter_messages():
+            out.setdefault(channel.topic, []).append(json.loads(message.data))
+    return out

@@ -1,0 +1,360 @@
+"""A recorded session: the human samples a robot received, optionally its own joints.
+
+Two file forms, both written atomically (:func:`phasefilter.archive.atomic_write`):
+
+- ``.npz`` (:meth:`Session.save` / :meth:`Session.load`): the versioned phasefilter archive
+  (arrays ``t``, ``y`` and, when recorded, ``robot``; the metadata in the JSON header).
+  Version 1 files (no robot) still load.
+- ``.csv`` (:meth:`Session.to_csv` / :meth:`Session.from_csv`): one row per sample. The
+  first line is a comment ``# phasefilter session {json metadata}``; the header names the
+  columns: ``t`` (seconds since onset), then ``human_0 .. human_{P-1}`` and optionally
+  ``robot_0 .. robot_{Q-1}`` (the robot's recorded joints, radians). An empty cell (or
+  ``nan``) is a sample not seen. Columns may come in any order; extra columns are refused.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _stdio
+import json
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter._validation import check_float_array, check_scalar
+
+FloatArray = NDArray[np.float64]
+
+SESSION_KIND = "Session"
+SESSION_VERSION = 2
+CSV_MAGIC = "# phasefilter session"
+_COLUMN = re.compile(r"^(human|robot)_(\d+)$")
+
+
+@dataclass(frozen=True, slots=True)
+class Session:
+    """A recorded stream of human observations, as an online filter received it.
+
+    Parameters
+    ----------
+    t : array_like, shape (n_samples,)
+        Seconds since the onset of the human movement, non-decreasing, finite.
+    y : array_like, shape (n_samples, n_human)
+        Observed human DoFs; NaN marks what was not seen (occlusion, dropout).
+    metadata : dict, optional
+        JSON-serialisable notes (sensor, subject, task label ...), kept in saved files.
+    robot : array_like, shape (n_samples, n_robot), optional
+        The robot's joints recorded at the same times (radians), for comparing a smoothed
+        or predicted robot trajectory with what was executed; NaN where not recorded.
+    """
+
+    t: FloatArray
+    y: FloatArray
+    metadata: dict = field(default_factory=dict, compare=False)
+    robot: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        t = check_float_array(self.t, "t", ndim=1)
+        if (np.diff(t) < 0).any():
+            raise ValueError("Expected t non-decreasing (samples in arrival order)")
+        y = check_float_array(self.y, "y", ndim=2, allow_nan=True)
+        if y.shape[0] != t.shape[0]:
+            raise ValueError(f"Expected y with shape ({t.shape[0]}, n_human), got {y.shape}")
+        arrays = {"t": t, "y": y}
+        if self.robot is not None:
+            robot = check_float_array(self.robot, "robot", ndim=2, allow_nan=True)
+            if robot.shape[0] != t.shape[0]:
+                raise ValueError(
+                    f"Expected robot with shape ({t.shape[0]}, n_robot), got {robot.shape}"
+                )
+            arrays["robot"] = robot
+        for name, arr in arrays.items():
+            arr = np.array(arr, dtype=np.float64)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        if not isinstance(self.metadata, dict):
+            raise TypeError(f"Expected metadata as a dict, got {type(self.metadata).__name__}")
+        try:
+            json.dumps(self.metadata)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"Expected JSON-serialisable metadata ({exc})") from exc
+        object.__setattr__(self, "metadata", dict(self.metadata))
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples."""
+        return int(self.t.shape[0])
+
+    @property
+    def n_human(self) -> int:
+        """Number of observed DoFs P."""
+        return int(self.y.shape[1])
+
+    @property
+    def n_robot(self) -> int:
+        """Number of recorded robot joints Q (0 when none were recorded)."""
+        return 0 if self.robot is None else int(self.robot.shape[1])
+
+    @property
+    def duration(self) -> float:
+        """Time of the last sample (s); 0 for an empty session."""
+        return float(self.t[-1]) if self.n_samples else 0.0
+
+    def __repr__(self) -> str:
+        seen = float(np.mean(~np.isnan(self.y))) if self.y.size else 0.0
+        robot = f", n_robot={self.n_robot}" if self.robot is not None else ""
+        return (
+            f"Session(n_samples={self.n_samples}, n_human={self.n_human}{robot}, "
+            f"duration={self.duration:.3g} s, seen={100 * seen:.0f} %)"
+        )
+
+    # ---------------------------------------------------------------- npz files
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write a versioned ``.npz`` (arrays + JSON header), atomically; returns the path."""
+        from phasefilter.io import archive
+
+        arrays = {"t": self.t, "y": self.y}
+        if self.robot is not None:
+            arrays["robot"] = self.robot
+        return archive.save_archive(
+            path, SESSION_KIND, SESSION_VERSION, arrays, {"metadata": self.metadata}
+        )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Session:
+        """Read a file written by :meth:`save` (versions 1 and 2) or a :class:`SessionRecorder`.
+
+        A recorder's file (CSV, first line ``# phasefilter session``) may end in a sample cut
+        off by a crash; that sample is dropped. ``ValueError`` on a bad file.
+        """
+        from phasefilter.io import archive
+
+        path = Path(path)
+        if path.exists():
+            with open(path, "rb") as handle:
+                start = handle.read(len(CSV_MAGIC))
+            if start == CSV_MAGIC.encode():
+                return cls.from_csv(path, partial_last_line=True)
+        arrays, header = archive.load_archive(path, SESSION_KIND, (1, SESSION_VERSION))
+        archive.require_arrays(arrays, ("t", "y"), path)
+        return cls(arrays["t"], arrays["y"], header.get("metadata", {}), arrays.get("robot"))
+
+    # ---------------------------------------------------------------- csv files
+    def to_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write the session as CSV (format in the module docstring), atomically."""
+        from phasefilter.io import archive
+
+        header = ["t"] + [f"human_{i}" for i in range(self.n_human)]
+        header += [f"robot_{j}" for j in range(self.n_robot)]
+        columns = [self.t[:, None], self.y] + ([self.robot] if self.robot is not None else [])
+        table = np.hstack(columns)
+        text = _stdio.StringIO()
+        text.write(f"{CSV_MAGIC} {json.dumps(self.metadata)}\n")
+        writer = csv.writer(text, lineterminator="\n")
+        writer.writerow(header)
+        for row in table:
+            writer.writerow(["" if np.isnan(v) else repr(float(v)) for v in row])
+        data = text.getvalue().encode("utf-8")
+        return archive.atomic_write(path, lambda handle: handle.write(data))
+
+    @classmethod
+    def from_csv(cls, path: str | os.PathLike[str], partial_last_line: bool = False) -> Session:
+        """Read a CSV session (format in the module docstring).
+
+        ``partial_last_line=True`` drops a last line that has no line end (a sample being
+        written when a :class:`SessionRecorder`'s process died).
+
+        Raises
+        ------
+        FileNotFoundError
+            If ``path`` does not exist.
+        ValueError
+            Naming the line and column: no ``t`` or no ``human_*`` column, an unknown or
+            repeated column, a gap in the numbering, a row with the wrong number of fields
+            or a cell that is not a number.
+        """
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"No such session file: {path}")
+        with open(path, encoding="utf-8", newline="") as handle:
+            text = handle.read()
+        lines = text.splitlines()
+        if partial_last_line and lines and not text.endswith("\n"):
+            lines = lines[:-1]  # a sample the recorder was writing when the process died
+        metadata: dict[str, Any] = {}
+        rows = []
+        header: list[str] | None = None
+        for number, line in enumerate(lines, start=1):
+            if line.startswith("#"):
+                if line.startswith(CSV_MAGIC) and header is None:
+                    try:
+                        metadata = json.loads(line[len(CSV_MAGIC) :].strip() or "{}")
+                    except json.JSONDecodeError as exc:
+                        raise ValueError(f"{path}:{number}: corrupt metadata comment") from exc
+                continue
+            if not line.strip():
+                continue
+            fields = next(csv.reader([line]))
+            if header is None:
+                header = [name.strip() for name in fields]
+                continue
+            if len(fields) != len(header):
+                raise ValueError(
+                    f"{path}:{number}: expected {len(header)} fields ({', '.join(header)}), "
+                    f"got {len(fields)}"
+                )
+            rows.append((number, fields))
+        if header is None:
+            raise ValueError(f"{path}: no header line (expected columns t, human_0, ...)")
+        order = _column_order(header, path)
+        table = np.empty((len(rows), len(header)))
+        for i, (number, fields) in enumerate(rows):
+            for j, cell in enumerate(fields):
+                cell = cell.strip()
+                try:
+                    table[i, j] = float(cell) if cell else np.nan
+                except ValueError as exc:
+                    raise ValueError(
+                        f"{path}:{number}: column {header[j]!r}: expected a number, got {cell!r}"
+                    ) from exc
+        t = table[:, order["t"][0]]
+        if np.isnan(t).any():
+            bad = rows[int(np.flatnonzero(np.isnan(t))[0])][0]
+            raise ValueError(f"{path}:{bad}: column 't' must not be empty")
+        y = table[:, order["human"]]
+        robot = table[:, order["robot"]] if order["robot"] else None
+        return cls(t, y, metadata if isinstance(metadata, dict) else {}, robot)
+
+
+def _column_order(header: list[str], path: Path) -> dict[str, list[int]]:
+    """Column indices of ``t``, ``human_0..`` and ``robot_0..`` in numbering order."""
+    found: dict[str, dict[int, int]] = {"human": {}, "robot": {}}
+    t_index = []
+    for j, name in enumerate(header):
+        if name == "t":
+            t_index.append(j)
+            continue
+        match = _COLUMN.match(name)
+        if match is None:
+            raise ValueError(f"{path}: unknown column {name!r} (expected t, human_<i>, robot_<j>)")
+        group, number = match.group(1), int(match.group(2))
+        if number in found[group]:
+            raise ValueError(f"{path}: column {name!r} appears twice")
+        found[group][number] = j
+    if len(t_index) != 1:
+        raise ValueError(f"{path}: expected exactly one column 't', got {len(t_index)}")
+    if not found["human"]:
+        raise ValueError(f"{path}: missing columns human_0, human_1, ... (the observed DoFs)")
+    order: dict[str, list[int]] = {"t": t_index}
+    for group, columns in found.items():
+        missing = sorted(set(range(len(columns))) - set(columns))
+        if missing:
+            raise ValueError(f"{path}: missing column {group}_{missing[0]}")
+        order[group] = [columns[i] for i in range(len(columns))]
+    return order
+
+
+class SessionRecorder:
+    """Append-only, crash-safe recording of a live stream, one CSV row per sample.
+
+    The file is a session CSV (module docstring) written as samples arrive: the metadata
+    comment and the header first, then each sample's row, flushed to the operating system
+    before :meth:`append` returns. A process killed at any moment (even with SIGKILL)
+    leaves a file that :meth:`Session.load` reads, missing at most the sample being written.
+    ``fsync=True`` also forces every row to disk (survives a power cut; slower).
+
+    Parameters
+    ----------
+    path : path-like
+        The file to create (``.csv`` recommended); an existing file is refused.
+    n_human : int
+        Human DoFs per sample.
+    metadata : dict, optional
+        JSON-serialisable, on the first line.
+    n_robot : int
+        Robot DoFs recorded with each sample (0: none).
+    fsync : bool
+
+    Use as a context manager, or call :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        n_human: int,
+        metadata: dict | None = None,
+        *,
+        n_robot: int = 0,
+        fsync: bool = False,
+    ) -> None:
+        from phasefilter._validation import check_int
+
+        self.path = Path(path)
+        self.n_human = check_int(n_human, "n_human", minimum=1)
+        self.n_robot = check_int(n_robot, "n_robot", minimum=0)
+        self.fsync = bool(fsync)
+        self.n_samples = 0
+        self._last_t = -np.inf
+        header = ["t"] + [f"human_{i}" for i in range(self.n_human)]
+        header += [f"robot_{j}" for j in range(self.n_robot)]
+        try:
+            meta = json.dumps(metadata or {})
+        except TypeError as exc:
+            raise TypeError(f"Expected metadata JSON-serialisable, got {metadata!r}") from exc
+        self._handle = open(self.path, "x", encoding="utf-8", newline="")  # noqa: SIM115
+        self._handle.write(f"{CSV_MAGIC} {meta}\n{','.join(header)}\n")
+        self._flush()
+
+    def _flush(self) -> None:
+        self._handle.flush()
+        if self.fsync:
+            os.fsync(self._handle.fileno())
+
+    def append(self, t: float, y: Any, robot: Any = None) -> None:
+        """Record one sample: time (s, not before the previous), human DoFs (NaN = unseen)."""
+        if self._handle.closed:
+            raise ValueError(f"The recorder of {self.path} is closed")
+        t = check_scalar(t, "t")
+        if t < self._last_t:
+            raise ValueError(
+                f"Expected t finite and >= the previous sample's {self._last_t}, got {t}"
+            )
+        y = check_float_array(y, "y", ndim=1, allow_nan=True)
+        if y.shape != (self.n_human,):
+            raise ValueError(f"Expected y with shape ({self.n_human},), got {y.shape}")
+        cells = [repr(t)] + ["" if np.isnan(v) else repr(float(v)) for v in y]
+        if self.n_robot:
+            r = (
+                np.full(self.n_robot, np.nan)
+                if robot is None
+                else check_float_array(robot, "robot", ndim=1, allow_nan=True)
+            )
+            if r.shape != (self.n_robot,):
+                raise ValueError(f"Expected robot with shape ({self.n_robot},), got {r.shape}")
+            cells += ["" if np.isnan(v) else repr(float(v)) for v in r]
+        self._handle.write(",".join(cells) + "\n")
+        self._flush()
+        self._last_t = t
+        self.n_samples += 1
+
+    def close(self) -> None:
+        """Flush and close the file (idempotent)."""
+        if not self._handle.closed:
+            self._handle.flush()
+            os.fsync(self._handle.fileno())
+            self._handle.close()
+
+    def __enter__(self) -> SessionRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        state = "closed" if self._handle.closed else "open"
+        return f"SessionRecorder({str(self.path)!r}, n_samples={self.n_samples}, {state})"

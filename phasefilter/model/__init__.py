@@ -1,0 +1,29 @@
+"""What is learnt from demonstrations.
+
+The basis, the Interaction ProMP of one task, the library of tasks, their timing (phase
+maps, phase-aligned learning) and the onset of a movement.
+"""
+
+from phasefilter.model.alignment import Alignment, TimingProfile
+from phasefilter.model.basis import GaussianBasis
+from phasefilter.model.demonstration import Demonstration
+from phasefilter.model.library import TaskLibrary
+from phasefilter.model.onset import OnsetDetector, detect_onset, trim_to_onset
+from phasefilter.model.phase_map import PhaseMap
+from phasefilter.model.posterior import TrajectoryDistribution, WeightPosterior
+from phasefilter.model.promp import InteractionProMP
+
+__all__ = [
+    "Alignment",
+    "Demonstration",
+    "GaussianBasis",
+    "InteractionProMP",
+    "OnsetDetector",
+    "PhaseMap",
+    "TaskLibrary",
+    "TimingProfile",
+    "TrajectoryDistribution",
+    "WeightPosterior",
+    "detect_onset",
+    "trim_to_onset",
+]

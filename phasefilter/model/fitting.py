@@ -1,0 +1,232 @@
+"""Learning an Interaction ProMP from demonstrations (SPEC section 3).
+
+Ridge regression per demonstration, the regularised weight Gaussian, the noise choice and
+the alpha prior.
+
+:meth:`phasefilter.InteractionProMP.fit` documents the options; :func:`fit_arguments` does
+the work and returns the model's constructor arguments.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from phasefilter._validation import (
+    check_choice,
+    check_float_array,
+    check_int,
+    check_noise_std,
+    check_scalar,
+)
+from phasefilter.model import noise
+from phasefilter.model.basis import GaussianBasis
+from phasefilter.model.demonstration import Demonstration, check_demonstrations
+
+FloatArray = NDArray[np.float64]
+
+
+def fit_arguments(
+    demos: Sequence[Demonstration],
+    n_basis: int = 20,
+    *,
+    basis_width: float | None = None,
+    ridge: float = 1e-6,
+    shrinkage: float = 0.02,
+    jitter: float = 1e-6,
+    obs_noise: float | ArrayLike | str = "auto",
+    min_alpha_std: float = 0.01,
+    outside: str = "clamp",
+    phase: str = "linear",
+    align: dict[str, Any] | None = None,
+    phases: Sequence[ArrayLike] | None = None,
+) -> dict[str, Any]:
+    """The :class:`phasefilter.InteractionProMP` constructor arguments learnt from ``demos``.
+
+    The parameters are :meth:`phasefilter.InteractionProMP.fit`'s.
+    """
+    demos = check_demonstrations(demos)
+    basis = GaussianBasis(check_int(n_basis, "n_basis", minimum=2), basis_width, outside)
+    settings = {
+        "ridge": check_scalar(ridge, "ridge", minimum=0.0),
+        "shrinkage": check_scalar(shrinkage, "shrinkage", minimum=0.0, maximum=1.0),
+        "jitter": check_scalar(jitter, "jitter", minimum=0.0),
+    }
+    min_alpha_std = check_scalar(min_alpha_std, "min_alpha_std", minimum=0.0)
+    phase = check_choice(phase, "phase", PHASE_MODES)
+    n_human = demos[0].n_human
+    auto = isinstance(obs_noise, str)
+    if auto and obs_noise != "auto":
+        raise ValueError(f"Expected obs_noise 'auto' or a float >= 0, got {obs_noise!r}")
+    if not auto:
+        sensor = check_noise_std(obs_noise, "obs_noise", n_human)
+    _check_human_moves(demos)
+    given = phases is not None
+    if given:
+        phases = check_demo_phases(phases, demos)
+    elif phase == "aligned":
+        from phasefilter.model.alignment import align_demonstrations
+
+        alignment = align_demonstrations(
+            demos,
+            lambda ph: _regression(demos, ph, basis, settings),
+            basis=basis,
+            **(align or {}),
+        )
+        phases = list(alignment.phases)
+    else:
+        phases = [demo.phase for demo in demos]
+    fit = _regression(demos, phases, basis, settings)
+    extra: dict[str, Any] = {"phase": "given" if given else phase}
+    if phase == "aligned" and not given:
+        from phasefilter.model.alignment import TimingProfile
+
+        timing = TimingProfile.from_warps(alignment.knots, np.array([d.duration for d in demos]))
+        extra.update(phase="aligned", alignment=alignment.to_info(), timing=timing.to_info())
+    if auto:
+        choice = _auto_noise(demos, phases, fit, basis, settings)
+        sensor = choice.sensor_std
+        extra.update(choice.to_info())
+    noise_var = fit.residual_var.copy()
+    noise_var[:n_human] += sensor**2
+    noise_var = np.maximum(noise_var, 1e-12)
+
+    durations = np.array([demo.duration for demo in demos])
+    duration = float(durations.mean())
+    alphas = duration / durations
+    alpha_mean = float(alphas.mean())
+    alpha_std = max(float(alphas.std(ddof=1)), min_alpha_std * alpha_mean, 1e-9)
+    info = {
+        "n_demos": len(demos),
+        **settings,
+        "obs_noise": sensor.tolist(),
+        "min_alpha_std": min_alpha_std,
+        "durations": durations.tolist(),
+        **extra,
+    }
+    info["sensor_std"] = sensor.tolist()
+    if auto:
+        info["obs_noise"] = "auto"
+    return {
+        "basis": basis,
+        "mean": fit.mean,
+        "cov": fit.cov,
+        "noise_var": noise_var,
+        "n_human": n_human,
+        "n_robot": demos[0].n_robot,
+        "duration": duration,
+        "alpha_mean": alpha_mean,
+        "alpha_std": alpha_std,
+        "info": info,
+    }
+
+
+PHASE_MODES = ("linear", "aligned")
+
+
+@dataclass(frozen=True, slots=True)
+class Regression:
+    """Per-demonstration weights at given phases and the Gaussian fitted to them.
+
+    Attributes
+    ----------
+    weights : array, shape (n_demos, n_dofs * n_basis)
+    mean : array, shape (n_dofs * n_basis,)
+    cov : array, shape (n_dofs * n_basis, n_dofs * n_basis)
+        Regularised as :meth:`InteractionProMP.fit` says.
+    residual_var : array, shape (n_dofs,)
+        Mean squared regression residual of each DoF.
+    """
+
+    weights: FloatArray
+    mean: FloatArray
+    cov: FloatArray
+    residual_var: FloatArray
+
+
+def regularised_cov(weights: FloatArray, shrinkage: float, jitter: float) -> FloatArray:
+    """``(1 - s) S + s diag(S) + eps I`` of weight vectors, shape (n_weights, n_weights)."""
+    sample_cov = np.cov(weights, rowvar=False, ddof=1)
+    eps = jitter * float(np.mean(np.diag(sample_cov))) + 1e-12
+    return (
+        (1.0 - shrinkage) * sample_cov
+        + shrinkage * np.diag(np.diag(sample_cov))
+        + eps * np.eye(weights.shape[1])
+    )
+
+
+def _regression(
+    demos: Sequence[Demonstration],
+    phases: Sequence[FloatArray],
+    basis: GaussianBasis,
+    settings: dict[str, float],
+) -> Regression:
+    """Ridge weights of every demonstration at its phases, and their mean and covariance."""
+    weights, sq_residual, n_samples = [], np.zeros(demos[0].dofs.shape[1]), 0
+    ridge = settings["ridge"] * np.eye(basis.n_basis)
+    for demo, z in zip(demos, phases, strict=True):
+        psi = basis(z)
+        dofs = demo.dofs
+        W = np.linalg.solve(psi.T @ psi + ridge, psi.T @ dofs)  # (n_basis, n_dofs)
+        sq_residual += ((dofs - psi @ W) ** 2).sum(axis=0)
+        n_samples += demo.n_steps
+        weights.append(W.T.reshape(-1))
+    weights = np.array(weights)
+    cov = regularised_cov(weights, settings["shrinkage"], settings["jitter"])
+    return Regression(weights, weights.mean(axis=0), cov, sq_residual / n_samples)
+
+
+def _auto_noise(
+    demos: Sequence[Demonstration],
+    phases: Sequence[FloatArray],
+    fit: Regression,
+    basis: GaussianBasis,
+    settings: dict[str, float],
+) -> noise.NoiseChoice:
+    """``obs_noise="auto"``: the held-out evidence's sensor noise, floored (module noise)."""
+    n_human = demos[0].n_human
+    n_h = n_human * basis.n_basis
+    spread = noise.human_spread([d.human for d in demos])
+    heldout = None
+    if len(demos) >= 3:
+
+        def fit_human(keep: list[int]) -> tuple[FloatArray, FloatArray, FloatArray]:
+            w = fit.weights[keep, :n_h]
+            cov = regularised_cov(w, settings["shrinkage"], settings["jitter"])
+            return w.mean(axis=0), cov, fit.residual_var[:n_human]
+
+        heldout, _ = noise.heldout_noise_scale(
+            [d.human for d in demos], phases, fit_human, basis, spread
+        )
+    scale = max(heldout or 0.0, noise.NOISE_FLOOR)
+    return noise.NoiseChoice(scale * spread, scale, heldout, spread)
+
+
+def _check_human_moves(demos: Sequence[Demonstration]) -> None:
+    """Refuse demonstrations in which every human DoF is constant (nothing to observe)."""
+    values = np.concatenate([demo.human for demo in demos])
+    span = values.max(axis=0) - values.min(axis=0)
+    if (span <= 1e-12 * (1.0 + np.abs(values).max(axis=0))).all():
+        raise ValueError(
+            "Expected demonstrations in which some human DoF moves, got every human DoF "
+            "constant (zero variance): nothing to recognise the task or phase from"
+        )
+
+
+def check_demo_phases(phases: Any, demos: Sequence[Demonstration]) -> list[FloatArray]:
+    """Check one increasing phase array in [0, 1] per demonstration, of its length."""
+    if not isinstance(phases, Sequence) or len(phases) != len(demos):
+        raise ValueError(f"Expected phases as a sequence of {len(demos)} arrays, one per demo")
+    out = []
+    for m, (z, demo) in enumerate(zip(phases, demos, strict=True)):
+        z = check_float_array(z, f"phases[{m}]", ndim=1)
+        if z.shape != (demo.n_steps,) or (np.diff(z) < 0).any() or z.min() < 0 or z.max() > 1:
+            raise ValueError(
+                f"Expected phases[{m}] with shape ({demo.n_steps},), non-decreasing in [0, 1]"
+            )
+        out.append(z)
+    return out

@@ -1,0 +1,139 @@
+"""The onset of a movement in a raw stream that starts at rest.
+
+Every model measures time from the onset of the human movement (``t = 0``); recordings and
+live streams usually start earlier, with the person at rest. :func:`detect_onset` finds the
+first sample at which the human DoFs have moved more than ``threshold`` from where they
+rested (a displacement test, robust to a sensor's jitter where a speed test is not). It is
+causal: the decision at a sample uses only the samples up to it, so the same rule can run
+online on a live stream (:class:`OnsetDetector`) and offline on demonstrations
+(:func:`trim_to_onset`). Training and run time must use the same rule: phase 0 is then
+"moved ``threshold`` from rest", the same for both.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from phasefilter._validation import check_float_array, check_scalar
+from phasefilter.model.demonstration import Demonstration
+
+FloatArray = NDArray[np.float64]
+
+#: Default displacement threshold, relative to the motion's spread (noise.human_spread).
+DEFAULT_THRESHOLD_FRACTION = 0.1
+#: Seconds of samples averaged into the rest pose.
+DEFAULT_REST_WINDOW = 0.2
+
+
+def default_threshold(demos: list[Demonstration]) -> float:
+    """``DEFAULT_THRESHOLD_FRACTION`` times the demonstrations' human spread (DoF units)."""
+    from phasefilter.model.noise import human_spread
+
+    return float(DEFAULT_THRESHOLD_FRACTION * human_spread([d.human for d in demos])[0])
+
+
+@dataclass
+class OnsetDetector:
+    """Online onset detection on a stream of human samples.
+
+    Parameters
+    ----------
+    threshold : float
+        Distance from the rest pose (Euclidean over the human DoFs, DoF units) that marks the
+        onset, > 0.
+    rest_window : float
+        Seconds of the first samples whose (NaN-ignoring) mean is the rest pose.
+
+    Attributes
+    ----------
+    onset : float or None
+        Time of the onset once detected (the stream's clock).
+
+    Warns
+    -----
+    UserWarning
+        When the samples of the rest window already spread more than half the threshold:
+        the stream did not start at rest, and the onset may lie before its first sample.
+    """
+
+    threshold: float
+    rest_window: float = DEFAULT_REST_WINDOW
+    onset: float | None = None
+    _t0: float | None = None
+    _rest: list | None = None
+    _checked: bool = False
+
+    def __post_init__(self) -> None:
+        self.threshold = check_scalar(self.threshold, "threshold", 0.0, strict_min=True)
+        self.rest_window = check_scalar(self.rest_window, "rest_window", minimum=0.0)
+        self._rest = []
+
+    def update(self, t: float, y: ArrayLike) -> float | None:
+        """Take one sample (NaN = occluded); return the onset time once it is detected."""
+        if self.onset is not None:
+            return self.onset
+        y = np.asarray(y, dtype=np.float64)
+        if self._t0 is None:
+            self._t0 = float(t)
+        if float(t) - self._t0 <= self.rest_window or not self._rest:
+            if not np.isnan(y).all():
+                self._rest.append(y)
+            return None
+        rest = np.nanmean(np.array(self._rest), axis=0)
+        if not self._checked:
+            self._checked = True
+            spread = np.nanmax(np.linalg.norm(np.nan_to_num(np.array(self._rest) - rest), axis=1))
+            if spread > 0.5 * self.threshold:
+                warnings.warn(
+                    f"The stream does not start at rest: it moved {spread:.4g} (threshold "
+                    f"{self.threshold:.4g}) within its first {self.rest_window:.4g} s, so the "
+                    "onset may lie before its first sample",
+                    UserWarning,
+                    stacklevel=3,
+                )
+        seen = ~np.isnan(y) & ~np.isnan(rest)
+        if seen.any() and np.linalg.norm(y[seen] - rest[seen]) > self.threshold:
+            self.onset = float(t)
+        return self.onset
+
+
+def detect_onset(
+    t: ArrayLike, y: ArrayLike, threshold: float, rest_window: float = DEFAULT_REST_WINDOW
+) -> float | None:
+    """Time of the first sample that moved more than ``threshold`` from rest, or None.
+
+    Parameters
+    ----------
+    t : array_like, shape (n_steps,)
+        Seconds, increasing.
+    y : array_like, shape (n_steps, n_human)
+        Human DoFs (NaN = occluded).
+    threshold, rest_window :
+        As in :class:`OnsetDetector`.
+    """
+    t = check_float_array(t, "t", ndim=1)
+    y = check_float_array(y, "y", ndim=2, allow_nan=True)
+    if y.shape[0] != t.shape[0]:
+        raise ValueError(f"Expected y with {t.shape[0]} rows to match t, got {y.shape}")
+    detector = OnsetDetector(threshold, rest_window)
+    for tj, yj in zip(t, y, strict=True):
+        if detector.update(tj, yj) is not None:
+            return detector.onset
+    return None
+
+
+def trim_to_onset(
+    demo: Demonstration, threshold: float, rest_window: float = DEFAULT_REST_WINDOW
+) -> Demonstration:
+    """The demonstration from its detected onset on (``t = 0`` there); unchanged if none."""
+    onset = detect_onset(demo.t, demo.human, threshold, rest_window)
+    if onset is None:
+        return demo
+    keep = demo.t >= onset
+    if keep.sum() < 2:
+        return demo
+    return Demonstration(demo.t[keep], demo.human[keep], demo.robot[keep])

@@ -1,0 +1,631 @@
+"""Interaction ProMP: fit from demonstrations, condition on human samples, predict (SPEC 3-4).
+
+Why this module is long: the model is one frozen class whose methods (conditioning, the
+robot blocks recovered from the human block, prediction over a timing mixture, files) share
+the factors it derives once; the learning itself is in :mod:`phasefilter.model.fitting`
+and the posterior types in :mod:`phasefilter.model.posterior`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from phasefilter import _repr
+from phasefilter._linalg import cholesky, design_matrix, kalman_update
+from phasefilter._validation import (
+    check_float_array,
+    check_int,
+    check_noise_std,
+    check_observations,
+    check_phase_times,
+    check_scalar,
+)
+from phasefilter.io import archive
+from phasefilter.model.basis import GaussianBasis
+from phasefilter.model.demonstration import Demonstration
+from phasefilter.model.fitting import fit_arguments
+from phasefilter.model.phase_map import PhaseMap
+from phasefilter.model.posterior import (
+    TrajectoryDistribution,
+    WeightPosterior,
+    _frozen,
+    trajectory_from_weights,
+)
+
+FloatArray = NDArray[np.float64]
+
+MODEL_KIND = "InteractionProMP"
+MODEL_VERSION = 1
+
+
+@dataclass(frozen=True, slots=True)
+class InteractionProMP:
+    """Joint Gaussian over the basis weights of human and robot DoFs (one task).
+
+    Build it with :meth:`fit`. Weight vectors are stacked DoF by DoF, human blocks first:
+    block ``d`` is ``wbar[d * n_basis:(d + 1) * n_basis]``.
+
+    Attributes
+    ----------
+    basis : GaussianBasis
+    mean : array, shape (n_dofs * n_basis,)
+        ``mu_w``.
+    cov : array, shape (n_dofs * n_basis, n_dofs * n_basis)
+        ``Sigma_w`` after regularisation (see :meth:`fit`).
+    noise_var : array, shape (n_dofs,)
+        Observation noise variance of each DoF (``Sigma_y`` on the human DoFs), in squared
+        DoF units.
+    n_human, n_robot : int
+        P and Q.
+    duration : float
+        Nominal duration ``D_nom`` in seconds.
+    alpha_mean, alpha_std : float
+        Prior ``alpha ~ N(alpha_mean, alpha_std^2)`` of the temporal scaling.
+    info : dict
+        Fit settings and statistics (JSON-serialisable), kept in saved files.
+    human_cov_factor : array, shape (n_human * n_basis, n_human * n_basis)
+        Lower Cholesky factor of the human block of ``cov`` (derived, not an argument).
+    robot_gain : array, shape (n_robot * n_basis, n_human * n_basis)
+        ``B = Sigma_RH Sigma_HH^-1`` (derived): the robot weights given the human weights
+        are ``N(mu_R + B (w_H - mu_H), robot_residual_cov)`` under the prior, and stay so
+        after any number of human observations (SPEC section 5).
+    robot_residual_cov : array, shape (n_robot * n_basis, n_robot * n_basis)
+        ``Sigma_RR - B Sigma_HR`` (derived).
+    """
+
+    basis: GaussianBasis
+    mean: FloatArray
+    cov: FloatArray
+    noise_var: FloatArray
+    n_human: int
+    n_robot: int
+    duration: float
+    alpha_mean: float
+    alpha_std: float
+    info: dict[str, Any] = field(default_factory=dict, compare=False)
+    human_cov_factor: FloatArray = field(init=False, repr=False, compare=False)
+    robot_gain: FloatArray = field(init=False, repr=False, compare=False)
+    robot_residual_cov: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.basis, GaussianBasis):
+            raise TypeError(f"Expected basis as a GaussianBasis, got {type(self.basis).__name__}")
+        n_human = check_int(self.n_human, "n_human", minimum=1)
+        n_robot = check_int(self.n_robot, "n_robot", minimum=0)
+        size = (n_human + n_robot) * self.basis.n_basis
+        mean = check_float_array(self.mean, "mean", ndim=1)
+        cov = check_float_array(self.cov, "cov", ndim=2)
+        noise = check_float_array(self.noise_var, "noise_var", ndim=1)
+        if mean.shape != (size,) or cov.shape != (size, size):
+            raise ValueError(
+                f"Expected mean with shape ({size},) and cov ({size}, {size}), "
+                f"got {mean.shape} and {cov.shape}"
+            )
+        if noise.shape != (n_human + n_robot,) or (noise[:n_human] <= 0).any():
+            raise ValueError(
+                f"Expected noise_var with shape ({n_human + n_robot},), positive on the human "
+                f"DoFs, got {noise!r}"
+            )
+        object.__setattr__(self, "mean", _frozen(mean))
+        object.__setattr__(self, "cov", _frozen(cov))
+        object.__setattr__(self, "noise_var", _frozen(noise))
+        object.__setattr__(self, "n_human", n_human)
+        object.__setattr__(self, "n_robot", n_robot)
+        for name in ("duration", "alpha_mean", "alpha_std"):
+            object.__setattr__(
+                self, name, check_scalar(getattr(self, name), name, 0.0, strict_min=True)
+            )
+        n_h = n_human * self.basis.n_basis
+        factor = cholesky(0.5 * (cov[:n_h, :n_h] + cov[:n_h, :n_h].T), "human weight covariance")
+        object.__setattr__(self, "human_cov_factor", _frozen(factor))
+        # w_R | w_H ~ N(mu_R + B (w_H - mu_H), Sigma_RR - B Sigma_HR), B = Sigma_RH Sigma_HH^-1
+        gain = np.linalg.solve(factor.T, np.linalg.solve(factor, cov[:n_h, n_h:])).T
+        object.__setattr__(self, "robot_gain", _frozen(gain))
+        object.__setattr__(
+            self, "robot_residual_cov", _frozen(cov[n_h:, n_h:] - gain @ cov[:n_h, n_h:])
+        )
+
+    # ------------------------------------------------------------------ fitting
+    @classmethod
+    def fit(
+        cls,
+        demos: Sequence[Demonstration],
+        n_basis: int = 20,
+        *,
+        basis_width: float | None = None,
+        ridge: float = 1e-6,
+        shrinkage: float = 0.02,
+        jitter: float = 1e-6,
+        obs_noise: float | ArrayLike | str = "auto",
+        min_alpha_std: float = 0.01,
+        outside: str = "clamp",
+        phase: str = "linear",
+        align: dict[str, Any] | None = None,
+        phases: Sequence[ArrayLike] | None = None,
+    ) -> InteractionProMP:
+        """Learn the model from demonstrations of different durations (SPEC section 3).
+
+        Each demonstration is regressed on the bases at its own normalised phase
+        ``z = t / D_i`` (ridge regression), so no time alignment is needed.
+
+        Parameters
+        ----------
+        demos : sequence of Demonstration, at least 2, same (n_human, n_robot)
+        n_basis : int
+            Bases per DoF, N >= 2.
+        basis_width : float, optional
+            Width ``h`` of the bases (phase units squared); see :class:`GaussianBasis`.
+        ridge : float
+            Ridge ``lambda`` of the per-demonstration regression.
+        shrinkage : float in [0, 1]
+            The weight covariance is ``(1 - s) S + s diag(S) + eps I`` with S the sample
+            covariance (ddof = 1) of the weight vectors. With M demonstrations S has rank
+            at most M - 1, far below (P + Q) N; shrinking towards the diagonal makes it
+            full rank while keeping the human-robot correlations (scaled by 1 - s).
+        jitter : float
+            ``eps`` relative to the mean diagonal of S (plus 1e-12 absolute).
+        obs_noise : "auto", float or array_like, shape (n_human,)
+            Sensor noise standard deviation of each human DoF (DoF units), added in
+            quadrature to the regression residual variance to form ``Sigma_y``. ``"auto"``
+            (default): chosen by the held-out evidence of the demonstrations, never below
+            3 % of the motion's spread (:mod:`phasefilter.model.noise`); the choice is kept in
+            ``info`` (``sensor_std``, ``noise_scale``). Pass the sensor's known noise when
+            you have it.
+        min_alpha_std : float
+            Floor of the alpha prior's standard deviation, relative to its mean (used when
+            all demonstrations have nearly the same duration).
+        outside : {"clamp", "extend"}
+            Meaning of phases outside [0, 1]; see :class:`GaussianBasis`.
+        phase : {"linear", "aligned"}
+            ``"linear"`` (default, the paper): demonstration m has the phase ``t / D_m``.
+            ``"aligned"``: each demonstration gets its own monotone phase, re-estimated in
+            turn with the model until the training log-likelihood stops improving
+            (:func:`phasefilter.model.alignment.align_demonstrations`; its report is in
+            ``info["alignment"]``).
+        align : dict, optional
+            Options of :func:`phasefilter.model.alignment.align_demonstrations`.
+        phases : sequence of array_like, optional
+            Each demonstration's own phases, shape (n_steps_m,), increasing from 0 to 1
+            (overrides ``phase``).
+
+        Returns
+        -------
+        InteractionProMP
+        """
+        return cls(
+            **fit_arguments(
+                demos,
+                n_basis,
+                basis_width=basis_width,
+                ridge=ridge,
+                shrinkage=shrinkage,
+                jitter=jitter,
+                obs_noise=obs_noise,
+                min_alpha_std=min_alpha_std,
+                outside=outside,
+                phase=phase,
+                align=align,
+                phases=phases,
+            )
+        )
+
+    def __repr__(self) -> str:
+        phase = self.info.get("phase", "linear")
+        demos = self.info.get("n_demos")
+        return (
+            f"InteractionProMP(n_human={self.n_human}, n_robot={self.n_robot}, "
+            f"n_basis={self.n_basis}, duration={self.duration:.4g} s, "
+            f"alpha={_repr.estimate(self.alpha_mean, self.alpha_std)}, phase={phase!r}"
+            + (f", n_demos={demos}" if demos is not None else "")
+            + ")"
+        )
+
+    def with_sensor_noise(self, sensor_std: float | ArrayLike) -> InteractionProMP:
+        """The same model with another sensor noise on the human DoFs.
+
+        ``Sigma_y`` of human DoF d becomes ``residual_d + sensor_std_d^2``, where the fit
+        residual is what :meth:`fit` measured (the previous sensor noise is taken out).
+
+        Parameters
+        ----------
+        sensor_std : float or array_like, shape (n_human,)
+            Standard deviation (DoF units), >= 0.
+        """
+        new = check_noise_std(sensor_std, "sensor_std", self.n_human)
+        old = np.broadcast_to(
+            np.asarray(self.info.get("sensor_std", self.info.get("obs_noise", 0.0)), float),
+            (self.n_human,),
+        )
+        noise_var = self.noise_var.copy()
+        residual = np.maximum(noise_var[: self.n_human] - old**2, 1e-12)
+        noise_var[: self.n_human] = residual + new**2
+        info = {**self.info, "sensor_std": new.tolist()}
+        return InteractionProMP(
+            self.basis,
+            self.mean,
+            self.cov,
+            noise_var,
+            self.n_human,
+            self.n_robot,
+            self.duration,
+            self.alpha_mean,
+            self.alpha_std,
+            info,
+        )
+
+    # --------------------------------------------------------------- properties
+    @property
+    def n_dofs(self) -> int:
+        """P + Q."""
+        return self.n_human + self.n_robot
+
+    @property
+    def n_basis(self) -> int:
+        """Bases per DoF N."""
+        return self.basis.n_basis
+
+    @property
+    def prior(self) -> WeightPosterior:
+        """The weight prior as a :class:`WeightPosterior` at the prior mean alpha."""
+        return WeightPosterior(
+            self.mean, self.cov, PhaseMap.constant(self.alpha_mean, self.duration)
+        )
+
+    def phase(self, t: ArrayLike, alpha: float) -> FloatArray:
+        """Phase ``z = alpha t / D_nom`` of times ``t`` (seconds)."""
+        return alpha * np.asarray(t, dtype=np.float64) / self.duration
+
+    def _check_alpha(self, alpha: Any) -> float:
+        if alpha is None:
+            return self.alpha_mean
+        return check_scalar(alpha, "alpha", minimum=0.0, strict_min=True)
+
+    @property
+    def n_human_weights(self) -> int:
+        """Size of the human weight blocks, ``n_human * n_basis``."""
+        return self.n_human * self.basis.n_basis
+
+    def robot_mean_given_human(self, mean_h: FloatArray) -> FloatArray:
+        """Robot weight mean ``mu_R + B (w_H - mu_H)`` given human weight means.
+
+        Parameters
+        ----------
+        mean_h : array, shape (..., n_human * n_basis)
+
+        Returns
+        -------
+        array, shape (..., n_robot * n_basis)
+        """
+        n_h = self.n_human_weights
+        return self.mean[n_h:] + (mean_h - self.mean[:n_h]) @ self.robot_gain.T
+
+    def from_human_posterior(
+        self,
+        mean_h: FloatArray,
+        cov_h: FloatArray,
+        phase_map: PhaseMap | float,
+        n_observed: int = 0,
+    ) -> WeightPosterior:
+        """The full weight posterior from a posterior over the human blocks only.
+
+        Observations touch only the human weights, so the robot weights keep their prior
+        conditional given the human weights; this recovers the joint Gaussian exactly.
+
+        Parameters
+        ----------
+        mean_h : array, shape (n_human * n_basis,)
+        cov_h : array, shape (n_human * n_basis, n_human * n_basis)
+        phase_map : PhaseMap or float
+            Its timing (a float: the temporal scaling alpha).
+        n_observed : int
+
+        Returns
+        -------
+        WeightPosterior over all (n_human + n_robot) * n_basis weights.
+        """
+        mean, cov = self._full_moments(mean_h, cov_h)
+        if not isinstance(phase_map, PhaseMap):
+            phase_map = PhaseMap.constant(phase_map, self.duration)
+        return WeightPosterior(mean, cov, phase_map, n_observed)
+
+    def _full_moments(self, mean_h: FloatArray, cov_h: FloatArray) -> tuple[FloatArray, FloatArray]:
+        B = self.robot_gain
+        mean = np.concatenate([mean_h, self.robot_mean_given_human(mean_h)])
+        cross = B @ cov_h
+        cov = np.block([[cov_h, cross.T], [cross, self.robot_residual_cov + cross @ B.T]])
+        return mean, 0.5 * (cov + cov.T)
+
+    def mixture_from_human(
+        self,
+        phase_map: PhaseMap,
+        means_h: FloatArray,
+        covs_h: FloatArray,
+        cov_index: NDArray[np.intp] | None = None,
+        n_observed: int = 0,
+    ) -> WeightPosterior:
+        """A mixture weight posterior from per-component human-block moments.
+
+        Parameters
+        ----------
+        phase_map : PhaseMap
+        means_h : array, shape (n_components, n_human * n_basis)
+        covs_h : array, shape (n_groups, n_human * n_basis, n_human * n_basis)
+        cov_index : array of int, shape (n_components,), optional
+            See :class:`WeightPosterior`.
+        n_observed : int
+        """
+        means = np.concatenate([means_h, self.robot_mean_given_human(means_h)], axis=1)
+        covs = np.stack([self._full_moments(means_h[0], c)[1] for c in covs_h])
+        return WeightPosterior.mixture(phase_map, means, covs, cov_index, n_observed)
+
+    def predict_phase(
+        self,
+        z: ArrayLike,
+        posterior: WeightPosterior | None = None,
+        *,
+        full_cov: bool = False,
+        include_noise: bool = False,
+    ) -> TrajectoryDistribution:
+        """Predicted distribution of all DoFs at given phases (no time map involved).
+
+        Parameters
+        ----------
+        z : array_like, shape (n_steps,)
+            Phases (dimensionless; outside [0, 1] as the basis' ``outside`` says).
+        posterior : WeightPosterior, optional
+            Default the prior; its overall weight mean and covariance are used.
+        full_cov, include_noise :
+            As in :meth:`predict`.
+
+        Returns
+        -------
+        TrajectoryDistribution
+            Its ``t`` holds the phases ``z``.
+        """
+        z = check_float_array(np.atleast_1d(np.asarray(z, dtype=np.float64)), "z", ndim=1)
+        posterior = self._check_posterior(posterior)
+        noise = self.noise_var if include_noise else None
+        return trajectory_from_weights(
+            self.basis(z), posterior.mean, posterior.cov, self.n_human, noise, full_cov, z
+        )
+
+    def final_pose(
+        self, posterior: WeightPosterior | None = None, **kwargs: bool
+    ) -> TrajectoryDistribution:
+        """Distribution of every DoF at the end of the movement (phase 1), one step.
+
+        Every time map reaches phase 1, so this does not depend on the timing; e.g.
+        ``model.final_pose(post).robot.mean[0]`` is the robot's final joint mean.
+        ``kwargs`` as in :meth:`predict_phase`.
+        """
+        return self.predict_phase(np.ones(1), posterior, **kwargs)
+
+    def _check_posterior(self, posterior: WeightPosterior | None) -> WeightPosterior:
+        if posterior is None:
+            return self.prior
+        if not isinstance(posterior, WeightPosterior):
+            raise TypeError(
+                f"Expected posterior as a WeightPosterior, got {type(posterior).__name__}"
+            )
+        if posterior.mean.shape != self.mean.shape:
+            raise ValueError(
+                f"Expected posterior with mean shape {self.mean.shape}, got {posterior.mean.shape}"
+            )
+        return posterior
+
+    # -------------------------------------------------------------- conditioning
+    def condition(
+        self,
+        t_obs: ArrayLike,
+        y_obs: ArrayLike,
+        alpha: float | None = None,
+        prior: WeightPosterior | None = None,
+    ) -> WeightPosterior:
+        """Condition the weights on human observations (SPEC section 4).
+
+        Parameters
+        ----------
+        t_obs : array_like, shape (n_obs,)
+            Seconds since onset.
+        y_obs : array_like, shape (n_obs, n_human)
+            Observed human DoFs; NaN marks an occluded component (each sample may miss a
+            different subset). All-NaN observations return the prior.
+        alpha : float, optional
+            Temporal scaling (> 0); default the prior mean ``alpha_mean``.
+        prior : WeightPosterior, optional
+            Start from this Gaussian instead of the model prior (sequential use).
+
+        Returns
+        -------
+        WeightPosterior
+        """
+        alpha = self._check_alpha(alpha)
+        t, y = check_observations(t_obs, y_obs, self.n_human)
+        if prior is not None and not isinstance(prior, WeightPosterior):
+            raise TypeError(f"Expected prior as a WeightPosterior, got {type(prior).__name__}")
+        start = self.prior if prior is None else prior
+        if start.mean.shape != self.mean.shape:
+            raise ValueError(
+                f"Expected prior with {self.mean.shape[0]} weights (this model's), "
+                f"got {start.mean.shape[0]}"
+            )
+        observed = ~np.isnan(y)
+        H_h = design_matrix(self.basis(self.phase(t, alpha)), observed)
+        n_h = self.n_human * self.n_basis
+        H = np.zeros((H_h.shape[0], self.mean.shape[0]))
+        H[:, :n_h] = H_h
+        r = self.noise_var[np.nonzero(observed)[1]]
+        mean, cov, _ = kalman_update(start.mean, start.cov, H, y[observed], r)
+        return WeightPosterior(
+            mean,
+            cov,
+            PhaseMap.constant(alpha, self.duration),
+            start.n_observed + int(observed.sum()),
+        )
+
+    # ---------------------------------------------------------------- prediction
+    def predict(
+        self,
+        t: ArrayLike,
+        posterior: WeightPosterior | None = None,
+        alpha: float | None = None,
+        *,
+        full_cov: bool = False,
+        include_noise: bool = False,
+        min_weight: float = 1e-6,
+    ) -> TrajectoryDistribution:
+        """Predicted distribution of all DoFs at times ``t`` (SPEC sections 4 and 9).
+
+        Parameters
+        ----------
+        t : array_like, shape (n_steps,)
+            Seconds since onset, mapped to phase by the posterior's phase map.
+        posterior : WeightPosterior, optional
+            Weights and timing to predict from; default the prior at the mean alpha. A
+            posterior whose phase map has several components predicts their moment-matched
+            mixture, so the bands include the timing uncertainty.
+        alpha : float, optional
+            Override the timing with the known scaling ``z = alpha t / D_nom`` (the
+            posterior's overall weight mean and covariance are used).
+        full_cov : bool
+            Also return the (n_dofs, n_dofs) covariance at each time step.
+        include_noise : bool
+            Add the observation noise ``Sigma_y`` (predict observations rather than the
+            underlying trajectory).
+        min_weight : float in [0, 1]
+            Mixture components lighter than this times the heaviest one are skipped.
+
+        Returns
+        -------
+        TrajectoryDistribution
+            mean and var shape (n_steps, n_dofs); never a (T n_dofs)^2 matrix.
+        """
+        t = check_phase_times(t, "t")
+        posterior = self._check_posterior(posterior)
+        min_weight = check_scalar(min_weight, "min_weight", 0.0, 1.0)
+        noise = self.noise_var if include_noise else None
+        if alpha is not None:
+            psi = self.basis(self.phase(t, self._check_alpha(alpha)))
+            return trajectory_from_weights(
+                psi, posterior.mean, posterior.cov, self.n_human, noise, full_cov, t
+            )
+        pm = posterior.phase_map.resolve(self.duration)
+        keep = np.flatnonzero(pm.weights >= min_weight * pm.weights.max())
+        z = pm.component_phases(t)
+        if not full_cov and keep.size > 1:
+            return self._mixture_prediction(posterior, pm.weights, keep, z[keep], noise, t)
+        parts = []
+        for c in keep:
+            mean, cov = posterior.component(int(c))
+            parts.append(
+                trajectory_from_weights(
+                    self.basis(z[c]), mean, cov, self.n_human, noise, full_cov, t
+                )
+            )
+        if len(parts) == 1:
+            return parts[0]
+        return TrajectoryDistribution.mixture(parts, pm.weights[keep])
+
+    def _mixture_prediction(
+        self,
+        posterior: WeightPosterior,
+        weights: FloatArray,
+        keep: NDArray[np.intp],
+        z: FloatArray,
+        noise: FloatArray | None,
+        t: FloatArray,
+    ) -> TrajectoryDistribution:
+        """The moment-matched mixture of :meth:`predict` in one pass over the components.
+
+        Equal to mixing :func:`trajectory_from_weights` of every kept component (tested);
+        the bases are evaluated once for all components and each covariance group's
+        diagonal blocks are used for all its components.
+        """
+        w = weights[keep] / weights[keep].sum()
+        N = self.n_basis
+        D = self.mean.shape[0] // N
+        psi = self.basis(z)  # (C, n_t, N)
+        if posterior.component_means is None:
+            means = np.broadcast_to(posterior.mean, (keep.size, posterior.mean.shape[0]))
+            covs, group = posterior.cov[None], np.zeros(keep.size, np.intp)
+        else:
+            means = posterior.component_means[keep]
+            covs, group = posterior.component_covs, posterior.cov_index[keep]
+        mu = psi @ means.reshape(-1, D, N).transpose(0, 2, 1)  # (C, n_t, D)
+        var = np.empty_like(mu)
+        for g in np.unique(group):
+            members = np.flatnonzero(group == g)
+            blocks = covs[g].reshape(D, N, D, N)[np.arange(D), :, np.arange(D), :]  # (D, N, N)
+            rows = psi[members].reshape(-1, N)  # (C_g n_t, N)
+            var_g = ((rows @ blocks) * rows).sum(axis=-1)  # (D, C_g n_t)
+            var[members] = var_g.T.reshape(members.size, -1, D)
+        if noise is not None:
+            var = var + noise
+        mean = np.tensordot(w, mu, axes=1)
+        second = np.tensordot(w, np.maximum(var, 0.0) + mu**2, axes=1)
+        return TrajectoryDistribution(t, mean, np.maximum(second - mean**2, 0.0), self.n_human)
+
+    # ---------------------------------------------------------------------- files
+    def to_arrays(self) -> tuple[dict[str, FloatArray], dict[str, Any]]:
+        """Arrays and JSON metadata that describe the model (for :mod:`phasefilter.io`)."""
+        arrays = {"mean": self.mean, "cov": self.cov, "noise_var": self.noise_var}
+        meta = {
+            "n_basis": self.basis.n_basis,
+            "basis_width": self.basis.width,
+            "outside": self.basis.outside,
+            "n_human": self.n_human,
+            "n_robot": self.n_robot,
+            "duration": self.duration,
+            "alpha_mean": self.alpha_mean,
+            "alpha_std": self.alpha_std,
+            "info": self.info,
+        }
+        return arrays, meta
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, Any], meta: dict[str, Any]) -> InteractionProMP:
+        """Inverse of :meth:`to_arrays`."""
+        basis = GaussianBasis(int(meta["n_basis"]), float(meta["basis_width"]), meta["outside"])
+        return cls(
+            basis,
+            arrays["mean"],
+            arrays["cov"],
+            arrays["noise_var"],
+            int(meta["n_human"]),
+            int(meta["n_robot"]),
+            float(meta["duration"]),
+            float(meta["alpha_mean"]),
+            float(meta["alpha_std"]),
+            dict(meta.get("info", {})),
+        )
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Save to a versioned ``.npz`` file (arrays + JSON header, no pickle).
+
+        Returns the path written (``.npz`` appended if missing).
+        """
+        arrays, meta = self.to_arrays()
+        return archive.save_archive(path, MODEL_KIND, MODEL_VERSION, arrays, {"model": meta})
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> InteractionProMP:
+        """Load a file written by :meth:`save`.
+
+        Raises
+        ------
+        ValueError
+            Truncated, corrupt, wrong-kind or wrong-version file.
+        """
+        arrays, header = archive.load_archive(path, MODEL_KIND, (MODEL_VERSION,))
+        archive.require_arrays(arrays, ("mean", "cov", "noise_var"), path)
+        try:
+            return cls.from_arrays(arrays, header["model"])
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"Cannot read {path}: incomplete model header ({exc})") from exc

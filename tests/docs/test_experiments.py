@@ -1,0 +1,154 @@
+"""Smoke tests: the --quick version of every experiment script runs and writes its results."""
+
+import importlib
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from phasefilter.inference import estimator_names
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def load(name):
+    return importlib.import_module(f"experiments.{name}")
+
+
+def table_rows(table: str) -> list[list[str]]:
+    lines = [line for line in table.splitlines() if line.startswith("|")][2:]
+    return [[cell.strip() for cell in line.strip("|").split("|")] for line in lines]
+
+
+def first_number(cell: str) -> float:
+    return float(re.match(r"-?[\d.]+", cell).group())
+
+
+def test_fig4(tmp_path):
+    table = load("fig4_screwdriver").main(["--quick", "--out", str(tmp_path)])
+    rows = table_rows(table)
+    assert [r[0] for r in rows] == [
+        "time-aligned, end",
+        "phase, 5 samples in 25%",
+        "phase, 5 samples in 50%",
+    ]
+    assert all(np.isfinite(first_number(r[2])) for r in rows)
+    assert (tmp_path / "fig4_screwdriver.png").stat().st_size > 10_000
+    assert "hold screwdriver" in (tmp_path / "fig4_screwdriver.md").read_text()
+
+
+def test_fig5(tmp_path):
+    rows = table_rows(load("fig5_handover").main(["--quick", "--out", str(tmp_path)]))
+    assert len(rows) == 1 + 3 * 4
+    errors = {(r[0], r[1]): first_number(r[3]) for r in rows}
+    assert all(np.isfinite(v) and v >= 0 for v in errors.values())
+    # more observed, better: the paper's shape, with a margin for 3 folds
+    paper = "paper: plugin rule, MAP alpha"
+    assert errors[paper, "80%"] < errors[paper, "10%"]
+    assert (tmp_path / "fig5_handover.png").exists()
+
+
+def test_alpha_samples(tmp_path):
+    rows = table_rows(load("alpha_samples").main(["--quick", "--out", str(tmp_path)]))
+    assert [r[0] for r in rows] == ["2", "5", "25"]
+    assert all(np.isfinite(first_number(r[1])) for r in rows)
+    assert first_number(rows[-1][2]) < first_number(rows[0][2])  # alpha error falls with A
+
+
+def test_timing(tmp_path):
+    rows = table_rows(load("timing").main(["--quick", "--out", str(tmp_path)]))
+    assert rows[0][0] == "batch recognize + predict" and first_number(rows[0][2]) > 0
+    assert len(rows) == 5
+
+
+def test_reaction_time(tmp_path):
+    rows = table_rows(load("reaction_time").main(["--quick", "--out", str(tmp_path)]))
+    assert [r[0] for r in rows] == ["plate_handover", "screw_handover", "hold_screwdriver", "all"]
+    assert first_number(rows[-1][7]) > 0  # the handover happens sooner than when waiting
+    assert first_number(rows[-1][10]) > 0  # ... also than the fastest waiting robot
+    assert first_number(rows[-1][9]) < first_number(rows[-1][6])  # fastest beats replay
+    assert 0 <= first_number(rows[-1][15]) <= 100  # steps in which the limits acted [%]
+    assert (tmp_path / "reaction_time.png").exists() and (tmp_path / "tradeoff.png").exists()
+
+
+def test_time_warp(tmp_path):
+    rows = table_rows(load("time_warp").main(["--quick", "--out", str(tmp_path)]))
+    assert len(rows) == 6
+    assert all(np.isfinite(first_number(r[3])) for r in rows)
+
+
+def test_nuisi_quick_recognises_above_chance(tmp_path):
+    module = load("nuisi")
+    if not module.DEFAULT_DATA.exists():
+        pytest.skip(f"NuiSI data not at {module.DEFAULT_DATA}")
+    body = module.main(["--quick", "--out", str(tmp_path)])
+    accuracy = table_rows(body.split("observed fraction:")[1].split("Partner error")[0])
+    defaults = [r for r in accuracy if r[0].startswith("defaults")]
+    # 4 tasks: chance is 0.25; at 50 % observed the defaults must reach 0.6 on the subset
+    assert defaults and all(first_number(r[2]) >= 0.6 for r in defaults)
+    errors = table_rows(body.split("RMSE [cm]:")[1].split("## Protocol 2")[0])
+    assert errors and all(np.isfinite(first_number(r[3])) for r in errors)
+    authors = table_rows(body.split("## Protocol 2")[1].split("![")[0])
+    assert authors and all(first_number(r[3]) > 0 for r in authors)
+    assert (tmp_path / "nuisi.md").exists() and (tmp_path / "nuisi_recognition.png").exists()
+
+
+def test_calibration(tmp_path):
+    table = load("calibration").main(["--quick", "--out", str(tmp_path)])
+    rows = table_rows(table)
+    assert len(rows) == 6
+    assert all(0.0 <= first_number(r[3]) <= 1.0 for r in rows)
+    assert (tmp_path / "calibration.md").exists()
+
+
+def test_smoothing(tmp_path):
+    table = load("smoothing").main(["--quick", "--out", str(tmp_path)])
+    assert "batch smoother" in table and "online Kalman filter" in table
+    assert (tmp_path / "smoothing.md").exists()
+
+
+def test_sweep_on_a_dask_cluster_equals_the_local_run(tmp_path):
+    """The route the README gives for sweeps beyond one machine, on a local process cluster."""
+    distributed = pytest.importorskip("distributed")
+    import joblib
+
+    module = load("calibration")  # importable by name from the repository root, as on a cluster
+    local = module.main(["--quick", "--n-jobs", "1", "--out", str(tmp_path / "local")])
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+        joblib.parallel_config(backend="dask"),
+    ):
+        client.run(sys.path.insert, 0, str(ROOT))  # the workers import experiments.calibration
+        remote = module.main(["--quick", "--n-jobs", "-1", "--out", str(tmp_path / "dask")])
+    assert remote == local
+    assert len(table_rows(remote)) == 6
+
+
+def test_soak_quick(tmp_path):
+    table = load("soak").main(["--quick", "--out", str(tmp_path)])
+    rows = table_rows(table)
+    assert [r[:2] for r in rows] == [
+        [stream, method] for stream in ("trials", "one session") for method in estimator_names()
+    ]
+    for r in rows:
+        assert int(r[2]) == 1500 and int(r[4]) == 0  # every belief finite
+        assert float(r[5]) > -1e-9  # covariances PSD
+    assert (tmp_path / "soak.md").exists()
+
+
+def test_bench_kernel_quick_prints_every_target():
+    text = load("bench_kernel").main(["--quick"])
+    timings, scaling = text.split("Grid update against the problem size")
+    rows = table_rows(timings)
+    assert "bank kernel: numba" in text
+    targets = [r for r in rows if r[2].startswith("≤")]
+    assert len(targets) == 14 and all(r[2].endswith(("met", "missed")) for r in targets)
+    assert all(float(r[1]) > 0 for r in rows)
+    assert [r[0] for r in table_rows(scaling)] == ["K", "K", "A", "A"]

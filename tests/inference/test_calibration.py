@@ -1,0 +1,64 @@
+"""Reported stds are promises: coverage of the true phase over seeded trials.
+
+The +-2 std coverage should lie in [0.90, 0.99]. Two cases miss the lower end by two points
+(measured 0.878 on 30 trials each): the grid at constant speed and the Kalman filter on
+late-onset trials. Both are a likelihood that is too sharp for the model's mismatch to new
+trials (with obs_noise=0.01 the grid reaches 0.93), the noise-default work of the
+real-timing issue; they are strict xfails so that a fix shows up here, and a separate
+floor catches regressions (before the estimator seam: 0.42 and 0.71).
+"""
+
+import numpy as np
+import pytest
+
+from experiments.harness.coverage import measure_coverage
+
+HONEST = (0.90, 0.99)
+CASES = [
+    ("kalman", "constant"),
+    ("kalman", "warped"),
+    pytest.param("grid", "constant", marks=pytest.mark.xfail(strict=True, reason="0.878")),
+    pytest.param("kalman", "onset", marks=pytest.mark.xfail(strict=True, reason="0.878")),
+]
+
+
+@pytest.fixture(scope="module")
+def coverage(library):
+    cache = {}
+
+    def get(method, case):
+        if (method, case) not in cache:
+            cache[method, case] = measure_coverage(library, method, case, n_trials=30, seed=1)
+        return cache[method, case]
+
+    return get
+
+
+@pytest.mark.parametrize(("method", "case"), CASES)
+def test_phase_coverage_is_honest(coverage, method, case):
+    result = coverage(method, case)
+    print(f"{method} {case}: coverage {result.phase_coverage:.3f}, NEES {result.phase_nees:.2f}")
+    assert HONEST[0] <= result.phase_coverage <= HONEST[1]
+
+
+@pytest.mark.parametrize(
+    ("method", "case"), [("grid", "constant"), ("kalman", "onset"), ("kalman", "warped")]
+)
+def test_coverage_floor(coverage, method, case):
+    """No return to the collapsed stds of before (grid 0.42, Kalman warped 0.79 / 0.47)."""
+    result = coverage(method, case)
+    assert result.phase_coverage >= 0.85
+    if case == "constant":
+        assert result.alpha_coverage >= 0.85
+
+
+def test_kalman_nees_within_its_95_percent_band(coverage):
+    """Mean of 90 squared normalised errors: chi2(90) / 90 lies in [0.73, 1.30] w.p. 0.95."""
+    for case in ("constant", "warped"):
+        nees = coverage("kalman", case).phase_nees
+        assert 0.73 <= nees <= 1.30, (case, nees)
+
+
+def test_grid_errors_stay_small(coverage):
+    """Honest stds must not come from worse estimates: mean phase error at constant speed."""
+    assert np.mean(coverage("grid", "constant").phase_error) < 0.01

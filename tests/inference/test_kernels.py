@@ -1,0 +1,82 @@
+"""The compiled bank update equals the numpy reference (and the dense Kalman step)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import phasefilter as pf
+from phasefilter import _kernels
+from phasefilter._linalg import kalman_update
+from phasefilter.inference import estimator_names
+
+pytest.importorskip("numba")
+
+
+def _problem(rng, B, P, N, L, dofs):
+    n = L + P * N
+    A = rng.normal(size=(B, n, n + 3))
+    cov = A @ np.swapaxes(A, 1, 2) / n
+    mean = rng.normal(size=(B, n))
+    lead = rng.normal(size=(B, len(dofs), L))
+    psi = rng.random((B, N))
+    offsets = L + np.asarray(dofs) * N
+    residual = rng.normal(size=(B, len(dofs)))
+    r_diag = rng.uniform(0.01, 0.1, size=(B, len(dofs)))
+    return mean, cov, lead, psi, offsets, residual, r_diag
+
+
+@pytest.mark.parametrize(
+    ("L", "dofs"), [(0, [0]), (0, [0, 2]), (0, [0, 1, 2]), (2, [1]), (2, [0, 1, 2])]
+)
+def test_kernel_equals_reference(L, dofs):
+    assert _kernels.kernel_available()
+    rng = np.random.default_rng(len(dofs) + 10 * L)
+    args = _problem(rng, B=7, P=3, N=6, L=L, dofs=dofs)
+    got = _kernels.structured_update(*args)
+    want = _kernels.reference_update(*args)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10 * max(1.0, np.abs(b).max()))
+    cov = got[1]
+    np.testing.assert_array_equal(cov, np.swapaxes(cov, 1, 2))  # exactly symmetric
+    # and each Gaussian equals the plain dense Kalman step with its rows
+    mean, cov0, lead, psi, offsets, residual, r_diag = args
+    H = _kernels.structured_rows(lead, psi, offsets, mean.shape[1])
+    for b in range(mean.shape[0]):
+        y = residual[b] + H[b] @ mean[b]
+        m, c, ll = kalman_update(mean[b], cov0[b], H[b], y, r_diag[b])
+        np.testing.assert_allclose(got[0][b], m, atol=1e-10)
+        np.testing.assert_allclose(got[1][b], c, atol=1e-10)
+        assert got[2][b] == pytest.approx(ll, abs=1e-10)
+
+
+def test_kernel_writes_into_the_buffers_and_leaves_the_input():
+    rng = np.random.default_rng(4)
+    args = _problem(rng, B=4, P=2, N=5, L=0, dofs=[1])
+    before = [a.copy() for a in args]
+    out = (np.empty_like(args[0]), np.empty_like(args[1]))
+    mean, cov, _ = _kernels.structured_update(*args, out=out)
+    assert mean is out[0] and cov is out[1]
+    for a, b in zip(args, before, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_degenerate_innovation_is_the_reference_error():
+    rng = np.random.default_rng(5)
+    mean, cov, lead, psi, offsets, residual, r_diag = _problem(rng, 2, 2, 4, 0, [0])
+    with pytest.raises(ValueError, match="not positive definite"):
+        _kernels.structured_update(
+            mean, np.zeros_like(cov), lead, psi, offsets, residual, np.zeros_like(r_diag)
+        )
+
+
+@pytest.mark.parametrize("method", estimator_names())
+def test_filters_with_and_without_the_kernel_agree(library, toy_data, method, monkeypatch):
+    demo = toy_data["screw_handover"][2]
+    session = pf.Session(demo.t[::3], demo.human[::3])
+    fast = pf.filter_session(library, session, method)
+    monkeypatch.setattr(_kernels, "_compiled", lambda: None)
+    slow = pf.filter_session(library, session, method)
+    np.testing.assert_allclose(fast.log_probabilities, slow.log_probabilities, atol=1e-9)
+    np.testing.assert_allclose(fast.filtered_mean, slow.filtered_mean, atol=1e-9)
+    np.testing.assert_allclose(fast.filtered_cov, slow.filtered_cov, atol=1e-10)

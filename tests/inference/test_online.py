@@ -1,0 +1,333 @@
+import tracemalloc
+
+import numpy as np
+import pytest
+
+import phasefilter as pf
+from phasefilter.inference import estimator_names
+from phasefilter.sim.observe import MOCAP_NOISE
+from phasefilter.sim.synthetic import toy_trial
+
+
+def sparse_masked_trial(rng, name, n_obs=30, p_missing=0.25, fraction=1.0):
+    trial = toy_trial(name, rng)
+    last = max(int(fraction * trial.n_steps), n_obs)
+    idx = np.sort(rng.choice(last, n_obs, replace=False))  # irregular times
+    y = trial.human[idx] + rng.normal(0.0, MOCAP_NOISE, (n_obs, 3))
+    y[rng.random(y.shape) < p_missing] = np.nan
+    return trial, trial.t[idx], y
+
+
+@pytest.mark.parametrize("rule", ["plugin", "marginal"])
+def test_recursive_grid_equals_batch_after_every_sample(library, rule):
+    rng = np.random.default_rng(17)
+    trial, t, y = sparse_masked_trial(rng, "screw_handover", n_obs=25)
+    y[5] = np.nan  # an all-NaN sample advances time only
+    online = pf.OnlineFilter(library, "grid", n_alpha=25, rule=rule)
+    session = pf.filter_session(library, pf.Session(t, y), "grid", n_alpha=25, rule=rule)
+    tq = np.linspace(0.0, trial.duration, 40)
+    for j in range(t.size):
+        belief = online.update(t[j], y[j])
+        batch = library.recognize(t[: j + 1], y[: j + 1], n_alpha=25, rule=rule)
+        np.testing.assert_allclose(
+            belief.log_probabilities, batch.log_probabilities, atol=1e-9, rtol=0
+        )
+        for ours, ref in zip(online.phase_posteriors(), batch.posteriors, strict=True):
+            np.testing.assert_allclose(ours.log_prob, ref.log_prob, atol=1e-9, rtol=0)
+            assert ours.map_alpha == ref.map_alpha
+        np.testing.assert_allclose(
+            session.log_probabilities[j], batch.log_probabilities, atol=1e-9, rtol=0
+        )
+        for name in library.names:
+            ours = online.predict(tq, name, average=False)
+            ref = batch.predict(tq, name, average=False)
+            np.testing.assert_allclose(ours.mean, ref.mean, atol=1e-9, rtol=0)
+            np.testing.assert_allclose(ours.var, ref.var, atol=1e-9, rtol=0)
+        assert belief.n_samples == j + 1 and belief.t == t[j]
+    avg_ours = online.predict(tq, min_weight=0.0)
+    avg_ref = batch.predict(tq, average=True, min_weight=0.0)
+    np.testing.assert_allclose(avg_ours.mean, avg_ref.mean, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(avg_ours.var, avg_ref.var, atol=1e-9, rtol=0)
+    for average in (False, True):
+        np.testing.assert_allclose(
+            online.predict_robot_mean(tq, average=average),
+            online.predict(tq, average=average, min_weight=0.0).robot.mean,
+            atol=1e-12,
+        )
+
+
+def test_robot_block_recovered_exactly(library):
+    model = library["hold_screwdriver"]
+    t, y = (
+        np.array([0.2, 0.9, 1.4]),
+        np.array([[0.9, -0.2, 0.9], [np.nan, -0.1, 0.95], [0.8, 0.0, 1.0]]),
+    )
+    full = model.condition(t, y, 1.1)
+    n_h = model.n_human * model.n_basis
+    recovered = model.from_human_posterior(full.mean[:n_h], full.cov[:n_h, :n_h], 1.1)
+    np.testing.assert_allclose(recovered.mean, full.mean, atol=1e-10)
+    np.testing.assert_allclose(recovered.cov, full.cov, atol=1e-10)
+
+
+@pytest.mark.parametrize("method", estimator_names())
+def test_no_sample_gives_the_prior(library, method):
+    belief = pf.OnlineFilter(library, method).belief
+    np.testing.assert_allclose(list(belief.probabilities.values()), 1 / 3)
+    assert belief.n_samples == 0
+    for name in library.names:
+        model = library[name]
+        assert belief.alpha[name].value == pytest.approx(model.alpha_mean, rel=0.02)
+        assert belief.alpha[name].std == pytest.approx(model.alpha_std, rel=0.1)
+
+
+@pytest.mark.parametrize("method", estimator_names())
+def test_record_history_and_reset(library, method):
+    rng = np.random.default_rng(4)
+    _, t, y = sparse_masked_trial(rng, "plate_handover", n_obs=12)
+    if True:
+        online = pf.OnlineFilter(library, method, record=True)
+        beliefs = [online.update(tj, yj) for tj, yj in zip(t, y, strict=True)]
+        hist = online.history()
+        np.testing.assert_array_equal(hist.t, t)
+        np.testing.assert_array_equal(hist.y, y)
+        assert hist.probabilities.shape == (12, 3)
+        np.testing.assert_allclose(hist.probabilities.sum(axis=1), 1.0)
+        np.testing.assert_allclose(hist.probabilities[-1], list(beliefs[-1].probabilities.values()))
+        assert hist.phase[-1, 0] == beliefs[-1].phase(task="plate_handover").value
+        online.reset()
+        assert online.history().t.size == 0 and online.belief.n_samples == 0
+    with pytest.raises(ValueError, match="record=True"):
+        pf.OnlineFilter(library).history()
+
+
+def _state_arrays(online):
+    state = online.state
+    return state.mean.copy(), state.cov.copy(), state.loglik.copy()
+
+
+@pytest.mark.parametrize("method", estimator_names())
+def test_bad_samples_are_rejected_and_leave_state_unchanged(library, method):
+    online = pf.OnlineFilter(library, method)
+    online.update(0.5, [0.9, -0.25, 0.86])
+    before, belief = _state_arrays(online), online.belief
+    bad = [
+        ((0.4, [0.9, -0.2, 0.9]), ValueError, r"t >= 0.5 .*time must not go backwards"),
+        ((0.6, [0.9, -0.2]), ValueError, r"y with shape \(3,\)"),
+        ((0.6, [0.9, np.inf, 0.9]), ValueError, "without infinite values"),
+        ((np.nan, [0.9, -0.2, 0.9]), ValueError, "t finite"),
+        ((-1.0, [0.9, -0.2, 0.9]), ValueError, "t >= 0"),
+        (("0.6", [0.9, -0.2, 0.9]), TypeError, "t as a real number"),
+    ]
+    for args, error, match in bad:
+        with pytest.raises(error, match=match):
+            online.update(*args)
+        for a, b in zip(before, _state_arrays(online), strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert online.belief is belief
+    with pytest.raises(ValueError, match="Unknown task 'nope'"):
+        online.predict([0.0, 1.0], task="nope")
+    with pytest.raises(ValueError, match="method to be one of"):
+        pf.OnlineFilter(library, "particle")
+    with pytest.raises(TypeError, match="library as a TaskLibrary"):
+        pf.OnlineFilter({"a": library["plate_handover"]})
+    with pytest.raises(TypeError, match=r"estimator takes the options .*got \['bogus'\]"):
+        pf.OnlineFilter(library, method, bogus=1)
+
+
+@pytest.mark.parametrize("method", estimator_names())
+def test_long_run_stays_symmetric_psd_and_memory_flat(library, method):
+    models = {name: library[name] for name in library.names}
+    small = pf.TaskLibrary(models)
+    online = pf.OnlineFilter(small, method, **({"n_alpha": 5} if method == "grid" else {}))
+    rng = np.random.default_rng(0)
+    trial = toy_trial("plate_handover", rng)
+    n_total = 10_000
+    samples = trial.human[np.minimum(np.arange(n_total), trial.n_steps - 1)]
+    samples = samples + rng.normal(0.0, MOCAP_NOISE, samples.shape)
+    for j in range(n_total - 1000):
+        online.update(j * 0.02, samples[j])
+    tracemalloc.start()  # what stays allocated must not grow from sample 9500 to 10000
+    for j in range(n_total - 1000, n_total):
+        online.update(j * 0.02, samples[j])
+        if j == n_total - 501:
+            held = tracemalloc.get_traced_memory()[0]
+    grown = tracemalloc.get_traced_memory()[0] - held
+    tracemalloc.stop()
+    assert grown < 10_000, grown
+    cov = online.state.cov
+    np.testing.assert_array_equal(cov, np.swapaxes(cov, -1, -2))
+    eig = np.linalg.eigvalsh(cov)
+    assert (eig.min(axis=1) > -1e-9 * eig.max(axis=1)).all()
+    assert np.isfinite(list(online.belief.probabilities.values())).all()
+    assert online.belief.task == "plate_handover"
+
+
+def test_grid_weight_posterior_equals_batch_conditioning_at_map_alpha(library):
+    rng = np.random.default_rng(23)
+    _, t, y = sparse_masked_trial(rng, "hold_screwdriver", n_obs=15)
+    online = pf.OnlineFilter(library, "grid")
+    for tj, yj in zip(t, y, strict=True):
+        online.update(tj, yj)
+    batch = library.recognize(t, y)
+    for name in library.names:
+        ours = online.weight_posterior(name, average=False)
+        model = library[name]
+        exact = model.condition(t, y, batch.map_alpha[name])
+        assert ours.alpha == pytest.approx(batch.map_alpha[name], rel=1e-12)
+        np.testing.assert_allclose(ours.mean, exact.mean, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(ours.cov, exact.cov, atol=1e-9, rtol=0)
+
+
+def test_tasks_with_different_bases_are_rejected(toy_data):
+    library = pf.TaskLibrary(
+        {
+            "a": pf.InteractionProMP.fit(toy_data["plate_handover"], n_basis=10),
+            "b": pf.InteractionProMP.fit(toy_data["screw_handover"], n_basis=20),
+        }
+    )
+    for method in estimator_names():
+        with pytest.raises(ValueError, match="same basis"):
+            pf.OnlineFilter(library, method)
+
+
+def test_history_becomes_a_saved_session(library, tmp_path):
+    rng = np.random.default_rng(8)
+    _, t, y = sparse_masked_trial(rng, "plate_handover", n_obs=10)
+    online = pf.OnlineFilter(library, "kalman", record=True)
+    for tj, yj in zip(t, y, strict=True):
+        online.update(tj, yj)
+    session = online.history().to_session(subject="sim")
+    path = session.save(tmp_path / "session")
+    loaded = pf.Session.load(path)
+    np.testing.assert_array_equal(loaded.t, t)
+    np.testing.assert_array_equal(loaded.y, y)  # NaN preserved
+    assert loaded.metadata == {"filter": "kalman", "subject": "sim"}
+    replay = pf.OnlineFilter(library, "kalman")
+    for tj, yj in zip(loaded.t, loaded.y, strict=True):
+        belief = replay.update(tj, yj)
+    assert belief.probabilities == online.belief.probabilities
+    data = path.read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 3])
+    with pytest.raises(ValueError, match="truncated"):
+        pf.Session.load(tmp_path / "cut.npz")
+    with pytest.raises(ValueError, match="non-decreasing"):
+        pf.Session([0.0, 1.0, 0.5], np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"y with shape \(2, n_human\)"):
+        pf.Session([0.0, 1.0], np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("method", estimator_names())
+def test_model_predict_from_weight_posterior_equals_filter_predict(library, method):
+    """The filter's posterior carries its timing: the model predicts exactly what it does."""
+    options = {"onset_std": 0.05, "rate_noise": 0.05} if method == "kalman" else {}
+    rng = np.random.default_rng(31)
+    trial, t, y = sparse_masked_trial(rng, "screw_handover", n_obs=12, fraction=0.5)
+    online = pf.OnlineFilter(library, method, **options)
+    for tj, yj in zip(t, y, strict=True):
+        online.update(tj, yj)
+    tq = np.linspace(0.0, 1.2 * trial.duration, 50)
+    for name in library.names:
+        for average in (False, True):
+            post = online.weight_posterior(name, average=average)
+            ours = online.predict(tq, name, average=average, full_cov=True)
+            ref = library[name].predict(tq, post, full_cov=True)
+            np.testing.assert_allclose(ours.mean, ref.mean, atol=1e-12)
+            np.testing.assert_allclose(ours.var, ref.var, atol=1e-12)
+            np.testing.assert_allclose(ours.cov, ref.cov, atol=1e-12)
+        assert post.phase_map.n_components > 1  # the timing is uncertain
+
+
+@pytest.mark.parametrize("method", estimator_names())
+def test_filter_session_equals_online_filter(library, method):
+    rng = np.random.default_rng(5)
+    _, t, y = sparse_masked_trial(rng, "plate_handover", n_obs=15)
+    result = pf.filter_session(library, pf.Session(t, y), method)
+    online = pf.OnlineFilter(library, method)
+    previous = np.zeros(3)
+    for j, (tj, yj) in enumerate(zip(t, y, strict=True)):
+        belief = online.update(tj, yj)
+        np.testing.assert_allclose(
+            result.log_probabilities[j], belief.log_probabilities, atol=1e-12
+        )
+        for k, name in enumerate(library.names):
+            phase = belief.phase(task=name)
+            assert result.phase_mean[j, k] == pytest.approx(phase.value, abs=1e-12)
+            assert result.phase_std[j, k] == pytest.approx(phase.std, abs=1e-12)
+            assert result.alpha_std[j, k] == pytest.approx(belief.alpha[name].std, abs=1e-12)
+        evidence = online.estimator.log_evidence(online.state)
+        np.testing.assert_allclose(
+            result.log_evidence_increments[j], evidence - previous, atol=1e-9
+        )
+        previous = evidence
+    mean, cov = online.estimator.moments(online.state)
+    np.testing.assert_allclose(result.filtered_mean[-1], mean, atol=1e-12)
+    np.testing.assert_allclose(result.filtered_cov[-1], cov, atol=1e-12)
+    # predicted = the previous filtered state propagated in time (weights are static)
+    n_lead = len(result.state_names)
+    np.testing.assert_allclose(
+        result.predicted_mean[1:, :, n_lead:], result.filtered_mean[:-1, :, n_lead:], atol=1e-12
+    )
+    assert result.predicted_cov.shape == result.filtered_cov.shape == (15, 3) + cov.shape[1:]
+    assert "FilterResult" in repr(result) and len(repr(result)) < 300
+    with pytest.raises(ValueError, match="3 human DoFs"):
+        pf.filter_session(library, pf.Session(t, y[:, :2]), method)
+    with pytest.raises(TypeError, match="session as a Session"):
+        pf.filter_session(library, (t, y), method)
+
+
+def test_kalman_prediction_integrates_phase_uncertainty(library):
+    """The Gauss-Hermite mixture over (z, log rate) agrees with Monte Carlo over the joint state."""
+    online = pf.OnlineFilter(library, "kalman", onset_std=0.08)
+    rng = np.random.default_rng(2)
+    trial, t, y = sparse_masked_trial(rng, "plate_handover", n_obs=6, fraction=0.3)
+    for tj, yj in zip(t, y, strict=True):
+        online.update(tj, yj)
+    name = "plate_handover"
+    k, model, state = library.index(name), library[name], online.state
+    tq = np.linspace(0.0, trial.duration, 25)
+    pred = online.predict(tq, name)
+    draws = rng.multivariate_normal(state.mean[k], state.cov[k], size=40_000)
+    z = draws[:, :1] + np.exp(draws[:, 1:2]) * (tq[None, :] - state.t)  # (S, n_t)
+    psi = model.basis(z)  # (S, n_t, N)
+    w = draws[:, 2:].reshape(len(draws), model.n_human, model.n_basis)
+    y_mc = np.einsum("stn,sdn->std", psi, w)
+    mc_mean, mc_std = y_mc.mean(axis=0), y_mc.std(axis=0)
+    # a 5 x 5 Gauss-Hermite rule: its error is a small fraction of the predicted spread
+    mean_err = np.abs(pred.human.mean - mc_mean) / mc_std
+    std_err = np.abs(pred.human.std - mc_std) / mc_std
+    print(f"GH vs MC: mean error <= {mean_err.max():.3f} std, std error <= {std_err.max():.3f}")
+    assert mean_err.max() < 0.05 and std_err.max() < 0.1
+    fixed = online.predict(tq, name, average=False)
+    assert (pred.human.std - fixed.human.std).max() > 0.01  # timing uncertainty widens bands
+
+
+def test_reprs_are_short(library):
+    online = pf.OnlineFilter(library, "grid")
+    online.update(0.3, [0.9, -0.2, 0.9])
+    for obj in (online, online.belief, online.weight_posterior(), online.belief.phase_maps):
+        assert len(repr(obj)) < 600, repr(obj)
+
+
+@pytest.mark.parametrize("method", estimator_names())
+def test_a_belief_read_late_equals_one_read_at_once(library, toy_data, method):
+    """A belief's timing and weights are read on first access, after later updates."""
+    demo = toy_data["plate_handover"][1]
+    eager, lazy = pf.OnlineFilter(library, method), pf.OnlineFilter(library, method)
+    kept, read = [], []
+    t_query = np.linspace(0.0, demo.duration, 7)
+    for j in range(0, 60, 3):
+        b = eager.update(demo.t[j], demo.human[j])
+        phase = {n: b.phase(task=n) for n in b.names}
+        read.append((phase, dict(b.alpha), b.predict(t_query).mean))
+        kept.append(lazy.update(demo.t[j], demo.human[j]))
+    for b, (phase, alpha, mean) in zip(kept, read, strict=True):
+        assert {n: b.phase(task=n) for n in b.names} == phase and b.alpha == alpha
+        np.testing.assert_array_equal(b.predict(t_query).mean, mean)
+    with pytest.raises(AttributeError, match="snapshot"):
+        kept[0].t = 1.0
+    import copy
+    import pickle
+
+    for clone in (pickle.loads(pickle.dumps(kept[-1])), copy.deepcopy(kept[-1])):
+        assert {n: clone.phase(task=n) for n in clone.names} == read[-1][0]
+        assert clone.probabilities == kept[-1].probabilities

@@ -1,0 +1,146 @@
+"""The crash-safe session recorder: append-only, flushed per sample, survives SIGKILL."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import phasefilter as pf
+
+
+def _sample(j: int) -> tuple[float, list[float]]:
+    return 0.01 * j, [float(j), 2.0 * j, float("nan") if j % 7 == 0 else -1.0 * j]
+
+
+def test_recorded_file_loads_as_the_session(tmp_path):
+    path = tmp_path / "live.csv"
+    with pf.SessionRecorder(path, 3, {"subject": "s1"}, n_robot=2) as rec:
+        for j in range(20):
+            t, y = _sample(j)
+            rec.append(t, y, robot=[j, -j])
+    session = pf.Session.load(path)
+    assert session.metadata == {"subject": "s1"}
+    want = np.array([_sample(j)[1] for j in range(20)])
+    np.testing.assert_array_equal(session.t, [0.01 * j for j in range(20)])
+    np.testing.assert_array_equal(session.y, want)
+    np.testing.assert_array_equal(session.robot[:, 0], np.arange(20))
+    assert "closed" in repr(rec)
+
+
+def test_online_filter_records_through_it(tmp_path, library, toy_data):
+    demo = toy_data["plate_handover"][0]
+    with pf.SessionRecorder(tmp_path / "run.csv", 3) as rec:
+        online = pf.OnlineFilter(library, record=True, recorder=rec)
+        for j in range(0, 40, 4):
+            online.update(demo.t[j], demo.human[j])
+        with pytest.raises(ValueError, match="time must not go backwards"):
+            online.update(0.0, demo.human[0])  # refused by the filter, not recorded
+    session = pf.Session.load(tmp_path / "run.csv")
+    history = online.history()
+    np.testing.assert_array_equal(session.t, history.t)
+    np.testing.assert_allclose(session.y, history.y)
+
+
+def test_a_cut_last_line_is_dropped(tmp_path):
+    path = tmp_path / "cut.csv"
+    with pf.SessionRecorder(path, 3) as rec:
+        for j in range(5):
+            rec.append(*_sample(j))
+    with open(path, "a") as handle:
+        handle.write("0.05,5.0,1")  # killed while writing the sixth sample
+    assert pf.Session.load(path).n_samples == 5
+
+
+def test_bad_use(tmp_path, library):
+    path = tmp_path / "x.csv"
+    rec = pf.SessionRecorder(path, 3)
+    with pytest.raises(ValueError, match=r"y with shape \(3,\)"):
+        rec.append(0.0, [1.0, 2.0])
+    rec.append(0.5, [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="t finite and >= the previous"):
+        rec.append(0.4, [1.0, 2.0, 3.0])
+    rec.close()
+    with pytest.raises(ValueError, match="closed"):
+        rec.append(1.0, [1.0, 2.0, 3.0])
+    with pytest.raises(FileExistsError):
+        pf.SessionRecorder(path, 3)  # never overwrites a recording
+    with pytest.raises(ValueError, match="recorder of 3 human DoFs"):
+        pf.OnlineFilter(library, recorder=pf.SessionRecorder(tmp_path / "y.csv", 2))
+
+
+def test_truncation_at_every_byte_of_the_last_record(tmp_path):
+    """Cut the file at each byte of its last row: at most that one sample is lost."""
+    path = tmp_path / "full.csv"
+    with pf.SessionRecorder(path, 3, {"subject": "s1"}) as rec:
+        for j in range(12):
+            rec.append(*_sample(j))
+    data = path.read_bytes()
+    last_start = data.rstrip(b"\n").rfind(b"\n") + 1
+    want = np.array([_sample(j)[1] for j in range(12)])
+    cut = tmp_path / "cut.csv"
+    for offset in range(last_start, len(data) + 1):
+        cut.write_bytes(data[:offset])
+        session = pf.Session.load(cut)
+        n = 12 if offset == len(data) else 11
+        assert session.n_samples == n, offset
+        np.testing.assert_array_equal(session.y, want[:n])
+        assert session.metadata == {"subject": "s1"}
+    assert len(data) - last_start > 10  # the row was long enough to cut mid-number
+
+
+_RECORDING_CHILD = textwrap.dedent(
+    """
+    import sys
+    import phasefilter as pf
+    rec = pf.SessionRecorder(sys.argv[1], 3)
+    j = 0
+    while True:
+        t, y = 0.01 * j, [float(j), 2.0 * j, float("nan") if j % 7 == 0 else -1.0 * j]
+        rec.append(t, y)
+        print(j + 1, flush=True)
+        j += 1
+    """
+)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
+def test_sigkill_at_random_points_loses_at_most_the_last_sample(tmp_path):
+    """24 recording processes, each killed after a random number of samples and delay."""
+    import time
+
+    rng = np.random.default_rng(2026)
+    n_kills, batch = 24, 4
+    survived = []
+    for first in range(0, n_kills, batch):
+        runs = []
+        for k in range(first, first + batch):
+            path = tmp_path / f"killed{k}.csv"
+            proc = subprocess.Popen(
+                [sys.executable, "-c", _RECORDING_CHILD, str(path)],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            runs.append((proc, path, int(rng.integers(1, 400)), float(rng.uniform(0, 0.003))))
+        for proc, path, target, delay in runs:
+            acknowledged = 0
+            while acknowledged < target:
+                line = proc.stdout.readline()
+                assert line, "the recording process ended early"
+                acknowledged = int(line)
+            time.sleep(delay)  # kill somewhere inside a later append, or between two
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
+            proc.stdout.close()
+            session = pf.Session.load(path)
+            assert session.n_samples >= acknowledged  # every acknowledged sample is there
+            want = np.array([_sample(j)[1] for j in range(session.n_samples)])
+            np.testing.assert_array_equal(session.y, want)
+            survived.append(session.n_samples - acknowledged)
+    assert len(survived) == n_kills

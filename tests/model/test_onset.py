@@ -1,0 +1,68 @@
+"""Onset detection in streams that start at rest."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from phasefilter.model.onset import OnsetDetector, default_threshold, detect_onset, trim_to_onset
+from phasefilter.sim.synthetic import delay_onset
+
+
+@pytest.mark.parametrize("delay", [0.3, 0.8, 1.5])
+def test_detected_onset_follows_the_rest_before_the_movement(toy_data, delay):
+    demos = toy_data["plate_handover"]
+    threshold = default_threshold(demos)
+    for demo in demos[:5]:
+        base = detect_onset(demo.t, demo.human, threshold)
+        late = delay_onset(demo, delay)
+        found = detect_onset(late.t, late.human, threshold)
+        shift = late.duration - demo.duration  # the rest actually prepended (whole samples)
+        assert found is not None and base is not None
+        # the rest pose of the delayed stream is the true start pose: detection is no later
+        assert shift <= found <= shift + base + 1e-9
+
+
+def test_online_detector_equals_the_batch_rule(toy_data):
+    demo = delay_onset(toy_data["screw_handover"][0], 0.6)
+    threshold = default_threshold(toy_data["screw_handover"])
+    detector = OnsetDetector(threshold)
+    online = None
+    for t, y in zip(demo.t, demo.human, strict=True):
+        online = detector.update(t, y)
+    assert online == detect_onset(demo.t, demo.human, threshold)
+
+
+def test_trim_to_onset_starts_the_clock_at_the_onset(toy_data):
+    demo = delay_onset(toy_data["plate_handover"][0], 1.0)
+    threshold = default_threshold(toy_data["plate_handover"])
+    onset = detect_onset(demo.t, demo.human, threshold)
+    trimmed = trim_to_onset(demo, threshold)
+    assert trimmed.t[0] == 0.0
+    assert trimmed.duration == pytest.approx(demo.duration - onset)
+    np.testing.assert_array_equal(trimmed.human[0], demo.human[demo.t >= onset][0])
+
+
+def test_no_movement_means_no_onset():
+    t = np.linspace(0, 2, 50)
+    y = np.zeros((50, 3)) + 1e-4 * np.random.default_rng(0).normal(size=(50, 3))
+    assert detect_onset(t, y, threshold=0.01) is None
+
+
+def test_bad_threshold():
+    with pytest.raises(ValueError, match="threshold"):
+        OnsetDetector(0.0)
+
+
+def test_a_stream_that_does_not_start_at_rest_warns(toy_data):
+    demo = toy_data["plate_handover"][0]
+    threshold = default_threshold(toy_data["plate_handover"])
+    late = demo.t >= 0.4 * demo.duration  # cut into the middle of the movement
+    with pytest.warns(UserWarning, match="does not start at rest"):
+        detect_onset(demo.t[late], demo.human[late], threshold)
+    rested = delay_onset(demo, 0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a stream that starts at rest does not warn
+        detect_onset(rested.t, rested.human, threshold)
