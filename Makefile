@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 export MPLBACKEND := Agg
 
-.PHONY: demo test lint bench clean notebooks notebooks-build
+.PHONY: demo test test-fast lint bench clean notebooks notebooks-build
 
 # (Re)create the virtual environment when it is missing or pyproject.toml changed.
 $(STAMP): pyproject.toml
@@ -25,13 +25,17 @@ lint: $(STAMP)
 test: lint
 	$(PY) -m pytest
 
+# The suite without the slow experiment, demo and notebook smoke tests (for quick iterations).
+test-fast: $(STAMP)
+	$(PY) -m pytest -m "not slow"
+
 bench: $(STAMP)
-	$(PY) experiments/bench_recognize.py
-	OPENBLAS_NUM_THREADS=1 $(PY) experiments/bench_recognize.py
-	$(PY) experiments/bench_fit.py
-	OPENBLAS_NUM_THREADS=1 $(PY) experiments/bench_fit.py
-	$(PY) experiments/bench_kernel.py
-	OPENBLAS_NUM_THREADS=1 $(PY) experiments/bench_kernel.py
+	$(PY) -m experiments.bench_recognize
+	OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_recognize
+	$(PY) -m experiments.bench_fit
+	OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_fit
+	$(PY) -m experiments.bench_kernel
+	OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_kernel
 
 # Open the tutorials in JupyterLab (installs the notebooks extra once).
 notebooks: $(STAMP)

@@ -75,5 +75,5 @@ if DATA:
 # confident (here the truth lies several stds away). A tracker's residuals stay correlated
 # over several frames, so every third frame carries less evidence than the independent-noise
 # likelihood assumes; the README's NuiSI section measures this over all test recordings
-# (`python experiments/nuisi.py`), and the averaged prediction above (`average=True`) is
+# (`python -m experiments.nuisi`), and the averaged prediction above (`average=True`) is
 # the safer one to drive a robot with.

@@ -27,7 +27,7 @@ from phasefilter.inference.protocol import (
     register,
 )
 from phasefilter.inference.result import FilterResult
-from phasefilter.inference.run import Recognition, filter_session, recognize
+from phasefilter.inference.run import Recognition, filter_session
 
 __all__ = [
     "DEFAULT_METHOD",
@@ -47,6 +47,5 @@ __all__ = [
     "estimator_names",
     "filter_session",
     "make_estimator",
-    "recognize",
     "register",
 ]

@@ -12,14 +12,15 @@ runs one over a recorded session. Adding an estimator means one new class regist
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter.model.phase_map import PhaseMap
-from phasefilter.model.posterior import WeightPosterior
-from phasefilter.model.promp import InteractionProMP
+if TYPE_CHECKING:
+    from phasefilter.model.phase_map import PhaseMap
+    from phasefilter.model.posterior import WeightPosterior
+    from phasefilter.model.promp import InteractionProMP
 
 FloatArray = NDArray[np.float64]
 

@@ -1,7 +1,7 @@
 """Runs over recorded samples: the paper's batch recognition and an estimator over a session.
 
-- :func:`recognize` (and :meth:`phasefilter.TaskLibrary.recognize`): the alpha grid of every
-  task on all samples at once (SPEC sections 5-6), a :class:`Recognition`;
+- :meth:`phasefilter.TaskLibrary.recognize`: the alpha grid of every task on all samples at
+  once (SPEC sections 5-6), a :class:`Recognition` (its pieces are here);
 - :func:`filter_session`: a registered estimator over a recorded session keeping every step,
   a :class:`phasefilter.FilterResult` (the input of :func:`phasefilter.smooth`).
 """
@@ -14,16 +14,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from phasefilter._validation import check_observations
 from phasefilter.inference.alpha_grid import (
-    DEFAULT_N_ALPHA,
-    DEFAULT_WIDEN,
     AlphaPosterior,
-    alpha_grid,
     grid_weight_posterior,
-    phase_posterior,
     rule_scores,
 )
 from phasefilter.inference.online import Belief
@@ -31,7 +26,7 @@ from phasefilter.inference.posterior import TaskPosterior
 from phasefilter.inference.protocol import DEFAULT_METHOD, make_estimator
 from phasefilter.inference.result import FilterResult
 from phasefilter.io.session import Session
-from phasefilter.model.library import TaskLibrary, warn_if_out_of_range
+from phasefilter.model.library import TaskLibrary
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
@@ -128,7 +123,7 @@ class Recognition(TaskPosterior):
 EDGE_MASS = 0.5
 
 
-def warn_if_at_grid_edge(task: str, posterior: AlphaPosterior, stacklevel: int = 3) -> bool:
+def warn_if_at_grid_edge(task: str, posterior: AlphaPosterior) -> bool:
     """Warn (UserWarning) when the alpha posterior piles up on the grid's first or last point.
 
     Then the person is slower (or faster) than the grid covers, e.g. slower than every
@@ -145,43 +140,10 @@ def warn_if_at_grid_edge(task: str, posterior: AlphaPosterior, stacklevel: int =
                 f"(alpha = {posterior.alphas[index]:.3g} holds {prob[index]:.0%}): the person "
                 f"is {how} than the grid covers; pass a larger widen= (or n_alpha=)",
                 UserWarning,
-                stacklevel=stacklevel,
+                stacklevel=3,
             )
             return True
     return False
-
-
-def recognize(
-    library: TaskLibrary,
-    t_obs: ArrayLike,
-    y_obs: ArrayLike,
-    n_alpha: int | None = None,
-    rule: str = "plugin",
-    *,
-    widen: float | None = None,
-    obs_noise: float | ArrayLike | None = None,
-) -> Recognition:
-    """Which task, at which speed, from partial human observations (SPEC section 6).
-
-    The parameters are :meth:`phasefilter.TaskLibrary.recognize`'s.
-    """
-    if not isinstance(library, TaskLibrary):
-        raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
-    n_alpha = DEFAULT_N_ALPHA if n_alpha is None else n_alpha
-    widen = DEFAULT_WIDEN if widen is None else widen
-    if obs_noise is not None:
-        library = library.with_sensor_noise(obs_noise)
-    t, y = check_observations(t_obs, y_obs, library.n_human)
-    far_out = warn_if_out_of_range(library, y, stacklevel=4)
-    posteriors = tuple(
-        phase_posterior(model, t, y, grid=alpha_grid(model, n_alpha, widen))
-        for model in library.values()
-    )
-    log_probs = task_log_scores(posteriors, library.log_prior, rule)
-    best = int(np.argmax(log_probs))
-    if not far_out:  # a units mistake explains an edge too; one warning is enough
-        warn_if_at_grid_edge(library.names[best], posteriors[best], stacklevel=4)
-    return Recognition(library.names, log_probs, posteriors, rule, library, t, y)
 
 
 #: Largest per-step covariance storage :func:`filter_session` keeps by default (bytes).

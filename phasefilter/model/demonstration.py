@@ -141,7 +141,3 @@ def check_demonstrations(demos: Any, name: str = "demos", minimum: int = 2) -> l
                 f"got ({demo.n_human}, {demo.n_robot}) at index {i}"
             )
     return demos
-
-
-# ``Session`` moved to :mod:`phasefilter.io.session`; this name keeps old imports working.
-from phasefilter.io.session import Session  # noqa: E402, F401

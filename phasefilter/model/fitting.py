@@ -9,12 +9,12 @@ the work and returns the model's constructor arguments.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from phasefilter._validation import (
     check_choice,
@@ -31,24 +31,17 @@ FloatArray = NDArray[np.float64]
 
 
 def fit_arguments(
-    demos: Sequence[Demonstration],
-    n_basis: int = 20,
-    *,
-    basis_width: float | None = None,
-    ridge: float = 1e-6,
-    shrinkage: float = 0.02,
-    jitter: float = 1e-6,
-    obs_noise: float | ArrayLike | str = "auto",
-    min_alpha_std: float = 0.01,
-    outside: str = "clamp",
-    phase: str = "linear",
-    align: dict[str, Any] | None = None,
-    phases: Sequence[ArrayLike] | None = None,
+    demos: Sequence[Demonstration], n_basis: int, options: Mapping[str, Any]
 ) -> dict[str, Any]:
     """The :class:`phasefilter.InteractionProMP` constructor arguments learnt from ``demos``.
 
-    The parameters are :meth:`phasefilter.InteractionProMP.fit`'s.
+    ``options`` holds the keyword arguments of :meth:`phasefilter.InteractionProMP.fit`
+    (every one, with its default), which documents them.
     """
+    basis_width, ridge = options["basis_width"], options["ridge"]
+    shrinkage, jitter, obs_noise = options["shrinkage"], options["jitter"], options["obs_noise"]
+    min_alpha_std, outside, phase = options["min_alpha_std"], options["outside"], options["phase"]
+    align, phases = options["align"], options["phases"]
     demos = check_demonstrations(demos)
     basis = GaussianBasis(check_int(n_basis, "n_basis", minimum=2), basis_width, outside)
     settings = {

@@ -1,7 +1,9 @@
 """The task library: named Interaction ProMPs with a prior over tasks (SPEC section 6).
 
-Recognition over a library (:meth:`TaskLibrary.recognize`) runs in
-:mod:`phasefilter.inference.run`.
+:meth:`TaskLibrary.recognize` runs the batch alpha grid of
+:mod:`phasefilter.inference.alpha_grid` over every task and returns a
+:class:`phasefilter.Recognition` (imported when called: the model does not depend on
+inference).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from phasefilter._validation import check_observations
 from phasefilter.io import archive
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.promp import InteractionProMP
@@ -32,7 +35,7 @@ LIBRARY_VERSION = 1
 OUT_OF_RANGE_SPREADS = 10.0
 
 
-def warn_if_out_of_range(library: TaskLibrary, y: FloatArray, stacklevel: int = 3) -> bool:
+def warn_if_out_of_range(library: TaskLibrary, y: FloatArray) -> bool:
     """Warn (UserWarning) when observations lie far outside every task's demonstrated range.
 
     The range of a task is its prior mean trajectory's span per human DoF; a value more than
@@ -51,7 +54,7 @@ def warn_if_out_of_range(library: TaskLibrary, y: FloatArray, stacklevel: int = 
             f"Observations lie {worst:.3g} demonstrated ranges outside every task's; are they "
             "in other units (e.g. millimetres against metres) or another frame?",
             UserWarning,
-            stacklevel=stacklevel,
+            stacklevel=3,
         )
         return True
     return False
@@ -249,9 +252,26 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         -------
         Recognition
         """
-        from phasefilter.inference.run import recognize
+        from phasefilter.inference import alpha_grid as grid
+        from phasefilter.inference.run import Recognition, task_log_scores, warn_if_at_grid_edge
 
-        return recognize(self, t_obs, y_obs, n_alpha, rule, widen=widen, obs_noise=obs_noise)
+        if obs_noise is not None:
+            return self.with_sensor_noise(obs_noise).recognize(
+                t_obs, y_obs, n_alpha, rule, widen=widen
+            )
+        n_alpha = grid.DEFAULT_N_ALPHA if n_alpha is None else n_alpha
+        widen = grid.DEFAULT_WIDEN if widen is None else widen
+        t, y = check_observations(t_obs, y_obs, self.n_human)
+        far_out = warn_if_out_of_range(self, y)
+        posteriors = tuple(
+            grid.phase_posterior(model, t, y, grid=grid.alpha_grid(model, n_alpha, widen))
+            for model in self._models.values()
+        )
+        log_probs = task_log_scores(posteriors, self._log_prior, rule)
+        best = int(np.argmax(log_probs))
+        if not far_out:  # a units mistake explains an edge too; one warning is enough
+            warn_if_at_grid_edge(self._names[best], posteriors[best])
+        return Recognition(self._names, log_probs, posteriors, rule, self, t, y)
 
     # ---------------------------------------------------------------------- files
     def save(self, path: str | os.PathLike[str]) -> Path:

@@ -42,6 +42,7 @@ from phasefilter.model.posterior import (
 FloatArray = NDArray[np.float64]
 
 MODEL_KIND = "InteractionProMP"
+FIT_POSITIONAL = ("cls", "demos", "n_basis")
 MODEL_VERSION = 1
 
 
@@ -199,22 +200,8 @@ class InteractionProMP:
         -------
         InteractionProMP
         """
-        return cls(
-            **fit_arguments(
-                demos,
-                n_basis,
-                basis_width=basis_width,
-                ridge=ridge,
-                shrinkage=shrinkage,
-                jitter=jitter,
-                obs_noise=obs_noise,
-                min_alpha_std=min_alpha_std,
-                outside=outside,
-                phase=phase,
-                align=align,
-                phases=phases,
-            )
-        )
+        options = {key: value for key, value in locals().items() if key not in FIT_POSITIONAL}
+        return cls(**fit_arguments(demos, n_basis, options))
 
     def __repr__(self) -> str:
         phase = self.info.get("phase", "linear")

@@ -340,3 +340,48 @@ def test_cli_smooth_writes_result_and_figure(library, tmp_path, capsys):
     loaded = sm.load_result(tmp_path / "smoothed.npz", library)
     assert loaded.task == "plate_handover"
     assert "plate_handover" in capsys.readouterr().out
+
+
+def test_fixed_lag_smoother_has_the_online_interface(library):
+    """update / belief / predict / weight_posterior / reset, as an OnlineFilter has."""
+    name = "screw_handover"
+    single = pf.TaskLibrary({name: library[name]})
+    rng = np.random.default_rng(5)
+    session, _, _ = sim_smoothing.recorded_session(library, name, rng)
+    online = sm.FixedLagSmoother(single, lag=0.5)
+    first = []
+    for j in range(15):
+        belief = online.update(session.t[j], session.y[j])
+        first.append(belief.phase())
+    t_query = np.linspace(0.0, 2.0, 5)
+    dist = online.predict(t_query)
+    post = online.weight_posterior()
+    np.testing.assert_allclose(
+        single[name].predict(t_query, post).mean, dist.mean, rtol=0, atol=1e-12
+    )
+    assert np.isfinite(online.predict(t_query, average=False).mean).all()
+    stale = belief
+    online.update(session.t[15], session.y[15])
+    with pytest.raises(ValueError, match="latest fixed-lag belief"):
+        stale.predict(t_query)
+    online.reset()
+    assert online.belief.n_samples == 0
+    again = [online.update(session.t[j], session.y[j]).phase() for j in range(15)]
+    assert again == first  # a reset smoother is a fresh one
+
+
+def test_smoothing_a_forward_pass_equals_smoothing_the_session(library):
+    """smooth() takes the forward pass instead of re-filtering; any estimator's will do."""
+    name = "plate_handover"
+    rng = np.random.default_rng(2)
+    session, _, _ = sim_smoothing.recorded_session(library, name, rng)
+    session = pf.Session(session.t[:45], session.y[:45])
+    single = pf.TaskLibrary({name: library[name]})
+    direct = sm.smooth(single, session)
+    kalman = sm.smooth(single, pf.filter_session(single, session, "kalman"))
+    np.testing.assert_array_equal(kalman.phase(session.t).value, direct.phase(session.t).value)
+    grid = sm.smooth(single, pf.filter_session(single, session, "grid"))  # other start values
+    z_direct = direct.phase(session.t).value
+    np.testing.assert_allclose(grid.phase(session.t).value, z_direct, atol=1e-4)
+    with pytest.raises(ValueError, match="forward pass over the library's tasks"):
+        sm.smooth(library, pf.filter_session(single, session))

@@ -7,7 +7,6 @@ import pytest
 
 import phasefilter as pf
 from phasefilter.io import archive
-from phasefilter.model.demonstration import Session as OldName
 
 
 @pytest.fixture
@@ -18,10 +17,6 @@ def session():
     y[rng.random(y.shape) < 0.2] = np.nan
     robot = rng.normal(size=(30, 7))
     return pf.Session(t, y, {"subject": "s01", "rate_hz": 50}, robot)
-
-
-def test_old_import_path_still_works():
-    assert OldName is pf.Session
 
 
 def test_npz_round_trip_keeps_robot_and_metadata(session, tmp_path):
