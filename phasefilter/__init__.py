@@ -18,11 +18,11 @@ from phasefilter.inference.alpha_grid import (
     alpha_grid,
     phase_posterior,
 )
+from phasefilter.inference.filter_result import FilterResult
 from phasefilter.inference.online import Belief, FilterHistory, OnlineFilter
-from phasefilter.inference.posterior import Estimate, TaskPosterior
-from phasefilter.inference.result import FilterResult
 from phasefilter.inference.run import Recognition, filter_session
 from phasefilter.inference.smoother import FixedLagSmoother, SmoothResult, smooth
+from phasefilter.inference.task_posterior import Estimate, TaskPosterior
 from phasefilter.io.session import Session, SessionRecorder
 from phasefilter.model.alignment import Alignment, TimingProfile
 from phasefilter.model.basis import GaussianBasis

@@ -5,19 +5,19 @@
 - :mod:`~phasefilter.inference.grid`, :mod:`~phasefilter.inference.kalman`: the registered
   recursive estimators (the alpha grid of the paper; the joint phase-and-weights EKF), over
   the batch alpha grid of :mod:`~phasefilter.inference.alpha_grid`;
-- :mod:`~phasefilter.inference.posterior`: the one interface of every result a user reads;
+- :mod:`~phasefilter.inference.task_posterior`: the one interface of every result a user reads;
 - :mod:`~phasefilter.inference.online` (:class:`OnlineFilter`, :class:`Belief`),
   :mod:`~phasefilter.inference.run` (batch recognition, :func:`filter_session`),
-  :mod:`~phasefilter.inference.result` (:class:`FilterResult`);
+  :mod:`~phasefilter.inference.filter_result` (:class:`FilterResult`);
 - :mod:`~phasefilter.inference.smoother`: GTSAM factor-graph smoothing of recorded sessions
   (gtsam imported only when a graph is built).
 """
 
 from phasefilter.inference import grid, kalman  # noqa: F401  (registers them)
+from phasefilter.inference.filter_result import FilterResult
 from phasefilter.inference.grid import GridBank, GridFilterState
 from phasefilter.inference.kalman import KalmanBank, KalmanBankState
 from phasefilter.inference.online import Belief, FilterHistory, OnlineFilter
-from phasefilter.inference.posterior import Estimate, TaskPosterior
 from phasefilter.inference.protocol import (
     DEFAULT_METHOD,
     Estimator,
@@ -26,8 +26,8 @@ from phasefilter.inference.protocol import (
     make_estimator,
     register,
 )
-from phasefilter.inference.result import FilterResult
 from phasefilter.inference.run import Recognition, filter_session
+from phasefilter.inference.task_posterior import Estimate, TaskPosterior
 
 __all__ = [
     "DEFAULT_METHOD",

@@ -25,8 +25,8 @@ from numpy.typing import ArrayLike, NDArray
 from phasefilter import _repr
 from phasefilter._validation import check_float_array, check_phase_times, check_scalar
 from phasefilter.inference.alpha_grid import AlphaPosterior
-from phasefilter.inference.posterior import DEFAULT_AVERAGE, Estimate, TaskPosterior
 from phasefilter.inference.protocol import DEFAULT_METHOD, Estimator, make_estimator, options_of
+from phasefilter.inference.task_posterior import DEFAULT_AVERAGE, Estimate, TaskPosterior
 from phasefilter.io import archive
 from phasefilter.io.session import Session, SessionRecorder
 from phasefilter.model.library import TaskLibrary, warn_if_out_of_range
@@ -40,7 +40,7 @@ FloatArray = NDArray[np.float64]
 class Belief(TaskPosterior):
     """What the filter believes after the latest sample (a read-only snapshot).
 
-    A :class:`phasefilter.inference.posterior.TaskPosterior`: ``task``, ``probabilities``,
+    A :class:`phasefilter.inference.task_posterior.TaskPosterior`: ``task``, ``probabilities``,
     ``alpha``, ``phase(t=None, task=None)``, ``phase_map``, ``weight_posterior``,
     ``predict`` and ``final_pose`` read the filter as it was after this sample, however many
     samples came later. The task probabilities are computed with the belief; the timing

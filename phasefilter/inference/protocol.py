@@ -6,7 +6,9 @@ e.g. the stacked alpha grids) whose methods are pure functions of an immutable s
 map, weight posterior) are read off a state. :class:`phasefilter.OnlineFilter` holds the
 current state and never asks which estimator it drives; :func:`phasefilter.filter_session`
 runs one over a recorded session. Adding an estimator means one new class registered with
-:func:`register`.
+:func:`register`, in a module that :mod:`phasefilter.inference` imports: the command line, the
+experiments and the protocol tests (``tests/inference/test_protocol.py``) read the registry,
+and the smoother starts from any estimator's :class:`phasefilter.FilterResult`.
 """
 
 from __future__ import annotations

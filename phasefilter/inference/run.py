@@ -21,10 +21,10 @@ from phasefilter.inference.alpha_grid import (
     grid_weight_posterior,
     rule_scores,
 )
+from phasefilter.inference.filter_result import FilterResult
 from phasefilter.inference.online import Belief
-from phasefilter.inference.posterior import TaskPosterior
 from phasefilter.inference.protocol import DEFAULT_METHOD, make_estimator
-from phasefilter.inference.result import FilterResult
+from phasefilter.inference.task_posterior import TaskPosterior
 from phasefilter.io.session import Session
 from phasefilter.model.library import TaskLibrary
 from phasefilter.model.phase_map import PhaseMap, log_normalize
@@ -48,7 +48,7 @@ def task_log_scores(
 
 @dataclass(frozen=True, slots=True)
 class Recognition(TaskPosterior):
-    """Result of :func:`recognize`: a :class:`phasefilter.inference.posterior.TaskPosterior`.
+    """Result of :func:`recognize`: a :class:`phasefilter.inference.task_posterior.TaskPosterior`.
 
     Attributes
     ----------

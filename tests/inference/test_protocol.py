@@ -163,7 +163,7 @@ def test_a_belief_copy_keeps_its_timing_and_refuses_weights_clearly(library, toy
 
 def test_one_default_everywhere():
     """The method and the timing average have one default, read from one place."""
-    from phasefilter.inference.posterior import DEFAULT_AVERAGE, TaskPosterior
+    from phasefilter.inference.task_posterior import DEFAULT_AVERAGE, TaskPosterior
 
     assert inspect.signature(pf.OnlineFilter).parameters["method"].default == DEFAULT_METHOD
     assert inspect.signature(pf.filter_session).parameters["method"].default == DEFAULT_METHOD

@@ -4,7 +4,7 @@ One graph per task, built from plain arrays (:mod:`~.problem`) and factors with 
 Jacobians (:mod:`~.factors`), solved in batch by Levenberg-Marquardt (:mod:`~.solve`,
 :func:`smooth`) or online over a fixed lag (:mod:`~.fixed_lag`,
 :class:`FixedLagSmoother`); the posterior of each task and of the session is
-:mod:`~.result` (:class:`SmoothResult`). ``gtsam`` is imported only when a graph is built.
+:mod:`~.smooth_result` (:class:`SmoothResult`). ``gtsam`` is imported only when a graph is built.
 """
 
 from phasefilter.inference.smoother.factors import (
@@ -18,7 +18,7 @@ from phasefilter.inference.smoother.factors import (
 )
 from phasefilter.inference.smoother.fixed_lag import FixedLagSmoother
 from phasefilter.inference.smoother.problem import TaskProblem, make_problem
-from phasefilter.inference.smoother.result import SmoothResult, TaskSmooth, load_result
+from phasefilter.inference.smoother.smooth_result import SmoothResult, TaskSmooth, load_result
 from phasefilter.inference.smoother.solve import METHODS, TIMINGS, smooth, smooth_task
 
 __all__ = [

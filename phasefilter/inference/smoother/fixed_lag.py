@@ -21,7 +21,7 @@ from phasefilter.inference.smoother.factors import (
     unit_noise,
 )
 from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module, make_problem
-from phasefilter.inference.smoother.result import SmoothResult, TaskSmooth
+from phasefilter.inference.smoother.smooth_result import SmoothResult, TaskSmooth
 from phasefilter.io.session import Session
 from phasefilter.model.library import TaskLibrary
 from phasefilter.model.phase_map import PhaseMap

@@ -16,8 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from phasefilter._validation import check_choice, check_int, check_scalar
+from phasefilter.inference.filter_result import FilterResult
 from phasefilter.inference.kalman import KalmanBank
-from phasefilter.inference.result import FilterResult
 from phasefilter.inference.smoother.factors import (
     clipped_log_rate,
     constant_factor,
@@ -29,7 +29,7 @@ from phasefilter.inference.smoother.factors import (
     unit_noise,
 )
 from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module, make_problem
-from phasefilter.inference.smoother.result import SmoothResult, TaskSmooth
+from phasefilter.inference.smoother.smooth_result import SmoothResult, TaskSmooth
 from phasefilter.io.session import Session
 from phasefilter.model.library import TaskLibrary
 from phasefilter.model.phase_map import log_normalize

@@ -1,6 +1,6 @@
 """What smoothing a session gives: per task the Laplace posterior, and the whole result.
 
-:class:`SmoothResult` is a :class:`phasefilter.inference.posterior.TaskPosterior` whose phase
+:class:`SmoothResult` is a :class:`phasefilter.inference.task_posterior.TaskPosterior` whose phase
 and prediction at a time are read at that time's anchor (the latest sample at or before
 it); it saves to and loads from a checksummed archive.
 """
@@ -17,7 +17,7 @@ from numpy.polynomial.hermite_e import hermegauss
 from numpy.typing import ArrayLike, NDArray
 
 from phasefilter._validation import check_float_array
-from phasefilter.inference.posterior import TaskPosterior
+from phasefilter.inference.task_posterior import TaskPosterior
 from phasefilter.io.session import Session
 from phasefilter.model.library import TaskLibrary
 from phasefilter.model.phase_map import PhaseMap, condition_on_nodes, gaussian_components

@@ -2,7 +2,7 @@
 
 :class:`FilterResult` is the output of :func:`phasefilter.filter_session` and the input of
 :func:`phasefilter.smooth` (as filterpy's ``batch_filter`` output is ``rts_smoother``'s). Read
-as a :class:`phasefilter.inference.posterior.TaskPosterior` it is the belief at its last
+as a :class:`phasefilter.inference.task_posterior.TaskPosterior` it is the belief at its last
 sample (equal to an :class:`phasefilter.OnlineFilter` fed the same samples).
 """
 
@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter.inference.posterior import TaskPosterior
+from phasefilter.inference.task_posterior import TaskPosterior
 from phasefilter.model.phase_map import PhaseMap
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
