@@ -3,7 +3,8 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
-export MPLBACKEND := Agg
+# Figures go to files, not windows, in every target but the notebooks.
+AGG    := MPLBACKEND=Agg
 
 .PHONY: demo test test-fast lint bench clean notebooks notebooks-build
 
@@ -15,27 +16,27 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/phasefilter demo --out demo-output
-	$(VENV)/bin/phasefilter smooth demo-output/session.npz --library demo-output/library.npz \
-		-o demo-output/smoothed
+	$(AGG) $(VENV)/bin/phasefilter demo --out demo-output
+	$(AGG) $(VENV)/bin/phasefilter smooth demo-output/session.npz --library demo-output/library.npz \
+		-o demo-output/smoothed --force
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 test: lint
-	$(PY) -m pytest
+	$(AGG) $(PY) -m pytest
 
 # The suite without the slow experiment, demo and notebook smoke tests (for quick iterations).
 test-fast: $(STAMP)
-	$(PY) -m pytest -m "not slow"
+	$(AGG) $(PY) -m pytest -m "not slow"
 
 bench: $(STAMP)
-	$(PY) -m experiments.bench_recognize
-	OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_recognize
-	$(PY) -m experiments.bench_fit
-	OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_fit
-	$(PY) -m experiments.bench_kernel
-	OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_kernel
+	$(AGG) $(PY) -m experiments.bench_recognize
+	$(AGG) OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_recognize
+	$(AGG) $(PY) -m experiments.bench_fit
+	$(AGG) OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_fit
+	$(AGG) $(PY) -m experiments.bench_kernel
+	$(AGG) OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_kernel
 
 # Open the tutorials in JupyterLab (installs the notebooks extra once).
 notebooks: $(STAMP)
@@ -44,7 +45,7 @@ notebooks: $(STAMP)
 
 # Rebuild the committed .ipynb files (with outputs) from their percent-script sources.
 notebooks-build: $(STAMP)
-	$(PY) notebooks/build.py
+	$(AGG) $(PY) notebooks/build.py
 
 clean:
 	rm -rf $(VENV) demo-output .pytest_cache

@@ -408,7 +408,7 @@ CASES = [
         "session-unsorted",
         lambda lib, d: pf.Session(_obs(d)[0][::-1], _obs(d)[1]),
         ValueError,
-        "non-decreasing",
+        "strictly increasing",
     ),
     (
         "session-nan-t",
@@ -665,7 +665,7 @@ CLI_CASES = [
         ],
         "lag > 0",
     ),
-    ("simulate-to-a-directory", ["simulate", "-o", "{out}"], "got the directory"),
+    ("simulate-to-a-directory", ["simulate", "-o", "{out}"], "is a directory"),
     ("demo-fraction", ["demo", "--fraction", "2"], "fraction"),
     ("experiment-unknown", ["experiment", "no_such_script"], "no_such_script"),
 ]

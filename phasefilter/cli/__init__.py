@@ -23,6 +23,31 @@ def _add_library_and_noise(parser: argparse.ArgumentParser, noise_help: str | No
         parser.add_argument("--obs-noise", type=float, default=None, help=noise_help)
 
 
+def _add_session(parser: argparse.ArgumentParser, name: str = "session") -> None:
+    """A session argument of any readable kind, with the options C3D and MCAP files need."""
+    parser.add_argument(
+        name,
+        help="session: .csv / .npz (phasefilter), .c3d (with --marker) or .mcap (with --topic); "
+        "times in s since the onset",
+    )
+    parser.add_argument("--marker", default=None, help="C3D marker to read (a .c3d session)")
+    parser.add_argument("--topic", default=None, help="MCAP topic of positions (a .mcap session)")
+
+
+def _add_grid(parser: argparse.ArgumentParser) -> None:
+    """The alpha grid's size and widening (what the grid-edge warning recommends)."""
+    parser.add_argument("--n-alpha", type=int, default=None, help="alpha grid size (default 25)")
+    parser.add_argument(
+        "--widen", type=float, default=None, help="alpha grid widening (default 1.5)"
+    )
+
+
+def _add_force(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--force", action="store_true", help="replace existing output files (never an input)"
+    )
+
+
 EXAMPLES = {
     "demo": "example: phasefilter demo --toy --fraction 0.3 --out demo-output",
     "train": (
@@ -62,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
         "simulated assembly: the arm hands over while the person still moves",
     )
     demo.add_argument("--out", default="demo-output", help="folder for the pictures")
+    _add_force(demo)
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--method", choices=estimator_names(), default=DEFAULT_METHOD)
     demo.add_argument(
@@ -80,6 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("data", help="CSV file of demonstrations (see phasefilter.io.demonstrations)")
     tr.add_argument("-o", "--out", required=True, help="library file to write (.npz)")
+    _add_force(tr)
     tr.add_argument("--n-basis", type=int, default=20, help="basis functions per DoF")
     tr.add_argument("--phase", choices=("linear", "aligned"), default="linear")
     tr.add_argument(
@@ -91,17 +118,20 @@ def build_parser() -> argparse.ArgumentParser:
         commands.recognize,
         "recognise the task and speed from one partial observation (.csv or .npz session)",
     )
-    rc.add_argument("observations", help="session file: t (s since onset), human_* (NaN = unseen)")
+    _add_session(rc, "observations")
     _add_library_and_noise(rc, "sensor noise std of these data")
+    _add_grid(rc)
     fl = _command(
         sub,
         "filter",
         commands.filter_,
         "replay a session through the online filter: beliefs table (.csv) and figure",
     )
-    fl.add_argument("session", help="session file (.csv or .npz)")
+    _add_session(fl)
     _add_library_and_noise(fl, "sensor noise std of the stream")
     fl.add_argument("-o", "--out", required=True, help="output name: writes OUT.csv and OUT.png")
+    _add_force(fl)
+    _add_grid(fl)
     fl.add_argument("--method", choices=estimator_names(), default=DEFAULT_METHOD)
     fl.add_argument(
         "--mcap",
@@ -115,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
         "write a seeded synthetic demonstration dataset (3 tasks) as a CSV",
     )
     si.add_argument("-o", "--out", required=True, help="CSV file to write")
+    _add_force(si)
     si.add_argument("--seed", type=int, default=0)
     ex = _command(
         sub,
@@ -130,9 +161,10 @@ def build_parser() -> argparse.ArgumentParser:
         commands.smooth,
         "smooth a recorded session (.npz or .csv): task, phase band, robot trajectory",
     )
-    sm.add_argument("session", help="session file (Session.save .npz or Session.to_csv .csv)")
+    _add_session(sm)
     _add_library_and_noise(sm, None)
-    sm.add_argument("-o", "--out", required=True, help="result file (.npz); a .png beside it")
+    sm.add_argument("-o", "--out", required=True, help="output name: writes OUT.npz and OUT.png")
+    _add_force(sm)
     sm.add_argument("--method", choices=("batch", "fixed-lag"), default="batch")
     sm.add_argument("--lag", type=float, default=1.0, help="fixed-lag window (s)")
     sm.add_argument("--timing", choices=("variable", "constant"), default="variable")

@@ -1,7 +1,8 @@
 """The commands of the ``phasefilter`` command line, one function each.
 
 Each takes the parsed arguments and returns the exit status; heavy modules are imported
-inside the command that needs them, so ``phasefilter --help`` stays fast.
+inside the command that needs them, so ``phasefilter --help`` stays fast. What ``-o`` means
+and when a file is replaced: :mod:`phasefilter.cli.paths`.
 """
 
 from __future__ import annotations
@@ -9,24 +10,59 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from phasefilter.cli.paths import (
+    DEMO_MARKER,
+    UsageError,
+    check_demo_folder,
+    check_outputs,
+    input_file,
+    output_files,
+)
 
 if TYPE_CHECKING:
     from phasefilter.io.session import Session
 
+#: Session files the commands read, by suffix.
+SESSION_SUFFIXES = (".csv", ".npz", ".c3d", ".mcap")
 
-class UsageError(ValueError):
-    """A command-line argument that does not make sense (reported in one line)."""
 
-
-def load_session(name: str) -> Session:
-    """A session file: ``.csv`` (Session.to_csv) or ``.npz`` (Session.save)."""
+def load_session(args: argparse.Namespace, name: str) -> Session:
+    """The session file ``name``: CSV, npz, C3D (``--marker``) or MCAP (``--topic``)."""
     from phasefilter.io.session import Session
 
-    path = Path(name)
-    return Session.from_csv(path) if path.suffix == ".csv" else Session.load(path)
+    path = input_file(name, "session")
+    suffix = path.suffix.lower()
+    marker, topic = getattr(args, "marker", None), getattr(args, "topic", None)
+    if suffix not in SESSION_SUFFIXES:
+        raise UsageError(
+            f"expected a session file ending in {', '.join(SESSION_SUFFIXES)}, got {path.name}"
+        )
+    if (marker is not None) != (suffix == ".c3d"):
+        raise UsageError("--marker NAME goes with a .c3d session (the marker to read), only")
+    if (topic is not None) != (suffix == ".mcap"):
+        raise UsageError("--topic TOPIC goes with a .mcap session (the positions to read), only")
+    if suffix == ".csv":
+        return Session.from_csv(path)
+    if suffix == ".c3d":
+        from phasefilter.io.formats import read_c3d_marker
+
+        t, xyz = read_c3d_marker(path, marker)
+        return Session(t, xyz, {"source": str(path), "marker": marker})
+    if suffix == ".mcap":
+        from phasefilter.io.formats import read_mcap_positions
+
+        return read_mcap_positions(path, topic)
+    return Session.load(path)
+
+
+def grid_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``--n-alpha`` / ``--widen`` as estimator options (only those given)."""
+    options = {"n_alpha": getattr(args, "n_alpha", None), "widen": getattr(args, "widen", None)}
+    return {key: value for key, value in options.items() if value is not None}
 
 
 def demo(args: argparse.Namespace) -> int:
@@ -37,6 +73,10 @@ def demo(args: argparse.Namespace) -> int:
         raise UsageError("--fraction applies to the --toy demo only")
     if args.fraction is None:
         args.fraction = 0.25
+    folder = Path(args.out)
+    check_demo_folder(folder, args.force)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / DEMO_MARKER).write_text("phasefilter demo output; a later demo may replace it\n")
     if args.toy:
         demos.run_toy_demo(out=args.out, seed=args.seed, fraction=args.fraction)
     else:
@@ -51,17 +91,18 @@ def smooth(args: argparse.Namespace) -> int:
     from phasefilter.model.library import TaskLibrary
     from phasefilter.plotting import _pyplot, plot_smoothing
 
-    session = load_session(args.session)
+    inputs = [input_file(args.session, "session"), input_file(args.library, "library", ".npz")]
+    written, picture = output_files(args.out, (".npz", ".png"))
+    check_outputs([written, picture], inputs, args.force)
+    session = load_session(args, args.session)
     library = TaskLibrary.load(args.library)
     options = {} if args.onset_std is None else {"onset_std": args.onset_std}
     forward = filter_session(library, session, "kalman", **options)
     result = smooth_session(
         library, forward, args.method, lag=args.lag, timing=args.timing, progress=True, **options
     )
-    out = Path(args.out)
-    written = result.save(out)
+    result.save(written)
     figure = plot_smoothing(result, forward)
-    picture = written.with_suffix(".png")
     figure.savefig(picture, dpi=100)
     _pyplot().close(figure)
     print(result)
@@ -78,12 +119,15 @@ def train(args: argparse.Namespace) -> int:
     from phasefilter.io.demonstrations import read_demonstrations
     from phasefilter.model.library import TaskLibrary
 
-    data = read_demonstrations(args.data)
+    source = input_file(args.data, "demonstration")
+    (out,) = output_files(args.out, (".npz",))
+    check_outputs([out], [source], args.force)
+    data = read_demonstrations(source)
     options: dict = {"n_basis": args.n_basis, "phase": args.phase}
     if args.obs_noise is not None:
         options["obs_noise"] = args.obs_noise
     library = TaskLibrary.fit(data, **options)
-    written = library.save(args.out)
+    written = library.save(out)
     for name, model in library.items():
         print(f"{name}: {len(data[name])} demos, {model!r}")
     noise = library[library.names[0]].info["sensor_std"]
@@ -95,9 +139,11 @@ def recognize(args: argparse.Namespace) -> int:
     """``phasefilter recognize``: task, speed and final robot pose from a partial session."""
     from phasefilter.model.library import TaskLibrary
 
-    library = TaskLibrary.load(args.library)
-    session = load_session(args.observations)
-    rec = library.recognize(session.t, session.y, obs_noise=args.obs_noise)
+    library = TaskLibrary.load(input_file(args.library, "library", ".npz"))
+    session = load_session(args, args.observations)
+    if not np.isfinite(session.y).any():
+        raise UsageError(f"{args.observations} has no observed sample: nothing to recognise from")
+    rec = library.recognize(session.t, session.y, obs_noise=args.obs_noise, **grid_options(args))
     for name, p in rec.probabilities.items():
         post = rec.alpha_posterior(name)
         print(f"{name:24s} p = {p:.3f}   alpha = {post.mean:.3f} ± {post.std:.3f}")
@@ -117,22 +163,28 @@ def filter_(args: argparse.Namespace) -> int:
     from phasefilter.model.library import TaskLibrary
     from phasefilter.plotting import _pyplot, plot_timeline
 
+    inputs = [input_file(args.session, "session"), input_file(args.library, "library", ".npz")]
+    suffixes = (".csv", ".png") + ((".mcap",) if args.mcap else ())
+    outputs = output_files(args.out, suffixes)
+    check_outputs(outputs, inputs, args.force)
     library = TaskLibrary.load(args.library)
-    session = load_session(args.session)
+    session = load_session(args, args.session)
     check_session(library, session)
-    online = OnlineFilter(library, args.method, record=True, obs_noise=args.obs_noise)
+    if session.n_samples == 0:
+        raise UsageError(f"{args.session} has no samples: nothing to filter")
+    online = OnlineFilter(
+        library, args.method, record=True, obs_noise=args.obs_noise, **grid_options(args)
+    )
     robot = []
     for t, y in tqdm(zip(session.t, session.y, strict=True), total=session.t.size, unit="sample"):
         belief = online.update(t, y)
-        if args.mcap:
-            robot.append(online.predict_robot_mean(np.array([t]))[0])
+        robot.append(online.predict_robot_mean(np.array([t]))[0])
     history = online.history()
-    out = Path(args.out)
-    table = history.to_csv(out.with_suffix(".csv"))
+    table = history.to_csv(outputs[0], robot=np.array(robot))
     best = np.argmax(history.probabilities, axis=1)
     phase = history.phase[np.arange(best.size), best]
     axes = plot_timeline(history.t, history.probabilities, history.names, phase)
-    picture = out.with_suffix(".png")
+    picture = outputs[1]
     axes[0].figure.savefig(picture, dpi=100)
     _pyplot().close(axes[0].figure)
     print(belief)
@@ -140,7 +192,8 @@ def filter_(args: argparse.Namespace) -> int:
     if args.mcap:
         from phasefilter.io.formats import write_beliefs_mcap
 
-        print(f"wrote {write_beliefs_mcap(out.with_suffix('.mcap'), history, np.array(robot))}")
+        start = session.metadata.get("start_time_ns")
+        print(f"wrote {write_beliefs_mcap(outputs[2], history, np.array(robot), start)}")
     return 0
 
 
@@ -149,8 +202,10 @@ def simulate(args: argparse.Namespace) -> int:
     from phasefilter.io.demonstrations import write_demonstrations
     from phasefilter.sim.synthetic import make_toy_dataset
 
+    (out,) = output_files(args.out, (".csv",))
+    check_outputs([out], [], args.force)
     data = make_toy_dataset(np.random.default_rng(args.seed))
-    written = write_demonstrations(args.out, data)
+    written = write_demonstrations(out, data)
     counts = ", ".join(f"{name}: {len(d)}" for name, d in data.items())
     print(f"wrote {written} ({counts} demonstrations)")
     return 0

@@ -218,25 +218,37 @@ class FilterHistory:
             f"method={self.method!r}{span})"
         )
 
-    def to_csv(self, path: str | os.PathLike[str]) -> Path:
+    def to_csv(self, path: str | os.PathLike[str], robot: ArrayLike | None = None) -> Path:
         """Write the beliefs as a CSV table (atomically); returns the path written.
 
         Columns: ``t``, ``p_<task>`` per task, then per task ``phase_<task>``,
-        ``phase_std_<task>``, ``alpha_<task>``, ``alpha_std_<task>``; 6 significant digits.
+        ``phase_std_<task>``, ``alpha_<task>``, ``alpha_std_<task>``, then ``robot_<i>`` when
+        ``robot`` (array, shape (n_samples, n_robot): e.g. the predicted robot joint means at
+        each sample) is given; 6 significant digits.
         """
         names = list(self.names)
+        if robot is not None:
+            robot = check_float_array(robot, "robot", ndim=2)
+            if robot.shape[0] != self.t.size:
+                raise ValueError(
+                    f"Expected robot with {self.t.size} rows (one per sample), got {robot.shape}"
+                )
+        n_robot = 0 if robot is None else robot.shape[1]
         text = stdio.StringIO()
         writer = csv.writer(text, lineterminator="\n")
         writer.writerow(
             ["t"]
             + [f"p_{n}" for n in names]
             + [f"{q}_{n}" for n in names for q in ("phase", "phase_std", "alpha", "alpha_std")]
+            + [f"robot_{i}" for i in range(n_robot)]
         )
         for j in range(self.t.size):
             row = [self.t[j], *self.probabilities[j]]
             for k in range(len(names)):
                 row += [self.phase[j, k], self.phase_std[j, k]]
                 row += [self.alpha[j, k], self.alpha_std[j, k]]
+            if robot is not None:
+                row += list(robot[j])
             writer.writerow([f"{v:.6g}" for v in row])
         data = text.getvalue().encode("utf-8")
         return archive.atomic_write(Path(path), lambda handle: handle.write(data))

@@ -123,6 +123,26 @@ def _position(message: Any, path: Path, topic: str) -> list[float]:
     )
 
 
+def _stamp_ns(message: Any, log_time: int) -> int:
+    """The message's own ``header.stamp`` in ns (the sensor's clock), else its log time.
+
+    ROS 2 messages carry ``header.stamp.sec`` / ``nanosec``; JSON ones may carry the same
+    as ``{"header": {"stamp": {"sec": .., "nanosec": ..}}}``.
+    """
+    if isinstance(message, dict):
+        header = message.get("header")
+    else:
+        header = getattr(message, "header", None)
+    stamp = header.get("stamp") if isinstance(header, dict) else getattr(header, "stamp", None)
+    if isinstance(stamp, dict):
+        sec, nanosec = stamp.get("sec"), stamp.get("nanosec", 0)
+    else:
+        sec, nanosec = getattr(stamp, "sec", None), getattr(stamp, "nanosec", 0)
+    if isinstance(sec, int) and isinstance(nanosec, int) and (sec or nanosec):
+        return sec * 1_000_000_000 + nanosec
+    return int(log_time)
+
+
 def _decoder(channel: Any, schema: Any, path: Path, topic: str) -> Any:
     """A function bytes -> message for the channel's encoding (JSON, or ROS 2 CDR)."""
     if channel.message_encoding == "json":
@@ -145,8 +165,11 @@ def read_mcap_positions(path: str | os.PathLike[str], topic: str) -> Session:
 
     ROS 2 bags recorded as MCAP (``ros2 bag record -s mcap``) work directly for
     ``geometry_msgs`` Point, PointStamped, Pose and PoseStamped (needs ``mcap-ros2-support``,
-    in the ``formats`` extra). Times are the messages' log times, re-based to the first
-    message (seconds). A JSON coordinate that is ``null`` is a sample not seen (NaN).
+    in the ``formats`` extra). Times are the messages' own ``header.stamp`` where they have
+    one (the sensor's clock), else their log times, re-based to the first message (seconds);
+    the first message's time is kept as ``metadata["start_time_ns"]``, so beliefs written
+    from the session (:func:`write_beliefs_mcap`) line up with the recording. A JSON
+    coordinate that is ``null`` is a sample not seen (NaN).
     """
     _require("mcap")
     from mcap.reader import make_reader
@@ -164,17 +187,29 @@ def read_mcap_positions(path: str | os.PathLike[str], topic: str) -> Session:
                     continue
                 if channel.id not in decoders:
                     decoders[channel.id] = _decoder(channel, schema, path, topic)
-                pos = _position(decoders[channel.id](message.data), path, topic)
-                t.append(message.log_time * 1e-9)
-                y.append([np.nan if v is None else float(v) for v in pos])
+                where = f"{path}, topic {topic!r}, message {len(t)}"
+                try:
+                    decoded = decoders[channel.id](message.data)
+                except ValueError as exc:
+                    raise ValueError(f"Cannot read {where}: not valid JSON ({exc})") from exc
+                pos = _position(decoded, path, topic)
+                if not isinstance(pos, list | tuple) or len(pos) != 3:
+                    raise ValueError(f"Cannot read {where}: expected 3 coordinates, got {pos!r}")
+                try:
+                    y.append([np.nan if v is None else float(v) for v in pos])
+                except (TypeError, ValueError) as exc:
+                    raise ValueError(f"Cannot read {where}: a coordinate is not a number") from exc
+                t.append(_stamp_ns(decoded, message.log_time))
         except (ValueError, ModuleNotFoundError):
             raise
         except Exception as exc:
             raise ValueError(f"Cannot read {path}: not an MCAP file ({exc})") from exc
     if not t:
         raise ValueError(f"No messages on {topic!r} in {path}; its topics are {sorted(topics)}")
-    t_arr = np.array(t)
-    return Session(t_arr - t_arr[0], np.array(y, dtype=np.float64), {"source": str(path)})
+    start = t[0]
+    t_arr = (np.array(t, dtype=np.int64) - start) * 1e-9
+    meta = {"source": str(path), "topic": topic, "start_time_ns": int(start)}
+    return Session(t_arr, np.array(y, dtype=np.float64), meta)
 
 
 def _belief_schema(names: list[str]) -> dict[str, Any]:
@@ -208,7 +243,10 @@ ROBOT_SCHEMA = {
 
 
 def write_beliefs_mcap(
-    path: str | os.PathLike[str], history: Any, robot: FloatArray | None = None
+    path: str | os.PathLike[str],
+    history: Any,
+    robot: FloatArray | None = None,
+    start_time_ns: int | None = None,
 ) -> Path:
     """Write an online-filter run as MCAP (atomically); returns the path.
 
@@ -220,12 +258,19 @@ def write_beliefs_mcap(
     robot : array, shape (n_samples, n_robot), optional
         The robot joints the filter predicts at each sample's time (e.g.
         ``online.predict_robot_mean([t])`` after each update), on ``/phasefilter/robot``.
+    start_time_ns : int, optional
+        The source recording's clock at ``t = 0`` (ns; a session read by
+        :func:`read_mcap_positions` has it as ``metadata["start_time_ns"]``): message times
+        are ``start_time_ns + t``, so the beliefs line up with the recording. Default 0.
     """
     _require("mcap")
     from mcap.writer import Writer
 
     names = list(history.names)
     n = history.t.size
+    start = 0 if start_time_ns is None else int(start_time_ns)
+    if start < 0:
+        raise ValueError(f"Expected start_time_ns >= 0, got {start}")
     if robot is not None:
         robot = np.asarray(robot, dtype=np.float64)
         if robot.ndim != 2 or robot.shape[0] != n:
@@ -244,7 +289,7 @@ def write_beliefs_mcap(
             )
             robot_channel = writer.register_channel(ROBOT_TOPIC, "json", robot_schema)
         for j in range(n):
-            stamp = int(round(float(history.t[j]) * 1e9))
+            stamp = start + int(round(float(history.t[j]) * 1e9))
             best = names[int(np.argmax(history.probabilities[j]))]
             tasks = {
                 name: {

@@ -19,6 +19,7 @@ import io as _stdio
 import json
 import os
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -60,8 +61,12 @@ class Session:
 
     def __post_init__(self) -> None:
         t = check_float_array(self.t, "t", ndim=1)
-        if (np.diff(t) < 0).any():
-            raise ValueError("Expected t non-decreasing (samples in arrival order)")
+        if (np.diff(t) <= 0).any():
+            j = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+            raise ValueError(
+                f"Expected t strictly increasing (one sample per time, in arrival order), got "
+                f"t[{j}] = {t[j]:.9g} after t[{j - 1}] = {t[j - 1]:.9g}"
+            )
         y = check_float_array(self.y, "y", ndim=2, allow_nan=True)
         if y.shape[0] != t.shape[0]:
             raise ValueError(f"Expected y with shape ({t.shape[0]}, n_human), got {y.shape}")
@@ -135,11 +140,13 @@ class Session:
         from phasefilter.io import archive
 
         path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"Expected a session file, got the directory {path}")
         if path.exists():
             with open(path, "rb") as handle:
-                start = handle.read(len(CSV_MAGIC))
-            if start == CSV_MAGIC.encode():
-                return cls.from_csv(path, partial_last_line=True)
+                start = handle.read(len(CSV_MAGIC) + 3).removeprefix(b"\xef\xbb\xbf")
+            if start.startswith(CSV_MAGIC.encode()):
+                return cls.from_csv(path)
         arrays, header = archive.load_archive(path, SESSION_KIND, (1, SESSION_VERSION))
         archive.require_arrays(arrays, ("t", "y"), path)
         return cls(arrays["t"], arrays["y"], header.get("metadata", {}), arrays.get("robot"))
@@ -163,11 +170,13 @@ class Session:
         return archive.atomic_write(path, lambda handle: handle.write(data))
 
     @classmethod
-    def from_csv(cls, path: str | os.PathLike[str], partial_last_line: bool = False) -> Session:
+    def from_csv(cls, path: str | os.PathLike[str]) -> Session:
         """Read a CSV session (format in the module docstring).
 
-        ``partial_last_line=True`` drops a last line that has no line end (a sample being
-        written when a :class:`SessionRecorder`'s process died).
+        A phasefilter session file (first line ``# phasefilter session``) always ends its
+        rows with a line end, so a last line without one is a sample cut off mid-write (a
+        :class:`SessionRecorder` whose process died): it is dropped, with a warning. A file
+        saved by a spreadsheet as "CSV UTF-8" (with a byte-order mark) reads as well.
 
         Raises
         ------
@@ -175,17 +184,28 @@ class Session:
             If ``path`` does not exist.
         ValueError
             Naming the line and column: no ``t`` or no ``human_*`` column, an unknown or
-            repeated column, a gap in the numbering, a row with the wrong number of fields
-            or a cell that is not a number.
+            repeated column, a gap in the numbering, a row with the wrong number of fields,
+            a cell that is not a number, or times that do not increase.
         """
         path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"Expected a session file, got the directory {path}")
         if not path.exists():
             raise FileNotFoundError(f"No such session file: {path}")
-        with open(path, encoding="utf-8", newline="") as handle:
-            text = handle.read()
+        try:
+            with open(path, encoding="utf-8-sig", newline="") as handle:
+                text = handle.read()
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path}: not a text (UTF-8) CSV file ({exc.reason})") from exc
         lines = text.splitlines()
-        if partial_last_line and lines and not text.endswith("\n"):
-            lines = lines[:-1]  # a sample the recorder was writing when the process died
+        ours = bool(lines) and lines[0].startswith(CSV_MAGIC)
+        if ours and not text.endswith(("\n", "\r")):
+            warnings.warn(
+                f"{path}: the last line has no line end (a sample cut off mid-write); dropped",
+                UserWarning,
+                stacklevel=2,
+            )
+            lines = lines[:-1]
         metadata: dict[str, Any] = {}
         rows = []
         header: list[str] | None = None
@@ -199,7 +219,10 @@ class Session:
                 continue
             if not line.strip():
                 continue
-            fields = next(csv.reader([line]))
+            try:
+                fields = next(csv.reader([line]))
+            except csv.Error as exc:
+                raise ValueError(f"{path}:{number}: not a CSV row ({exc})") from exc
             if header is None:
                 header = [name.strip() for name in fields]
                 continue
@@ -223,9 +246,18 @@ class Session:
                         f"{path}:{number}: column {header[j]!r}: expected a number, got {cell!r}"
                     ) from exc
         t = table[:, order["t"][0]]
-        if np.isnan(t).any():
-            bad = rows[int(np.flatnonzero(np.isnan(t))[0])][0]
-            raise ValueError(f"{path}:{bad}: column 't' must not be empty")
+        if not np.isfinite(t).all():
+            i = int(np.flatnonzero(~np.isfinite(t))[0])
+            number, cell = rows[i][0], rows[i][1][order["t"][0]].strip()
+            what = "must not be empty" if not cell else f"must be a finite number, got {cell!r}"
+            raise ValueError(f"{path}:{number}: column 't' {what}")
+        steps = np.flatnonzero(np.diff(t) <= 0)
+        if steps.size:
+            i = int(steps[0]) + 1
+            raise ValueError(
+                f"{path}:{rows[i][0]}: t = {t[i]:.9g} does not come after the previous line's "
+                f"{t[i - 1]:.9g} (times must increase: one sample per time)"
+            )
         y = table[:, order["human"]]
         robot = table[:, order["robot"]] if order["robot"] else None
         return cls(t, y, metadata if isinstance(metadata, dict) else {}, robot)
@@ -263,10 +295,16 @@ class SessionRecorder:
     """Append-only, crash-safe recording of a live stream, one CSV row per sample.
 
     The file is a session CSV (module docstring) written as samples arrive: the metadata
-    comment and the header first, then each sample's row, flushed to the operating system
-    before :meth:`append` returns. A process killed at any moment (even with SIGKILL)
-    leaves a file that :meth:`Session.load` reads, missing at most the sample being written.
-    ``fsync=True`` also forces every row to disk (survives a power cut; slower).
+    comment and the header first, then each sample's row, handed to the operating system in
+    one unbuffered write before :meth:`append` returns. A process killed at any moment (even
+    with SIGKILL) leaves a file that :meth:`Session.load` reads, missing at most the sample
+    being written. ``fsync=True`` also forces every row to disk (survives a power cut;
+    slower).
+
+    A write that fails (``OSError``: a full disk, a lost mount) leaves the file exactly as
+    it was before that :meth:`append` (the partial row is cut off again), so a caller may
+    retry the same sample without duplicating it; if even that repair fails, the recorder
+    refuses every later append.
 
     Parameters
     ----------
@@ -300,29 +338,53 @@ class SessionRecorder:
         self.fsync = bool(fsync)
         self.n_samples = 0
         self._last_t = -np.inf
+        self._broken: str | None = None
         header = ["t"] + [f"human_{i}" for i in range(self.n_human)]
         header += [f"robot_{j}" for j in range(self.n_robot)]
         try:
             meta = json.dumps(metadata or {})
         except TypeError as exc:
             raise TypeError(f"Expected metadata JSON-serialisable, got {metadata!r}") from exc
-        self._handle = open(self.path, "x", encoding="utf-8", newline="")  # noqa: SIM115
-        self._handle.write(f"{CSV_MAGIC} {meta}\n{','.join(header)}\n")
-        self._flush()
+        flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+        self._fd: int | None = os.open(self.path, flags, 0o666)
+        self._size = 0
+        self._write(f"{CSV_MAGIC} {meta}\n{','.join(header)}\n".encode())
 
-    def _flush(self) -> None:
-        self._handle.flush()
-        if self.fsync:
-            os.fsync(self._handle.fileno())
+    def _write(self, data: bytes) -> None:
+        """Write ``data`` at the end, or restore the file and raise the ``OSError``."""
+        try:
+            done = 0
+            while done < len(data):
+                done += os.write(self._fd, data[done:])
+            if self.fsync:
+                os.fsync(self._fd)
+        except OSError:
+            try:
+                os.ftruncate(self._fd, self._size)
+                os.lseek(self._fd, self._size, os.SEEK_SET)
+            except OSError as repair:
+                self._broken = f"a failed write could not be undone ({repair})"
+            raise
+        self._size += len(data)
 
     def append(self, t: float, y: Any, robot: Any = None) -> None:
-        """Record one sample: time (s, not before the previous), human DoFs (NaN = unseen)."""
-        if self._handle.closed:
+        """Record one sample: time (s, after the previous one), human DoFs (NaN = unseen).
+
+        Raises
+        ------
+        ValueError, TypeError
+            On a bad sample (nothing is written), or a closed or broken recorder.
+        OSError
+            When the write fails; the file is then as it was before the call.
+        """
+        if self._fd is None:
             raise ValueError(f"The recorder of {self.path} is closed")
+        if self._broken:
+            raise ValueError(f"The recorder of {self.path} is unusable: {self._broken}")
         t = check_scalar(t, "t")
-        if t < self._last_t:
+        if t <= self._last_t:
             raise ValueError(
-                f"Expected t finite and >= the previous sample's {self._last_t}, got {t}"
+                f"Expected t finite and after the previous sample's {self._last_t}, got {t}"
             )
         y = check_float_array(y, "y", ndim=1, allow_nan=True)
         if y.shape != (self.n_human,):
@@ -337,17 +399,23 @@ class SessionRecorder:
             if r.shape != (self.n_robot,):
                 raise ValueError(f"Expected robot with shape ({self.n_robot},), got {r.shape}")
             cells += ["" if np.isnan(v) else repr(float(v)) for v in r]
-        self._handle.write(",".join(cells) + "\n")
-        self._flush()
+        self._write((",".join(cells) + "\n").encode())
         self._last_t = t
         self.n_samples += 1
 
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` was called."""
+        return self._fd is None
+
     def close(self) -> None:
-        """Flush and close the file (idempotent)."""
-        if not self._handle.closed:
-            self._handle.flush()
-            os.fsync(self._handle.fileno())
-            self._handle.close()
+        """Force the file to disk and close it (idempotent)."""
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
 
     def __enter__(self) -> SessionRecorder:
         return self
@@ -355,6 +423,10 @@ class SessionRecorder:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def __del__(self) -> None:
+        if getattr(self, "_fd", None) is not None:
+            os.close(self._fd)
+
     def __repr__(self) -> str:
-        state = "closed" if self._handle.closed else "open"
+        state = "closed" if self.closed else ("broken" if self._broken else "open")
         return f"SessionRecorder({str(self.path)!r}, n_samples={self.n_samples}, {state})"

@@ -91,6 +91,10 @@ def test_simulate_train_filter(tmp_path, capsys):
     trial = demos["plate_handover"][0]
     pf.Session(trial.t[::4], trial.human[::4]).save(tmp_path / "session")
     out = tmp_path / "beliefs" / "run"
+    args = ["filter", str(tmp_path / "session.npz"), "--library", str(tmp_path / "lib.npz")]
+    assert main([*args, "-o", str(out)]) == 2  # a missing folder is not created
+    assert "does not exist" in capsys.readouterr().err
+    out.parent.mkdir()
     code = main(
         [
             "filter",
@@ -108,6 +112,12 @@ def test_simulate_train_filter(tmp_path, capsys):
     rows = (out.with_suffix(".csv")).read_text().splitlines()
     assert rows[0].startswith("t,p_plate_handover") and len(rows) == 1 + trial.t[::4].size
     last = np.array(rows[-1].split(","), dtype=float)
+    assert rows[0].endswith(",robot_6") and last.size == 1 + 3 + 3 * 4 + 7
+    online = pf.OnlineFilter(pf.TaskLibrary.load(tmp_path / "lib.npz"), "kalman")
+    for t, y in zip(trial.t[::4], trial.human[::4], strict=True):
+        online.update(t, y)
+    robot = online.predict_robot_mean([trial.t[::4][-1]])[0]
+    np.testing.assert_allclose(last[-7:], robot, rtol=1e-5, atol=1e-6)  # the CSV's 6 digits
     probs = last[1:4]
     assert probs.sum() == pytest.approx(1.0, abs=1e-4) and np.argmax(probs) == 0
     assert out.with_suffix(".png").stat().st_size > 0

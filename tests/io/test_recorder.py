@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import warnings
 
 import numpy as np
 import pytest
@@ -54,7 +55,10 @@ def test_a_cut_last_line_is_dropped(tmp_path):
             rec.append(*_sample(j))
     with open(path, "a") as handle:
         handle.write("0.05,5.0,1")  # killed while writing the sixth sample
-    assert pf.Session.load(path).n_samples == 5
+    with pytest.warns(UserWarning, match="cut off mid-write"):
+        assert pf.Session.load(path).n_samples == 5
+    with pytest.warns(UserWarning, match="cut off mid-write"):  # every reader drops it
+        assert pf.Session.from_csv(path).n_samples == 5
 
 
 def test_bad_use(tmp_path, library):
@@ -63,8 +67,10 @@ def test_bad_use(tmp_path, library):
     with pytest.raises(ValueError, match=r"y with shape \(3,\)"):
         rec.append(0.0, [1.0, 2.0])
     rec.append(0.5, [1.0, 2.0, 3.0])
-    with pytest.raises(ValueError, match="t finite and >= the previous"):
+    with pytest.raises(ValueError, match="t finite and after the previous"):
         rec.append(0.4, [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="t finite and after the previous"):
+        rec.append(0.5, [1.0, 2.0, 3.0])  # a duplicate time
     rec.close()
     with pytest.raises(ValueError, match="closed"):
         rec.append(1.0, [1.0, 2.0, 3.0])
@@ -86,7 +92,10 @@ def test_truncation_at_every_byte_of_the_last_record(tmp_path):
     cut = tmp_path / "cut.csv"
     for offset in range(last_start, len(data) + 1):
         cut.write_bytes(data[:offset])
-        session = pf.Session.load(cut)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            session = pf.Session.load(cut)
+        assert len(caught) == int(last_start < offset < len(data)), offset
         n = 12 if offset == len(data) else 11
         assert session.n_samples == n, offset
         np.testing.assert_array_equal(session.y, want[:n])
