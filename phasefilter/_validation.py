@@ -147,7 +147,22 @@ def check_observations(t_obs: Any, y_obs: Any, n_human: int) -> tuple[FloatArray
         raise ValueError(
             f"Expected y_obs with shape (n_obs, n_human) = ({t.shape[0]}, {n_human}), got {y.shape}"
         )
+    check_magnitude(y, "y_obs")
     return t, y
+
+
+#: No observation in any unit is this large; beyond it the Gaussian algebra overflows.
+MAX_MAGNITUDE = 1e15
+
+
+def check_magnitude(y: FloatArray, name: str) -> None:
+    """``ValueError`` for values beyond :data:`MAX_MAGNITUDE` (NaN allowed)."""
+    big = np.nanmax(np.abs(y)) if np.isfinite(y).any() else 0.0
+    if big > MAX_MAGNITUDE:
+        raise ValueError(
+            f"Expected {name} of at most {MAX_MAGNITUDE:.0e} in size, got {big:.3g}: a corrupt "
+            "sample or a wrong unit"
+        )
 
 
 def check_phase_times(t: Any, name: str = "t") -> FloatArray:

@@ -23,13 +23,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from phasefilter import _repr
-from phasefilter._validation import check_float_array, check_phase_times, check_scalar
+from phasefilter._validation import (
+    check_float_array,
+    check_magnitude,
+    check_phase_times,
+    check_scalar,
+)
 from phasefilter.inference.alpha_grid import AlphaPosterior
 from phasefilter.inference.protocol import DEFAULT_METHOD, Estimator, make_estimator, options_of
 from phasefilter.inference.task_posterior import DEFAULT_AVERAGE, Estimate, TaskPosterior
 from phasefilter.io import archive
 from phasefilter.io.session import Session, SessionRecorder
-from phasefilter.model.library import TaskLibrary, warn_if_out_of_range
+from phasefilter.model.library import TaskLibrary, check_time_base, warn_if_out_of_range
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
@@ -335,7 +340,7 @@ class OnlineFilter:
         self._n_samples = 0
         self._range_checked = False  # the units check runs on the first seen sample
         self._records: list[tuple[float, FloatArray, Belief]] = []
-        self._belief = self._make_belief()
+        self._belief = self._make_belief(self._state, 0)
 
     @property
     def state(self) -> Any:
@@ -380,25 +385,30 @@ class OnlineFilter:
         y = check_float_array(y, "y", ndim=1, allow_nan=True)
         if y.shape != (self.n_human,):
             raise ValueError(f"Expected y with shape ({self.n_human},), got {y.shape}")
+        check_magnitude(y, "y")
+        if self._n_samples == 0:
+            check_time_base(self.library, np.array([t]))  # raises on a wall clock
         if not self._range_checked and not np.isnan(y).all():
             self._range_checked = warn_if_out_of_range(self.library, y[None, :]) or True
+        state = self.estimator.update(self._state, t, y)
+        belief = self._make_belief(state, self._n_samples + 1)
+        if np.isnan(belief.log_probabilities).any():
+            raise ValueError(
+                f"The sample at t = {t:.6g} makes the task probabilities undefined (NaN); "
+                "the filter is unchanged"
+            )
         if self.recorder is not None:  # on disk before the belief changes
             self.recorder.append(t, y)
-        state = self.estimator.update(self._state, t, y)
         self._state, self._t = state, t
         self._n_samples += 1
-        self._belief = self._make_belief()
+        self._belief = belief
         if self.record:
             self._records.append((t, y.copy(), self._belief))
         return self._belief
 
-    def _make_belief(self) -> Belief:
+    def _make_belief(self, state: Any, n_samples: int) -> Belief:
         return Belief.from_state(
-            self.estimator,
-            self._state,
-            self.library.names,
-            self.library.log_prior,
-            self._n_samples,
+            self.estimator, state, self.library.names, self.library.log_prior, n_samples
         )
 
     # --------------------------------------------------------------- beliefs

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from phasefilter._validation import check_magnitude
 from phasefilter.inference.alpha_grid import (
     AlphaPosterior,
     grid_weight_posterior,
@@ -26,7 +27,7 @@ from phasefilter.inference.online import Belief
 from phasefilter.inference.protocol import DEFAULT_METHOD, make_estimator
 from phasefilter.inference.task_posterior import TaskPosterior
 from phasefilter.io.session import Session
-from phasefilter.model.library import TaskLibrary
+from phasefilter.model.library import TaskLibrary, check_time_base
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
@@ -163,6 +164,8 @@ def check_session(library: TaskLibrary, session: Session) -> None:
         )
     if session.n_samples and session.t[0] < 0:
         raise ValueError(f"Expected session times >= 0 (since onset), got {session.t[0]:.6g}")
+    check_magnitude(session.y, "session.y")
+    check_time_base(library, session.t, stacklevel=4)
 
 
 def filter_session(

@@ -24,6 +24,56 @@ import numpy as np
 from numpy.typing import NDArray
 
 FORMAT_NAME = "phasefilter"
+ZIP_MAGIC = b"PK\x03\x04"
+#: Bounds on what a file may ask the reader to allocate or parse.
+MAX_HEADER_BYTES = 16 * 2**20
+MAX_HEADER_DEPTH = 32
+NUMERIC_KINDS = "biuf"
+
+
+def _depth(value: Any, level: int = 0) -> int:
+    """Nesting depth of a parsed JSON value (stops counting past the bound)."""
+    if level > MAX_HEADER_DEPTH:
+        return level
+    if isinstance(value, dict):
+        return max((_depth(v, level + 1) for v in value.values()), default=level + 1)
+    if isinstance(value, list):
+        return max((_depth(v, level + 1) for v in value), default=level + 1)
+    return level
+
+
+def _read_member(bundle: zipfile.ZipFile, info: zipfile.ZipInfo) -> NDArray[Any]:
+    """One ``.npy`` member, its header checked against the bytes it holds before reading.
+
+    A crafted header (a shape of 10^12 elements, an object dtype) is refused before any
+    array is allocated.
+    """
+    if not info.filename.endswith(".npy"):
+        raise ValueError(f"member {info.filename!r} is not an array")
+    with bundle.open(info) as member:
+        version = np.lib.format.read_magic(member)
+        if version not in ((1, 0), (2, 0), (3, 0)):
+            raise ValueError(f"member {info.filename!r} has an unknown .npy version")
+        read_header = (
+            np.lib.format.read_array_header_1_0
+            if version == (1, 0)
+            else np.lib.format.read_array_header_2_0
+        )
+        shape, fortran, dtype = read_header(member, max_header_size=2**16)
+        if dtype.kind not in NUMERIC_KINDS or dtype.hasobject:
+            raise ValueError(f"member {info.filename!r} is not numeric (dtype {dtype})")
+        n_bytes = int(np.prod(shape, dtype=np.float64)) * dtype.itemsize
+        if n_bytes > info.file_size:
+            raise ValueError(
+                f"member {info.filename!r} claims shape {shape} ({n_bytes} bytes) but holds "
+                f"{info.file_size}"
+            )
+        data = member.read(n_bytes)
+    if len(data) != n_bytes:
+        raise ValueError(f"member {info.filename!r} is truncated")
+    array = np.frombuffer(data, dtype=dtype)
+    order = "F" if fortran else "C"
+    return array.reshape(shape, order=order).copy()
 
 
 def save_archive(
@@ -129,23 +179,33 @@ def load_archive(
     path = Path(path)
     if not path.exists() and path.suffix != ".npz" and path.with_name(path.name + ".npz").exists():
         path = path.with_name(path.name + ".npz")  # save() appended the suffix
+    if path.is_dir():
+        raise ValueError(f"Expected a phasefilter file, got the directory {path}")
     if not path.exists():
         raise FileNotFoundError(f"No such phasefilter file: {path}")
+    with open(path, "rb") as handle:
+        magic = handle.read(4)
+    if magic != ZIP_MAGIC:  # numpy would try it as a pickle and advise loading it unsafely
+        raise ValueError(f"Cannot read {path}: not a phasefilter file (not an .npz archive)")
     try:
-        with open(path, "rb") as handle:
-            archive = np.load(handle, allow_pickle=False)
-            if not isinstance(archive, np.lib.npyio.NpzFile):
-                raise ValueError("a single .npy array, not an .npz archive")
-            with archive:
-                arrays = {name: archive[name] for name in archive.files}
+        with zipfile.ZipFile(path) as bundle:
+            arrays = {
+                info.filename.removesuffix(".npy"): _read_member(bundle, info)
+                for info in bundle.infolist()
+            }
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
         raise ValueError(f"Cannot read {path}: truncated or not an .npz archive ({exc})") from exc
     if "__header__" not in arrays:
         raise ValueError(f"Cannot read {path}: no phasefilter header (not a phasefilter file)")
+    raw = arrays.pop("__header__")
+    if raw.dtype != np.uint8 or raw.ndim != 1 or raw.size > MAX_HEADER_BYTES:
+        raise ValueError(f"Cannot read {path}: corrupt header")
     try:
-        header = json.loads(arrays.pop("__header__").tobytes().decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        header = json.loads(raw.tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ValueError(f"Cannot read {path}: corrupt header") from exc
+    if _depth(header) > MAX_HEADER_DEPTH:
+        raise ValueError(f"Cannot read {path}: corrupt header (nested too deeply)")
     if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
         raise ValueError(f"Cannot read {path}: not a phasefilter file")
     if header.get("kind") != kind:

@@ -141,15 +141,20 @@ class Regression:
     residual_var: FloatArray
 
 
-def regularised_cov(weights: FloatArray, shrinkage: float, jitter: float) -> FloatArray:
-    """``(1 - s) S + s diag(S) + eps I`` of weight vectors, shape (n_weights, n_weights)."""
+def regularised_cov(
+    weights: FloatArray, shrinkage: float, jitter: float, n_basis: int
+) -> FloatArray:
+    """``(1 - s) S + s diag(S) + eps_d I`` of weight vectors, shape (n_weights, n_weights).
+
+    ``eps_d`` is ``jitter`` times the mean diagonal of DoF ``d``'s own block (plus 1e-12),
+    so the units of one DoF (the robot's joints in radians or millidegrees) never change
+    the regularisation, and so the recognition, of another (the human's).
+    """
     sample_cov = np.cov(weights, rowvar=False, ddof=1)
-    eps = jitter * float(np.mean(np.diag(sample_cov))) + 1e-12
-    return (
-        (1.0 - shrinkage) * sample_cov
-        + shrinkage * np.diag(np.diag(sample_cov))
-        + eps * np.eye(weights.shape[1])
-    )
+    diag = np.diag(sample_cov)
+    block_scale = diag.reshape(-1, n_basis).mean(axis=1)
+    eps = np.repeat(jitter * block_scale + 1e-12, n_basis)
+    return (1.0 - shrinkage) * sample_cov + shrinkage * np.diag(diag) + np.diag(eps)
 
 
 def _regression(
@@ -169,7 +174,7 @@ def _regression(
         n_samples += demo.n_steps
         weights.append(W.T.reshape(-1))
     weights = np.array(weights)
-    cov = regularised_cov(weights, settings["shrinkage"], settings["jitter"])
+    cov = regularised_cov(weights, settings["shrinkage"], settings["jitter"], basis.n_basis)
     return Regression(weights, weights.mean(axis=0), cov, sq_residual / n_samples)
 
 
@@ -189,7 +194,7 @@ def _auto_noise(
 
         def fit_human(keep: list[int]) -> tuple[FloatArray, FloatArray, FloatArray]:
             w = fit.weights[keep, :n_h]
-            cov = regularised_cov(w, settings["shrinkage"], settings["jitter"])
+            cov = regularised_cov(w, settings["shrinkage"], settings["jitter"], basis.n_basis)
             return w.mean(axis=0), cov, fit.residual_var[:n_human]
 
         heldout, _ = noise.heldout_noise_scale(

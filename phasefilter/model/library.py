@@ -60,6 +60,58 @@ def warn_if_out_of_range(library: TaskLibrary, y: FloatArray) -> bool:
     return False
 
 
+#: Times (s since the onset) beyond this are a clock's, not a movement's (11.6 days).
+WALL_CLOCK_S = 1e6
+
+
+def longest_movement(library: TaskLibrary) -> float:
+    """The longest any task's movement plausibly lasts (s): ``D_nom`` at its slowest alpha.
+
+    The slowest alpha is the prior mean less 4 stds, but at least a quarter of the mean.
+    """
+    return max(
+        m.duration / max(m.alpha_mean - 4.0 * m.alpha_std, 0.25 * m.alpha_mean)
+        for m in library.values()
+    )
+
+
+def check_time_base(library: TaskLibrary, t: FloatArray, stacklevel: int = 3) -> bool:
+    """Refuse or warn about times that are not seconds since the movement's onset.
+
+    Raises ``ValueError`` for times beyond :data:`WALL_CLOCK_S` (wall-clock or epoch
+    seconds); warns (``UserWarning``) when the first sample comes after every task's movement
+    would have ended (a clock started long before the movement: ``t + 100``), or when the
+    samples are further apart than half the longest movement (milliseconds given as
+    seconds). Either would otherwise give a confident answer about the wrong thing. Returns
+    whether it warned.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    if t.size == 0:
+        return False
+    if t.max() > WALL_CLOCK_S:
+        raise ValueError(
+            f"Expected times in seconds since the movement's onset, got up to {t.max():.6g} s "
+            "(wall-clock or epoch time?); subtract the onset's time "
+            "(phasefilter.detect_onset finds it)"
+        )
+    longest = longest_movement(library)
+    message = None
+    if t.min() > longest:
+        message = (
+            f"The first sample is at {t.min():.4g} s, after every task's movement would have "
+            f"ended ({longest:.3g} s at the slowest): are the times measured from the "
+            "movement's onset (phasefilter.detect_onset)?"
+        )
+    elif t.size >= 2 and np.median(np.diff(np.sort(t))) > 0.5 * longest:
+        message = (
+            f"Samples are {np.median(np.diff(np.sort(t))):.4g} s apart (median), half as long "
+            f"as the longest movement ({longest:.3g} s): are the times in milliseconds?"
+        )
+    if message:
+        warnings.warn(message, UserWarning, stacklevel=stacklevel)
+    return message is not None
+
+
 def _human_ranges(models: tuple[InteractionProMP, ...]) -> tuple[FloatArray, ...]:
     """Per task and human DoF: the prior mean trajectory's min, max and span (>= noise std)."""
     z = np.linspace(0.0, 1.0, 21)
@@ -262,12 +314,17 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         n_alpha = grid.DEFAULT_N_ALPHA if n_alpha is None else n_alpha
         widen = grid.DEFAULT_WIDEN if widen is None else widen
         t, y = check_observations(t_obs, y_obs, self.n_human)
-        far_out = warn_if_out_of_range(self, y)
+        far_out = warn_if_out_of_range(self, y) | check_time_base(self, t)
         posteriors = tuple(
             grid.phase_posterior(model, t, y, grid=grid.alpha_grid(model, n_alpha, widen))
             for model in self._models.values()
         )
         log_probs = task_log_scores(posteriors, self._log_prior, rule)
+        if np.isnan(log_probs).any():
+            raise ValueError(
+                "The task probabilities of these observations are not defined (NaN); "
+                f"the largest |y| is {np.nanmax(np.abs(y)):.3g}: a corrupt sample?"
+            )
         best = int(np.argmax(log_probs))
         if not far_out:  # a units mistake explains an edge too; one warning is enough
             warn_if_at_grid_edge(self._names[best], posteriors[best])

@@ -171,7 +171,8 @@ class InteractionProMP:
             at most M - 1, far below (P + Q) N; shrinking towards the diagonal makes it
             full rank while keeping the human-robot correlations (scaled by 1 - s).
         jitter : float
-            ``eps`` relative to the mean diagonal of S (plus 1e-12 absolute).
+            ``eps`` of each DoF's block relative to the mean diagonal of that block of S
+            (plus 1e-12 absolute): a DoF's units never change another DoF's model.
         obs_noise : "auto", float or array_like, shape (n_human,)
             Sensor noise standard deviation of each human DoF (DoF units), added in
             quadrature to the regression residual variance to form ``Sigma_y``. ``"auto"``
@@ -578,7 +579,21 @@ class InteractionProMP:
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, Any], meta: dict[str, Any]) -> InteractionProMP:
-        """Inverse of :meth:`to_arrays`."""
+        """Inverse of :meth:`to_arrays`.
+
+        The sizes in ``meta`` (read from a file) are checked against the arrays before
+        anything is built from them, so a crafted header cannot make the reader allocate.
+        """
+        sizes = {key: meta[key] for key in ("n_basis", "n_human", "n_robot")}
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in sizes.values()):
+            raise ValueError(f"Expected whole numbers for {sorted(sizes)}, got {sizes}")
+        n_weights = (sizes["n_human"] + sizes["n_robot"]) * sizes["n_basis"]
+        mean = np.asarray(arrays["mean"])
+        if sizes["n_basis"] < 2 or sizes["n_human"] < 1 or mean.shape != (n_weights,):
+            raise ValueError(
+                f"Expected n_basis >= 2, n_human >= 1 and a mean of (n_human + n_robot) * "
+                f"n_basis weights, got {sizes} and a mean of shape {mean.shape}"
+            )
         basis = GaussianBasis(int(meta["n_basis"]), float(meta["basis_width"]), meta["outside"])
         return cls(
             basis,

@@ -210,7 +210,7 @@ def test_history_becomes_a_saved_session(library, tmp_path):
     (tmp_path / "cut.npz").write_bytes(data[: len(data) // 3])
     with pytest.raises(ValueError, match="truncated"):
         pf.Session.load(tmp_path / "cut.npz")
-    with pytest.raises(ValueError, match="non-decreasing"):
+    with pytest.raises(ValueError, match="strictly increasing"):
         pf.Session([0.0, 1.0, 0.5], np.zeros((3, 3)))
     with pytest.raises(ValueError, match=r"y with shape \(2, n_human\)"):
         pf.Session([0.0, 1.0], np.zeros((3, 3)))
