@@ -29,7 +29,7 @@ from phasefilter._validation import (
     check_phase_times,
     check_scalar,
 )
-from phasefilter.inference.alpha_grid import AlphaPosterior
+from phasefilter.inference.alpha_grid import AlphaPosterior, warn_if_at_grid_edge
 from phasefilter.inference.protocol import DEFAULT_METHOD, Estimator, make_estimator, options_of
 from phasefilter.inference.task_posterior import DEFAULT_AVERAGE, Estimate, TaskPosterior
 from phasefilter.io import archive
@@ -323,6 +323,8 @@ class OnlineFilter:
             method, self._models, **options_of({"n_alpha": n_alpha, **options})
         )
         self.method = self.estimator.name
+        #: The estimator's alpha posterior on its grid, where it has one (the edge check).
+        self._alpha_posterior = getattr(self.estimator, "alpha_posterior", None)
         self.record = bool(record)
         self.reset()
 
@@ -339,6 +341,7 @@ class OnlineFilter:
         self._t = 0.0
         self._n_samples = 0
         self._range_checked = False  # the units check runs on the first seen sample
+        self._edge_warned = False  # the grid-edge warning fires once per stream
         self._records: list[tuple[float, FloatArray, Belief]] = []
         self._belief = self._make_belief(self._state, 0)
 
@@ -402,6 +405,10 @@ class OnlineFilter:
         self._state, self._t = state, t
         self._n_samples += 1
         self._belief = belief
+        if not self._edge_warned and self._alpha_posterior is not None:
+            k = belief.index()
+            post = self._alpha_posterior(state, k)
+            self._edge_warned = warn_if_at_grid_edge(belief.names[k], post, stacklevel=3)
         if self.record:
             self._records.append((t, y.copy(), self._belief))
         return self._belief
@@ -414,7 +421,7 @@ class OnlineFilter:
     # --------------------------------------------------------------- beliefs
     def alpha_posteriors(self) -> tuple[AlphaPosterior, ...]:
         """Alpha posterior of every task on its grid (estimators with an alpha grid only)."""
-        posterior = getattr(self.estimator, "alpha_posterior", None)
+        posterior = self._alpha_posterior
         if posterior is None:
             raise ValueError(
                 f"Expected an estimator with an alpha grid for alpha_posteriors, got "

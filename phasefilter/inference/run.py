@@ -120,33 +120,6 @@ class Recognition(TaskPosterior):
         return grid_weight_posterior(model, post, weights_at, average)
 
 
-#: Posterior mass on the first or last alpha grid point above which the grid is too narrow.
-EDGE_MASS = 0.5
-
-
-def warn_if_at_grid_edge(task: str, posterior: AlphaPosterior) -> bool:
-    """Warn (UserWarning) when the alpha posterior piles up on the grid's first or last point.
-
-    Then the person is slower (or faster) than the grid covers, e.g. slower than every
-    demonstration: the phase is clipped to the grid and its std is too small. Returns
-    whether it warned.
-    """
-    if posterior.n_observed == 0 or posterior.alphas.size < 2:
-        return False
-    prob = posterior.prob
-    for index, how in ((0, "slower"), (-1, "faster")):
-        if prob[index] > EDGE_MASS:
-            warnings.warn(
-                f"The alpha posterior of {task!r} sits at the edge of its grid "
-                f"(alpha = {posterior.alphas[index]:.3g} holds {prob[index]:.0%}): the person "
-                f"is {how} than the grid covers; pass a larger widen= (or n_alpha=)",
-                UserWarning,
-                stacklevel=3,
-            )
-            return True
-    return False
-
-
 #: Largest per-step covariance storage :func:`filter_session` keeps by default (bytes).
 MAX_COV_BYTES = 2**30
 

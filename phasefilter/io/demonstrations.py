@@ -29,26 +29,40 @@ from pathlib import Path
 import numpy as np
 
 from phasefilter.io import archive
+from phasefilter.io.session import column_order
 from phasefilter.model.demonstration import Demonstration
 
 KEY_COLUMNS = ("task", "demo", "t")
 
 
 def _split_header(header: list[str], path: Path) -> tuple[list[int], list[int]]:
+    """Indices of the human and robot columns, each in the order of its number.
+
+    Columns are matched by name, never by position: ``human_1,human_0`` reads as written.
+    """
     if [h.strip() for h in header[:3]] != list(KEY_COLUMNS):
         raise ValueError(
             f"Cannot read {path}: expected the header to start with task,demo,t, got "
             f"{','.join(header[:3])!r}"
         )
-    human = [i for i, h in enumerate(header) if h.strip().startswith("human")]
-    robot = [i for i, h in enumerate(header) if h.strip().startswith("robot")]
-    other = set(range(3, len(header))) - set(human) - set(robot)
-    if not human or other:
+    if not any(h.strip().startswith("human_") for h in header[3:]):
         raise ValueError(
             f"Cannot read {path}: expected human_* columns (at least one) and robot_* columns "
             f"after task,demo,t, got {header[3:]}"
         )
-    return human, robot
+    order = column_order([h.strip() for h in header[2:]], path)  # t, human_*, robot_*
+    return [2 + j for j in order["human"]], [2 + j for j in order["robot"]]
+
+
+def check_task_name(name: object) -> str:
+    """A task name that survives a CSV round trip: text, no edge spaces, no line breaks."""
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"Expected task names as non-empty text, got {name!r}")
+    if name != name.strip() or any(c in name for c in "\r\n"):
+        raise ValueError(
+            f"Expected task names without leading or trailing spaces or line breaks, got {name!r}"
+        )
+    return name
 
 
 def read_demonstrations(path: str | os.PathLike[str]) -> dict[str, list[Demonstration]]:
@@ -67,25 +81,32 @@ def read_demonstrations(path: str | os.PathLike[str]) -> dict[str, list[Demonstr
         that is not a valid :class:`Demonstration` (e.g. times not increasing).
     """
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"Expected a demonstration file, got the directory {path}")
     if not path.exists():
         raise FileNotFoundError(f"No such demonstration file: {path}")
     rows: dict[tuple[str, str], list[tuple[int, list[str]]]] = {}
-    with path.open(newline="") as fh:
-        lines = (line for line in fh if not line.lstrip().startswith("#"))
-        reader = csv.reader(lines)
-        header = next(reader, None)
-        if header is None:
-            raise ValueError(f"Cannot read {path}: the file is empty")
-        human, robot = _split_header(header, path)
-        for number, row in enumerate(reader, start=2):
-            if not row:
-                continue
-            if len(row) != len(header):
-                raise ValueError(
-                    f"Cannot read {path}: line {number} has {len(row)} cells, the header "
-                    f"{len(header)}"
-                )
-            rows.setdefault((row[0].strip(), row[1].strip()), []).append((number, row))
+    try:
+        with path.open(encoding="utf-8-sig", newline="") as fh:  # -sig: spreadsheets' BOM
+            lines = (line for line in fh if not line.lstrip().startswith("#"))
+            reader = csv.reader(lines)
+            header = next(reader, None)
+            if header is None:
+                raise ValueError(f"Cannot read {path}: the file is empty")
+            human, robot = _split_header(header, path)
+            for number, row in enumerate(reader, start=2):
+                if not row:
+                    continue
+                if len(row) != len(header):
+                    raise ValueError(
+                        f"Cannot read {path}: line {number} has {len(row)} cells, the header "
+                        f"{len(header)}"
+                    )
+                rows.setdefault((row[0], row[1].strip()), []).append((number, row))
+    except csv.Error as exc:
+        raise ValueError(f"Cannot read {path}: not a CSV table ({exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"Cannot read {path}: not a text (UTF-8) file ({exc.reason})") from exc
     out: dict[str, list[Demonstration]] = {}
     for (task, label), trial in rows.items():
         try:
@@ -126,6 +147,7 @@ def write_demonstrations(
     writer.writerow(header)
     counters: dict[str, int] = {}
     for task, demo in items:
+        check_task_name(task)
         if (demo.n_human, demo.n_robot) != (n_human, n_robot):
             raise ValueError(
                 f"Expected every demonstration with ({n_human}, {n_robot}) DoFs, got "

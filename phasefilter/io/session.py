@@ -234,7 +234,7 @@ class Session:
             rows.append((number, fields))
         if header is None:
             raise ValueError(f"{path}: no header line (expected columns t, human_0, ...)")
-        order = _column_order(header, path)
+        order = column_order(header, path)
         table = np.empty((len(rows), len(header)))
         for i, (number, fields) in enumerate(rows):
             for j, cell in enumerate(fields):
@@ -263,7 +263,7 @@ class Session:
         return cls(t, y, metadata if isinstance(metadata, dict) else {}, robot)
 
 
-def _column_order(header: list[str], path: Path) -> dict[str, list[int]]:
+def column_order(header: list[str], path: Path) -> dict[str, list[int]]:
     """Column indices of ``t``, ``human_0..`` and ``robot_0..`` in numbering order."""
     found: dict[str, dict[int, int]] = {"human": {}, "robot": {}}
     t_index = []

@@ -305,7 +305,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         Recognition
         """
         from phasefilter.inference import alpha_grid as grid
-        from phasefilter.inference.run import Recognition, task_log_scores, warn_if_at_grid_edge
+        from phasefilter.inference.run import Recognition, task_log_scores
 
         if obs_noise is not None:
             return self.with_sensor_noise(obs_noise).recognize(
@@ -327,7 +327,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
             )
         best = int(np.argmax(log_probs))
         if not far_out:  # a units mistake explains an edge too; one warning is enough
-            warn_if_at_grid_edge(self._names[best], posteriors[best])
+            grid.warn_if_at_grid_edge(self._names[best], posteriors[best])
         return Recognition(self._names, log_probs, posteriors, rule, self, t, y)
 
     # ---------------------------------------------------------------------- files

@@ -66,6 +66,8 @@ class OnsetDetector:
     _t0: float | None = None
     _rest: list | None = None
     _checked: bool = False
+    _last_t: float | None = None
+    _n_dofs: int | None = None
 
     def __post_init__(self) -> None:
         self.threshold = check_scalar(self.threshold, "threshold", 0.0, strict_min=True)
@@ -73,10 +75,27 @@ class OnsetDetector:
         self._rest = []
 
     def update(self, t: float, y: ArrayLike) -> float | None:
-        """Take one sample (NaN = occluded); return the onset time once it is detected."""
+        """Take one sample (NaN = occluded); return the onset time once it is detected.
+
+        Raises
+        ------
+        ValueError, TypeError
+            A time that is not finite or goes backwards, a sample that is not 1-D, holds
+            an infinity, or has another number of DoFs than the first; the detector is then
+            unchanged.
+        """
+        t = check_scalar(t, "t")
+        if self._last_t is not None and t < self._last_t:
+            raise ValueError(
+                f"Expected t >= {self._last_t:.6g} (the previous sample's; time must not go "
+                f"backwards), got {t:.6g}"
+            )
+        y = check_float_array(y, "y", ndim=1, allow_nan=True)
+        if self._n_dofs is not None and y.shape != (self._n_dofs,):
+            raise ValueError(f"Expected y with shape ({self._n_dofs},), got {y.shape}")
+        self._n_dofs, self._last_t = y.shape[0], t
         if self.onset is not None:
             return self.onset
-        y = np.asarray(y, dtype=np.float64)
         if self._t0 is None:
             self._t0 = float(t)
         if float(t) - self._t0 <= self.rest_window or not self._rest:

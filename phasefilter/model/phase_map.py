@@ -228,6 +228,18 @@ class PhaseMap:
             cell_top = np.maximum(log_density[cell], log_density[cell + 1])
             far = cell_top < log_density.max() - 30.0
             fine = np.where(far, np.minimum(fine, cell_top), fine)
+            # a posterior still rising at an edge says nothing of what lies beyond it: one
+            # more cell there at the edge's density, so the reported std is never zero
+            best = int(np.argmax(log_density))
+            if best in (0, alphas.size - 1):
+                gap = alphas[1] - alphas[0] if best == 0 else alphas[-1] - alphas[-2]
+                side = -1.0 if best == 0 else 1.0
+                beyond = alphas[best] + side * gap * (np.arange(n_sub) + 0.5) / n_sub
+                if beyond.min() > 0:
+                    points = np.concatenate([points, beyond])
+                    widths = np.concatenate([widths, np.full(n_sub, gap / n_sub)])
+                    node = np.concatenate([node, np.full(n_sub, best)])
+                    fine = np.concatenate([fine, np.full(n_sub, log_density[best])])
         else:
             fine = log_density.copy()
         log_w = log_normalize(fine + np.log(widths))
