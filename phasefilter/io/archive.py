@@ -137,12 +137,14 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], Any])
     """Call ``write(handle)`` on a temporary file beside ``path``, then move it into place.
 
     A crash or an exception inside ``write`` never leaves a partial file under ``path``
-    (an existing file there stays untouched). Returns ``path`` as a :class:`Path`.
+    (an existing file there stays untouched). Returns ``path`` as a :class:`Path`. The
+    folder must exist: a mistyped one is an error, not created.
     """
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"Expected a file name to write, got the directory {path}")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"No such folder to write {path.name} into: {path.parent}")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as handle:
