@@ -456,3 +456,18 @@ def test_an_mcap_session_at_the_command_line_and_beliefs_on_its_clock(files, cap
     assert np.abs(np.array(stamps, dtype=np.int64) - want).max() <= 1
     err = _one_line_error(*_cli(capsys, "recognize", path, "--library", files["lib"]))
     assert "--topic" in err
+
+
+@pytest.mark.filterwarnings("ignore:No analog data")
+def test_a_c3d_session_at_the_command_line(files, capsys, toy_data):
+    pytest.importorskip("c3d")
+    from tests.io.test_formats import _write_c3d
+
+    trial = toy_data["plate_handover"][0]
+    wrist_mm = 1000.0 * trial.human[:60:2]
+    path = files["dir"] / "take.c3d"
+    _write_c3d(path, wrist_mm, np.zeros_like(wrist_mm), rate=25.0)
+    argv = ["recognize", path, "--library", files["lib"]]
+    assert "--marker" in _one_line_error(*_cli(capsys, *argv))
+    code = main([str(a) for a in [*argv, "--marker", "RWRIST"]])
+    assert code == 0 and "most probable: plate_handover" in capsys.readouterr().out
