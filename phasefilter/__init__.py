@@ -18,8 +18,9 @@ from phasefilter.inference.alpha_grid import (
     alpha_grid,
     phase_posterior,
 )
+from phasefilter.inference.belief import Belief
 from phasefilter.inference.filter_result import FilterResult
-from phasefilter.inference.online import Belief, FilterHistory, OnlineFilter
+from phasefilter.inference.online import FilterHistory, OnlineFilter
 from phasefilter.inference.run import Recognition, filter_session
 from phasefilter.inference.smoother import FixedLagSmoother, SmoothResult, smooth
 from phasefilter.inference.task_posterior import Estimate, TaskPosterior

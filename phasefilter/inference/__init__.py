@@ -14,10 +14,11 @@
 """
 
 from phasefilter.inference import grid, kalman  # noqa: F401  (registers them)
+from phasefilter.inference.belief import Belief
 from phasefilter.inference.filter_result import FilterResult
 from phasefilter.inference.grid import GridBank, GridFilterState
 from phasefilter.inference.kalman import KalmanBank, KalmanBankState
-from phasefilter.inference.online import Belief, FilterHistory, OnlineFilter
+from phasefilter.inference.online import FilterHistory, OnlineFilter
 from phasefilter.inference.protocol import (
     DEFAULT_METHOD,
     Estimator,

@@ -13,6 +13,7 @@ posterior is narrower than the grid spacing.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -33,6 +34,7 @@ from phasefilter.inference.alpha_grid import (
     rule_scores,
 )
 from phasefilter.inference.protocol import register, stack_human_priors
+from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gated, innovation_distance
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
@@ -56,6 +58,8 @@ class GridFilterState:
         Scalar components observed so far.
     t : float
         Time of the latest sample (s since onset).
+    n_outliers : int
+        Samples the outlier gate kept out (:mod:`phasefilter.inference.robust`).
     """
 
     mean: FloatArray
@@ -63,6 +67,7 @@ class GridFilterState:
     loglik: FloatArray
     n_observed: int = 0
     t: float = 0.0
+    n_outliers: int = 0
 
 
 @register
@@ -79,6 +84,9 @@ class GridBank:
     rule : {"plugin", "marginal"}
         Task-recognition rule: the likelihood at each task's MAP alpha (the paper) or the
         evidence.
+    gate : float, optional
+        Tail probability of the outlier gate (:mod:`phasefilter.inference.robust`); 0 or
+        None: no gate. A gated sample leaves the state as it was.
 
     Attributes
     ----------
@@ -94,7 +102,7 @@ class GridBank:
 
     name: ClassVar[str] = "grid"
     state_names: ClassVar[tuple[str, ...]] = ("alpha",)
-    option_names: ClassVar[tuple[str, ...]] = ("n_alpha", "widen", "rule")
+    option_names: ClassVar[tuple[str, ...]] = ("n_alpha", "widen", "rule", "gate")
 
     def __init__(
         self,
@@ -102,8 +110,10 @@ class GridBank:
         n_alpha: int = DEFAULT_N_ALPHA,
         widen: float = DEFAULT_WIDEN,
         rule: str = "plugin",
+        gate: float | None = DEFAULT_GATE,
     ) -> None:
         self.models = tuple(models)
+        self.gate = check_gate(gate)
         warm_up()  # load the compiled kernel now, not on the first sample
         self.rule = check_choice(rule, "rule", RULES)
         self.basis = self.models[0].basis
@@ -139,7 +149,7 @@ class GridBank:
         """The weights are constant in time: only the state's time moves."""
         if t == state.t:
             return state
-        return GridFilterState(state.mean, state.cov, state.loglik, state.n_observed, t)
+        return dataclasses.replace(state, t=t)
 
     def update(
         self,
@@ -166,17 +176,21 @@ class GridBank:
         blocks = state.mean.reshape(state.mean.shape[0], -1, n_basis)[:, dofs, :]  # (B, m, N)
         residual = y[dofs][None, :] - np.einsum("bn,bmn->bm", psi, blocks)
         no_lead = np.empty((psi.shape[0], dofs.size, 0))
+        offsets, noise = dofs * n_basis, self.noise_var[:, dofs]
+        if self.gate:
+            d2 = innovation_distance(state.cov, no_lead, psi, offsets, residual, noise)
+            if gated(d2, dofs.size, self.gate):
+                return dataclasses.replace(state, t=t, n_outliers=state.n_outliers + 1)
         mean, cov, increment = structured_update(
-            state.mean,
-            state.cov,
-            no_lead,
-            psi,
-            dofs * n_basis,
-            residual,
-            self.noise_var[:, dofs],
+            state.mean, state.cov, no_lead, psi, offsets, residual, noise
         )
         return GridFilterState(
-            mean, cov, state.loglik + increment, state.n_observed + int(observed.sum()), t
+            mean,
+            cov,
+            state.loglik + increment,
+            state.n_observed + int(observed.sum()),
+            t,
+            state.n_outliers,
         )
 
     # ---------------------------------------------------------------- beliefs

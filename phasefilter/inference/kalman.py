@@ -28,6 +28,7 @@ scipy, which costs several times our latency budget; the tests check our steps a
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -38,6 +39,7 @@ from phasefilter._kernels import structured_rows, structured_update, warm_up
 from phasefilter._linalg import mixture_robot_mean
 from phasefilter._validation import check_choice, check_scalar
 from phasefilter.inference.protocol import register, stack_human_priors
+from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gated, innovation_distance
 from phasefilter.model.basis import GaussianBasis
 from phasefilter.model.phase_map import PhaseMap, gaussian_components
 from phasefilter.model.posterior import WeightPosterior
@@ -46,6 +48,10 @@ from phasefilter.model.promp import InteractionProMP
 FloatArray = NDArray[np.float64]
 
 DEFAULT_ONSET_STD = 0.02
+#: The log rate's variance never exceeds this many times its prior's (twice the prior std):
+#: a stream that says nothing of the speed for a long time (a gap, the hand at rest) leaves
+#: it uncertain, not absurd (an hour's gap once gave alpha 1.6e43 +- 3e86).
+RATE_VARIANCE_CAP = 4.0
 N_PHASE_STATES = 2
 
 
@@ -62,6 +68,8 @@ class KalmanBankState:
     t : float
         Time of the state (s since onset).
     n_observed : int
+    n_outliers : int
+        Samples the outlier gate kept out (:mod:`phasefilter.inference.robust`).
     """
 
     mean: FloatArray
@@ -69,6 +77,7 @@ class KalmanBankState:
     loglik: FloatArray
     t: float = 0.0
     n_observed: int = 0
+    n_outliers: int = 0
 
 
 def default_rate_noise(model: InteractionProMP) -> float:
@@ -145,6 +154,26 @@ def process_noise(mean: FloatArray, q: FloatArray, dt: float) -> FloatArray:
     return Q
 
 
+def cap_rate_variance(cov: FloatArray, cap: FloatArray) -> None:
+    """Scale each log rate's row and column so its variance is at most ``cap``, in place.
+
+    A congruence with a diagonal matrix, so the covariance stays positive semi-definite.
+
+    Parameters
+    ----------
+    cov : array, shape (B, n, n)
+        Covariances whose entry 1 is the log rate.
+    cap : array, shape (B,)
+    """
+    var = cov[:, 1, 1]
+    over = var > cap
+    if over.any():
+        scale = np.ones(var.shape)
+        scale[over] = np.sqrt(cap[over] / var[over])
+        cov[:, 1, :] *= scale[:, None]
+        cov[:, :, 1] *= scale[:, None]
+
+
 def observation_rows(
     basis: GaussianBasis, mean: FloatArray, dofs: NDArray[np.intp]
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -206,6 +235,12 @@ class KalmanBank:
         the default for a model fitted without alignment.
     rate_std : float, optional
         Prior standard deviation of alpha; default each model's ``alpha_std``.
+    gate : float, optional
+        Tail probability of the outlier gate (:mod:`phasefilter.inference.robust`); 0 or
+        None: no gate. A gated sample leaves the state as it was (but for time).
+
+    The log rate's variance never grows past :data:`RATE_VARIANCE_CAP` times its prior's: a
+    long gap in the stream (an hour without samples) leaves the speed uncertain, not absurd.
 
     Attributes
     ----------
@@ -216,7 +251,7 @@ class KalmanBank:
 
     name: ClassVar[str] = "kalman"
     state_names: ClassVar[tuple[str, ...]] = ("phase", "log_rate")
-    option_names: ClassVar[tuple[str, ...]] = ("onset_std", "rate_noise", "rate_std")
+    option_names: ClassVar[tuple[str, ...]] = ("onset_std", "rate_noise", "rate_std", "gate")
 
     def __init__(
         self,
@@ -224,8 +259,10 @@ class KalmanBank:
         onset_std: float = DEFAULT_ONSET_STD,
         rate_noise: float | str | None = None,
         rate_std: float | None = None,
+        gate: float | None = DEFAULT_GATE,
     ) -> None:
         self.models = tuple(models)
+        self.gate = check_gate(gate)
         warm_up()  # load the compiled kernel now, not on the first sample
         self.basis = self.models[0].basis
         self.onset_std = check_scalar(onset_std, "onset_std", minimum=0.0)
@@ -277,7 +314,8 @@ class KalmanBank:
         cov[:, :2, :] = F @ cov[:, :2, :]
         cov[:, :, :2] = cov[:, :, :2] @ np.swapaxes(F, 1, 2)
         cov[:, :2, :2] += process_noise(state.mean, self.rate_noise, dt)
-        return KalmanBankState(mean, cov, state.loglik, t, state.n_observed)
+        cap_rate_variance(cov, RATE_VARIANCE_CAP * self._rate_prior[:, 1])
+        return KalmanBankState(mean, cov, state.loglik, t, state.n_observed, state.n_outliers)
 
     def update(
         self,
@@ -302,17 +340,21 @@ class KalmanBank:
         dofs = np.flatnonzero(observed)
         h, lead, psi = observation_rows(self.basis, state.mean, dofs)
         residual = y[dofs][None, :] - h
+        offsets, noise = N_PHASE_STATES + dofs * self.basis.n_basis, self.noise_var[:, dofs]
+        if self.gate:
+            d2 = innovation_distance(state.cov, lead, psi, offsets, residual, noise)
+            if gated(d2, dofs.size, self.gate):
+                return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
         mean, cov, increment = structured_update(
-            state.mean,
-            state.cov,
-            lead,
-            psi,
-            N_PHASE_STATES + dofs * self.basis.n_basis,
-            residual,
-            self.noise_var[:, dofs],
+            state.mean, state.cov, lead, psi, offsets, residual, noise
         )
         return KalmanBankState(
-            mean, cov, state.loglik + increment, t, state.n_observed + int(observed.sum())
+            mean,
+            cov,
+            state.loglik + increment,
+            t,
+            state.n_observed + int(observed.sum()),
+            state.n_outliers,
         )
 
     # ---------------------------------------------------------------- beliefs

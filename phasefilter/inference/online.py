@@ -14,7 +14,6 @@ from __future__ import annotations
 import csv
 import io as stdio
 import os
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,165 +29,15 @@ from phasefilter._validation import (
     check_scalar,
 )
 from phasefilter.inference.alpha_grid import AlphaPosterior, warn_if_at_grid_edge
-from phasefilter.inference.protocol import DEFAULT_METHOD, Estimator, make_estimator, options_of
-from phasefilter.inference.task_posterior import DEFAULT_AVERAGE, Estimate, TaskPosterior
+from phasefilter.inference.belief import Belief
+from phasefilter.inference.protocol import DEFAULT_METHOD, make_estimator, options_of
+from phasefilter.inference.task_posterior import DEFAULT_AVERAGE
 from phasefilter.io import archive
 from phasefilter.io.session import Session, SessionRecorder
 from phasefilter.model.library import TaskLibrary, check_time_base, warn_if_out_of_range
-from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
-from phasefilter.model.promp import InteractionProMP
 
 FloatArray = NDArray[np.float64]
-
-
-class Belief(TaskPosterior):
-    """What the filter believes after the latest sample (a read-only snapshot).
-
-    A :class:`phasefilter.inference.task_posterior.TaskPosterior`: ``task``, ``probabilities``,
-    ``alpha``, ``phase(t=None, task=None)``, ``phase_map``, ``weight_posterior``,
-    ``predict`` and ``final_pose`` read the filter as it was after this sample, however many
-    samples came later. The task probabilities are computed with the belief; the timing
-    (phase maps, phase and alpha estimates) and the weights on first access, so a
-    controller that reads only ``task`` or ``probabilities`` pays nothing for them.
-
-    Attributes
-    ----------
-    t : float
-        Time of the latest sample (s since onset); 0 before any sample.
-    n_samples : int
-        Samples received (including all-NaN ones).
-    names : tuple of str
-    log_probabilities : array, shape (n_tasks,)
-        Normalised ``log p(task | samples)``.
-    method : str
-    phase_maps : dict of str to PhaseMap
-        Per task: the whole timing belief (``phase_maps[name].phase(t)`` at any time).
-    alpha : dict of str to Estimate
-        Per task: posterior mean and standard deviation of the temporal scaling alpha.
-    map_alpha : dict of str to float
-        Per task: the most probable alpha (the paper's ``alpha*`` for the grid).
-    """
-
-    __slots__ = (
-        "t",
-        "n_samples",
-        "names",
-        "log_probabilities",
-        "method",
-        "_maps",
-        "_timing",
-        "_models",
-        "_weights",
-    )
-
-    def __init__(
-        self,
-        t: float,
-        n_samples: int,
-        names: tuple[str, ...],
-        log_probabilities: FloatArray,
-        method: str,
-        phase_maps: dict[str, PhaseMap] | Callable[[], dict[str, PhaseMap]],
-        models: tuple[InteractionProMP, ...] | None = None,
-        weights: Callable[[int, bool], WeightPosterior] | None = None,
-    ) -> None:
-        log_probabilities = np.array(log_probabilities, dtype=np.float64)
-        log_probabilities.setflags(write=False)
-        for name, value in (
-            ("t", float(t)),
-            ("n_samples", int(n_samples)),
-            ("names", tuple(names)),
-            ("log_probabilities", log_probabilities),
-            ("method", method),
-            ("_maps", phase_maps),
-            ("_timing", None),
-            ("_models", models),
-            ("_weights", weights),
-        ):
-            object.__setattr__(self, name, value)
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        raise AttributeError(f"A Belief is a snapshot; its {name!r} cannot be set")
-
-    def __reduce__(self) -> tuple[Any, ...]:
-        """Pickle (and copy) with the timing read, not the estimator state behind it.
-
-        The weights are not carried over: an unpickled belief's ``weight_posterior`` and
-        ``predict`` raise a ``ValueError``.
-        """
-        fields = (self.t, self.n_samples, self.names, self.log_probabilities, self.method)
-        return (Belief, (*fields, self.phase_maps, self._models))
-
-    @classmethod
-    def from_state(
-        cls,
-        estimator: Estimator,
-        state: Any,
-        names: tuple[str, ...],
-        log_prior: FloatArray,
-        n_samples: int,
-    ) -> Belief:
-        """Read the belief off an (immutable) estimator state; timing and weights read later."""
-        log_probs = log_normalize(estimator.task_scores(state) + log_prior)
-        return cls(
-            state.t,
-            n_samples,
-            names,
-            log_probs,
-            estimator.name,
-            lambda: {name: estimator.phase_map(state, k) for k, name in enumerate(names)},
-            estimator.models,
-            lambda k, average: estimator.weight_posterior(state, k, average),
-        )
-
-    def _timing_parts(self) -> tuple[Any, ...]:
-        if self._timing is None:
-            maps = self._maps() if callable(self._maps) else dict(self._maps)
-            alpha = {name: Estimate(*map(float, pm.alpha())) for name, pm in maps.items()}
-            map_alpha = {name: pm.map_alpha for name, pm in maps.items()}
-            object.__setattr__(self, "_timing", (maps, alpha, map_alpha))
-            object.__setattr__(self, "_maps", maps)  # drop the reference to the state
-        return self._timing
-
-    @property
-    def phase_maps(self) -> dict[str, PhaseMap]:
-        """Per task: the whole timing belief."""
-        return self._timing_parts()[0]
-
-    @property
-    def alpha(self) -> dict[str, Estimate]:
-        """Per task: mean and std of the temporal scaling alpha."""
-        return self._timing_parts()[1]
-
-    @property
-    def map_alpha(self) -> dict[str, float]:
-        """Per task: the most probable alpha."""
-        return self._timing_parts()[2]
-
-    def _phase_map(self, k: int) -> PhaseMap:
-        return self.phase_maps[self.names[k]]
-
-    def _model(self, k: int) -> InteractionProMP:
-        if self._models is None:
-            raise ValueError("Expected a Belief with its task models (from a filter)")
-        return self._models[k]
-
-    def _weight_posterior(self, k: int, average: bool) -> WeightPosterior:
-        if self._weights is None:
-            raise ValueError(
-                "Expected a Belief read from a filter for weights and predictions; this one "
-                "was copied or unpickled and keeps only its task and timing"
-            )
-        return self._weights(k, average)
-
-    def __repr__(self) -> str:
-        best = self.task
-        p = np.exp(self.log_probabilities.max())
-        return (
-            f"Belief(t={self.t:.4g} s, n_samples={self.n_samples}, task={best!r} (p={p:.3g}), "
-            f"phase={self.phase()!r}, alpha={self.alpha[best]!r}, method={self.method!r})"
-        )
 
 
 @dataclass(frozen=True, slots=True)

@@ -29,10 +29,11 @@ FloatArray = NDArray[np.float64]
 
 @runtime_checkable
 class EstimatorState(Protocol):
-    """What every estimator state has: its time and how much it has seen."""
+    """What every estimator state has: its time, how much it has seen and kept out."""
 
     t: float
     n_observed: int
+    n_outliers: int
 
 
 @runtime_checkable

@@ -22,8 +22,8 @@ from phasefilter.inference.alpha_grid import (
     grid_weight_posterior,
     rule_scores,
 )
+from phasefilter.inference.belief import Belief
 from phasefilter.inference.filter_result import FilterResult
-from phasefilter.inference.online import Belief
 from phasefilter.inference.protocol import DEFAULT_METHOD, make_estimator
 from phasefilter.inference.task_posterior import TaskPosterior
 from phasefilter.io.session import Session

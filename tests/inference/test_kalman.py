@@ -17,7 +17,11 @@ def test_known_phase_equals_exact_conditioning(library):
     idx = np.sort(rng.choice(trial.n_steps, 20, replace=False))
     t, y = trial.t[idx], trial.human[idx] + rng.normal(0, MOCAP_NOISE, (20, 3))
     y[rng.random(y.shape) < 0.3] = np.nan
-    online = pf.OnlineFilter(library, "kalman", onset_std=0.0, rate_std=0.0, rate_noise=0.0)
+    # the trial's speed is not alpha_mean: with the phase held known, the gate (on by default)
+    # would rightly keep some samples out; the linear-Gaussian identity holds without it
+    online = pf.OnlineFilter(
+        library, "kalman", onset_std=0.0, rate_std=0.0, rate_noise=0.0, gate=0.0
+    )
     for tj, yj in zip(t, y, strict=True):
         online.update(tj, yj)
     for name in library.names:
@@ -107,7 +111,9 @@ def test_update_equals_filterpy_extended_kalman_filter(library):
 
 
 def test_predict_step_process_noise(library):
-    bank = KalmanBank((library["plate_handover"],), rate_noise=2.0)
+    model = library["plate_handover"]
+    # a wide rate prior, so the variance cap (4 prior variances) does not bind here
+    bank = KalmanBank((model,), rate_noise=2.0, rate_std=5.0 * model.alpha_mean)
     mean = np.zeros((1, bank.init().mean.shape[1]))
     mean[0, 1] = np.log(0.5)
     state = KalmanBankState(mean, np.zeros((1,) + 2 * mean.shape[1:]), np.zeros(1))
@@ -119,6 +125,17 @@ def test_predict_step_process_noise(library):
         out.cov[0, :2, :2],
         2.0 * np.array([[e**2 * 0.5**3 / 3, e * 0.125], [e * 0.125, 0.5]]),
     )
+
+
+def test_a_long_gap_leaves_the_rate_uncertain_not_absurd(library):
+    """An hour without samples: the log rate's variance stops at 4 prior variances."""
+    bank = KalmanBank((library["plate_handover"],))
+    state = bank.predict(bank.init(), 3600.0)
+    prior_var = bank.init().cov[0, 1, 1]
+    assert state.cov[0, 1, 1] == pytest.approx(4.0 * prior_var, rel=1e-12)
+    assert np.all(np.linalg.eigvalsh(state.cov[0]) > -1e-9)
+    alpha = pf.OnlineFilter(library, "kalman").estimator.phase_map(state, 0).alpha()
+    assert np.isfinite(alpha).all() and alpha[1] < 10 * library["plate_handover"].alpha_mean
 
 
 def test_rate_prior_matches_the_alpha_prior(library):

@@ -87,7 +87,7 @@ class FixedLagSmoother:
         the forward filter's. Its weights and predictions can be read until the next update
         (the smoother revises them in place).
         """
-        from phasefilter.inference.online import Belief
+        from phasefilter.inference.belief import Belief
 
         forward = self._forward.update(t, y)  # validates the sample
         t = float(t)
@@ -120,6 +120,7 @@ class FixedLagSmoother:
             maps,
             tuple(task.model for task in self._tasks),
             weights,
+            forward.n_outliers,
         )
         return self._belief
 

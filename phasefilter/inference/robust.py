@@ -1,0 +1,86 @@
+"""What keeps every estimator sane on a real stream: the outlier gate (SPEC section 10).
+
+A motion-capture stream has marker swaps and tracking glitches. Before a sample enters a
+filter, each of its Gaussians (grid hypothesis, Kalman filter, mixture component) measures
+the squared Mahalanobis distance of the sample's innovation,
+
+    d^2 = v^T S^-1 v,   v = y - h(x),   S = H P H^T + R,
+
+which follows a chi-square law with ``m`` degrees of freedom (``m`` observed components)
+when the Gaussian is right. A sample that no Gaussian of any task explains, ``d^2`` above
+the chi-square quantile of tail probability ``gate`` for all of them, is gated: it is
+counted (``n_outliers`` in the state and the belief) and never enters a state. The gate's
+default tail probability, 1e-9, is a false alarm about once in 30 hours of a 10 Hz stream
+for a filter whose model holds; the spike of a marker swap lies far beyond it.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: The gate's default tail probability (0 or None switches the gate off).
+DEFAULT_GATE = 1e-9
+
+
+@functools.lru_cache(maxsize=64)
+def gate_threshold(n_components: int, tail: float) -> float:
+    """The chi-square quantile with ``n_components`` degrees of freedom and tail ``tail``."""
+    from scipy.special import chdtri  # scipy.special loads fast; scipy.stats does not
+
+    return float(chdtri(n_components, tail))
+
+
+def check_gate(gate: float | None) -> float:
+    """A gate's tail probability in [0, 1) (0 = no gate); ``ValueError`` otherwise."""
+    if gate is None:
+        return 0.0
+    if isinstance(gate, bool) or not isinstance(gate, int | float) or not 0.0 <= gate < 1.0:
+        raise ValueError(f"Expected gate as a tail probability in [0, 1) or None, got {gate!r}")
+    return float(gate)
+
+
+def innovation_distance(
+    cov: FloatArray,
+    lead: FloatArray,
+    psi: FloatArray,
+    offsets: NDArray[np.intp],
+    residual: FloatArray,
+    r_diag: FloatArray,
+) -> FloatArray:
+    """``d^2 = v^T S^-1 v`` of each of B Gaussians, array shape (B,).
+
+    The observation rows have the structure of :func:`phasefilter._kernels.structured_update`
+    (``lead`` on the first ``L`` states, ``psi`` in the block at each row's offset); only the
+    covariance entries those rows touch are gathered.
+
+    Parameters
+    ----------
+    cov : array, shape (B, n, n)
+    lead : array, shape (B, m, L)
+    psi : array, shape (B, N)
+    offsets : array of int, shape (m,)
+    residual : array, shape (B, m)
+    r_diag : array, shape (B, m)
+    """
+    B, m, L = lead.shape
+    N = psi.shape[1]
+    idx = np.concatenate([np.arange(L), (offsets[:, None] + np.arange(N)[None, :]).ravel()])
+    sub = cov[:, idx[:, None], idx[None, :]]  # (B, L + m N, L + m N)
+    rows = np.zeros((B, m, L + m * N))
+    rows[:, :, :L] = lead
+    for r in range(m):
+        rows[:, r, L + r * N : L + (r + 1) * N] = psi
+    S = np.einsum("bri,bij,bsj->brs", rows, sub, rows) + r_diag[:, :, None] * np.eye(m)
+    return np.einsum("br,br->b", residual, np.linalg.solve(S, residual[:, :, None])[..., 0])
+
+
+def gated(d2: FloatArray, n_components: int, gate: float) -> bool:
+    """Whether a sample is an outlier for every Gaussian (``gate`` 0: never)."""
+    if gate <= 0.0 or d2.size == 0:
+        return False
+    return bool(np.nanmin(d2) > gate_threshold(n_components, gate))
