@@ -13,11 +13,12 @@
   (gtsam imported only when a graph is built).
 """
 
-from phasefilter.inference import grid, kalman  # noqa: F401  (registers them)
+from phasefilter.inference import grid, kalman, mixture  # noqa: F401  (registers them)
 from phasefilter.inference.belief import Belief
 from phasefilter.inference.filter_result import FilterResult
 from phasefilter.inference.grid import GridBank, GridFilterState
 from phasefilter.inference.kalman import KalmanBank, KalmanBankState
+from phasefilter.inference.mixture import MixtureBank, MixtureState
 from phasefilter.inference.online import FilterHistory, OnlineFilter
 from phasefilter.inference.protocol import (
     DEFAULT_METHOD,
@@ -42,6 +43,8 @@ __all__ = [
     "GridFilterState",
     "KalmanBank",
     "KalmanBankState",
+    "MixtureBank",
+    "MixtureState",
     "OnlineFilter",
     "Recognition",
     "TaskPosterior",

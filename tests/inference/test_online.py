@@ -101,8 +101,14 @@ def test_record_history_and_reset(library, method):
 
 
 def _state_arrays(online):
+    import dataclasses
+
     state = online.state
-    return state.mean.copy(), state.cov.copy(), state.loglik.copy()
+    return [
+        np.array(getattr(state, f.name), copy=True)
+        for f in dataclasses.fields(state)
+        if isinstance(getattr(state, f.name), np.ndarray)
+    ]
 
 
 @pytest.mark.parametrize("method", estimator_names())

@@ -1,0 +1,400 @@
+"""Estimator "mixture": a Gaussian sum over speed, onset and motion hypotheses (SPEC 10).
+
+Per task, a set of components, each the Kalman filter's Gaussian over ``x = [z, log zdot,
+w_H]`` (:mod:`phasefilter.inference.kalman`), seeded at
+
+- the nodes of the task's alpha grid (:func:`phasefilter.alpha_grid`), ``log zdot =
+  log(alpha / D_nom)``, each with the prior mass of its node and, by default, the rate
+  variance of its cell (so the components cover the speeds between nodes);
+- onset delays ``t_0`` (``onsets``, seconds after the stream's first sample): the phase
+  starts at ``z = -alpha t_0 / D_nom``; while it is negative the bases hold the start pose,
+  which is what a person waiting to start looks like, so the data choose the onset;
+- two motion models (``motion="both"``): constant speed (rate noise 0, the grid's) and a
+  drifting rate (the Kalman filter's rate noise, for speed changes within a movement).
+
+Each sample updates every component (the Kalman bank's compiled step), and a component's
+log weight gains its predictive log-likelihood: the weights are the posterior over the
+hypotheses, a task's evidence the sum of its components' (a bank of multiple-model
+filters, as Stone Soup's Gaussian-mixture trackers). Robustness: a sample no component of
+any task explains is gated (:mod:`phasefilter.inference.robust`); a component that cannot
+explain a sample keeps its state (its weight pays the likelihood), so it never diverges;
+components whose weight falls ``prune`` nats below their task's best, or whose rate leaves
+the prior's +-6 std, are dropped (never the best of a task), so the count only shrinks.
+
+Limits the tests check: zero rate noise, no rate spread, one onset, no pruning: the
+recursive alpha grid's hypotheses, likelihoods and weights exactly; one component (one
+alpha node at the prior's mean with the prior's rate variance): the Kalman filter exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter._kernels import structured_update, warm_up
+from phasefilter._linalg import mixture_robot_mean
+from phasefilter._validation import check_choice, check_int, check_scalar
+from phasefilter.inference.alpha_grid import DEFAULT_WIDEN, alpha_grid
+from phasefilter.inference.kalman import (
+    DEFAULT_ONSET_STD,
+    N_PHASE_STATES,
+    RATE_VARIANCE_CAP,
+    _rate_noise,
+    cap_rate_variance,
+    log_rate_prior,
+    observation_rows,
+    process_noise,
+    transition,
+)
+from phasefilter.inference.protocol import register, stack_human_priors
+from phasefilter.inference.robust import (
+    DEFAULT_GATE,
+    check_gate,
+    gate_threshold,
+    gated,
+    innovation_distance,
+)
+from phasefilter.model.phase_map import (
+    PhaseMap,
+    gauss_hermite_points,
+    gaussian_components,
+    log_normalize,
+)
+from phasefilter.model.posterior import WeightPosterior
+from phasefilter.model.promp import InteractionProMP
+
+FloatArray = NDArray[np.float64]
+
+MOTIONS = ("both", "constant", "drift")
+DEFAULT_N_ALPHA = 9
+DEFAULT_ONSETS = (0.0, 0.3)
+DEFAULT_PRUNE = 25.0  # nats below the task's best component
+RATE_PRUNE_STDS = 6.0
+#: Components lighter than this (relative to the task's best) are left out of predictions.
+PREDICTION_FLOOR = 1e-4
+_GH_W = np.outer(*(2 * [np.polynomial.hermite_e.hermegauss(5)[1]])).ravel()
+_GH_W = _GH_W / _GH_W.sum()
+
+
+@dataclass(frozen=True, slots=True)
+class MixtureState:
+    """Every component of every task, stacked.
+
+    Attributes
+    ----------
+    mean : array, shape (n_components, 2 + n_human * n_basis)
+    cov : array, shape (n_components, 2 + n_human * n_basis, 2 + n_human * n_basis)
+    log_weight : array, shape (n_components,)
+        Log prior mass of the hypothesis plus its predictive log-likelihoods so far.
+    task : array of int, shape (n_components,)
+    rate_noise : array, shape (n_components,)
+        The component's motion model (0: constant speed).
+    t : float
+    n_observed : int
+    n_outliers : int
+    """
+
+    mean: FloatArray
+    cov: FloatArray
+    log_weight: FloatArray
+    task: NDArray[np.intp]
+    rate_noise: FloatArray
+    t: float = 0.0
+    n_observed: int = 0
+    n_outliers: int = 0
+
+
+@register
+class MixtureBank:
+    """Gaussian sum over speed, onset and motion hypotheses: ``method="mixture"``.
+
+    Parameters
+    ----------
+    models : tuple of InteractionProMP, sharing one basis
+    n_alpha : int
+        Speed hypotheses per task (alpha grid nodes).
+    widen : float
+        Grid widening (:func:`phasefilter.alpha_grid`).
+    onsets : sequence of float
+        Onset delays after the stream's first sample (s), each equally likely a priori.
+    motion : {"both", "constant", "drift"}
+        Constant speed, a drifting rate, or both (each half the prior mass).
+    rate_noise : float or "learnt", optional
+        ``q`` of the drifting model (1/s), as :class:`phasefilter.inference.KalmanBank`'s.
+    onset_std : float
+        Phase spread of each component at its onset.
+    spread : bool
+        Give each component the rate variance of its grid cell (False: exactly its node).
+    gate : float, optional
+        Tail probability of the outlier gate; 0 or None: none.
+    prune : float
+        Drop components this many nats below their task's best (inf: never).
+    """
+
+    name: ClassVar[str] = "mixture"
+    state_names: ClassVar[tuple[str, ...]] = ("phase", "log_rate")
+    option_names: ClassVar[tuple[str, ...]] = (
+        "n_alpha",
+        "widen",
+        "onsets",
+        "motion",
+        "rate_noise",
+        "onset_std",
+        "spread",
+        "gate",
+        "prune",
+    )
+
+    def __init__(
+        self,
+        models: tuple[InteractionProMP, ...],
+        n_alpha: int = DEFAULT_N_ALPHA,
+        widen: float = DEFAULT_WIDEN,
+        onsets: tuple[float, ...] = DEFAULT_ONSETS,
+        motion: str = "both",
+        rate_noise: float | str | None = None,
+        onset_std: float = DEFAULT_ONSET_STD,
+        spread: bool = True,
+        gate: float | None = DEFAULT_GATE,
+        prune: float = DEFAULT_PRUNE,
+    ) -> None:
+        self.models = tuple(models)
+        warm_up()
+        self.basis = self.models[0].basis
+        self.gate = check_gate(gate)
+        self.prune = np.inf if prune == np.inf else check_scalar(prune, "prune", minimum=0.0)
+        self.motion = check_choice(motion, "motion", MOTIONS)
+        onset_std = check_scalar(onset_std, "onset_std", minimum=0.0)
+        onsets = np.atleast_1d(np.asarray(onsets, dtype=np.float64))
+        if onsets.ndim != 1 or not onsets.size or not np.isfinite(onsets).all() or onsets.min() < 0:
+            raise ValueError(f"Expected onsets as delays >= 0 (s), got {onsets.tolist()}")
+        n_alpha = check_int(n_alpha, "n_alpha", minimum=1)
+        mean_h, cov_h, self.noise_var_task, self.duration = stack_human_priors(self.models)
+        n_state = N_PHASE_STATES + mean_h.shape[1]
+        drift_q = [_rate_noise(m, rate_noise) for m in self.models]
+        self._rate_prior = np.array(
+            [log_rate_prior(m.alpha_mean, m.alpha_std, m.duration) for m in self.models]
+        )
+        qs = {"both": (0.0, None), "constant": (0.0,), "drift": (None,)}[self.motion]
+        rows = []
+        for k, model in enumerate(self.models):
+            grid = alpha_grid(model, n_alpha, widen)
+            log_alpha = np.log(grid.alphas)
+            gaps = np.diff(log_alpha) if log_alpha.size > 1 else np.zeros(0)
+            cell = np.zeros(log_alpha.size)
+            if spread and gaps.size:
+                cell = np.concatenate([[gaps[0]], 0.5 * (gaps[1:] + gaps[:-1]), [gaps[-1]]])
+            for i, alpha in enumerate(grid.alphas):
+                if log_alpha.size > 1:
+                    rate, rate_var = float(np.log(alpha / model.duration)), cell[i] ** 2 / 12.0
+                else:  # one speed hypothesis: the Kalman filter's whole rate prior
+                    rate, rate_var = self._rate_prior[k]
+                for delay in onsets:
+                    for q in qs:
+                        rows.append(
+                            (
+                                k,
+                                -np.exp(rate) * delay,
+                                rate,
+                                rate_var,
+                                drift_q[k] if q is None else q,
+                                grid.log_prior[i] - np.log(onsets.size * len(qs)),
+                            )
+                        )
+        task, z0, r0, var_r, q, logw = (np.array(col) for col in zip(*rows, strict=True))
+        self._task = task.astype(np.intp)
+        mean = np.zeros((task.size, n_state))
+        mean[:, 0], mean[:, 1], mean[:, N_PHASE_STATES:] = z0, r0, mean_h[self._task]
+        cov = np.zeros((task.size, n_state, n_state))
+        cov[:, 0, 0], cov[:, 1, 1] = onset_std**2, var_r
+        cov[:, N_PHASE_STATES:, N_PHASE_STATES:] = cov_h[self._task]
+        self._init = MixtureState(mean, cov, logw, self._task, q, 0.0, 0, 0)
+
+    @property
+    def n_tasks(self) -> int:
+        """Number of tasks K."""
+        return len(self.models)
+
+    def __repr__(self) -> str:
+        return (
+            f"MixtureBank(n_tasks={self.n_tasks}, n_components={self._task.size}, "
+            f"motion={self.motion!r})"
+        )
+
+    # ------------------------------------------------------------------ state
+    def init(self) -> MixtureState:
+        """Every hypothesis at its prior."""
+        return self._init
+
+    def predict(self, state: MixtureState, t: float) -> MixtureState:
+        """Every component's EKF time update to ``t`` (its own motion model)."""
+        dt = t - state.t
+        if dt == 0.0:
+            return state
+        mean, F = transition(state.mean, dt)
+        cov = state.cov.copy()
+        cov[:, :2, :] = F @ cov[:, :2, :]
+        cov[:, :, :2] = cov[:, :, :2] @ np.swapaxes(F, 1, 2)
+        cov[:, :2, :2] += process_noise(state.mean, state.rate_noise, dt)
+        cap_rate_variance(cov, RATE_VARIANCE_CAP * self._rate_prior[state.task, 1])
+        return dataclasses.replace(state, mean=mean, cov=cov, t=t)
+
+    def update(self, state: MixtureState, t: float, y: FloatArray) -> MixtureState:
+        """Predict to ``t``, gate, update every component, reweight, prune."""
+        state = self.predict(state, t)
+        observed = ~np.isnan(y)
+        if not observed.any():
+            return state
+        dofs = np.flatnonzero(observed)
+        h, lead, psi = observation_rows(self.basis, state.mean, dofs)
+        residual = y[dofs][None, :] - h
+        offsets = N_PHASE_STATES + dofs * self.basis.n_basis
+        noise = self.noise_var_task[state.task][:, dofs]
+        d2 = innovation_distance(state.cov, lead, psi, offsets, residual, noise)
+        if gated(d2, dofs.size, self.gate):
+            return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
+        mean, cov, increment = structured_update(
+            state.mean, state.cov, lead, psi, offsets, residual, noise
+        )
+        if self.gate:  # a component the sample is an outlier for keeps its state
+            stay = d2 > gate_threshold(dofs.size, self.gate)
+            mean[stay], cov[stay] = state.mean[stay], state.cov[stay]
+        new = dataclasses.replace(
+            state,
+            mean=mean,
+            cov=cov,
+            log_weight=state.log_weight + increment,
+            n_observed=state.n_observed + int(observed.sum()),
+        )
+        return self._pruned(new)
+
+    def _pruned(self, state: MixtureState) -> MixtureState:
+        """Drop light or implausible components, never a task's best."""
+        if not np.isfinite(self.prune):
+            return state
+        best = np.full(self.n_tasks, -np.inf)
+        np.maximum.at(best, state.task, state.log_weight)
+        centre, var = self._rate_prior[state.task, 0], self._rate_prior[state.task, 1]
+        plausible = np.abs(state.mean[:, 1] - centre) <= RATE_PRUNE_STDS * np.sqrt(
+            RATE_VARIANCE_CAP * var
+        )
+        keep = (state.log_weight >= best[state.task] - self.prune) & plausible
+        keep &= np.isfinite(state.log_weight) & np.isfinite(state.mean).all(axis=1)
+        for k in range(self.n_tasks):  # the best of each task stays, whatever
+            members = np.flatnonzero(state.task == k)
+            if members.size and not keep[members].any():
+                keep[members[np.argmax(state.log_weight[members])]] = True
+        if keep.all():
+            return state
+        return dataclasses.replace(
+            state,
+            mean=state.mean[keep],
+            cov=state.cov[keep],
+            log_weight=state.log_weight[keep],
+            task=state.task[keep],
+            rate_noise=state.rate_noise[keep],
+        )
+
+    # ---------------------------------------------------------------- beliefs
+    def log_evidence(self, state: MixtureState) -> FloatArray:
+        """``log sum_c pi_c p(y | c)`` of every task."""
+        out = np.empty(self.n_tasks)
+        for k in range(self.n_tasks):
+            w = state.log_weight[state.task == k]
+            top = w.max()
+            out[k] = top + np.log(np.exp(w - top).sum())
+        return out
+
+    def task_scores(self, state: MixtureState) -> FloatArray:
+        """The evidence of each task (the marginal rule)."""
+        return self.log_evidence(state)
+
+    def _members(self, state: MixtureState, k: int, floor: float = 0.0) -> tuple:
+        idx = np.flatnonzero(state.task == k)
+        w = np.exp(log_normalize(state.log_weight[idx]))
+        keep = w >= floor * w.max()
+        idx, w = idx[keep], w[keep]
+        return idx, w / w.sum()
+
+    def phase_map(self, state: MixtureState, k: int) -> PhaseMap:
+        """The mixture of the components' Gaussian timings (one component: its Gaussian)."""
+        idx, w = self._members(state, k)
+        duration = self.duration[k]
+        if idx.size == 1:
+            c = idx[0]
+            return PhaseMap.from_gaussian(
+                state.t, state.mean[c, :2], state.cov[c, :2, :2], duration
+            )
+        nodes = np.concatenate(
+            [gauss_hermite_points(state.mean[c, :2], state.cov[c, :2, :2]) for c in idx]
+        )
+        rates = np.exp(nodes[:, 1])
+        weights = (w[:, None] * _GH_W[None, :]).ravel()
+        return PhaseMap(nodes[:, 0] - rates * state.t, rates, weights, duration)
+
+    def _components(
+        self, state: MixtureState, k: int, average: bool
+    ) -> tuple[PhaseMap, FloatArray, FloatArray, NDArray[np.intp] | None]:
+        """Phase map, human-weight means per map component, covariances and their index."""
+        idx, w = self._members(state, k, PREDICTION_FLOOR if average else 0.0)
+        if not average:
+            idx, w = idx[[int(np.argmax(w))]], np.ones(1)
+        parts = [
+            gaussian_components(
+                state.t,
+                state.mean[c, :2],
+                state.cov[c, :2, :2],
+                state.mean[c, 2:],
+                state.cov[c, 2:, 2:],
+                state.cov[c, :2, 2:],
+                self.duration[k],
+                average,
+            )
+            for c in idx
+        ]
+        if len(parts) == 1:
+            pm, means_h, cov_h = parts[0]
+            return pm, means_h, cov_h[None], None
+        pm = PhaseMap(
+            np.concatenate([p.offsets for p, _, _ in parts]),
+            np.concatenate([p.rates for p, _, _ in parts]),
+            np.concatenate([wi * p.weights for wi, (p, _, _) in zip(w, parts, strict=True)]),
+            self.duration[k],
+        )
+        means_h = np.concatenate([m for _, m, _ in parts])
+        covs = np.stack([c for _, _, c in parts])
+        index = np.repeat(np.arange(len(parts)), [m.shape[0] for _, m, _ in parts])
+        return pm, means_h, covs, index
+
+    def weight_posterior(
+        self, state: MixtureState, k: int, average: bool = True
+    ) -> WeightPosterior:
+        """The mixture over the components (their Gauss-Hermite nodes), or the best one's."""
+        pm, means_h, covs, index = self._components(state, k, average)
+        return self.models[k].mixture_from_human(pm, means_h, covs, index, state.n_observed)
+
+    def robot_mean(
+        self, state: MixtureState, k: int, t: FloatArray, average: bool = True
+    ) -> FloatArray:
+        """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
+        model = self.models[k]
+        pm, means_h, _, _ = self._components(state, k, average)
+        psi = self.basis(pm.component_phases(t))
+        blocks = model.robot_mean_given_human(means_h).reshape(-1, model.n_robot, model.n_basis)
+        return mixture_robot_mean(pm.weights, psi, blocks)
+
+    def moments(self, state: MixtureState) -> tuple[FloatArray, FloatArray]:
+        """Per task the moment-matched Gaussian over ``[z, log zdot, w_H]``."""
+        n = state.mean.shape[1]
+        mean, cov = np.zeros((self.n_tasks, n)), np.zeros((self.n_tasks, n, n))
+        for k in range(self.n_tasks):
+            idx, w = self._members(state, k)
+            m = state.mean[idx]
+            mean[k] = w @ m
+            dev = m - mean[k]
+            cov[k] = np.einsum("c,cij->ij", w, state.cov[idx]) + (w[:, None] * dev).T @ dev
+        return mean, cov

@@ -1,0 +1,112 @@
+"""The Gaussian-sum estimator contains the grid and the Kalman filter as exact limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import phasefilter as pf
+from phasefilter.inference import GridBank, KalmanBank, MixtureBank
+from phasefilter.sim.observe import MOCAP_NOISE
+from phasefilter.sim.synthetic import toy_trial
+
+
+def _samples(seed=4, step=3, n=30):
+    rng = np.random.default_rng(seed)
+    trial = toy_trial("plate_handover", rng)
+    idx = np.arange(0, step * n, step)[: trial.n_steps]
+    y = trial.human[idx] + rng.normal(0.0, MOCAP_NOISE, (idx.size, 3))
+    y[rng.random(y.shape) < 0.2] = np.nan
+    return trial.t[idx], y
+
+
+def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library):
+    models = tuple(library[n] for n in library.names)
+    A = 7
+    mix = MixtureBank(
+        models,
+        n_alpha=A,
+        onsets=(0.0,),
+        motion="constant",
+        onset_std=0.0,
+        spread=False,
+        gate=0.0,
+        prune=np.inf,
+    )
+    grid = GridBank(models, n_alpha=A, gate=0.0)
+    a, b = mix.init(), grid.init()
+    for tj, yj in zip(*_samples(), strict=True):
+        a, b = mix.update(a, tj, yj), grid.update(b, tj, yj)
+        joint = b.loglik + grid.log_prior.reshape(-1)
+        np.testing.assert_allclose(a.log_weight, joint, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.mean[:, 2:], b.mean, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.cov[:, 2:, 2:], b.cov, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(a.cov[:, :2, :2], 0.0)  # the timing stays known
+        np.testing.assert_allclose(mix.log_evidence(a), grid.log_evidence(b), atol=1e-9)
+    for k in range(len(models)):  # the plug-in at the best hypothesis is the grid's
+        ours = mix.weight_posterior(a, k, average=False)
+        theirs = grid.weight_posterior(b, k, average=False)
+        np.testing.assert_allclose(ours.mean, theirs.mean, atol=1e-9)
+        np.testing.assert_allclose(ours.cov, theirs.cov, atol=1e-9)
+        assert ours.phase_map.map_alpha == pytest.approx(theirs.phase_map.map_alpha, rel=1e-12)
+
+
+def test_one_component_is_the_kalman_filter(library):
+    models = tuple(library[n] for n in library.names)
+    mix = MixtureBank(models, n_alpha=1, onsets=(0.0,), motion="drift", gate=0.0, prune=np.inf)
+    kf = KalmanBank(models, gate=0.0)
+    a, b = mix.init(), kf.init()
+    np.testing.assert_array_equal(a.mean, b.mean)
+    np.testing.assert_array_equal(a.cov, b.cov)
+    t_query = np.linspace(0.0, 3.0, 8)
+    for tj, yj in zip(*_samples(seed=9), strict=True):
+        a, b = mix.update(a, tj, yj), kf.update(b, tj, yj)
+        np.testing.assert_allclose(a.mean, b.mean, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.cov, b.cov, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(mix.log_evidence(a), kf.log_evidence(b), atol=1e-9)
+    for k in range(len(models)):
+        np.testing.assert_allclose(
+            mix.phase_map(a, k).phase(1.0), kf.phase_map(b, k).phase(1.0), atol=1e-9
+        )
+        for average in (True, False):
+            np.testing.assert_allclose(
+                mix.robot_mean(a, k, t_query, average),
+                kf.robot_mean(b, k, t_query, average),
+                atol=1e-9,
+            )
+
+
+def test_components_only_shrink_and_a_wrong_task_never_leaves_the_plausible_region(library):
+    online = pf.OnlineFilter(library, "mixture")
+    count = online.state.task.size
+    rate_prior = online.estimator._rate_prior
+    t, y = _samples(seed=2, step=2, n=60)
+    for tj, yj in zip(t, y, strict=True):
+        belief = online.update(tj, yj)
+        state = online.state
+        assert state.task.size <= count
+        count = state.task.size
+        assert np.isfinite(state.mean).all() and np.isfinite(state.log_weight).all()
+        centre, var = rate_prior[state.task, 0], rate_prior[state.task, 1]
+        assert (np.abs(state.mean[:, 1] - centre) <= 6.0 * np.sqrt(4.0 * var) + 1e-12).all()
+        assert sum(belief.probabilities.values()) == pytest.approx(1.0, abs=1e-12)
+    assert belief.task == "plate_handover"
+    assert set(np.unique(online.state.task)) == {0, 1, 2}  # every task keeps its best
+
+
+def test_a_stream_started_early_finds_its_onset(library):
+    """The clock starts 0.3 s before the movement: the onset hypotheses take it."""
+    rng = np.random.default_rng(6)
+    trial = toy_trial("screw_handover", rng)
+    delay = 0.3
+    t = np.concatenate([np.arange(0.0, delay, 0.04), delay + trial.t[::2]])
+    rest = np.repeat(trial.human[:1], t.size - trial.t[::2].size, axis=0)
+    y = np.concatenate([rest, trial.human[::2]]) + rng.normal(0, MOCAP_NOISE, (t.size, 3))
+    online = pf.OnlineFilter(library, "mixture")
+    half = t.size // 2
+    for tj, yj in zip(t[:half], y[:half], strict=True):
+        belief = online.update(tj, yj)
+    assert belief.task == "screw_handover"
+    z_true = (t[half - 1] - delay) / trial.duration
+    z = belief.phase()
+    assert abs(z.value - z_true) <= max(3 * z.std, 0.03)
