@@ -34,7 +34,13 @@ from phasefilter.inference.alpha_grid import (
     rule_scores,
 )
 from phasefilter.inference.protocol import register, stack_human_priors
-from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gated, innovation_distance
+from phasefilter.inference.robust import (
+    DEFAULT_GATE,
+    candidates,
+    check_gate,
+    gated,
+    innovation_distance,
+)
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
@@ -123,6 +129,7 @@ class GridBank:
         self.log_prior_density = np.stack([g.log_prior_density for g in grids])
         self._mean0, self._cov0, noise, durations = stack_human_priors(self.models)
         self.rate = (self.alphas / durations[:, None]).reshape(-1)
+        self._task = np.repeat(np.arange(len(self.models)), self.alphas.shape[1])
         self.noise_var = np.repeat(noise, self.n_alpha, axis=0)
 
     @property
@@ -178,7 +185,10 @@ class GridBank:
         no_lead = np.empty((psi.shape[0], dofs.size, 0))
         offsets, noise = dofs * n_basis, self.noise_var[:, dofs]
         if self.gate:
-            d2 = innovation_distance(state.cov, no_lead, psi, offsets, residual, noise)
+            ask = candidates(state.loglik + self.log_prior.reshape(-1), self._task)
+            d2 = innovation_distance(
+                state.cov[ask], no_lead[ask], psi[ask], offsets, residual[ask], noise[ask]
+            )
             if gated(d2, dofs.size, self.gate):
                 return dataclasses.replace(state, t=t, n_outliers=state.n_outliers + 1)
         mean, cov, increment = structured_update(

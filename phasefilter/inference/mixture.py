@@ -15,9 +15,10 @@ w_H]`` (:mod:`phasefilter.inference.kalman`), seeded at
 Each sample updates every component (the Kalman bank's compiled step), and a component's
 log weight gains its predictive log-likelihood: the weights are the posterior over the
 hypotheses, a task's evidence the sum of its components' (a bank of multiple-model
-filters, as Stone Soup's Gaussian-mixture trackers). Robustness: a sample no component of
-any task explains is gated (:mod:`phasefilter.inference.robust`); a component that cannot
-explain a sample keeps its state (its weight pays the likelihood), so it never diverges;
+filters, as Stone Soup's Gaussian-mixture trackers). Robustness: a sample no heavy
+component of any task explains is gated (:mod:`phasefilter.inference.robust`); a heavy
+component that cannot explain a sample keeps its state (its weight pays the likelihood), so
+it never diverges;
 components whose weight falls ``prune`` nats below their task's best, or whose rate leaves
 the prior's +-6 std, are dropped (never the best of a task), so the count only shrinks.
 
@@ -53,6 +54,7 @@ from phasefilter.inference.kalman import (
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import (
     DEFAULT_GATE,
+    candidates,
     check_gate,
     gate_threshold,
     gated,
@@ -254,15 +256,20 @@ class MixtureBank:
         residual = y[dofs][None, :] - h
         offsets = N_PHASE_STATES + dofs * self.basis.n_basis
         noise = self.noise_var_task[state.task][:, dofs]
-        d2 = innovation_distance(state.cov, lead, psi, offsets, residual, noise)
-        if gated(d2, dofs.size, self.gate):
-            return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
+        stay = np.zeros(0, np.intp)
+        if self.gate:
+            ask = candidates(state.log_weight, state.task)
+            d2 = innovation_distance(
+                state.cov[ask], lead[ask], psi[ask], offsets, residual[ask], noise[ask]
+            )
+            if gated(d2, dofs.size, self.gate):
+                return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
+            stay = ask[d2 > gate_threshold(dofs.size, self.gate)]
         mean, cov, increment = structured_update(
             state.mean, state.cov, lead, psi, offsets, residual, noise
         )
-        if self.gate:  # a component the sample is an outlier for keeps its state
-            stay = d2 > gate_threshold(dofs.size, self.gate)
-            mean[stay], cov[stay] = state.mean[stay], state.cov[stay]
+        # a heavy component the sample is an outlier for keeps its state (its weight pays)
+        mean[stay], cov[stay] = state.mean[stay], state.cov[stay]
         new = dataclasses.replace(
             state,
             mean=mean,

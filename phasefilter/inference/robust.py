@@ -25,6 +25,8 @@ FloatArray = NDArray[np.float64]
 
 #: The gate's default tail probability (0 or None switches the gate off).
 DEFAULT_GATE = 1e-9
+#: Per task, the gate asks the heaviest this many Gaussians (the light ones cannot decide).
+GATE_CANDIDATES = 8
 
 
 @functools.lru_cache(maxsize=64)
@@ -55,8 +57,8 @@ def innovation_distance(
     """``d^2 = v^T S^-1 v`` of each of B Gaussians, array shape (B,).
 
     The observation rows have the structure of :func:`phasefilter._kernels.structured_update`
-    (``lead`` on the first ``L`` states, ``psi`` in the block at each row's offset); only the
-    covariance entries those rows touch are gathered.
+    (``lead`` on the first ``L`` states, ``psi`` in the block at each row's offset); ``S`` is
+    built from products with the covariance blocks those rows touch, never the dense rows.
 
     Parameters
     ----------
@@ -69,14 +71,28 @@ def innovation_distance(
     """
     B, m, L = lead.shape
     N = psi.shape[1]
-    idx = np.concatenate([np.arange(L), (offsets[:, None] + np.arange(N)[None, :]).ravel()])
-    sub = cov[:, idx[:, None], idx[None, :]]  # (B, L + m N, L + m N)
-    rows = np.zeros((B, m, L + m * N))
-    rows[:, :, :L] = lead
-    for r in range(m):
-        rows[:, r, L + r * N : L + (r + 1) * N] = psi
-    S = np.einsum("bri,bij,bsj->brs", rows, sub, rows) + r_diag[:, :, None] * np.eye(m)
+    cols = offsets[:, None] + np.arange(N)[None, :]  # (m, N): each row's basis block
+    # U[:, :, s] = P h_s: the lead part plus the basis row in block s, shape (B, n, m)
+    U = cov[:, :, :L] @ np.swapaxes(lead, 1, 2) + np.einsum("bisn,bn->bis", cov[:, :, cols], psi)
+    S = np.einsum("brl,bls->brs", lead, U[:, :L, :])
+    S += np.einsum("bn,brns->brs", psi, U[:, cols, :])
+    S += r_diag[:, :, None] * np.eye(m)
     return np.einsum("br,br->b", residual, np.linalg.solve(S, residual[:, :, None])[..., 0])
+
+
+def candidates(
+    log_weight: FloatArray, group: NDArray[np.intp], per_group: int = GATE_CANDIDATES
+) -> NDArray[np.intp]:
+    """Indices of the ``per_group`` heaviest Gaussians of each group (task), sorted.
+
+    The gate measures only these: a sample that the most probable hypotheses of every task
+    reject is an outlier whatever the negligible ones say, and the cost stays bounded.
+    """
+    order = np.lexsort((-log_weight, group))  # by group, heaviest first
+    sorted_groups = group[order]
+    starts = np.searchsorted(sorted_groups, sorted_groups, side="left")
+    rank = np.arange(order.size) - starts
+    return np.sort(order[rank < per_group])
 
 
 def gated(d2: FloatArray, n_components: int, gate: float) -> bool:
