@@ -154,6 +154,34 @@ def process_noise(mean: FloatArray, q: FloatArray, dt: float) -> FloatArray:
     return Q
 
 
+def time_update(
+    mean: FloatArray, cov: FloatArray, rate_noise: FloatArray, rate_cap: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """EKF time update of B Gaussians over ``[z, log zdot, w_H]`` by ``dt`` seconds.
+
+    Parameters
+    ----------
+    mean : array, shape (B, n)
+    cov : array, shape (B, n, n)
+    rate_noise : array, shape (B,)
+        ``q`` of each (1/s).
+    rate_cap : array, shape (B,)
+        The largest variance the log rate may reach (:func:`cap_rate_variance`).
+    dt : float
+
+    Returns
+    -------
+    mean, cov : new arrays (the inputs are not modified)
+    """
+    new_mean, F = transition(mean, dt)
+    new_cov = cov.copy()
+    new_cov[:, :2, :] = F @ new_cov[:, :2, :]
+    new_cov[:, :, :2] = new_cov[:, :, :2] @ np.swapaxes(F, 1, 2)
+    new_cov[:, :2, :2] += process_noise(mean, rate_noise, dt)
+    cap_rate_variance(new_cov, rate_cap)
+    return new_mean, new_cov
+
+
 def cap_rate_variance(cov: FloatArray, cap: FloatArray) -> None:
     """Scale each log rate's row and column so its variance is at most ``cap``, in place.
 
@@ -309,12 +337,8 @@ class KalmanBank:
         dt = t - state.t
         if dt == 0.0:
             return state
-        mean, F = transition(state.mean, dt)
-        cov = state.cov.copy()
-        cov[:, :2, :] = F @ cov[:, :2, :]
-        cov[:, :, :2] = cov[:, :, :2] @ np.swapaxes(F, 1, 2)
-        cov[:, :2, :2] += process_noise(state.mean, self.rate_noise, dt)
-        cap_rate_variance(cov, RATE_VARIANCE_CAP * self._rate_prior[:, 1])
+        cap = RATE_VARIANCE_CAP * self._rate_prior[:, 1]
+        mean, cov = time_update(state.mean, state.cov, self.rate_noise, cap, dt)
         return KalmanBankState(mean, cov, state.loglik, t, state.n_observed, state.n_outliers)
 
     def update(

@@ -45,11 +45,9 @@ from phasefilter.inference.kalman import (
     N_PHASE_STATES,
     RATE_VARIANCE_CAP,
     _rate_noise,
-    cap_rate_variance,
     log_rate_prior,
     observation_rows,
-    process_noise,
-    transition,
+    time_update,
 )
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import (
@@ -237,12 +235,8 @@ class MixtureBank:
         dt = t - state.t
         if dt == 0.0:
             return state
-        mean, F = transition(state.mean, dt)
-        cov = state.cov.copy()
-        cov[:, :2, :] = F @ cov[:, :2, :]
-        cov[:, :, :2] = cov[:, :, :2] @ np.swapaxes(F, 1, 2)
-        cov[:, :2, :2] += process_noise(state.mean, state.rate_noise, dt)
-        cap_rate_variance(cov, RATE_VARIANCE_CAP * self._rate_prior[state.task, 1])
+        cap = RATE_VARIANCE_CAP * self._rate_prior[state.task, 1]
+        mean, cov = time_update(state.mean, state.cov, state.rate_noise, cap, dt)
         return dataclasses.replace(state, mean=mean, cov=cov, t=t)
 
     def update(self, state: MixtureState, t: float, y: FloatArray) -> MixtureState:
