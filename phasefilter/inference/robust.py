@@ -10,8 +10,11 @@ which follows a chi-square law with ``m`` degrees of freedom (``m`` observed com
 when the Gaussian is right. A sample that no Gaussian of any task explains, ``d^2`` above
 the chi-square quantile of tail probability ``gate`` for all of them, is gated: it is
 counted (``n_outliers`` in the state and the belief) and never enters a state. The gate's
-default tail probability, 1e-9, is a false alarm about once in 30 hours of a 10 Hz stream
-for a filter whose model holds; the spike of a marker swap lies far beyond it.
+default tail probability, 1e-20 (``d^2`` beyond 96 for three components: ten standard
+deviations), never fires on a stream the model fits, and rarely on real skeleton data whose
+residuals the model describes only roughly (at 1e-9 it kept out enough samples of NuiSI's
+to cost the grid up to 10 % of its protocol-2 accuracy); a glitch of a marker swap or a
+tracking loss, metres off against centimetres of noise, lies far beyond either.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 #: The gate's default tail probability (0 or None switches the gate off).
-DEFAULT_GATE = 1e-9
+DEFAULT_GATE = 1e-20
 #: Per task, the gate asks the heaviest this many Gaussians (the light ones cannot decide).
 GATE_CANDIDATES = 8
 

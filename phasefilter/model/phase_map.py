@@ -44,6 +44,8 @@ FloatArray = NDArray[np.float64]
 DEFAULT_SUBDIVISIONS = 32
 #: Components of relative weight below this are dropped from a refined grid map.
 PRUNE_WEIGHT = 1e-12
+#: Node mass on a grid's edge beyond which the map extends one cell past it.
+EDGE_PILE = 0.5
 #: Gauss-Hermite rule with 5 nodes per dimension (exact for polynomials up to degree 9).
 #: Against Monte Carlo over a Kalman posterior, the predicted std of the human DoFs was
 #: off by up to 19 % with 3 nodes, 5 % with 5 and 2 % with 7 (tests/test_online.py).
@@ -228,10 +230,11 @@ class PhaseMap:
             cell_top = np.maximum(log_density[cell], log_density[cell + 1])
             far = cell_top < log_density.max() - 30.0
             fine = np.where(far, np.minimum(fine, cell_top), fine)
-            # a posterior still rising at an edge says nothing of what lies beyond it: one
+            # a posterior piled on an edge node says nothing of what lies beyond it: one
             # more cell there at the edge's density, so the reported std is never zero
             best = int(np.argmax(log_density))
-            if best in (0, alphas.size - 1):
+            piled = np.exp(log_normalize(log_density))[best] > EDGE_PILE
+            if best in (0, alphas.size - 1) and piled:
                 gap = alphas[1] - alphas[0] if best == 0 else alphas[-1] - alphas[-2]
                 side = -1.0 if best == 0 else 1.0
                 beyond = alphas[best] + side * gap * (np.arange(n_sub) + 0.5) / n_sub

@@ -32,8 +32,9 @@ def test_innovation_distance_equals_the_dense_mahalanobis_distance():
 
 
 @pytest.mark.parametrize("m", [1, 2, 3])
-def test_gate_threshold_is_the_chi_square_quantile(m):
-    assert gate_threshold(m, 1e-9) == pytest.approx(stats.chi2.isf(1e-9, m), rel=1e-9)
+@pytest.mark.parametrize("tail", [1e-9, 1e-20])
+def test_gate_threshold_is_the_chi_square_quantile(m, tail):
+    assert gate_threshold(m, tail) == pytest.approx(stats.chi2.isf(tail, m), rel=1e-9)
 
 
 def _stream(seed):
