@@ -385,3 +385,64 @@ def test_smoothing_a_forward_pass_equals_smoothing_the_session(library):
     np.testing.assert_allclose(grid.phase(session.t).value, z_direct, atol=1e-4)
     with pytest.raises(ValueError, match="forward pass over the library's tasks"):
         sm.smooth(library, pf.filter_session(single, session))
+
+
+def _clear_cut_session(library, name="screw_handover", seed=3):
+    rng = np.random.default_rng(seed)
+    session, _, _ = sim_smoothing.recorded_session(library, name, rng)
+    return pf.Session(session.t[:50], session.y[:50])
+
+
+def test_a_diverged_wrong_task_start_still_gives_the_right_task(library):
+    import dataclasses
+
+    session = _clear_cut_session(library)
+    forward = pf.filter_session(library, session, "kalman")
+    k = library.index("plate_handover")  # a wrong task, made to diverge as one once did
+    mean = forward.filtered_mean.copy()
+    mean[:, k, 1] = np.linspace(-3.8, 27.0, mean.shape[0])
+    mean[:, k, 0] = 2.9e11
+    broken = dataclasses.replace(forward, filtered_mean=mean)
+    result = sm.smooth(library, broken, tasks="all")
+    assert result.task == "screw_handover" and result.probabilities["screw_handover"] > 0.99
+
+
+def test_unlikely_tasks_are_left_out_with_their_reason_and_survive_a_round_trip(library, tmp_path):
+    session = _clear_cut_session(library)
+    result = sm.smooth(library, session)  # tasks="likely"
+    assert result.task == "screw_handover"
+    left_out = [n for n in library.names if n not in result.tasks]
+    assert left_out and all("left out" in result.failures[n] for n in left_out)
+    assert all(result.log_evidence[n] == -np.inf for n in left_out)
+    with pytest.raises(ValueError, match="no smoothed posterior: left out"):
+        result.predict([0.0, 1.0], left_out[0])
+    back = sm.load_result(result.save(tmp_path / "r"), library)
+    assert back.failures == result.failures and set(back.tasks) == set(result.tasks)
+    np.testing.assert_array_equal(back.log_probabilities, result.log_probabilities)
+    everything = sm.smooth(library, session, tasks="all")
+    assert set(everything.tasks) == set(library.names)
+    assert everything.task == result.task
+
+
+def test_a_task_whose_optimisation_fails_is_reported_not_raised(library, monkeypatch):
+    from phasefilter.inference.smoother import solve
+
+    session = _clear_cut_session(library)
+    real = solve.smooth_task
+
+    def flaky(model, *args, name, **kwargs):
+        if name == "hold_screwdriver":
+            raise ValueError("The smoothed posterior is not positive definite")
+        return real(model, *args, name=name, **kwargs)
+
+    monkeypatch.setattr(solve, "smooth_task", flaky)
+    with pytest.warns(UserWarning, match="hold_screwdriver.*not positive definite"):
+        result = sm.smooth(library, session, tasks="all")
+    assert result.task == "screw_handover"
+    assert "not positive definite" in result.failures["hold_screwdriver"]
+    assert result.log_evidence["hold_screwdriver"] == -np.inf
+    monkeypatch.setattr(
+        solve, "smooth_task", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("x"))
+    )
+    with pytest.raises(ValueError, match="at least one task"), pytest.warns(UserWarning):
+        sm.smooth(library, session, tasks="all")

@@ -8,7 +8,7 @@ it); it saves to and loads from a checksummed archive.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -168,6 +168,7 @@ class SmoothResult(TaskPosterior):
     method : {"batch", "fixed-lag"}
     timing : {"variable", "constant"}
     tasks : dict of str to TaskSmooth
+        The smoothed tasks (``smooth(tasks="likely")`` leaves out the unlikely ones).
     log_probabilities : array, shape (n_tasks,)
         Normalised ``log p(task | session)``. Batch: each task's Laplace-approximate
         evidence (:func:`laplace_log_evidence`) plus the library's log prior. Fixed-lag:
@@ -181,6 +182,7 @@ class SmoothResult(TaskPosterior):
     tasks: dict[str, TaskSmooth]
     log_probabilities: FloatArray
     session: Session
+    failures: dict[str, str] = field(default_factory=dict)
 
     @property
     def t(self) -> float:
@@ -189,28 +191,40 @@ class SmoothResult(TaskPosterior):
 
     @property
     def log_evidence(self) -> dict[str, float]:
-        """Each task's log evidence ``log p(session | task)``."""
-        return {n: self.tasks[n].log_evidence for n in self.names}
+        """Each task's log evidence ``log p(session | task)`` (-inf: not smoothed)."""
+        return {n: self.tasks[n].log_evidence if n in self.tasks else -np.inf for n in self.names}
 
     def _task(self, task: str | None) -> TaskSmooth:
-        return self.tasks[self.names[self.index(task)]]
+        return self._smoothed(self.index(task))
+
+    def _smoothed(self, k: int) -> TaskSmooth:
+        name = self.names[k]
+        if name not in self.tasks:
+            why = self.failures.get(name, "not smoothed")
+            raise ValueError(f"Task {name!r} has no smoothed posterior: {why}")
+        return self.tasks[name]
+
+    @property
+    def phase_maps(self) -> dict[str, PhaseMap]:
+        """Per smoothed task: the timing belief at the last sample."""
+        return {n: self._phase_map(self.names.index(n)) for n in self.names if n in self.tasks}
 
     def _model(self, k: int) -> InteractionProMP:
-        return self.tasks[self.names[k]].model
+        return self._smoothed(k).model
 
     def _phase_map(self, k: int) -> PhaseMap:
-        return self.tasks[self.names[k]].phase_map(-1)
+        return self._smoothed(k).phase_map(-1)
 
     def _phase(self, k: int, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return self.tasks[self.names[k]].phase(t)
+        return self._smoothed(k).phase(t)
 
     def _weight_posterior(self, k: int, average: bool) -> WeightPosterior:
-        return self.tasks[self.names[k]].weight_posterior(-1, average)
+        return self._smoothed(k).weight_posterior(-1, average)
 
     def _predict(self, k: int, t: FloatArray, average: bool, **kwargs: Any) -> Any:
         if kwargs.pop("full_cov", False):
             raise ValueError("Expected full_cov=False for a smoothed session (read per anchor)")
-        return self.tasks[self.names[k]].predict(t, average=average, **kwargs)
+        return self._smoothed(k).predict(t, average=average, **kwargs)
 
     @property
     def weights(self) -> WeightPosterior:
@@ -244,6 +258,8 @@ class SmoothResult(TaskPosterior):
         grid = np.linspace(0.0, max(self.session.duration, 1e-6), 200)
         arrays["grid/t"] = grid
         for k, name in enumerate(self.names):
+            if name not in self.tasks:
+                continue
             ts = self.tasks[name]
             for key in ("t", "state_mean", "state_cov", "state_cross"):
                 arrays[f"task{k}/{key}"] = getattr(ts, key)
@@ -256,9 +272,13 @@ class SmoothResult(TaskPosterior):
             "names": list(self.names),
             "method": self.method,
             "timing": self.timing,
-            "log_evidence": [self.tasks[n].log_evidence for n in self.names],
-            "n_observed": [self.tasks[n].n_observed for n in self.names],
-            "iterations": [self.tasks[n].iterations for n in self.names],
+            "smoothed": [n in self.tasks for n in self.names],
+            "log_evidence": [
+                float(self.log_evidence[n]) if n in self.tasks else None for n in self.names
+            ],
+            "n_observed": [self.tasks[n].n_observed if n in self.tasks else 0 for n in self.names],
+            "iterations": [self.tasks[n].iterations if n in self.tasks else 0 for n in self.names],
+            "failures": dict(self.failures),
             "session_metadata": self.session.metadata,
         }
         return archive.save_archive(path, RESULT_KIND, RESULT_VERSION, arrays, meta)
@@ -275,7 +295,10 @@ def load_result(path: str | os.PathLike[str], library: TaskLibrary) -> SmoothRes
         if missing:
             raise ValueError(f"Expected a library with the tasks {missing} of {path}")
         tasks = {}
+        smoothed = header.get("smoothed", [True] * len(names))
         for k, name in enumerate(names):
+            if not smoothed[k]:
+                continue
             keys = ("t", "state_mean", "state_cov", "state_cross", "weights_mean", "weights_cov")
             archive.require_arrays(arrays, tuple(f"task{k}/{key}" for key in keys), path)
             tasks[name] = TaskSmooth(
@@ -294,7 +317,13 @@ def load_result(path: str | os.PathLike[str], library: TaskLibrary) -> SmoothRes
             arrays.get("session/robot"),
         )
         return SmoothResult(
-            names, header["method"], header["timing"], tasks, arrays["log_probabilities"], session
+            names,
+            header["method"],
+            header["timing"],
+            tasks,
+            arrays["log_probabilities"],
+            session,
+            dict(header.get("failures", {})),
         )
     except (KeyError, IndexError, TypeError) as exc:
         raise ValueError(f"Cannot read {path}: incomplete SmoothResult ({exc})") from exc

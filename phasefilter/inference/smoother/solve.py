@@ -8,6 +8,7 @@ the Laplace-approximate ``log p(session | task)``.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -47,6 +48,8 @@ RELATIVE_TOL = 1e-9
 ABSOLUTE_TOL = 1e-9
 MAX_ITERATIONS = 200
 START_LOG_RATIO = 7.0  # nats: start at grid nodes with >= 1e-3 of the best's posterior
+START_RATE_STDS = 6.0  # start log rates within the prior mean +- this many prior stds
+START_PHASE_MARGIN = 5.0  # start phases within [-margin, 1 + margin]
 
 
 @dataclass(frozen=True, eq=False)
@@ -277,6 +280,12 @@ def smooth_task(
     near-equal modes a cell apart, and one start finds either.
     """
     problem = make_problem(model, t, y, **options)
+    if init_states is not None:  # start inside the plausible region (a diverged filter's not)
+        init_states = np.array(init_states, dtype=np.float64)
+        spread = START_RATE_STDS * np.sqrt(problem.prior_cov[1, 1])
+        centre = problem.prior_mean[1]
+        init_states[:, 1] = np.clip(init_states[:, 1], centre - spread, centre + spread)
+        init_states[:, 0] = np.clip(init_states[:, 0], -START_PHASE_MARGIN, 1 + START_PHASE_MARGIN)
     g = build_graph(problem, timing, init_states, init_weights_h, alpha, segment)
     if timing == "constant" and alpha is None:
         best = None
@@ -320,6 +329,7 @@ def smooth(
     alpha: float | None = None,
     segment: int = DEFAULT_SEGMENT,
     progress: bool = False,
+    tasks: str | Sequence[str] = "likely",
     **options: Any,
 ) -> SmoothResult:
     """Smooth a recorded session under every task: task, phase over time, weights, robot.
@@ -350,6 +360,13 @@ def smooth(
         Samples per gtsam factor (speed only; the result does not depend on it).
     progress : bool
         Progress bar over tasks.
+    tasks : "likely", "all" or sequence of str
+        Which tasks to smooth (batch): ``"likely"`` (default) those whose forward probability
+        after the last sample is at least :data:`LIKELY` (the rest cannot win and only cost
+        time), ``"all"``, or the named ones. A task left out, or whose optimisation fails
+        twice (started from the forward pass, then from the prior), gets evidence ``-inf``
+        and its reason in ``result.failures`` (with a warning for a failure); it never takes
+        the call down.
     **options
         ``onset_std``, ``rate_noise``, ``rate_std``: as for the Kalman filter.
 
@@ -391,27 +408,73 @@ def smooth(
         from phasefilter.inference.smoother.fixed_lag import smooth_fixed_lag
 
         return smooth_fixed_lag(library, session, lag, forward, progress, options)
-    tasks = {}
     names = library.names
-    steps = enumerate(names)
+    chosen, failures = _chosen_tasks(tasks, names, forward)
+    done = {}
+    steps = [(k, name) for k, name in enumerate(names) if name in chosen]
     if progress:
         from tqdm.auto import tqdm
 
-        steps = tqdm(list(steps), desc="smoothing", unit="task")
+        steps = tqdm(steps, desc="smoothing", unit="task")
     for k, name in steps:
-        tasks[name] = smooth_task(
-            library[name],
-            session.t,
-            session.y,
-            name=name,
-            timing=timing,
-            alpha=alpha,
-            init_states=forward.timing_path(k, library[name].duration),
-            init_weights_h=forward.final_human_weights(k),
-            segment=segment,
-            **options,
+        settings = dict(name=name, timing=timing, alpha=alpha, segment=segment, **options)
+        starts = (
+            (forward.timing_path(k, library[name].duration), forward.final_human_weights(k)),
+            (None, None),  # the prior: a forward filter that lost a wrong task misleads
         )
-    evidence = np.array([tasks[n].log_evidence for n in names])
+        reasons = []
+        for init_states, init_weights_h in starts:
+            try:
+                done[name] = smooth_task(
+                    library[name],
+                    session.t,
+                    session.y,
+                    init_states=init_states,
+                    init_weights_h=init_weights_h,
+                    **settings,
+                )
+                break
+            except (ValueError, RuntimeError) as exc:
+                reasons.append(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        else:
+            failures[name] = "the optimisation failed: " + "; then from the prior: ".join(reasons)
+            warnings.warn(f"Smoothing {name!r}: {failures[name]}", UserWarning, stacklevel=2)
+    if not done:
+        raise ValueError(f"Expected at least one task to smooth; {failures}")
+    evidence = np.array([done[n].log_evidence if n in done else -np.inf for n in names])
     return SmoothResult(
-        names, method, timing, tasks, log_normalize(evidence + library.log_prior), session
+        names,
+        method,
+        timing,
+        done,
+        log_normalize(evidence + library.log_prior),
+        session,
+        failures,
     )
+
+
+#: ``tasks="likely"`` smooths the tasks with at least this forward probability at the end.
+LIKELY = 1e-6
+
+
+def _chosen_tasks(
+    tasks: str | Sequence[str], names: tuple[str, ...], forward: FilterResult
+) -> tuple[set[str], dict[str, str]]:
+    """The task names to smooth and the reasons of the others."""
+    if isinstance(tasks, str):
+        check_choice(tasks, "tasks", ("likely", "all"))
+        if tasks == "all":
+            return set(names), {}
+        final = np.exp(forward.log_probabilities[-1])
+        chosen = {n for n, p in zip(names, final, strict=True) if p >= LIKELY}
+        chosen.add(names[int(np.argmax(final))])
+        skipped = {
+            n: f"left out: forward probability {p:.2g} < {LIKELY:g} (tasks='all' smooths it)"
+            for n, p in zip(names, final, strict=True)
+            if n not in chosen
+        }
+        return chosen, skipped
+    unknown = [n for n in tasks if n not in names]
+    if unknown or not list(tasks):
+        raise ValueError(f"Expected tasks from {list(names)}, got {list(tasks)}")
+    return set(tasks), {n: "left out: not in tasks=" for n in names if n not in tasks}
