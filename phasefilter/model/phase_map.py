@@ -230,19 +230,20 @@ class PhaseMap:
             cell_top = np.maximum(log_density[cell], log_density[cell + 1])
             far = cell_top < log_density.max() - 30.0
             fine = np.where(far, np.minimum(fine, cell_top), fine)
-            # a posterior piled on an edge node says nothing of what lies beyond it: one
-            # more cell there at the edge's density, so the reported std is never zero
+            # a posterior piled on an edge node says nothing of what lies beyond it: the
+            # edge cell's profile mirrored past the edge, so the reported std is never zero
+            # (the mean moves little; a flat cell there moved it by half a cell and cost the
+            # grid 10 % on NuiSI's waving, whose people are faster than the grid)
             best = int(np.argmax(log_density))
             piled = np.exp(log_normalize(log_density))[best] > EDGE_PILE
             if best in (0, alphas.size - 1) and piled:
-                gap = alphas[1] - alphas[0] if best == 0 else alphas[-1] - alphas[-2]
-                side = -1.0 if best == 0 else 1.0
-                beyond = alphas[best] + side * gap * (np.arange(n_sub) + 0.5) / n_sub
+                inner = cell == (0 if best == 0 else alphas.size - 2)
+                beyond = 2.0 * alphas[best] - points[inner]
                 if beyond.min() > 0:
                     points = np.concatenate([points, beyond])
-                    widths = np.concatenate([widths, np.full(n_sub, gap / n_sub)])
-                    node = np.concatenate([node, np.full(n_sub, best)])
-                    fine = np.concatenate([fine, np.full(n_sub, log_density[best])])
+                    widths = np.concatenate([widths, widths[inner]])
+                    node = np.concatenate([node, np.full(beyond.size, best)])
+                    fine = np.concatenate([fine, fine[inner]])
         else:
             fine = log_density.copy()
         log_w = log_normalize(fine + np.log(widths))
