@@ -34,13 +34,7 @@ from phasefilter.inference.alpha_grid import (
     rule_scores,
 )
 from phasefilter.inference.protocol import register, stack_human_priors
-from phasefilter.inference.robust import (
-    DEFAULT_GATE,
-    candidates,
-    check_gate,
-    gated,
-    innovation_distance,
-)
+from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
@@ -184,13 +178,12 @@ class GridBank:
         residual = y[dofs][None, :] - np.einsum("bn,bmn->bm", psi, blocks)
         no_lead = np.empty((psi.shape[0], dofs.size, 0))
         offsets, noise = dofs * n_basis, self.noise_var[:, dofs]
-        if self.gate:
-            ask = candidates(state.loglik + self.log_prior.reshape(-1), self._task)
-            d2 = innovation_distance(
-                state.cov[ask], no_lead[ask], psi[ask], offsets, residual[ask], noise[ask]
-            )
-            if gated(d2, dofs.size, self.gate):
-                return dataclasses.replace(state, t=t, n_outliers=state.n_outliers + 1)
+        joint = state.loglik + self.log_prior.reshape(-1)
+        outlier, _, _ = screen(
+            self.gate, state.cov, no_lead, psi, offsets, residual, noise, joint, self._task
+        )
+        if outlier:
+            return dataclasses.replace(state, t=t, n_outliers=state.n_outliers + 1)
         mean, cov, increment = structured_update(
             state.mean, state.cov, no_lead, psi, offsets, residual, noise
         )

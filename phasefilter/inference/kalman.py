@@ -39,7 +39,7 @@ from phasefilter._kernels import structured_rows, structured_update, warm_up
 from phasefilter._linalg import mixture_robot_mean
 from phasefilter._validation import check_choice, check_scalar
 from phasefilter.inference.protocol import register, stack_human_priors
-from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gated, innovation_distance
+from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
 from phasefilter.model.basis import GaussianBasis
 from phasefilter.model.phase_map import PhaseMap, gaussian_components
 from phasefilter.model.posterior import WeightPosterior
@@ -365,10 +365,12 @@ class KalmanBank:
         h, lead, psi = observation_rows(self.basis, state.mean, dofs)
         residual = y[dofs][None, :] - h
         offsets, noise = N_PHASE_STATES + dofs * self.basis.n_basis, self.noise_var[:, dofs]
-        if self.gate:
-            d2 = innovation_distance(state.cov, lead, psi, offsets, residual, noise)
-            if gated(d2, dofs.size, self.gate):
-                return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
+        tasks = np.arange(self.n_tasks)
+        outlier, _, _ = screen(
+            self.gate, state.cov, lead, psi, offsets, residual, noise, state.loglik, tasks
+        )
+        if outlier:
+            return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
         mean, cov, increment = structured_update(
             state.mean, state.cov, lead, psi, offsets, residual, noise
         )

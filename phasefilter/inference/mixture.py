@@ -50,14 +50,7 @@ from phasefilter.inference.kalman import (
     time_update,
 )
 from phasefilter.inference.protocol import register, stack_human_priors
-from phasefilter.inference.robust import (
-    DEFAULT_GATE,
-    candidates,
-    check_gate,
-    gate_threshold,
-    gated,
-    innovation_distance,
-)
+from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gate_threshold, screen
 from phasefilter.model.phase_map import (
     PhaseMap,
     gauss_hermite_points,
@@ -250,15 +243,12 @@ class MixtureBank:
         residual = y[dofs][None, :] - h
         offsets = N_PHASE_STATES + dofs * self.basis.n_basis
         noise = self.noise_var_task[state.task][:, dofs]
-        stay = np.zeros(0, np.intp)
-        if self.gate:
-            ask = candidates(state.log_weight, state.task)
-            d2 = innovation_distance(
-                state.cov[ask], lead[ask], psi[ask], offsets, residual[ask], noise[ask]
-            )
-            if gated(d2, dofs.size, self.gate):
-                return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
-            stay = ask[d2 > gate_threshold(dofs.size, self.gate)]
+        outlier, ask, d2 = screen(
+            self.gate, state.cov, lead, psi, offsets, residual, noise, state.log_weight, state.task
+        )
+        if outlier:
+            return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
+        stay = ask[d2 > gate_threshold(dofs.size, self.gate)] if self.gate else ask
         mean, cov, increment = structured_update(
             state.mean, state.cov, lead, psi, offsets, residual, noise
         )

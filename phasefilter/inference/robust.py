@@ -103,3 +103,26 @@ def gated(d2: FloatArray, n_components: int, gate: float) -> bool:
     if gate <= 0.0 or d2.size == 0:
         return False
     return bool(np.nanmin(d2) > gate_threshold(n_components, gate))
+
+
+def screen(
+    gate: float,
+    cov: FloatArray,
+    lead: FloatArray,
+    psi: FloatArray,
+    offsets: NDArray[np.intp],
+    residual: FloatArray,
+    r_diag: FloatArray,
+    log_weight: FloatArray,
+    group: NDArray[np.intp],
+) -> tuple[bool, NDArray[np.intp], FloatArray]:
+    """One sample through the gate: (an outlier?, the Gaussians asked, their ``d^2``).
+
+    The arrays are those of :func:`innovation_distance` for all B Gaussians; ``log_weight``
+    and ``group`` (shape (B,)) pick the :func:`candidates` asked. ``gate`` 0: nobody is asked.
+    """
+    if gate <= 0.0:
+        return False, np.zeros(0, np.intp), np.zeros(0)
+    ask = candidates(log_weight, group)
+    d2 = innovation_distance(cov[ask], lead[ask], psi[ask], offsets, residual[ask], r_diag[ask])
+    return gated(d2, offsets.size, gate), ask, d2
