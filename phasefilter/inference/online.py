@@ -191,7 +191,7 @@ class OnlineFilter:
         self._n_samples = 0
         self._range_checked = False  # the units check runs on the first seen sample
         self._edge_warned = False  # the grid-edge warning fires once per stream
-        self._records: list[tuple[float, FloatArray, Belief]] = []
+        self._records: list[FloatArray] = []  # one row per sample (see _record_row)
         self._belief = self._make_belief(self._state, 0)
 
     @property
@@ -259,7 +259,7 @@ class OnlineFilter:
             post = self._alpha_posterior(state, k)
             self._edge_warned = warn_if_at_grid_edge(belief.names[k], post, stacklevel=3)
         if self.record:
-            self._records.append((t, y.copy(), self._belief))
+            self._records.append(self._record_row(t, y, belief))
         return self._belief
 
     def _make_belief(self, state: Any, n_samples: int) -> Belief:
@@ -320,30 +320,44 @@ class OnlineFilter:
         return self._belief.final_pose(task, **kwargs)
 
     # --------------------------------------------------------------- history
+    def _record_row(self, t: float, y: FloatArray, belief: Belief) -> FloatArray:
+        """``[t, y, p_k, alpha_k, alpha_std_k, phase_k, phase_std_k]``: what a history keeps.
+
+        The belief itself is not kept (it holds the estimator state: megabytes per sample
+        for the grid); these numbers are a few hundred bytes.
+        """
+        names = belief.names
+        alpha = [belief.alpha[n] for n in names]
+        phase = [belief.phase(task=n) for n in names]
+        return np.concatenate(
+            [
+                [t],
+                y,
+                np.exp(belief.log_probabilities),
+                [a.value for a in alpha],
+                [a.std for a in alpha],
+                [z.value for z in phase],
+                [z.std for z in phase],
+            ]
+        )
+
     def history(self) -> FilterHistory:
         """Every sample and belief so far, as arrays (requires ``record=True``)."""
         if not self.record:
             raise ValueError(
                 "Expected an OnlineFilter created with record=True to return a history"
             )
-        names = self.library.names
-        rows = self._records
-
-        def column(get: Any) -> FloatArray:
-            return np.array([[get(b, n) for n in names] for _, _, b in rows]).reshape(
-                len(rows), len(names)
-            )
-
+        K, P = len(self.library.names), self.n_human
+        table = np.array(self._records).reshape(len(self._records), 1 + P + 5 * K)
+        part = [table[:, 1 + P + i * K : 1 + P + (i + 1) * K] for i in range(5)]
         return FilterHistory(
-            names=names,
-            t=np.array([r[0] for r in rows]),
-            y=np.array([r[1] for r in rows]).reshape(len(rows), self.n_human),
-            probabilities=np.exp(
-                np.array([b.log_probabilities for _, _, b in rows]).reshape(len(rows), len(names))
-            ),
-            alpha=column(lambda b, n: b.alpha[n].value),
-            alpha_std=column(lambda b, n: b.alpha[n].std),
-            phase=column(lambda b, n: b.phase(task=n).value),
-            phase_std=column(lambda b, n: b.phase(task=n).std),
+            names=self.library.names,
+            t=table[:, 0].copy(),
+            y=table[:, 1 : 1 + P].copy(),
+            probabilities=part[0].copy(),
+            alpha=part[1].copy(),
+            alpha_std=part[2].copy(),
+            phase=part[3].copy(),
+            phase_std=part[4].copy(),
             method=self.method,
         )
