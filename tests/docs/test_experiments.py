@@ -62,7 +62,7 @@ def test_alpha_samples(tmp_path):
 def test_timing(tmp_path):
     rows = table_rows(load("timing").main(["--quick", "--out", str(tmp_path)]))
     assert rows[0][0] == "batch recognize + predict" and first_number(rows[0][2]) > 0
-    assert len(rows) == 5
+    assert len(rows) == 1 + 2 * len(estimator_names())
 
 
 def test_reaction_time(tmp_path):
@@ -77,7 +77,7 @@ def test_reaction_time(tmp_path):
 
 def test_time_warp(tmp_path):
     rows = table_rows(load("time_warp").main(["--quick", "--out", str(tmp_path)]))
-    assert len(rows) == 6
+    assert len(rows) == 3 * len(estimator_names())
     assert all(np.isfinite(first_number(r[3])) for r in rows)
 
 
@@ -100,7 +100,7 @@ def test_nuisi_quick_recognises_above_chance(tmp_path):
 def test_calibration(tmp_path):
     table = load("calibration").main(["--quick", "--out", str(tmp_path)])
     rows = table_rows(table)
-    assert len(rows) == 6
+    assert len(rows) == 3 * len(estimator_names())
     assert all(0.0 <= first_number(r[3]) <= 1.0 for r in rows)
     assert (tmp_path / "calibration.md").exists()
 
@@ -128,7 +128,7 @@ def test_sweep_on_a_dask_cluster_equals_the_local_run(tmp_path):
         client.run(sys.path.insert, 0, str(ROOT))  # the workers import experiments.calibration
         remote = module.main(["--quick", "--n-jobs", "-1", "--out", str(tmp_path / "dask")])
     assert remote == local
-    assert len(table_rows(remote)) == 6
+    assert len(table_rows(remote)) == 3 * len(estimator_names())
 
 
 def test_soak_quick(tmp_path):
@@ -149,6 +149,7 @@ def test_bench_kernel_quick_prints_every_target():
     rows = table_rows(timings)
     assert "bank kernel: numba" in text
     targets = [r for r in rows if r[2].startswith("≤")]
-    assert len(targets) == 14 and all(r[2].endswith(("met", "missed")) for r in targets)
+    assert len(targets) == 6 + 4 * len(estimator_names())  # 4 prediction targets per estimator
+    assert all(r[2].endswith(("met", "missed")) for r in targets)
     assert all(float(r[1]) > 0 for r in rows)
     assert [r[0] for r in table_rows(scaling)] == ["K", "K", "A", "A"]
