@@ -312,8 +312,11 @@ class MixtureBank:
         return idx, w / w.sum()
 
     def phase_map(self, state: MixtureState, k: int) -> PhaseMap:
-        """The mixture of the components' Gaussian timings (one component: its Gaussian)."""
-        idx, w = self._members(state, k)
+        """The mixture of the components' Gaussian timings (one component: its Gaussian).
+
+        Components lighter than :data:`PREDICTION_FLOOR` of the heaviest are left out.
+        """
+        idx, w = self._members(state, k, PREDICTION_FLOOR)
         duration = self.duration[k]
         if idx.size == 1:
             c = idx[0]

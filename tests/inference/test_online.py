@@ -144,7 +144,7 @@ def test_bad_samples_are_rejected_and_leave_state_unchanged(library, method):
 def test_long_run_stays_symmetric_psd_and_memory_flat(library, method):
     models = {name: library[name] for name in library.names}
     small = pf.TaskLibrary(models)
-    online = pf.OnlineFilter(small, method, **({"n_alpha": 5} if method == "grid" else {}))
+    online = pf.OnlineFilter(small, method, **({"n_alpha": 5} if method != "kalman" else {}))
     rng = np.random.default_rng(0)
     trial = toy_trial("plate_handover", rng)
     n_total = 10_000
