@@ -140,6 +140,7 @@ def test_bad_samples_are_rejected_and_leave_state_unchanged(library, method):
         pf.OnlineFilter(library, method, bogus=1)
 
 
+@pytest.mark.slow  # 10 000 updates per estimator: a small soak
 @pytest.mark.parametrize("method", estimator_names())
 def test_long_run_stays_symmetric_psd_and_memory_flat(library, method):
     models = {name: library[name] for name in library.names}

@@ -318,6 +318,7 @@ def test_smoothed_phase_std_is_honest_within_a_wide_band(scores):
     assert 0.5 <= np.mean(scores.smooth_z**2) <= 3.0
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="measured coverage 0.89 (< 0.90): the rest before onset")
 def test_smoothed_phase_coverage_reaches_the_target(scores):
     assert 0.90 <= scores.smooth_coverage <= 0.99
