@@ -11,10 +11,10 @@ when the Gaussian is right. A sample that no Gaussian of any task explains, ``d^
 the chi-square quantile of tail probability ``gate`` for all of them, is gated: it is
 counted (``n_outliers`` in the state and the belief) and never enters a state. The gate's
 default tail probability, 1e-20 (``d^2`` beyond 96 for three components: ten standard
-deviations), never fires on a stream the model fits, and rarely on real skeleton data whose
-residuals the model describes only roughly (at 1e-9 it kept out enough samples of NuiSI's
-to cost the grid up to 10 % of its protocol-2 accuracy); a glitch of a marker swap or a
-tracking loss, metres off against centimetres of noise, lies far beyond either.
+deviations), leaves a wide margin for real skeleton data, whose residuals the model
+describes only roughly (on NuiSI's protocol 2, 1e-9 and no gate at all gave the same errors);
+a glitch of a marker swap or a tracking loss, metres off against centimetres of noise, lies
+far beyond it.
 """
 
 from __future__ import annotations
