@@ -471,3 +471,13 @@ def test_a_c3d_session_at_the_command_line(files, capsys, toy_data):
     assert "--marker" in _one_line_error(*_cli(capsys, *argv))
     code = main([str(a) for a in [*argv, "--marker", "RWRIST"]])
     assert code == 0 and "most probable: plate_handover" in capsys.readouterr().out
+
+
+def test_a_stream_the_gate_keeps_out_says_so(library, toy_data):
+    """A stream 30 cm off the demonstrations' frame: gated, and a warning says why."""
+    trial = toy_data["plate_handover"][0]
+    online = pf.OnlineFilter(library)
+    with pytest.warns(UserWarning, match="outliers for every task"):
+        for t, y in zip(trial.t[:60:2], trial.human[:60:2] + 0.3, strict=True):
+            belief = online.update(t, y)
+    assert belief.n_outliers > belief.n_samples // 2

@@ -69,6 +69,12 @@ class GridFilterState:
     t: float = 0.0
     n_outliers: int = 0
 
+    def __repr__(self) -> str:
+        return (
+            f"GridFilterState(n_hypotheses={self.mean.shape[0]}, n_state={self.mean.shape[1]}, "
+            f"t={self.t:.4g} s, n_observed={self.n_observed}, n_outliers={self.n_outliers})"
+        )
+
 
 @register
 class GridBank:

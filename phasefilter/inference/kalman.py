@@ -79,6 +79,12 @@ class KalmanBankState:
     n_observed: int = 0
     n_outliers: int = 0
 
+    def __repr__(self) -> str:
+        return (
+            f"KalmanBankState(n_tasks={self.mean.shape[0]}, n_state={self.mean.shape[1]}, "
+            f"t={self.t:.4g} s, n_observed={self.n_observed}, n_outliers={self.n_outliers})"
+        )
+
 
 def default_rate_noise(model: InteractionProMP) -> float:
     """``q = (2 cv)^2 / D_nom`` with ``cv = alpha_std / alpha_mean`` (1/s).

@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import io as stdio
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,9 @@ from phasefilter.model.posterior import WeightPosterior
 
 FloatArray = NDArray[np.float64]
 
+
+#: The gate warning needs more than this many gated samples (and half of all).
+GATE_WARN_AFTER = 10
 
 @dataclass(frozen=True, slots=True)
 class FilterHistory:
@@ -191,6 +195,7 @@ class OnlineFilter:
         self._n_samples = 0
         self._range_checked = False  # the units check runs on the first seen sample
         self._edge_warned = False  # the grid-edge warning fires once per stream
+        self._gate_warned = False  # so does the warning that most samples are gated
         self._records: list[FloatArray] = []  # one row per sample (see _record_row)
         self._belief = self._make_belief(self._state, 0)
 
@@ -254,6 +259,15 @@ class OnlineFilter:
         self._state, self._t = state, t
         self._n_samples += 1
         self._belief = belief
+        if not self._gate_warned and state.n_outliers > max(GATE_WARN_AFTER, self._n_samples // 2):
+            self._gate_warned = True
+            warnings.warn(
+                f"{state.n_outliers} of {self._n_samples} samples were outliers for every task "
+                "(kept out by the gate): is the stream in the demonstrations' frame and units? "
+                "(gate=0 switches the gate off)",
+                UserWarning,
+                stacklevel=2,
+            )
         if not self._edge_warned and self._alpha_posterior is not None:
             k = belief.index()
             post = self._alpha_posterior(state, k)
