@@ -33,3 +33,13 @@ def array(values: object) -> str:
     if arr.size == 0:
         return f"array(shape={arr.shape})"
     return f"array(shape={arr.shape}, {num(arr.min())}..{num(arr.max())})"
+
+
+def state(obj: object, count: str) -> str:
+    """An estimator state by its sizes and counters, never its arrays."""
+    mean = obj.mean  # type: ignore[attr-defined]
+    return (
+        f"{type(obj).__name__}({count}={mean.shape[0]}, n_state={mean.shape[1]}, "
+        f"t={obj.t:.4g} s, n_observed={obj.n_observed}, "  # type: ignore[attr-defined]
+        f"n_outliers={obj.n_outliers})"  # type: ignore[attr-defined]
+    )

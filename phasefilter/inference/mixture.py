@@ -36,6 +36,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from phasefilter import _repr
 from phasefilter._kernels import structured_update, warm_up
 from phasefilter._linalg import mixture_robot_mean
 from phasefilter._validation import check_choice, check_int, check_scalar
@@ -101,10 +102,7 @@ class MixtureState:
     n_outliers: int = 0
 
     def __repr__(self) -> str:
-        return (
-            f"MixtureState(n_components={self.mean.shape[0]}, n_state={self.mean.shape[1]}, "
-            f"t={self.t:.4g} s, n_observed={self.n_observed}, n_outliers={self.n_outliers})"
-        )
+        return _repr.state(self, "n_components")
 
 
 @register
