@@ -212,7 +212,8 @@ def read_mcap_positions(path: str | os.PathLike[str], topic: str) -> Session:
     return Session(t_arr, np.array(y, dtype=np.float64), meta)
 
 
-def _belief_schema(names: list[str]) -> dict[str, Any]:
+def belief_schema(names: list[str]) -> dict[str, Any]:
+    """JSON schema of a :func:`belief_message` over the tasks ``names``."""
     per_task = {
         "type": "object",
         "properties": {
@@ -229,6 +230,35 @@ def _belief_schema(names: list[str]) -> dict[str, Any]:
             "tasks": {"type": "object", "properties": {n: per_task for n in names}},
         },
     }
+
+
+def belief_message(
+    names: Any,
+    t: float,
+    probability: Any,
+    phase: Any,
+    phase_std: Any,
+    alpha: Any,
+    alpha_std: Any,
+) -> dict[str, Any]:
+    """One belief as a JSON-ready dict.
+
+    ``t``, the most probable ``task``, and per task its probability, phase, phase std, alpha
+    and alpha std (each argument an array of shape (n_tasks,)).
+    """
+    names = list(names)
+    best = names[int(np.argmax(probability))]
+    tasks = {
+        name: {
+            "probability": float(probability[k]),
+            "phase": float(phase[k]),
+            "phase_std": float(phase_std[k]),
+            "alpha": float(alpha[k]),
+            "alpha_std": float(alpha_std[k]),
+        }
+        for k, name in enumerate(names)
+    }
+    return {"t": float(t), "task": best, "tasks": tasks}
 
 
 ROBOT_SCHEMA = {
@@ -279,10 +309,10 @@ def write_beliefs_mcap(
     def write(handle: Any) -> None:
         writer = Writer(handle)
         writer.start(profile="", library="phasefilter")
-        belief_schema = writer.register_schema(
-            "phasefilter.Belief", "jsonschema", json.dumps(_belief_schema(names)).encode()
+        schema_id = writer.register_schema(
+            "phasefilter.Belief", "jsonschema", json.dumps(belief_schema(names)).encode()
         )
-        belief_channel = writer.register_channel(BELIEF_TOPIC, "json", belief_schema)
+        belief_channel = writer.register_channel(BELIEF_TOPIC, "json", schema_id)
         if robot is not None:
             robot_schema = writer.register_schema(
                 "phasefilter.RobotPrediction", "jsonschema", json.dumps(ROBOT_SCHEMA).encode()
@@ -290,18 +320,16 @@ def write_beliefs_mcap(
             robot_channel = writer.register_channel(ROBOT_TOPIC, "json", robot_schema)
         for j in range(n):
             stamp = start + int(round(float(history.t[j]) * 1e9))
-            best = names[int(np.argmax(history.probabilities[j]))]
-            tasks = {
-                name: {
-                    "probability": float(history.probabilities[j, k]),
-                    "phase": float(history.phase[j, k]),
-                    "phase_std": float(history.phase_std[j, k]),
-                    "alpha": float(history.alpha[j, k]),
-                    "alpha_std": float(history.alpha_std[j, k]),
-                }
-                for k, name in enumerate(names)
-            }
-            body = {"t": float(history.t[j]), "task": best, "tasks": tasks}
+            body = belief_message(
+                names,
+                history.t[j],
+                history.probabilities[j],
+                history.phase[j],
+                history.phase_std[j],
+                history.alpha[j],
+                history.alpha_std[j],
+            )
+            best = body["task"]
             writer.add_message(belief_channel, stamp, json.dumps(body).encode(), stamp, j)
             if robot is not None:
                 joints = {"t": float(history.t[j]), "task": best, "joints": robot[j].tolist()}

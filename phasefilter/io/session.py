@@ -404,6 +404,11 @@ class SessionRecorder:
         self.n_samples += 1
 
     @property
+    def last_t(self) -> float:
+        """Time of the latest recorded sample (-inf before the first)."""
+        return float(self._last_t)
+
+    @property
     def closed(self) -> bool:
         """Whether :meth:`close` was called."""
         return self._fd is None

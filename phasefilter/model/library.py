@@ -11,13 +11,14 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter._validation import check_observations
+from phasefilter._validation import check_observations, check_scalar
 from phasefilter.io import archive
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.promp import InteractionProMP
@@ -119,6 +120,33 @@ def _human_ranges(models: tuple[InteractionProMP, ...]) -> tuple[FloatArray, ...
     lo, hi = means.min(axis=1), means.max(axis=1)
     noise = np.stack([np.sqrt(m.noise_var[: m.n_human]) for m in models])
     return lo, hi, np.maximum(hi - lo, noise)
+
+
+def _trim_to_onset(
+    demos_by_task: Mapping[str, Sequence[Demonstration]],
+    trim_onset: bool | float,
+    fit_kwargs: dict[str, Any],
+) -> tuple[dict[str, list[Demonstration]], float]:
+    """The demonstrations cut to their onsets, and the threshold used (``TaskLibrary.fit``).
+
+    With ``trim_onset=True`` the threshold is
+    :func:`~phasefilter.model.onset.default_threshold` of all demonstrations, raised above
+    the sensor noise of a first, untrimmed fit
+    (:func:`~phasefilter.model.onset.noise_robust_threshold`): what a noisy live stream needs.
+    """
+    from phasefilter.model.onset import default_threshold, noise_robust_threshold, trim_to_onset
+
+    if trim_onset is True:
+        every = [d for demos in demos_by_task.values() for d in demos]
+        first = [InteractionProMP.fit(demos, **fit_kwargs) for demos in demos_by_task.values()]
+        noise = np.max([m.info["sensor_std"] for m in first], axis=0)
+        threshold = noise_robust_threshold(default_threshold(every), noise)
+    else:
+        threshold = check_scalar(trim_onset, "trim_onset", 0.0, strict_min=True)
+    trimmed = {
+        name: [trim_to_onset(d, threshold) for d in demos] for name, demos in demos_by_task.items()
+    }
+    return trimmed, threshold
 
 
 class TaskLibrary(Mapping[str, InteractionProMP]):
@@ -240,6 +268,8 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         cls,
         demos_by_task: Mapping[str, Sequence[Demonstration]],
         prior: Mapping[str, float] | None = None,
+        *,
+        trim_onset: bool | float = False,
         **fit_kwargs: Any,
     ) -> TaskLibrary:
         """Fit one :class:`InteractionProMP` per task.
@@ -248,6 +278,13 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         ----------
         demos_by_task : mapping of str to sequence of Demonstration
         prior : mapping of str to float, optional
+        trim_onset : bool or float
+            Cut every demonstration to its detected onset first
+            (:func:`phasefilter.trim_to_onset`), with this threshold (DoF units) or, with
+            True, :func:`phasefilter.model.onset.default_threshold` of all demonstrations. The
+            threshold is kept in every model's ``info["onset_threshold"]``, so that a live
+            stream's onset is found by the same rule (:class:`phasefilter.live.Service`) and
+            phase 0 means the same at training and at run time.
         **fit_kwargs
             Passed to :meth:`InteractionProMP.fit` (e.g. ``n_basis``, ``obs_noise``). With
             ``obs_noise="auto"`` (the default) every task gets the same sensor noise, the
@@ -262,9 +299,17 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
             )
         if len(demos_by_task) == 0:
             raise ValueError("Expected at least one task in demos_by_task, got an empty mapping")
+        threshold = None
+        if trim_onset is not False:
+            demos_by_task, threshold = _trim_to_onset(demos_by_task, trim_onset, fit_kwargs)
         models = {
             name: InteractionProMP.fit(demos, **fit_kwargs) for name, demos in demos_by_task.items()
         }
+        if threshold is not None:
+            models = {
+                name: replace(m, info={**m.info, "onset_threshold": threshold})
+                for name, m in models.items()
+            }
         if isinstance(fit_kwargs.get("obs_noise", "auto"), str) and len(models) > 1:
             # one sensor for every task: the largest of the tasks' choices (module noise)
             shared = np.max([m.info["sensor_std"] for m in models.values()], axis=0)

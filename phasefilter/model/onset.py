@@ -25,6 +25,9 @@ FloatArray = NDArray[np.float64]
 
 #: Default displacement threshold, relative to the motion's spread (noise.human_spread).
 DEFAULT_THRESHOLD_FRACTION = 0.1
+#: A threshold for noisy streams is at least this many times the norm of the sensor noise std
+#: (jitter at rest then starts a trial with odds of a 7-sigma event for three DoFs).
+ONSET_NOISE_FACTOR = 4.0
 #: Seconds of samples averaged into the rest pose.
 DEFAULT_REST_WINDOW = 0.2
 
@@ -34,6 +37,20 @@ def default_threshold(demos: list[Demonstration]) -> float:
     from phasefilter.model.noise import human_spread
 
     return float(DEFAULT_THRESHOLD_FRACTION * human_spread([d.human for d in demos])[0])
+
+
+def noise_robust_threshold(threshold: float, sensor_std: ArrayLike) -> float:
+    """``threshold``, raised to ``ONSET_NOISE_FACTOR`` times the norm of ``sensor_std``.
+
+    Parameters
+    ----------
+    threshold : float
+        DoF units, e.g. :func:`default_threshold`.
+    sensor_std : array_like, shape (n_human,)
+        The sensor noise std per human DoF.
+    """
+    noise = float(np.linalg.norm(np.asarray(sensor_std, dtype=np.float64)))
+    return float(max(threshold, ONSET_NOISE_FACTOR * noise))
 
 
 @dataclass

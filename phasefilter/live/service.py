@@ -1,0 +1,428 @@
+"""The live loop: source -> onset -> online filter -> sinks, one output per input sample.
+
+:class:`Service` reads events from a :class:`~phasefilter.live.sources.Source`, keeps one
+trial at a time (a marker or :meth:`Service.reset` starts the next), finds the trial's onset
+(the person starts at rest; :class:`phasefilter.OnsetDetector`, or the first sample with
+``onset="first"``), feeds ``t = stamp - onset`` to an :class:`phasefilter.OnlineFilter`, predicts
+the robot command over a short horizon, and hands every sink one
+:class:`~phasefilter.live.messages.Output` per sample, in input order. Nothing is dropped:
+a service slower than the stream processes the backlog in order and says how far behind it
+is (``Output.lag``, the statistics, a log line); a sample the filter refuses is passed on as
+``"rejected"`` with its reason. A stopped stream is waited for (the source reconnects) and
+the gap is the filter's to bridge with its prior. SIGINT and SIGTERM stop the loop between
+two samples, and every sink is closed however the loop ends.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from phasefilter._validation import check_float_array, check_scalar
+from phasefilter.inference.online import OnlineFilter
+from phasefilter.inference.protocol import DEFAULT_METHOD
+from phasefilter.live.messages import Header, Marker, Output, Sample, task_table
+from phasefilter.live.sinks import Sink
+from phasefilter.live.sources import POLL_S, Source
+from phasefilter.model.library import TaskLibrary
+from phasefilter.model.onset import (
+    DEFAULT_THRESHOLD_FRACTION,
+    OnsetDetector,
+    noise_robust_threshold,
+)
+
+FloatArray = NDArray[np.float64]
+
+log = logging.getLogger("phasefilter.live")
+
+#: Seconds after each sample at which the robot command is predicted (10 steps of 20 ms).
+DEFAULT_HORIZON = tuple(0.02 * np.arange(1, 11))
+#: A lag beyond this (s) is logged (at most every LAG_LOG_EVERY seconds).
+DEFAULT_LAG_WARNING = 0.25
+LAG_LOG_EVERY = 5.0
+
+
+def default_onset_threshold(library: TaskLibrary) -> float:
+    """Default onset threshold of ``library`` (DoF units).
+
+    The threshold its demonstrations were trimmed with (``TaskLibrary.fit(...,
+    trim_onset=True)`` keeps it in ``info["onset_threshold"]``): the same rule at training and
+    at run time. Otherwise (a warning says the onset will be found late)
+    ``DEFAULT_THRESHOLD_FRACTION`` times the smallest task's motion spread (the root mean
+    square over human DoFs of the std of its prior mean trajectory over phase), raised above
+    the sensor noise (:func:`phasefilter.model.onset.noise_robust_threshold`) so that jitter
+    at rest does not start a trial.
+    """
+    trained = [library[name].info.get("onset_threshold") for name in library.names]
+    if all(value is not None for value in trained):
+        return float(max(trained))
+    warnings.warn(
+        "The library was fitted on untrimmed demonstrations (phase 0 where each recording "
+        "starts), so a detected onset comes late; fit it with trim_onset=True (phasefilter "
+        "train --trim-onset) or serve with onset='first'",
+        UserWarning,
+        stacklevel=3,
+    )
+    z = np.linspace(0.0, 1.0, 51)
+    spreads, noise = [], []
+    for name in library.names:
+        model = library[name]
+        spreads.append(np.sqrt(np.mean(model.predict_phase(z).human.mean.var(axis=0))))
+        noise.append(np.sqrt(model.noise_var[: model.n_human]))
+    return noise_robust_threshold(
+        DEFAULT_THRESHOLD_FRACTION * max(min(spreads), 1e-12), np.max(noise, axis=0)
+    )
+
+
+@dataclass(frozen=True)
+class ServiceStats:
+    """What a run of the service did.
+
+    Attributes
+    ----------
+    n_samples : int
+        Samples received (each gave one output).
+    n_filtered, n_rest, n_rejected : int
+        Of those: taken by the filter, before a trial's onset, refused by the filter.
+    n_markers, n_trials, n_reconnects : int
+    lag_median, lag_p99, lag_max : float
+        Seconds from a sample's stamp to the end of its processing.
+    duration : float
+        Seconds the loop ran.
+    """
+
+    n_samples: int
+    n_filtered: int
+    n_rest: int
+    n_rejected: int
+    n_markers: int
+    n_trials: int
+    n_reconnects: int
+    lag_median: float
+    lag_p99: float
+    lag_max: float
+    duration: float
+
+    def __str__(self) -> str:
+        return (
+            f"{self.n_samples} samples ({self.n_filtered} filtered, {self.n_rest} at rest, "
+            f"{self.n_rejected} rejected) in {self.n_trials} trial(s) over {self.duration:.1f} s; "
+            f"lag median {1e3 * self.lag_median:.2f} ms, p99 {1e3 * self.lag_p99:.2f} ms, "
+            f"max {1e3 * self.lag_max:.2f} ms; {self.n_reconnects} reconnects"
+        )
+
+
+class Service:
+    """Run the online filter on a live source and publish to sinks.
+
+    Parameters
+    ----------
+    library : TaskLibrary
+    source : Source
+        E.g. :class:`~phasefilter.live.sources.LslSource` or
+        :class:`~phasefilter.live.sources.ArraySource`.
+    sinks : sequence of Sink
+        E.g. :class:`~phasefilter.live.sinks.LslSink`, ``FoxgloveSink``, ``McapSink``,
+        ``RecorderSink``, ``CollectSink``.
+    method : str
+        The estimator (:func:`phasefilter.inference.estimator_names`).
+    onset : {"detect", "first"}
+        ``"detect"``: ``t = 0`` at the sample that moved ``onset_threshold`` from the
+        trial's rest pose (samples before it are outputs with status ``"rest"`` and the prior
+        belief). ``"first"``: at the trial's first sample (the clock starts with the movement).
+    onset_threshold : float, optional
+        DoF units; default :func:`default_onset_threshold` of the library.
+    horizon : array_like, shape (n_steps,)
+        Seconds after each sample at which to predict the robot command, increasing, > 0.
+    reset_markers : sequence of str, optional
+        Marker texts that start a new trial; default: every marker.
+    units : str, optional
+        The unit the library's human DoFs are in (e.g. ``"m"``): a stream that declares
+        another unit is refused at connect. Default: not checked (the filter still warns
+        about values far outside every demonstrated range).
+    lag_warning : float
+        Seconds behind the stream beyond which a log line says so.
+    obs_noise, **options
+        As for :class:`phasefilter.OnlineFilter`.
+    """
+
+    def __init__(
+        self,
+        library: TaskLibrary,
+        source: Source,
+        sinks: Any = (),
+        *,
+        method: str = DEFAULT_METHOD,
+        onset: str = "detect",
+        onset_threshold: float | None = None,
+        horizon: ArrayLike = DEFAULT_HORIZON,
+        reset_markers: Any = None,
+        units: str | None = None,
+        lag_warning: float = DEFAULT_LAG_WARNING,
+        obs_noise: Any = None,
+        **options: Any,
+    ) -> None:
+        if not isinstance(library, TaskLibrary):
+            raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
+        if not isinstance(source, Source):
+            raise TypeError(
+                f"Expected source with name, n_channels, finished, units, clock, connect, read "
+                f"and close (phasefilter.live.Source), got {type(source).__name__}"
+            )
+        self.sinks = tuple(sinks)
+        for sink in self.sinks:
+            if not isinstance(sink, Sink):
+                raise TypeError(
+                    f"Expected sinks with open, write and close (phasefilter.live.Sink), got "
+                    f"{type(sink).__name__}"
+                )
+        if onset not in ("detect", "first"):
+            raise ValueError(f"Expected onset 'detect' or 'first', got {onset!r}")
+        self.library, self.source, self.onset = library, source, onset
+        self.horizon = check_float_array(horizon, "horizon", ndim=1)
+        if self.horizon.size == 0 or self.horizon[0] <= 0 or np.any(np.diff(self.horizon) <= 0):
+            raise ValueError(
+                f"Expected horizon as increasing seconds > 0, got {self.horizon.tolist()}"
+            )
+        self.threshold = (
+            default_onset_threshold(library)
+            if onset_threshold is None and onset == "detect"
+            else float("nan")
+            if onset_threshold is None
+            else check_scalar(onset_threshold, "onset_threshold", 0.0, strict_min=True)
+        )
+        self.reset_markers = None if reset_markers is None else {str(m) for m in reset_markers}
+        self.units = units
+        self.lag_warning = check_scalar(lag_warning, "lag_warning", 0.0, strict_min=True)
+        self.filter = OnlineFilter(library, method, obs_noise=obs_noise, **options)
+        self.n_robot = library[library.names[0]].n_robot
+        self._stop = threading.Event()
+        self._reset_requested = threading.Event()
+        self._trial = 0
+        self._lags: list[float] = []
+        self._counts = dict.fromkeys(("filtered", "rest", "rejected", "markers"), 0)
+        self._last_lag_log = -np.inf
+
+    def __repr__(self) -> str:
+        return (
+            f"Service({self.source.name!r} -> {self.filter.method!r} -> "
+            f"{[type(s).__name__ for s in self.sinks]}, trial={self._trial})"
+        )
+
+    # -------------------------------------------------------------- control
+    def stop(self) -> None:
+        """Ask the loop to end after the sample it is on (thread- and signal-safe)."""
+        self._stop.set()
+
+    def reset(self) -> None:
+        """Start a new trial with the next sample (thread-safe)."""
+        self._reset_requested.set()
+
+    @property
+    def header(self) -> Header:
+        """What the sinks are told before the first output."""
+        return Header(
+            names=self.library.names,
+            n_human=self.library.n_human,
+            n_robot=self.n_robot,
+            horizon=self.horizon,
+            method=self.filter.method,
+            source=self.source.name,
+        )
+
+    # ------------------------------------------------------------------ run
+    def run(
+        self,
+        duration: float | None = None,
+        max_samples: int | None = None,
+        *,
+        connect_timeout: float = 10.0,
+        handle_signals: bool = False,
+    ) -> ServiceStats:
+        """Serve until :meth:`stop`, a signal, the source's end, ``duration`` s or ``max_samples``.
+
+        Parameters
+        ----------
+        duration : float, optional
+            Seconds to run (after connecting).
+        max_samples : int, optional
+        connect_timeout : float
+            Seconds to wait for the source at start.
+        handle_signals : bool
+            Turn SIGINT and SIGTERM into :meth:`stop` while running (main thread only).
+
+        Raises
+        ------
+        ValueError
+            A source whose channel count (or declared unit) does not match the library.
+        TimeoutError
+            No source within ``connect_timeout``.
+        """
+        self.source.connect(connect_timeout)
+        self._check_source()
+        previous = self._install_signals() if handle_signals else None
+        opened: list[Sink] = []
+        start = time.monotonic()
+        try:
+            header = self.header
+            for sink in self.sinks:
+                sink.open(header)
+                opened.append(sink)
+            self._new_trial()
+            while not self._stop.is_set():
+                if duration is not None and time.monotonic() - start >= duration:
+                    break
+                if max_samples is not None and len(self._lags) >= max_samples:
+                    break
+                if self.source.finished:
+                    break
+                for event in self.source.read(POLL_S):
+                    if isinstance(event, Marker):
+                        self._on_marker(event)
+                    else:
+                        self._on_sample(event)
+        finally:
+            self._close(opened)
+            if previous is not None:
+                for sig, handler in previous.items():
+                    signal.signal(sig, handler)
+        return self.stats(time.monotonic() - start)
+
+    def _check_source(self) -> None:
+        """One-line errors for a stream that cannot be the library's human DoFs."""
+        n, p = self.source.n_channels, self.library.n_human
+        if n != p:
+            self.source.close()
+            raise ValueError(
+                f"{self.source.name} has {n} channels; the library expects {p} human DoFs "
+                f"({', '.join(self.library.names)})"
+            )
+        declared = self.source.units
+        if self.units is not None and declared is not None and declared != self.units:
+            self.source.close()
+            raise ValueError(
+                f"{self.source.name} declares its channels in {declared!r}; the library's "
+                f"human DoFs are in {self.units!r}"
+            )
+
+    def _install_signals(self) -> dict[int, Any] | None:
+        if threading.current_thread() is not threading.main_thread():
+            return None
+        previous = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: self.stop())
+        return previous
+
+    def _close(self, opened: list[Sink]) -> None:
+        """Close every opened sink and the source; the first failure is raised after all."""
+        failure: BaseException | None = None
+        for sink in opened:
+            try:
+                sink.close()
+            except Exception as exc:  # noqa: BLE001  (close the others first)
+                log.error("closing %s failed: %s", type(sink).__name__, exc)
+                failure = failure or exc
+        self.source.close()
+        if failure is not None:
+            raise failure
+
+    # --------------------------------------------------------------- trials
+    def _new_trial(self) -> None:
+        self._reset_requested.clear()
+        self.filter.reset()
+        self._trial += 1
+        self._onset_stamp: float | None = None
+        self._detector = OnsetDetector(self.threshold) if self.onset == "detect" else None
+        self._rest_robot = self.filter.predict_robot_mean(self.horizon)
+        self._rest_table = task_table(self.filter.belief)
+        if self._trial > 1:
+            log.info("trial %d starts", self._trial)
+
+    def _on_marker(self, marker: Marker) -> None:
+        self._counts["markers"] += 1
+        if self.reset_markers is None or marker.text in self.reset_markers:
+            log.info("marker %r at %.3f: a new trial", marker.text, marker.stamp)
+            self._reset_requested.set()
+
+    def _on_sample(self, sample: Sample) -> None:
+        if self._reset_requested.is_set():
+            self._new_trial()
+        y = sample.values
+        status, reason, t = "rest", "", float("nan")
+        if self._onset_stamp is None:
+            if self._detector is None:
+                self._onset_stamp = sample.stamp
+            else:
+                try:
+                    found = self._detector.update(sample.stamp, y)
+                except (ValueError, TypeError) as exc:
+                    found, status, reason = None, "rejected", str(exc)
+                if found is not None:
+                    self._onset_stamp = found
+        if self._onset_stamp is not None and status != "rejected":
+            t = sample.stamp - self._onset_stamp
+            try:
+                self.filter.update(t, y)
+                status = "filtered"
+            except (ValueError, TypeError) as exc:
+                status, reason = "rejected", str(exc).splitlines()[0]
+        if status == "rejected" and self._counts["rejected"] < 10:
+            log.warning("sample at %.4f rejected: %s", sample.stamp, reason)
+        self._counts[status] += 1
+        if status == "rest" or self._onset_stamp is None:
+            robot, table = self._rest_robot, self._rest_table
+        else:
+            robot = self.filter.predict_robot_mean(max(t, 0.0) + self.horizon)
+            table = task_table(self.filter.belief)
+        lag = self.source.clock() - sample.stamp
+        out = Output(
+            stamp=sample.stamp,
+            t=t,
+            trial=self._trial,
+            status=status,
+            y=y,
+            belief=self.filter.belief,
+            robot=robot,
+            lag=lag,
+            table=table,
+            reason=reason,
+        )
+        for sink in self.sinks:
+            sink.write(out)
+        self._lags.append(lag)
+        self._report_lag(lag)
+
+    def _report_lag(self, lag: float) -> None:
+        if lag > self.lag_warning:
+            now = time.monotonic()
+            if now - self._last_lag_log > LAG_LOG_EVERY:
+                self._last_lag_log = now
+                log.warning(
+                    "running %.3f s behind the stream (every sample is processed, in order)", lag
+                )
+
+    # ---------------------------------------------------------------- stats
+    def stats(self, duration: float = float("nan")) -> ServiceStats:
+        """Counts and lag percentiles so far."""
+        lags = np.array(self._lags) if self._lags else np.array([np.nan])
+        return ServiceStats(
+            n_samples=len(self._lags),
+            n_filtered=self._counts["filtered"],
+            n_rest=self._counts["rest"],
+            n_rejected=self._counts["rejected"],
+            n_markers=self._counts["markers"],
+            n_trials=self._trial,
+            n_reconnects=int(getattr(self.source, "n_reconnects", 0)),
+            lag_median=float(np.median(lags)),
+            lag_p99=float(np.percentile(lags, 99)),
+            lag_max=float(np.max(lags)),
+            duration=float(duration),
+        )
