@@ -11,7 +11,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from phasefilter.cli import commands
+from phasefilter.cli import commands, live
 from phasefilter.cli.commands import UsageError  # noqa: F401  (re-exported)
 from phasefilter.inference import DEFAULT_METHOD, estimator_names
 
@@ -30,6 +30,11 @@ def _add_session(parser: argparse.ArgumentParser, name: str = "session") -> None
         help="session: .csv / .npz (phasefilter), .c3d (with --marker) or .mcap (with --topic); "
         "times in s since the onset",
     )
+    _add_session_options(parser)
+
+
+def _add_session_options(parser: argparse.ArgumentParser) -> None:
+    """``--marker`` (C3D) and ``--topic`` (MCAP): what to read from a session file."""
     parser.add_argument("--marker", default=None, help="C3D marker to read (a .c3d session)")
     parser.add_argument("--topic", default=None, help="MCAP topic of positions (a .mcap session)")
 
@@ -59,6 +64,11 @@ EXAMPLES = {
     "filter": "example: phasefilter filter session.csv --library library.npz -o beliefs",
     "simulate": "example: phasefilter simulate -o demos.csv --seed 3",
     "experiment": "example: phasefilter experiment calibration --quick --n-jobs 2",
+    "serve": (
+        "example: phasefilter serve --library library.npz --input lsl:mocap --record rec "
+        "--foxglove (see make live)"
+    ),
+    "stream": "example: phasefilter stream --toy --name phasefilter-sim --markers sim-markers",
 }
 
 
@@ -111,6 +121,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--phase", choices=("linear", "aligned"), default="linear")
     tr.add_argument(
         "--obs-noise", type=float, default=None, help="sensor noise std (DoF units); default auto"
+    )
+    tr.add_argument(
+        "--trim-onset",
+        action="store_true",
+        help="cut each demo to its detected onset (what phasefilter serve's onset detection needs)",
     )
     rc = _command(
         sub,
@@ -169,10 +184,83 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--lag", type=float, default=1.0, help="fixed-lag window (s)")
     sm.add_argument("--timing", choices=("variable", "constant"), default="variable")
     sm.add_argument("--onset-std", type=float, default=None, help="prior std of the phase at t = 0")
+    _add_live(sub)
     return parser
 
 
-EXTRAS = {"pybullet": "sim", "gtsam": "smooth", "PIL": "sim", "mcap": "formats", "c3d": "formats"}
+def _add_live(sub: Any) -> None:
+    """``serve`` and ``stream`` (:mod:`phasefilter.cli.live`)."""
+    sv = _command(
+        sub,
+        "serve",
+        live.serve,
+        "live: an LSL stream in; beliefs and robot commands out (LSL, Foxglove, MCAP, recording)",
+    )
+    sv.add_argument("--library", required=True, help="task library file (phasefilter train)")
+    sv.add_argument(
+        "--input",
+        required=True,
+        help="lsl:NAME_OR_TYPE (an LSL stream), or a session file replayed at its real rate",
+    )
+    _add_session_options(sv)
+    sv.add_argument("--markers", default=None, help="LSL marker stream: a marker starts a trial")
+    sv.add_argument("--method", choices=estimator_names(), default=DEFAULT_METHOD)
+    _add_grid(sv)
+    sv.add_argument("--obs-noise", type=float, default=None, help="sensor noise std of the stream")
+    sv.add_argument("--onset", choices=("detect", "first"), default="detect")
+    sv.add_argument(
+        "--onset-threshold", type=float, default=None, help="DoF units; default: the library's"
+    )
+    sv.add_argument("--horizon", type=float, default=0.2, help="robot command horizon (s)")
+    sv.add_argument("--steps", type=int, default=10, help="robot command steps over the horizon")
+    sv.add_argument(
+        "--lsl-prefix",
+        default="phasefilter",
+        help="outlets PREFIX-belief and PREFIX-robot ('' for none)",
+    )
+    sv.add_argument("--record", default=None, help="folder for the crash-safe recording")
+    sv.add_argument("--mcap", default=None, help="MCAP file for the beliefs (a new file)")
+    sv.add_argument(
+        "--foxglove",
+        type=int,
+        nargs="?",
+        const=8765,
+        default=None,
+        help="Foxglove WebSocket server on this port (default 8765)",
+    )
+    sv.add_argument(
+        "--units", default=None, help="unit of the library's DoFs (checked if declared)"
+    )
+    sv.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    sv.add_argument("--max-samples", type=int, default=None, help="stop after this many samples")
+    sv.add_argument("--connect-timeout", type=float, default=10.0, help="seconds to wait for it")
+    st = _command(
+        sub,
+        "stream",
+        live.stream,
+        "live: play a session (or seeded toy trials) into an LSL stream at its real rate",
+    )
+    st.add_argument("session", nargs="?", default=None, help="session file (.csv/.npz/.c3d/.mcap)")
+    _add_session_options(st)
+    st.add_argument("--toy", action="store_true", help="seeded noisy toy trials of every task")
+    st.add_argument("--seed", type=int, default=0)
+    st.add_argument("--name", default=live.SIM_STREAM, help="LSL stream name")
+    st.add_argument("--markers", default=None, help="also an LSL marker stream of this name")
+    st.add_argument("--rest", type=float, default=1.0, help="seconds at rest before each trial")
+    st.add_argument("--loops", type=int, default=1, help="times to play it (0: until stopped)")
+    st.add_argument("--wait", type=float, default=10.0, help="seconds to wait for a consumer")
+    st.add_argument("--unit", default=None, help="unit to declare for the channels (e.g. m)")
+
+
+EXTRAS = {
+    "pybullet": "sim",
+    "gtsam": "smooth",
+    "PIL": "sim",
+    "mcap": "formats",
+    "c3d": "formats",
+    "pylsl": "live",
+    "foxglove": "live",
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -184,7 +272,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         extra = EXTRAS.get((exc.name or "").split(".")[0])
         hint = f'; install it with pip install "phasefilter[{extra}]"' if extra else ""
         print(f"phasefilter {args.command}: missing module {exc.name!r}{hint}", file=sys.stderr)
-    except (ValueError, TypeError, OSError) as exc:
+    except (ValueError, TypeError, OSError, TimeoutError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"phasefilter {args.command}: error: {message}", file=sys.stderr)
     return 2

@@ -126,7 +126,7 @@ def train(args: argparse.Namespace) -> int:
     options: dict = {"n_basis": args.n_basis, "phase": args.phase}
     if args.obs_noise is not None:
         options["obs_noise"] = args.obs_noise
-    library = TaskLibrary.fit(data, **options)
+    library = TaskLibrary.fit(data, trim_onset=args.trim_onset, **options)
     written = library.save(out)
     for name, model in library.items():
         print(f"{name}: {len(data[name])} demos, {model!r}")

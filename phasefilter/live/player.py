@@ -36,7 +36,10 @@ class LslPlayer:
     rate : float
         The outlet's nominal rate (Hz); only advertised.
     markers : str, optional
-        Name of a marker stream to create; ``"reset"`` is sent before each loop's first sample.
+        Name of a marker stream to create; ``"reset"`` is sent just before the sample at each
+        of ``trial_starts`` in every loop.
+    trial_starts : sequence of float, optional
+        Times (the clock of ``t``) at which trials start; default: the first sample only.
     source_id : str, optional
         LSL source id (lets LSL recover the stream for an inlet after a restart).
     unit : str, optional
@@ -55,6 +58,7 @@ class LslPlayer:
         markers: str | None = None,
         source_id: str = "",
         unit: str | None = None,
+        trial_starts: ArrayLike | None = None,
     ) -> None:
         t = check_float_array(t, "t", ndim=1)
         y = check_float_array(y, "y", ndim=2, allow_nan=True)
@@ -66,6 +70,13 @@ class LslPlayer:
         self.t = np.concatenate([np.arange(n_rest) * period, t - t[0] + n_rest * period])
         self.y = np.concatenate([np.repeat(y[:1], n_rest, axis=0), y])
         self.name, self.n_rest = name, n_rest
+        starts = (
+            [t[0]]
+            if trial_starts is None
+            else check_float_array(trial_starts, "trial_starts", ndim=1)
+        )
+        # the sample index each trial starts at (after the rest that precedes the recording)
+        self._trial_index = {0} | {n_rest + int(np.searchsorted(t, s)) for s in starts if s > t[0]}
         pylsl = _lsl()
         info = pylsl.StreamInfo(
             name, stream_type, y.shape[1], float(rate), pylsl.cf_double64, source_id
@@ -100,14 +111,14 @@ class LslPlayer:
         pylsl = _lsl()
         loop = 0
         while not self._stop.is_set() and (loops == 0 or loop < loops):
-            if self._markers is not None:
-                self._markers.push_sample(["reset"], pylsl.local_clock())
             start = time.perf_counter()
-            for tj, yj in zip(self.t, self.y, strict=True):
+            for j, (tj, yj) in enumerate(zip(self.t, self.y, strict=True)):
                 wait = start + tj - time.perf_counter()
                 if wait > 0 and self._stop.wait(wait):
                     return
                 stamp = pylsl.local_clock()
+                if self._markers is not None and j in self._trial_index:
+                    self._markers.push_sample(["reset"], stamp - 1e-6)
                 self._outlet.push_sample(yj.tolist(), stamp)
                 self.stamps.append(stamp)
             loop += 1
@@ -119,6 +130,15 @@ class LslPlayer:
         self._thread = threading.Thread(target=self.play, kwargs=kwargs, daemon=True)
         self._thread.start()
         return self
+
+    def cancel(self) -> None:
+        """Ask :meth:`play` to end after the current sample (signal-safe; does not wait)."""
+        self._stop.set()
+
+    @property
+    def running(self) -> bool:
+        """Whether a background :meth:`play` is still going."""
+        return self._thread is not None and self._thread.is_alive()
 
     def stop(self) -> None:
         """End :meth:`play` (waits for its thread) and close the outlets."""

@@ -339,6 +339,7 @@ class Service:
         self._reset_requested.clear()
         self.filter.reset()
         self._trial += 1
+        self._trial_samples = 0
         self._onset_stamp: float | None = None
         self._detector = OnsetDetector(self.threshold) if self.onset == "detect" else None
         self._rest_robot = self.filter.predict_robot_mean(self.horizon)
@@ -354,7 +355,11 @@ class Service:
 
     def _on_sample(self, sample: Sample) -> None:
         if self._reset_requested.is_set():
-            self._new_trial()
+            if self._trial_samples:
+                self._new_trial()
+            else:  # a reset before the trial's first sample: this trial is the new one
+                self._reset_requested.clear()
+        self._trial_samples += 1
         y = sample.values
         status, reason, t = "rest", "", float("nan")
         if self._onset_stamp is None:
