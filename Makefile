@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 # Figures go to files, not windows, in every target but the notebooks.
 AGG    := MPLBACKEND=Agg
 
-.PHONY: demo test test-fast lint bench clean notebooks notebooks-build
+.PHONY: demo live test test-fast lint bench clean notebooks notebooks-build
 
 # (Re)create the virtual environment when it is missing or pyproject.toml changed.
 $(STAMP): pyproject.toml
@@ -19,6 +19,17 @@ demo: $(STAMP)
 	$(AGG) $(VENV)/bin/phasefilter demo --out demo-output
 	$(AGG) $(VENV)/bin/phasefilter smooth demo-output/session.npz --library demo-output/library.npz \
 		-o demo-output/smoothed --force
+
+# The live service without hardware: a simulated LSL motion-capture stream (seeded toy trials,
+# a reset marker before each) and `phasefilter serve` on it, recording to live-output/.
+live: $(STAMP)
+	rm -rf live-output && mkdir live-output
+	$(VENV)/bin/phasefilter simulate -o live-output/demos.csv
+	$(VENV)/bin/phasefilter train live-output/demos.csv -o live-output/library.npz --trim-onset
+	$(VENV)/bin/phasefilter stream --toy --name phasefilter-sim --markers phasefilter-sim-markers & \
+	$(VENV)/bin/phasefilter serve --library live-output/library.npz --input lsl:phasefilter-sim \
+		--markers phasefilter-sim-markers --record live-output/recording \
+		--mcap live-output/beliefs.mcap --duration 16; wait
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
@@ -37,6 +48,8 @@ bench: $(STAMP)
 	$(AGG) OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_fit
 	$(AGG) $(PY) -m experiments.bench_kernel
 	$(AGG) OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_kernel
+	$(AGG) $(PY) -m experiments.bench_serve
+	$(AGG) OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.bench_serve
 
 # Open the tutorials in JupyterLab (installs the notebooks extra once).
 notebooks: $(STAMP)
@@ -48,4 +61,4 @@ notebooks-build: $(STAMP)
 	$(AGG) $(PY) notebooks/build.py
 
 clean:
-	rm -rf $(VENV) demo-output .pytest_cache
+	rm -rf $(VENV) demo-output live-output .pytest_cache

@@ -154,8 +154,10 @@ def stream(args: argparse.Namespace) -> int:
     return 0
 
 
-def toy_stream(seed: int, rest: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Seeded noisy toy trials of every task in turn at 50 Hz, each after ``rest`` s at rest.
+def toy_stream(
+    seed: int, rest: float, rate_hz: float = 50.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Seeded noisy toy trials of every task in turn, each after ``rest`` s at rest.
 
     Returns
     -------
@@ -171,9 +173,9 @@ def toy_stream(seed: int, rest: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
     rng = np.random.default_rng(seed)
     times, values, starts, start = [], [], [], 0.0
     for name in DEFAULT_COUNTS:
-        demo = toy_trial(name, rng)
-        n_rest = int(round(rest / 0.02))
-        t = np.concatenate([np.arange(n_rest) * 0.02, demo.t + n_rest * 0.02])
+        demo = toy_trial(name, rng, rate_hz=rate_hz)
+        n_rest = int(round(rest * rate_hz))
+        t = np.concatenate([np.arange(n_rest), demo.t * rate_hz + n_rest]) / rate_hz
         y = np.concatenate([np.repeat(demo.human[:1], n_rest, axis=0), demo.human])
         times.append(start + t)
         starts.append(start)

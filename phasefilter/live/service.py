@@ -48,6 +48,9 @@ DEFAULT_HORIZON = tuple(0.02 * np.arange(1, 11))
 #: A lag beyond this (s) is logged (at most every LAG_LOG_EVERY seconds).
 DEFAULT_LAG_WARNING = 0.25
 LAG_LOG_EVERY = 5.0
+#: A marker stamped up to this long (s) after a trial's first sample marks that trial's start
+#: (marker and sample streams have clock offsets of their own, measured separately).
+MARKER_SLACK = 0.005
 
 
 def default_onset_threshold(library: TaskLibrary) -> float:
@@ -143,7 +146,9 @@ class Service:
     horizon : array_like, shape (n_steps,)
         Seconds after each sample at which to predict the robot command, increasing, > 0.
     reset_markers : sequence of str, optional
-        Marker texts that start a new trial; default: every marker.
+        Marker texts that start a new trial (with the next sample read after the marker;
+        marker and samples travel separately, so a sample or two stamped after the marker may
+        still fall into the old trial); default: every marker.
     units : str, optional
         The unit the library's human DoFs are in (e.g. ``"m"``): a stream that declares
         another unit is refused at connect. Default: not checked (the filter still warns
@@ -340,6 +345,7 @@ class Service:
         self.filter.reset()
         self._trial += 1
         self._trial_samples = 0
+        self._trial_start = -np.inf
         self._onset_stamp: float | None = None
         self._detector = OnsetDetector(self.threshold) if self.onset == "detect" else None
         self._rest_robot = self.filter.predict_robot_mean(self.horizon)
@@ -349,6 +355,10 @@ class Service:
 
     def _on_marker(self, marker: Marker) -> None:
         self._counts["markers"] += 1
+        if self._trial_samples and marker.stamp <= self._trial_start + MARKER_SLACK:
+            # the marker of this trial's start, read after its first samples (marker and
+            # samples travel separately): it starts nothing new
+            return
         if self.reset_markers is None or marker.text in self.reset_markers:
             log.info("marker %r at %.3f: a new trial", marker.text, marker.stamp)
             self._reset_requested.set()
@@ -359,6 +369,8 @@ class Service:
                 self._new_trial()
             else:  # a reset before the trial's first sample: this trial is the new one
                 self._reset_requested.clear()
+        if not self._trial_samples:
+            self._trial_start = sample.stamp
         self._trial_samples += 1
         y = sample.values
         status, reason, t = "rest", "", float("nan")

@@ -168,11 +168,10 @@ class FoxgloveSink:
                 '"phasefilter[live]"',
                 name="foxglove",
             ) from exc
-        context = foxglove.Context()
+        context = self._context = foxglove.Context()  # kept: channels die with it
         self._server = foxglove.start_server(
             name="phasefilter", host=self.host, port=self.requested_port, context=context
         )
-        self.port = self._server.port
         self._channels = (
             foxglove.Channel(
                 BELIEF_TOPIC, schema=live_belief_schema(header.names), context=context
@@ -181,6 +180,7 @@ class FoxgloveSink:
         )
         self._horizon = header.horizon
         self._offset_ns = wall_offset_ns()
+        self.port = self._server.port  # set last: a client that waits for it sees the channels
 
     def write(self, out: Output) -> None:
         """Log the two messages at the input sample's wall-clock time."""

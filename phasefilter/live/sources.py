@@ -257,29 +257,52 @@ class LslSource:
         self._uid = ""
         self._last_data = 0.0
 
-    def connect(self, timeout: float) -> None:
-        """Find the stream (and the marker stream) and open inlets; measure the clock offset."""
+    def connect(self, timeout: float, *, answer_timeout: float | None = None) -> None:
+        """Find the stream (and the marker stream) and open inlets; measure the clock offset.
+
+        Parameters
+        ----------
+        timeout : float
+            Seconds to wait for the stream to be there.
+        answer_timeout : float, optional
+            Seconds to wait for it to answer once found (default ``timeout``, at least 1).
+
+        Raises
+        ------
+        TimeoutError
+            No such stream, or it did not answer.
+        """
+        from pylsl.util import LostError
+        from pylsl.util import TimeoutError as LslTimeout
+
         pylsl = _lsl()
         info = resolve(self.query, timeout)
+        wait = max(timeout if answer_timeout is None else answer_timeout, 1.0)
         if info.channel_format() == pylsl.cf_string:
             raise ValueError(
                 f"Expected a numeric LSL stream for {self.query!r}, got a string stream"
             )
+        try:
+            inlet = pylsl.StreamInlet(info, max_buflen=360, recover=True)
+            inlet.open_stream(wait)
+            units = declared_units(inlet.info(wait))
+            offset = float(inlet.time_correction(wait))
+            if self.marker_query is not None and self._marker_inlet is None:
+                minfo = resolve(self.marker_query, timeout)
+                if minfo.channel_format() != pylsl.cf_string:
+                    raise ValueError(f"Expected a string marker stream for {self.marker_query!r}")
+                markers = pylsl.StreamInlet(minfo, recover=True)
+                markers.open_stream(wait)
+                self._marker_offset = float(markers.time_correction(wait))
+                self._marker_inlet = markers
+        except (LslTimeout, LostError) as exc:
+            raise TimeoutError(
+                f"{self.name} was found but did not answer within {wait:g} s"
+            ) from exc
+        self._inlet, self.units, self._offset = inlet, units, offset
         self.n_channels = int(info.channel_count())
         self.source_id = info.source_id()
         self._uid = info.uid()
-        self._inlet = pylsl.StreamInlet(info, max_buflen=360, recover=True)
-        self._inlet.open_stream(timeout)
-        full = self._inlet.info(timeout)
-        self.units = declared_units(full)
-        self._offset = float(self._inlet.time_correction(timeout))
-        if self.marker_query is not None and self._marker_inlet is None:
-            minfo = resolve(self.marker_query, timeout)
-            if minfo.channel_format() != pylsl.cf_string:
-                raise ValueError(f"Expected a string marker stream for {self.marker_query!r}")
-            self._marker_inlet = pylsl.StreamInlet(minfo, recover=True)
-            self._marker_inlet.open_stream(timeout)
-            self._marker_offset = float(self._marker_inlet.time_correction(timeout))
         self._last_data = pylsl.local_clock()
         log.info(
             "connected to %s (%d channels, %g Hz, clock offset %.3g ms)",
@@ -290,7 +313,7 @@ class LslSource:
         )
 
     def _reconnect(self, timeout: float) -> None:
-        """Look for the stream again (within ``timeout``); keeps trying on later reads."""
+        """Look for the stream again (for ``timeout`` s); later reads keep trying."""
         pylsl = _lsl()
         if self._inlet is not None:
             self._inlet.close_stream()
@@ -298,7 +321,7 @@ class LslSource:
             log.warning("%s stopped; waiting for it to come back", self.name)
         n_channels = self.n_channels
         try:
-            self.connect(timeout)
+            self.connect(timeout, answer_timeout=2.0)
         except TimeoutError:
             return
         if self.n_channels != n_channels:

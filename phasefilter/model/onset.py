@@ -28,6 +28,9 @@ DEFAULT_THRESHOLD_FRACTION = 0.1
 #: A threshold for noisy streams is at least this many times the norm of the sensor noise std
 #: (jitter at rest then starts a trial with odds of a 7-sigma event for three DoFs).
 ONSET_NOISE_FACTOR = 4.0
+#: The rest window may spread this fraction of the threshold before the detector warns that
+#: the stream did not start at rest (3/4: noise at a noise-robust threshold stays below it).
+REST_SPREAD_FRACTION = 0.75
 #: Seconds of samples averaged into the rest pose.
 DEFAULT_REST_WINDOW = 0.2
 
@@ -73,7 +76,8 @@ class OnsetDetector:
     Warns
     -----
     UserWarning
-        When the samples of the rest window already spread more than half the threshold:
+        When the samples of the rest window already spread more than ``REST_SPREAD_FRACTION``
+        of the threshold:
         the stream did not start at rest, and the onset may lie before its first sample.
     """
 
@@ -123,7 +127,7 @@ class OnsetDetector:
         if not self._checked:
             self._checked = True
             spread = np.nanmax(np.linalg.norm(np.nan_to_num(np.array(self._rest) - rest), axis=1))
-            if spread > 0.5 * self.threshold:
+            if spread > REST_SPREAD_FRACTION * self.threshold:
                 warnings.warn(
                     f"The stream does not start at rest: it moved {spread:.4g} (threshold "
                     f"{self.threshold:.4g}) within its first {self.rest_window:.4g} s, so the "

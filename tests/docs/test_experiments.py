@@ -153,3 +153,12 @@ def test_bench_kernel_quick_prints_every_target():
     assert all(r[2].endswith(("met", "missed")) for r in targets)
     assert all(float(r[1]) > 0 for r in rows)
     assert [r[0] for r in table_rows(scaling)] == ["K", "K", "A", "A"]
+
+
+def test_bench_serve_quick_loses_nothing_and_reports_the_latency_target():
+    pytest.importorskip("pylsl")
+    text = load("bench_serve").main(["--quick"])
+    (row,) = table_rows(text)
+    assert row[0] == "grid" and int(row[1]) > 300
+    assert int(row[3]) == 0 and int(row[1]) == int(row[2])  # every sample answered
+    assert 0 < float(row[4]) <= float(row[5]) and row[7] in ("met", "missed")

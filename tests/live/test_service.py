@@ -33,9 +33,7 @@ def test_outputs_equal_filter_session_on_the_samples_after_the_onset(live_librar
     assert all(o.status == "filtered" for o in started)
     ts = np.array([o.t for o in started])
     np.testing.assert_allclose(ts, t[t >= onset] - onset, atol=1e-12)
-    ref = pf.filter_session(
-        live_library, pf.Session(ts, np.array([o.y for o in started])), method
-    )
+    ref = pf.filter_session(live_library, pf.Session(ts, np.array([o.y for o in started])), method)
     got = np.array([o.table for o in started])  # (n, tasks, PER_TASK)
     np.testing.assert_allclose(got[:, :, 0], np.exp(ref.log_probabilities), atol=1e-9)
     np.testing.assert_allclose(got[:, :, 1], ref.phase_mean, atol=1e-9)
@@ -81,9 +79,7 @@ def test_markers_and_reset_start_new_trials(live_library):
     gap = t1[-1] + 0.5
     t, y = np.concatenate([t1, t2 + gap]), np.concatenate([y1, y2])
     sink = CollectSink()
-    service = Service(
-        live_library, ArraySource(t, y, markers=[(gap - 0.1, "reset")]), [sink]
-    )
+    service = Service(live_library, ArraySource(t, y, markers=[(gap - 0.1, "reset")]), [sink])
     stats = service.run()
     assert stats.n_trials == 2 and stats.n_markers == 1
     trial = np.array([o.trial for o in sink.outputs])
@@ -138,9 +134,7 @@ def test_recording_holds_every_trial_and_its_onset(live_library, tmp_path):
     gap = t1[-1] + 0.5
     t, y = np.concatenate([t1, t2 + gap]), np.concatenate([y1, y2])
     sink, recorder = CollectSink(), RecorderSink(tmp_path / "rec")
-    Service(
-        live_library, ArraySource(t, y, markers=[(gap - 0.1, "reset")]), [sink, recorder]
-    ).run()
+    Service(live_library, ArraySource(t, y, markers=[(gap - 0.1, "reset")]), [sink, recorder]).run()
     assert [p.name for p in recorder.paths] == ["trial-001.csv", "trial-002.csv"]
     for k, (tk, yk) in enumerate(((t1, y1), (t2, y2))):
         session = pf.Session.load(recorder.paths[k])

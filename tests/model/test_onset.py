@@ -66,3 +66,18 @@ def test_a_stream_that_does_not_start_at_rest_warns(toy_data):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a stream that starts at rest does not warn
         detect_onset(rested.t, rested.human, threshold)
+
+
+def test_sensor_noise_at_rest_neither_starts_nor_warns_at_the_noise_robust_threshold():
+    from phasefilter.model.onset import noise_robust_threshold
+
+    sigma = 0.005
+    threshold = noise_robust_threshold(0.001, np.full(3, sigma))
+    assert threshold == pytest.approx(4 * sigma * np.sqrt(3))
+    rng = np.random.default_rng(3)
+    t = np.arange(500) * 0.01
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _ in range(20):
+            y = 0.3 + rng.normal(0.0, sigma, (t.size, 3))
+            assert detect_onset(t, y, threshold) is None
