@@ -38,13 +38,14 @@ TARGETS_MS = {"median": 2.0, "p99": 5.0}
 RATE_HZ = 100.0
 
 
-def receive(name: str, stop: threading.Event, out: list) -> None:
+def receive(name: str, stop: threading.Event, connected: threading.Event, out: list) -> None:
     """Append (arrival, stamp) of every sample of LSL stream ``name`` to ``out``."""
     import pylsl
 
     info = pylsl.resolve_byprop("name", name, 1, 30.0)[0]
     inlet = pylsl.StreamInlet(info)
     inlet.open_stream(30.0)
+    connected.set()
     while not stop.is_set():
         _, stamps = inlet.pull_chunk(timeout=0.05, min_samples=1)
         now = pylsl.local_clock()
@@ -78,11 +79,12 @@ def run_one(library_path: Path, method: str, seconds: float, seed: int) -> list:
         text=True,
     )  # fmt: skip
     received: list = []
-    stop = threading.Event()
-    receiver = threading.Thread(target=receive, args=(f"{name}-belief", stop, received))
+    stop, connected = threading.Event(), threading.Event()
+    receiver = threading.Thread(target=receive, args=(f"{name}-belief", stop, connected, received))
     receiver.start()
     assert player.wait_for_consumers(30.0), "the service did not connect"
-    time.sleep(1.0)  # the service and the receiver finish connecting
+    assert connected.wait(30.0), "the receiver did not connect"
+    time.sleep(1.0)  # the service finishes connecting (clock offsets, markers)
     player.play()
     pushed = len(player.stamps)
     end = time.monotonic() + 10.0

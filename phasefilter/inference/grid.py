@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -117,6 +117,7 @@ class GridBank:
         gate: float | None = DEFAULT_GATE,
     ) -> None:
         self.models = tuple(models)
+        self._maps: dict[int, tuple[GridFilterState, Any]] = {}  # see _full_map
         self.gate = check_gate(gate)
         warm_up()  # load the compiled kernel now, not on the first sample
         self.rule = check_choice(rule, "rule", RULES)
@@ -236,7 +237,20 @@ class GridBank:
 
     def phase_map(self, state: GridFilterState, k: int) -> PhaseMap:
         """The continuous alpha posterior of task ``k`` as a phase map."""
-        return self.alpha_posterior(state, k).phase_map(self.models[k].duration)[0]
+        return self._full_map(state, k)[0]
+
+    def _full_map(self, state: GridFilterState, k: int) -> tuple[PhaseMap, NDArray[np.intp]]:
+        """Task ``k``'s refined phase map and its components' nodes, built once per state.
+
+        The belief's timing, the edge check and the robot prediction after one sample all
+        need it; states are immutable, so the latest state's map is kept per task.
+        """
+        memo = self._maps.get(k)
+        if memo is not None and memo[0] is state:
+            return memo[1]
+        value = self.alpha_posterior(state, k).phase_map(self.models[k].duration)
+        self._maps[k] = (state, value)
+        return value
 
     def _hypothesis(self, state: GridFilterState, k: int, i: int) -> tuple[FloatArray, FloatArray]:
         h = k * self.n_alpha + i
@@ -258,10 +272,12 @@ class GridBank:
     ) -> FloatArray:
         """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
         model = self.models[k]
-        post = self.alpha_posterior(state, k)
         if average:
-            pm, node = post.phase_map(model.duration, PREDICTION_COMPONENTS)
+            full, nodes = self._full_map(state, k)
+            pm, representative = full.compressed(PREDICTION_COMPONENTS, nodes)
+            node = nodes[representative]
         else:
+            post = self.alpha_posterior(state, k)
             pm, node = PhaseMap.constant(post.map_alpha, model.duration), [post.map_index]
         mean_r = model.robot_mean_given_human(state.mean[k * self.n_alpha + np.asarray(node)])
         psi = self.basis(pm.component_phases(t))  # (C, n_t, N)

@@ -271,6 +271,7 @@ class Service:
         TimeoutError
             No source within ``connect_timeout``.
         """
+        self._warm_up()
         self.source.connect(connect_timeout)
         self._check_source()
         previous = self._install_signals() if handle_signals else None
@@ -295,11 +296,24 @@ class Service:
                     else:
                         self._on_sample(event)
         finally:
+            self._summarise_trial()
             self._close(opened)
             if previous is not None:
                 for sig, handler in previous.items():
                     signal.signal(sig, handler)
         return self.stats(time.monotonic() - start)
+
+    def _warm_up(self) -> None:
+        """Run one update, belief and prediction on a scratch filter.
+
+        Imports and compiled kernels then load now, not at the first sample of the first trial.
+        """
+        scratch = OnlineFilter(self.library, self.filter.method)
+        model = self.library[self.library.names[0]]
+        y0 = model.predict_phase(np.array([0.0])).human.mean[0]
+        scratch.update(0.0, y0)
+        task_table(scratch.belief)
+        scratch.predict_robot_mean(self.horizon)
 
     def _check_source(self) -> None:
         """One-line errors for a stream that cannot be the library's human DoFs."""
@@ -340,7 +354,25 @@ class Service:
             raise failure
 
     # --------------------------------------------------------------- trials
+    def _summarise_trial(self) -> None:
+        """One log line on the trial that ends: what the filter made of it."""
+        belief = self.filter.belief
+        if belief.n_samples == 0:
+            return
+        task = belief.task
+        log.info(
+            "trial %d: %s (p = %.2f), phase %.2f, alpha %.3f +- %.3f after %d samples",
+            self._trial,
+            task,
+            belief.probabilities[task],
+            belief.phase().value,
+            belief.alpha[task].value,
+            belief.alpha[task].std,
+            belief.n_samples,
+        )
+
     def _new_trial(self) -> None:
+        self._summarise_trial()
         self._reset_requested.clear()
         self.filter.reset()
         self._trial += 1
