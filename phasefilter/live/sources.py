@@ -184,6 +184,11 @@ def _lsl() -> Any:
     return pylsl
 
 
+def _predicate(query: str) -> str:
+    """The LSL query matching a stream by name or by type."""
+    return f"name='{query}' or type='{query}'"
+
+
 def resolve(query: str, timeout: float) -> Any:
     """The first LSL stream whose name or type is ``query`` (a ``pylsl.StreamInfo``).
 
@@ -195,7 +200,14 @@ def resolve(query: str, timeout: float) -> Any:
     pylsl = _lsl()
     if not query or "'" in query:
         raise ValueError(f"Expected a stream name or type without quotes, got {query!r}")
-    found = pylsl.resolve_bypred(f"name='{query}' or type='{query}'", 1, timeout)
+    # a continuous resolver, polled: pylsl's one-shot resolve can block for seconds longer
+    # than its timeout (seen here: 5.5 s for 0.5 s)
+    resolver = pylsl.ContinuousResolver(pred=_predicate(query))
+    end = time.monotonic() + timeout
+    found = resolver.results()
+    while not found and time.monotonic() < end:
+        time.sleep(min(POLL_S, max(end - time.monotonic(), 0.0)))
+        found = resolver.results()
     if not found:
         raise TimeoutError(f"No LSL stream named or typed {query!r} found within {timeout:g} s")
     by_name = [info for info in found if info.name() == query]
@@ -256,28 +268,28 @@ class LslSource:
         self._marker_offset = 0.0
         self._uid = ""
         self._last_data = 0.0
+        self._resolver: Any = None
 
-    def connect(self, timeout: float, *, answer_timeout: float | None = None) -> None:
+    def connect(self, timeout: float) -> None:
         """Find the stream (and the marker stream) and open inlets; measure the clock offset.
-
-        Parameters
-        ----------
-        timeout : float
-            Seconds to wait for the stream to be there.
-        answer_timeout : float, optional
-            Seconds to wait for it to answer once found (default ``timeout``, at least 1).
 
         Raises
         ------
         TimeoutError
-            No such stream, or it did not answer.
+            No such stream within ``timeout`` seconds, or it did not answer.
         """
+        self._open(resolve(self.query, timeout), max(timeout, 1.0))
+        if self._resolver is None:  # watches the stream's comings and goings, never blocks
+            self._resolver = _lsl().ContinuousResolver(
+                pred=_predicate(self.query), forget_after=1.0
+            )
+
+    def _open(self, info: Any, wait: float) -> None:
+        """Open an inlet on ``info`` (and the marker stream's once), ``wait`` s for answers."""
         from pylsl.util import LostError
         from pylsl.util import TimeoutError as LslTimeout
 
         pylsl = _lsl()
-        info = resolve(self.query, timeout)
-        wait = max(timeout if answer_timeout is None else answer_timeout, 1.0)
         if info.channel_format() == pylsl.cf_string:
             raise ValueError(
                 f"Expected a numeric LSL stream for {self.query!r}, got a string stream"
@@ -288,7 +300,7 @@ class LslSource:
             units = declared_units(inlet.info(wait))
             offset = float(inlet.time_correction(wait))
             if self.marker_query is not None and self._marker_inlet is None:
-                minfo = resolve(self.marker_query, timeout)
+                minfo = resolve(self.marker_query, wait)
                 if minfo.channel_format() != pylsl.cf_string:
                     raise ValueError(f"Expected a string marker stream for {self.marker_query!r}")
                 markers = pylsl.StreamInlet(minfo, recover=True)
@@ -312,16 +324,23 @@ class LslSource:
             1e3 * self._offset,
         )
 
-    def _reconnect(self, timeout: float) -> None:
-        """Look for the stream again (for ``timeout`` s); later reads keep trying."""
+    def _reconnect(self) -> None:
+        """Close a lost inlet; open one on the stream once it is advertised again.
+
+        Never blocks for long: the continuous resolver says what is there now; a stream that
+        is found but does not answer is tried again on a later read.
+        """
         pylsl = _lsl()
         if self._inlet is not None:
             self._inlet.close_stream()
             self._inlet = None
             log.warning("%s stopped; waiting for it to come back", self.name)
+        found = [info for info in self._resolver.results() if info.uid() != self._uid]
+        if not found:
+            return
         n_channels = self.n_channels
         try:
-            self.connect(timeout, answer_timeout=2.0)
+            self._open(found[0], 2.0)
         except TimeoutError:
             return
         if self.n_channels != n_channels:
@@ -338,9 +357,7 @@ class LslSource:
 
     def _still_there(self) -> bool:
         """Whether the stream of the open inlet is still advertised (by its uid)."""
-        pylsl = _lsl()
-        found = pylsl.resolve_bypred(f"name='{self.query}' or type='{self.query}'", 1, POLL_S)
-        return any(info.uid() == self._uid for info in found)
+        return any(info.uid() == self._uid for info in self._resolver.results())
 
     def read(self, timeout: float) -> list[Sample | Marker]:
         """The samples and markers that arrived, in stamp order (waits at most ``timeout``)."""
@@ -348,13 +365,14 @@ class LslSource:
         from pylsl.util import LostError
 
         if self._inlet is None:
-            self._reconnect(timeout)
+            self._reconnect()
             if self._inlet is None:
+                time.sleep(timeout)
                 return []
         try:
             values, stamps = self._inlet.pull_chunk(timeout=timeout, min_samples=1)
         except LostError:
-            self._reconnect(timeout)
+            self._reconnect()
             return []
         events: list[Sample | Marker] = [
             Sample(float(s) + self._offset, np.asarray(v, dtype=np.float64))
@@ -367,7 +385,7 @@ class LslSource:
             if self._still_there():
                 self._last_data = now  # a pause, not a lost stream: keep the inlet
             else:
-                self._reconnect(timeout)
+                self._reconnect()
         if self._marker_inlet is not None:
             try:
                 texts, mstamps = self._marker_inlet.pull_chunk(timeout=0.0)
@@ -385,4 +403,4 @@ class LslSource:
         for inlet in (self._inlet, self._marker_inlet):
             if inlet is not None:
                 inlet.close_stream()
-        self._inlet = self._marker_inlet = None
+        self._inlet = self._marker_inlet = self._resolver = None

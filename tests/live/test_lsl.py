@@ -65,6 +65,7 @@ def serve_in_thread(service: Service, **kwargs) -> tuple[threading.Thread, dict]
     return thread, result
 
 
+@pytest.mark.slow  # real time: a trial played at its rate
 def test_served_beliefs_equal_filter_session_on_the_same_samples(live_library, unique_name):
     t, y = stream_at_rest(live_library.names[0], seed=21)
     player = LslPlayer(t, y, unique_name, source_id=unique_name)
@@ -107,6 +108,7 @@ def test_served_beliefs_equal_filter_session_on_the_same_samples(live_library, u
 
 
 # the replay resumes where it stopped, seconds later: the movement fits no task after the gap
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:.*outliers for every task")
 def test_a_stream_that_stops_is_waited_for_and_reconnected(live_library, unique_name, tmp_path):
     t, y = stream_at_rest(live_library.names[1], seed=22)
@@ -158,6 +160,7 @@ def test_no_stream_is_a_timeout_naming_it(live_library, unique_name):
         Service(live_library, LslSource(unique_name), []).run(connect_timeout=0.5)
 
 
+@pytest.mark.slow  # real time: a trial played at its rate
 def test_a_marker_stream_starts_trials(live_library, unique_name):
     t1, y1 = stream_at_rest(live_library.names[0], seed=25)
     t2, y2 = stream_at_rest(live_library.names[2], seed=26)
