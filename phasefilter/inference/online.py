@@ -44,6 +44,7 @@ FloatArray = NDArray[np.float64]
 #: The gate warning needs more than this many gated samples (and half of all).
 GATE_WARN_AFTER = 10
 
+
 @dataclass(frozen=True, slots=True)
 class FilterHistory:
     """Beliefs over time, one row per sample (``OnlineFilter(record=True)``).

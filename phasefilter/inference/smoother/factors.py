@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from phasefilter.inference.kalman import process_noise
+from phasefilter.inference.robust import gate_threshold
 from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module
 
 FloatArray = NDArray[np.float64]
@@ -145,12 +146,14 @@ def custom_factor(
     dims: Sequence[int],
     n_error: int,
     evaluate: Callable[[list[FloatArray], bool], tuple[FloatArray, list[FloatArray] | None]],
+    noise: Any = None,
 ) -> Any:
-    """A ``gtsam.CustomFactor`` with unit noise around a whitened Python error.
+    """A ``gtsam.CustomFactor`` around a whitened Python error.
 
     ``evaluate(values, want_jacobians)`` gets the keys' vectors in order and returns the
     error (n_error,) and, when asked, one Jacobian block (n_error, dims[i]) per key; both
     are validated here, so a mistake raises ``ValueError`` instead of crashing gtsam.
+    ``noise``: unit noise (default), or e.g. :func:`gated_noise`.
     """
     gtsam = gtsam_module()
     keys = [int(k) for k in keys]
@@ -166,7 +169,100 @@ def custom_factor(
                 jacobians[i] = block
         return error
 
-    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(n_error), keys, error_function)
+    noise = gtsam.noiseModel.Unit.Create(n_error) if noise is None else noise
+    return gtsam.CustomFactor(noise, keys, error_function)
+
+
+def gate_radius(n_error: int, gate: float) -> float:
+    """The whitened error norm beyond which ``n_error`` rows count as an outlier.
+
+    The square root of the gate's chi-square quantile (``sqrt(chdtri(n_error, gate))``), the
+    online estimators' gate (:mod:`phasefilter.inference.robust`) in the factor graph.
+    """
+    return float(np.sqrt(gate_threshold(n_error, gate)))
+
+
+#: gtsam's m-estimator of a robust observation factor. Truncated least squares is the gate:
+#: Gaussian within :func:`gate_radius`, a constant cost (zero weight) beyond. Huber was
+#: tried first: its bounded but non-zero pull let 2 spikes raise the batch phase RMSE up to
+#: 4.9 times its clean twin's (12 sessions; truncated: at most 1.05 times).
+ESTIMATOR = "TruncatedLeastSquares"
+
+
+def gated_noise(n_error: int, gate: float) -> Any:
+    """Unit noise under gtsam's ``ESTIMATOR`` (``noiseModel.Robust``) at the gate's radius."""
+    gtsam = gtsam_module()
+    estimator = getattr(gtsam.noiseModel.mEstimator, ESTIMATOR).Create(gate_radius(n_error, gate))
+    return gtsam.noiseModel.Robust.Create(estimator, gtsam.noiseModel.Unit.Create(n_error))
+
+
+def observation_factor(problem: TaskProblem, rows: NDArray[np.intp], key: int) -> Any:
+    """One sample's observed rows as a robust factor over ``eps`` and its phase state.
+
+    Parameters
+    ----------
+    rows : array of int, shape (m,)
+        Rows (into ``problem.rows``) of one sample.
+    key : int
+        Number of that sample's phase-state key.
+    """
+    w_key, x_key, _ = graph_keys()
+    n_error = rows.size
+
+    def evaluate(values: list[FloatArray], jac: bool) -> tuple[FloatArray, list | None]:
+        eps, x = values
+        error, d_z, d_eps = observation_terms(problem, rows, np.full(n_error, x[0]), eps)
+        if not jac:
+            return error, None
+        d_x = np.zeros((n_error, 2))
+        d_x[:, 0] = d_z
+        return error, [d_eps, d_x]
+
+    noise = gated_noise(n_error, problem.gate)
+    return custom_factor([w_key, x_key(int(key))], [problem.rank, 2], n_error, evaluate, noise)
+
+
+#: A sample whose whitened error at the start values is below this fraction of the gate's
+#: radius shares a Gaussian segment factor (equal to its robust factor while its error stays
+#: inside the radius); the others get a robust factor each.
+SUSPECT_FRACTION = 0.5
+
+
+def suspect_samples(problem: TaskProblem, z: FloatArray, eps: FloatArray) -> NDArray[np.bool_]:
+    """Which samples need a robust factor of their own, judged at the start values.
+
+    Parameters
+    ----------
+    z : array, shape (n_samples,)
+        Start phase of every sample.
+    eps : array, shape (rank,)
+        Start (whitened) weights.
+
+    Returns
+    -------
+    array of bool, shape (n_samples,)
+        True where the sample's whitened error norm is at least ``SUSPECT_FRACTION`` of
+        the gate's radius for its number of observed components (or not finite).
+    """
+    sample = problem.rows[0]
+    suspect = np.zeros(problem.t.size, dtype=bool)
+    if sample.size == 0:
+        return suspect
+    error, _, _ = observation_terms(problem, np.arange(sample.size), z[sample], eps)
+    norm2 = np.bincount(sample, weights=error**2, minlength=problem.t.size)
+    count = np.bincount(sample, minlength=problem.t.size)
+    seen = count > 0
+    limit = np.zeros(problem.t.size)
+    limit[seen] = [SUSPECT_FRACTION * gate_radius(int(c), problem.gate) for c in count[seen]]
+    suspect[seen] = ~(np.sqrt(norm2[seen]) < limit[seen])  # NaN counts as suspect
+    return suspect
+
+
+def sample_rows(problem: TaskProblem) -> list[tuple[int, NDArray[np.intp]]]:
+    """``(sample, its observed rows)`` for every sample with an observation."""
+    sample = problem.rows[0]
+    cuts = np.flatnonzero(np.diff(sample)) + 1
+    return [(int(sample[g[0]]), g) for g in np.split(np.arange(sample.size), cuts) if g.size]
 
 
 def graph_keys() -> tuple[int, Callable[[int], int], int]:
@@ -229,9 +325,12 @@ def segment_factor(
 
 
 def constant_factor(
-    problem: TaskProblem, rows: NDArray[np.intp], alpha: float | None = None
+    problem: TaskProblem, rows: NDArray[np.intp], alpha: float | None = None, noise: Any = None
 ) -> Any:
-    """One factor of observation rows under ``z = alpha t / D`` (alpha a variable or known)."""
+    """One factor of observation rows under ``z = alpha t / D`` (alpha a variable or known).
+
+    ``noise`` as in :func:`custom_factor` (robust for one sample's rows).
+    """
     w_key, _, a_key = graph_keys()
     tau = problem.t[problem.rows[0][rows]] / problem.model.duration
     n_error = rows.size
@@ -246,7 +345,7 @@ def constant_factor(
 
     keys = [w_key] + ([a_key] if alpha is None else [])
     dims = [problem.rank] + ([1] if alpha is None else [])
-    return custom_factor(keys, dims, n_error, evaluate)
+    return custom_factor(keys, dims, n_error, evaluate, noise)
 
 
 def row_segments(problem: TaskProblem, size: int) -> list[tuple[NDArray[np.intp], NDArray]]:

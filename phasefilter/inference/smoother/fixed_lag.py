@@ -17,7 +17,9 @@ from phasefilter.inference.smoother.factors import (
     clipped_log_rate,
     graph_keys,
     motion_whitener,
+    observation_factor,
     segment_factor,
+    suspect_samples,
     unit_noise,
 )
 from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module, make_problem
@@ -218,13 +220,22 @@ class _LagTask:
                 self.base.prior_mean,
                 self.base.prior_cov,
                 self.base.rate_noise,
+                self.base.gate,
             )
             states, local = np.array([i - 1, i]), np.array([0, 1])
             whitener = motion_whitener(
                 problem, clipped_log_rate(problem, self.last[1:2]), np.array([dt])
             )
         rows = np.arange(problem.n_observed)
-        if states.size > 1 or rows.size:
+        robust = False  # a sample that looks like an outlier gets a gated factor of its own
+        if problem.gate > 0 and rows.size:
+            eps = np.zeros(problem.rank) if i == 0 else self.smoother.calculateEstimateVector(w_key)
+            robust = bool(suspect_samples(problem, np.full(states.size, x_new[0]), eps)[-1])
+        if robust:
+            if states.size > 1:
+                factors.add(segment_factor(problem, local, rows[:0], whitener, states))
+            factors.add(observation_factor(problem, rows, i))
+        elif states.size > 1 or rows.size:
             factors.add(segment_factor(problem, local, rows, whitener, states))
         stamps.insert((w_key, t))
         stamps.insert((x_key(i), t))

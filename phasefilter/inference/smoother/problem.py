@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from phasefilter.inference.kalman import KalmanBank
+from phasefilter.inference.robust import DEFAULT_GATE, check_gate
 from phasefilter.model.promp import InteractionProMP
 
 FloatArray = NDArray[np.float64]
@@ -60,6 +61,10 @@ class TaskProblem:
         Prior of the first phase state ``(z, log zdot)`` at ``t[0]`` (variable timing).
     rate_noise : float
         ``q`` of the log rate (1/s).
+    gate : float
+        Tail probability of the outlier gate (:mod:`phasefilter.inference.robust`): a
+        sample's observation is then a robust factor (gtsam's truncated least squares at the
+        chi-square quantile of this tail: an outlier gets zero weight), 0 a Gaussian one.
     """
 
     model: InteractionProMP
@@ -69,6 +74,7 @@ class TaskProblem:
     prior_mean: FloatArray
     prior_cov: FloatArray
     rate_noise: float
+    gate: float = 0.0
     rows: tuple[FloatArray, FloatArray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -113,8 +119,9 @@ def make_problem(
     onset_std: float | None = None,
     rate_noise: float | None = None,
     rate_std: float | None = None,
+    gate: float | None = DEFAULT_GATE,
 ) -> TaskProblem:
-    """The graph data of one task; the phase prior and ``q`` are the Kalman filter's."""
+    """The graph data of one task; the phase prior, ``q`` and the gate are the Kalman filter's."""
     options = {
         key: value
         for key, value in (("onset_std", onset_std), ("rate_noise", rate_noise))
@@ -131,4 +138,5 @@ def make_problem(
         state.mean[0, :2].copy(),
         state.cov[0, :2, :2].copy(),
         float(bank.rate_noise[0]),
+        check_gate(gate),
     )

@@ -22,11 +22,15 @@ from phasefilter.inference.kalman import KalmanBank
 from phasefilter.inference.smoother.factors import (
     clipped_log_rate,
     constant_factor,
+    gated_noise,
     graph_keys,
     motion_log_normalizer,
     motion_whitener,
+    observation_factor,
     row_segments,
+    sample_rows,
     segment_factor,
+    suspect_samples,
     unit_noise,
 )
 from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module, make_problem
@@ -108,10 +112,16 @@ def build_graph(
             graph.add(gtsam.PriorFactorVector(a_key, np.array([model.alpha_mean]), noise))
             initial.insert(a_key, np.array([model.alpha_mean]))
             log_norm += -0.5 * np.log(2 * np.pi * model.alpha_std**2)
-        rows = np.arange(problem.n_observed)
-        for chunk in np.array_split(rows, max(1, int(np.ceil(rows.size / (4 * segment))))):
-            if chunk.size:
-                graph.add(constant_factor(problem, chunk, alpha))
+        if problem.gate > 0:  # a robust factor per sample
+            for _, rows in sample_rows(problem):
+                graph.add(
+                    constant_factor(problem, rows, alpha, gated_noise(rows.size, problem.gate))
+                )
+        else:
+            rows = np.arange(problem.n_observed)
+            for chunk in np.array_split(rows, max(1, int(np.ceil(rows.size / (4 * segment))))):
+                if chunk.size:
+                    graph.add(constant_factor(problem, chunk, alpha))
         return Graph(problem, timing, graph, initial, float(log_norm), alpha)
     if init_states is None:
         rate = np.exp(problem.prior_mean[1])
@@ -135,8 +145,21 @@ def build_graph(
     log_norm += motion_log_normalizer(whitener)
     for i in range(n):
         initial.insert(x_key(i), init_states[i].copy())
+    # robust: samples that look like outliers at the start get a gated factor each; the
+    # others share Gaussian segments (the same as gated ones while their errors stay small)
+    suspect = (
+        suspect_samples(problem, init_states[:, 0], eps0)
+        if problem.gate > 0
+        else np.zeros(n, dtype=bool)
+    )
+    own = suspect[problem.rows[0]]
     for states, rows in row_segments(problem, segment):
-        graph.add(segment_factor(problem, states, rows, whitener[states[:-1]]))
+        rows = rows[~own[rows]]
+        if states.size > 1 or rows.size:
+            graph.add(segment_factor(problem, states, rows, whitener[states[:-1]]))
+    for sample, rows in sample_rows(problem):
+        if suspect[sample]:
+            graph.add(observation_factor(problem, rows, sample))
     return Graph(problem, timing, graph, initial, float(log_norm), None)
 
 
