@@ -391,7 +391,12 @@ def smooth(
         and its reason in ``result.failures`` (with a warning for a failure); it never takes
         the call down.
     **options
-        ``onset_std``, ``rate_noise``, ``rate_std``: as for the Kalman filter.
+        ``onset_std``, ``rate_noise``, ``rate_std``, ``gate``: as for the Kalman filter. The
+        ``gate`` (default :data:`phasefilter.inference.robust.DEFAULT_GATE`; 0 switches it
+        off) also acts in the graph: a sample that looks like an outlier at the start values
+        gets a factor of its own under gtsam's truncated least squares at the gate's
+        chi-square radius, so a spike weighs nothing (as if not seen), while plausible errors
+        stay exactly Gaussian.
 
     Returns
     -------
