@@ -65,6 +65,16 @@ def serve_in_thread(service: Service, **kwargs) -> tuple[threading.Thread, dict]
     return thread, result
 
 
+def finish(service: Service, thread: threading.Thread, result: dict, n: int) -> None:
+    """Wait (10 s at most) until ``n`` samples are served, stop, and surface any error."""
+    end = time.monotonic() + 10.0
+    while service.stats().n_samples < n and time.monotonic() < end:
+        time.sleep(0.05)
+    service.stop()
+    thread.join(10.0)
+    assert "error" not in result, result.get("error")
+
+
 @pytest.mark.slow  # real time: a trial played at its rate
 def test_served_beliefs_equal_filter_session_on_the_same_samples(live_library, unique_name):
     t, y = stream_at_rest(live_library.names[0], seed=21)
@@ -126,12 +136,7 @@ def test_a_stream_that_stops_is_waited_for_and_reconnected(live_library, unique_
     second = LslPlayer(t[half:] - t[half], y[half:], unique_name)
     assert second.wait_for_consumers(10.0)  # the service found it again
     second.play()
-    end = time.monotonic() + 10.0
-    while service.stats().n_samples < t.size and time.monotonic() < end:
-        time.sleep(0.05)
-    service.stop()
-    thread.join(10.0)
-    assert "error" not in result, result.get("error")
+    finish(service, thread, result, t.size)
     stats = result["stats"]
     assert stats.n_reconnects >= 1
     assert stats.n_samples == t.size and stats.n_trials == 1  # the gap is bridged, not a trial
@@ -176,12 +181,7 @@ def test_a_marker_stream_starts_trials(live_library, unique_name):
     assert player.wait_for_consumers(10.0)
     time.sleep(0.3)
     player.play()
-    end = time.monotonic() + 10.0
-    while service.stats().n_samples < t.size and time.monotonic() < end:
-        time.sleep(0.05)
-    service.stop()
-    thread.join(10.0)
-    assert "error" not in result, result.get("error")
+    finish(service, thread, result, t.size)
     trials = np.array([o.trial for o in sink.outputs])
     assert result["stats"].n_trials == 2
     # a marker applies when it is read: samples read with it, before it, may stay in the old
