@@ -44,6 +44,7 @@ def test_gate_radius_is_the_gates_chi_square_quantile():
     assert isinstance(noise, gtsam.noiseModel.Robust)
 
 
+@pytest.mark.slow
 def test_robust_factors_change_nothing_on_a_clean_session(library):
     # the right task's errors all lie within the gate's radius: the graph is the Gaussian one
     # (the wrong tasks' do not, and are only down-weighted further)
@@ -88,6 +89,7 @@ def test_a_1000_spike_neither_crashes_nor_moves_the_answer(library, method):
     assert np.isfinite(z.value) and z.std > 0
 
 
+@pytest.mark.slow
 def test_two_percent_spikes_keep_the_batch_phase_close_to_the_clean_twin(library):
     worse = []
     for seed in range(4):

@@ -23,6 +23,7 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "phasefilter", *args]
 
 
+@pytest.mark.slow  # two processes in real time
 def test_sigterm_mid_session_leaves_a_readable_recording(live_library, unique_name, tmp_path):
     library = live_library.save(tmp_path / "lib.npz")
     record, mcap = tmp_path / "rec", tmp_path / "beliefs.mcap"
