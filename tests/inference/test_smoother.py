@@ -447,3 +447,13 @@ def test_a_task_whose_optimisation_fails_is_reported_not_raised(library, monkeyp
     )
     with pytest.raises(ValueError, match="at least one task"), pytest.warns(UserWarning):
         sm.smooth(library, session, tasks="all")
+
+
+@pytest.mark.parametrize("method", ["batch", "fixed-lag"])
+def test_a_one_sample_session_gives_an_honest_answer(library, method):
+    name = library.names[0]
+    y = library[name].predict_phase(np.array([0.1])).human.mean
+    result = sm.smooth(library, pf.Session(np.array([0.3]), y), method)
+    assert max(result.probabilities.values()) < 0.9  # one sample cannot decide
+    z = result.phase(0.3, task=name)
+    assert abs(z.value - 0.1) < 3 * z.std and z.std > 0.01

@@ -66,6 +66,8 @@ def motion_whitener(problem: TaskProblem, log_rate: FloatArray, dt: FloatArray) 
 
     ``Q`` is the Kalman filter's at the given log rates with ``dt`` floored at ``DT_FLOOR``.
     """
+    if dt.size == 0:  # a one-sample session has no step
+        return np.zeros((0, 2, 2))
     mean = np.zeros((log_rate.size, 2))
     mean[:, 1] = log_rate
     Q = np.stack(
