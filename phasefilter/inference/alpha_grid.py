@@ -14,6 +14,7 @@ import functools
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -398,6 +399,31 @@ def warn_if_at_grid_edge(task: str, posterior: AlphaPosterior, stacklevel: int =
                 f"(alpha = {posterior.alphas[index]:.3g} holds {prob[index]:.0%}): the person "
                 f"is {how} than the grid covers; pass a larger widen= (or n_alpha=; --widen / "
                 "--n-alpha at the command line)",
+                UserWarning,
+                stacklevel=stacklevel,
+            )
+            return True
+    return False
+
+
+def warn_if_beyond_speeds(
+    task: str, alpha: Any, low: float, high: float, stacklevel: int = 3
+) -> bool:
+    """Warn (UserWarning) when an alpha estimate lies beyond the demonstrated speeds.
+
+    For estimators without an alpha grid (the Kalman filter, the Gaussian sum): ``alpha``
+    (an :class:`~phasefilter.inference.task_posterior.Estimate`) outside ``[low, high]``, the
+    span of the task's default alpha grid, means the person is faster (or slower) than
+    every demonstration, and the timing is extrapolated. Returns whether it warned.
+    """
+    value = float(alpha.value)
+    for beyond, how, edge in ((value < low, "slower", low), (value > high, "faster", high)):
+        if beyond:
+            warnings.warn(
+                f"The alpha estimate of {task!r} ({value:.3g} +- {float(alpha.std):.2g}) lies "
+                f"beyond the demonstrated speeds (alpha {low:.3g} to {high:.3g}): the person "
+                f"is {how} than every demonstration, so the timing is extrapolated (edge "
+                f"{edge:.3g})",
                 UserWarning,
                 stacklevel=stacklevel,
             )

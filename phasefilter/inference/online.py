@@ -29,7 +29,12 @@ from phasefilter._validation import (
     check_phase_times,
     check_scalar,
 )
-from phasefilter.inference.alpha_grid import AlphaPosterior, warn_if_at_grid_edge
+from phasefilter.inference.alpha_grid import (
+    AlphaPosterior,
+    alpha_grid,
+    warn_if_at_grid_edge,
+    warn_if_beyond_speeds,
+)
 from phasefilter.inference.belief import Belief
 from phasefilter.inference.protocol import DEFAULT_METHOD, make_estimator, options_of
 from phasefilter.inference.task_posterior import DEFAULT_AVERAGE
@@ -43,6 +48,8 @@ FloatArray = NDArray[np.float64]
 
 #: The gate warning needs more than this many gated samples (and half of all).
 GATE_WARN_AFTER = 10
+#: Estimators without an alpha grid have their speed checked every this many samples.
+SPEED_CHECK_EVERY = 10
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,6 +186,10 @@ class OnlineFilter:
         self.method = self.estimator.name
         #: The estimator's alpha posterior on its grid, where it has one (the edge check).
         self._alpha_posterior = getattr(self.estimator, "alpha_posterior", None)
+        #: Otherwise each task's demonstrated speeds: its default alpha grid's span.
+        self._speeds = [
+            (float(g.alphas[0]), float(g.alphas[-1])) for g in map(alpha_grid, self._models)
+        ]
         self.record = bool(record)
         self.reset()
 
@@ -273,6 +284,12 @@ class OnlineFilter:
             k = belief.index()
             post = self._alpha_posterior(state, k)
             self._edge_warned = warn_if_at_grid_edge(belief.names[k], post, stacklevel=3)
+        elif not self._edge_warned and self._n_samples % SPEED_CHECK_EVERY == 0:
+            k = belief.index()
+            name = belief.names[k]
+            self._edge_warned = warn_if_beyond_speeds(
+                name, belief.alpha[name], *self._speeds[k], stacklevel=3
+            )
         if self.record:
             self._records.append(self._record_row(t, y, belief))
         return self._belief

@@ -338,3 +338,21 @@ def test_a_belief_read_late_equals_one_read_at_once(library, toy_data, method):
     for clone in (pickle.loads(pickle.dumps(kept[-1])), copy.deepcopy(kept[-1])):
         assert {n: clone.phase(task=n) for n in clone.names} == read[-1][0]
         assert clone.probabilities == kept[-1].probabilities
+
+
+@pytest.mark.parametrize("method", ["kalman", "mixture"])
+def test_estimators_without_a_grid_warn_once_about_speeds_beyond_the_demos(library, method):
+    import warnings
+
+    rng = np.random.default_rng(5)
+    for duration, expected in ((1.0, 1), (3.0, 0)):  # 3x faster than nominal; nominal
+        demo = toy_trial("plate_handover", rng, duration=duration)
+        online = pf.OnlineFilter(library, method)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            for t, y in zip(demo.t, demo.human, strict=True):
+                online.update(t, y)
+        speed = [w for w in caught if "beyond the demonstrated speeds" in str(w.message)]
+        assert len(speed) == expected, (duration, [str(w.message) for w in caught])
+        if expected:
+            assert "faster than every demonstration" in str(speed[0].message)
