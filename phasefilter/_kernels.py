@@ -77,7 +77,7 @@ def _compiled() -> Any:
         return None
 
     @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-    def kernel(mean, cov, lead, psi, offsets, residual, r_diag, out_mean, out_cov, loglik):
+    def kernel(mean, cov, lead, psi, offsets, residual, r_diag, out_mean, out_cov, loglik, d2):
         B, n = mean.shape
         m = offsets.shape[0]
         L = lead.shape[2]
@@ -165,6 +165,7 @@ def _compiled() -> Any:
                     for j in range(n):
                         dst[j] = src[j] - a0 * u0[j] - a1 * u1[j] - a2 * u2[j]
             loglik[b] = -0.5 * quad - half_logdet - 0.5 * m * LOG_2PI
+            d2[b] = quad
         return True
 
     return kernel
@@ -200,6 +201,7 @@ def structured_update(
     residual: FloatArray,
     r_diag: FloatArray,
     out: tuple[FloatArray, FloatArray] | None = None,
+    d2: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """One Kalman step of each of B Gaussians on m observed components (structure above).
 
@@ -219,6 +221,10 @@ def structured_update(
         Noise variances.
     out : (array (B, n), array (B, n, n)), optional
         Buffers for the result (must not alias ``mean`` / ``cov``).
+    d2 : array, shape (B,), optional
+        Filled with each Gaussian's squared innovation distance ``v^T S^-1 v`` (what the
+        outlier gate tests, :func:`phasefilter.inference.robust.innovation_distance`), which
+        the update computes anyway.
 
     Returns
     -------
@@ -227,6 +233,10 @@ def structured_update(
     """
     kernel = _compiled()
     if kernel is None:
+        if d2 is not None:
+            from phasefilter.inference.robust import innovation_distance
+
+            d2[:] = innovation_distance(cov, lead, psi, offsets, residual, r_diag)
         return reference_update(mean, cov, lead, psi, offsets, residual, r_diag, out)
     if out is None:
         out = (np.empty_like(mean), np.empty_like(cov))
@@ -254,6 +264,7 @@ def structured_update(
         out[0],
         out[1],
         loglik,
+        np.empty(mean.shape[0]) if d2 is None else d2,
     )
     if not ok:  # let the reference raise its clear error
         return reference_update(mean, cov, lead, psi, offsets, residual, r_diag)

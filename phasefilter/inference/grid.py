@@ -183,15 +183,15 @@ class GridBank:
         residual = y[dofs][None, :] - np.einsum("bn,bmn->bm", psi, blocks)
         no_lead = np.empty((psi.shape[0], dofs.size, 0))
         offsets, noise = dofs * n_basis, self.noise_var[:, dofs]
-        joint = state.loglik + self.log_prior.reshape(-1)
-        outlier, _, _ = screen(
-            self.gate, state.cov, no_lead, psi, offsets, residual, noise, joint, self._task
-        )
-        if outlier:
-            return dataclasses.replace(state, t=t, n_outliers=state.n_outliers + 1)
+        # the update computes every hypothesis' innovation distance; the gate reads it
+        # (the update is thrown away for an outlier)
+        d2 = np.empty(psi.shape[0])
         mean, cov, increment = structured_update(
-            state.mean, state.cov, no_lead, psi, offsets, residual, noise
+            state.mean, state.cov, no_lead, psi, offsets, residual, noise, d2=d2
         )
+        joint = state.loglik + self.log_prior.reshape(-1)
+        if screen(self.gate, d2, joint, self._task, dofs.size)[0]:
+            return dataclasses.replace(state, t=t, n_outliers=state.n_outliers + 1)
         return GridFilterState(
             mean,
             cov,

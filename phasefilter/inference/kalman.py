@@ -369,15 +369,12 @@ class KalmanBank:
         h, lead, psi = observation_rows(self.basis, state.mean, dofs)
         residual = y[dofs][None, :] - h
         offsets, noise = N_PHASE_STATES + dofs * self.basis.n_basis, self.noise_var[:, dofs]
-        tasks = np.arange(self.n_tasks)
-        outlier, _, _ = screen(
-            self.gate, state.cov, lead, psi, offsets, residual, noise, state.loglik, tasks
-        )
-        if outlier:
-            return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
+        d2 = np.empty(self.n_tasks)  # filled by the update; the gate reads it
         mean, cov, increment = structured_update(
-            state.mean, state.cov, lead, psi, offsets, residual, noise
+            state.mean, state.cov, lead, psi, offsets, residual, noise, d2=d2
         )
+        if screen(self.gate, d2, state.loglik, np.arange(self.n_tasks), dofs.size)[0]:
+            return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
         return KalmanBankState(
             mean,
             cov,

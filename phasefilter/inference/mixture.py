@@ -247,15 +247,14 @@ class MixtureBank:
         residual = y[dofs][None, :] - h
         offsets = N_PHASE_STATES + dofs * self.basis.n_basis
         noise = self.noise_var_task[state.task][:, dofs]
-        outlier, ask, d2 = screen(
-            self.gate, state.cov, lead, psi, offsets, residual, noise, state.log_weight, state.task
+        all_d2 = np.empty(state.mean.shape[0])  # filled by the update; the gate reads it
+        mean, cov, increment = structured_update(
+            state.mean, state.cov, lead, psi, offsets, residual, noise, d2=all_d2
         )
+        outlier, ask, d2 = screen(self.gate, all_d2, state.log_weight, state.task, dofs.size)
         if outlier:
             return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
         stay = ask[d2 > gate_threshold(dofs.size, self.gate)] if self.gate else ask
-        mean, cov, increment = structured_update(
-            state.mean, state.cov, lead, psi, offsets, residual, noise
-        )
         # a heavy component the sample is an outlier for keeps its state (its weight pays)
         mean[stay], cov[stay] = state.mean[stay], state.cov[stay]
         new = dataclasses.replace(

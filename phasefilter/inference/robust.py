@@ -107,22 +107,26 @@ def gated(d2: FloatArray, n_components: int, gate: float) -> bool:
 
 def screen(
     gate: float,
-    cov: FloatArray,
-    lead: FloatArray,
-    psi: FloatArray,
-    offsets: NDArray[np.intp],
-    residual: FloatArray,
-    r_diag: FloatArray,
+    d2: FloatArray,
     log_weight: FloatArray,
     group: NDArray[np.intp],
+    n_components: int,
 ) -> tuple[bool, NDArray[np.intp], FloatArray]:
     """One sample through the gate: (an outlier?, the Gaussians asked, their ``d^2``).
 
-    The arrays are those of :func:`innovation_distance` for all B Gaussians; ``log_weight``
-    and ``group`` (shape (B,)) pick the :func:`candidates` asked. ``gate`` 0: nobody is asked.
+    Parameters
+    ----------
+    gate : float
+        Tail probability (0: nobody is asked, nothing is an outlier).
+    d2 : array, shape (B,)
+        Every Gaussian's squared innovation distance (:func:`innovation_distance`; the
+        compiled update fills it as it goes, ``structured_update(..., d2=)``).
+    log_weight, group : arrays, shape (B,)
+        Pick the :func:`candidates` asked.
+    n_components : int
+        Observed components of the sample.
     """
     if gate <= 0.0:
         return False, np.zeros(0, np.intp), np.zeros(0)
     ask = candidates(log_weight, group)
-    d2 = innovation_distance(cov[ask], lead[ask], psi[ask], offsets, residual[ask], r_diag[ask])
-    return gated(d2, offsets.size, gate), ask, d2
+    return gated(d2[ask], n_components, gate), ask, d2[ask]

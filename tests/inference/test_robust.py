@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 import phasefilter as pf
-from phasefilter._kernels import structured_rows
+from phasefilter._kernels import structured_rows, structured_update
 from phasefilter.inference import estimator_names
 from phasefilter.inference.robust import gate_threshold, innovation_distance
 from phasefilter.sim.observe import MOCAP_NOISE
@@ -29,6 +29,10 @@ def test_innovation_distance_equals_the_dense_mahalanobis_distance():
         want = residual[b] @ np.linalg.solve(S, residual[b])
         got = innovation_distance(cov, lead, psi, offsets, residual, r_diag)[b]
         assert got == pytest.approx(want, rel=1e-10)
+        # the update's own d^2 (compiled kernel, or the numpy fallback), which the gate reads
+        d2 = np.empty(B)
+        structured_update(np.zeros((B, n)), cov, lead, psi, offsets, residual, r_diag, d2=d2)
+        assert d2[b] == pytest.approx(want, rel=1e-10)
 
 
 @pytest.mark.parametrize("m", [1, 2, 3])
