@@ -187,9 +187,11 @@ class OnlineFilter:
         #: The estimator's alpha posterior on its grid, where it has one (the edge check).
         self._alpha_posterior = getattr(self.estimator, "alpha_posterior", None)
         #: Otherwise each task's demonstrated speeds: its default alpha grid's span.
-        self._speeds = [
-            (float(g.alphas[0]), float(g.alphas[-1])) for g in map(alpha_grid, self._models)
-        ]
+        self._speeds = (
+            []
+            if self._alpha_posterior is not None
+            else [(float(g.alphas[0]), float(g.alphas[-1])) for g in map(alpha_grid, self._models)]
+        )
         self.record = bool(record)
         self.reset()
 

@@ -128,6 +128,14 @@ class Output:
         """Whether the trial's onset has been detected."""
         return self.status != "rest"
 
+    def __repr__(self) -> str:
+        task = self.belief.task
+        reason = f", reason={self.reason!r}" if self.reason else ""
+        return (
+            f"Output(trial={self.trial}, {self.status}, t={self.t:.4g} s, task={task!r} "
+            f"(p={self.belief.probabilities[task]:.3g}), lag={1e3 * self.lag:.2f} ms{reason})"
+        )
+
 
 def belief_channels(names: tuple[str, ...]) -> list[str]:
     """Labels of the flat belief row: ``HEAD``, then ``<quantity>_<task>`` task by task."""

@@ -197,13 +197,10 @@ class Service:
             raise ValueError(
                 f"Expected horizon as increasing seconds > 0, got {self.horizon.tolist()}"
             )
-        self.threshold = (
-            default_onset_threshold(library)
-            if onset_threshold is None and onset == "detect"
-            else float("nan")
-            if onset_threshold is None
-            else check_scalar(onset_threshold, "onset_threshold", 0.0, strict_min=True)
-        )
+        if onset_threshold is not None:
+            self.threshold = check_scalar(onset_threshold, "onset_threshold", 0.0, strict_min=True)
+        else:  # onset="first" needs none (and its library need not be trimmed)
+            self.threshold = default_onset_threshold(library) if onset == "detect" else np.nan
         self.reset_markers = None if reset_markers is None else {str(m) for m in reset_markers}
         self.units = units
         self.lag_warning = check_scalar(lag_warning, "lag_warning", 0.0, strict_min=True)

@@ -244,11 +244,12 @@ def suspect_samples(problem: TaskProblem, z: FloatArray, eps: FloatArray) -> NDA
     -------
     array of bool, shape (n_samples,)
         True where the sample's whitened error norm is at least ``SUSPECT_FRACTION`` of
-        the gate's radius for its number of observed components (or not finite).
+        the gate's radius for its number of observed components (or not finite); all False
+        without a gate (``problem.gate`` 0).
     """
     sample = problem.rows[0]
     suspect = np.zeros(problem.t.size, dtype=bool)
-    if sample.size == 0:
+    if sample.size == 0 or problem.gate <= 0:
         return suspect
     error, _, _ = observation_terms(problem, np.arange(sample.size), z[sample], eps)
     norm2 = np.bincount(sample, weights=error**2, minlength=problem.t.size)

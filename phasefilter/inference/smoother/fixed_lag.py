@@ -228,7 +228,7 @@ class _LagTask:
             )
         rows = np.arange(problem.n_observed)
         robust = False  # a sample that looks like an outlier gets a gated factor of its own
-        if problem.gate > 0 and rows.size:
+        if problem.gate > 0 and rows.size:  # (the gate test spares the estimate's read)
             eps = np.zeros(problem.rank) if i == 0 else self.smoother.calculateEstimateVector(w_key)
             robust = bool(suspect_samples(problem, np.full(states.size, x_new[0]), eps)[-1])
         if robust:

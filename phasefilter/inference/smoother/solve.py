@@ -113,16 +113,17 @@ def build_graph(
             graph.add(gtsam.PriorFactorVector(a_key, np.array([model.alpha_mean]), noise))
             initial.insert(a_key, np.array([model.alpha_mean]))
             log_norm += -0.5 * np.log(2 * np.pi * model.alpha_std**2)
-        if problem.gate > 0:  # a robust factor per sample
-            for _, rows in sample_rows(problem):
+        a0 = model.alpha_mean if alpha is None else alpha
+        suspect = suspect_samples(problem, a0 * problem.t / model.duration, eps0)
+        rows = np.flatnonzero(~suspect[problem.rows[0]])
+        for chunk in np.array_split(rows, max(1, int(np.ceil(rows.size / (4 * segment))))):
+            if chunk.size:
+                graph.add(constant_factor(problem, chunk, alpha))
+        for sample, rows in sample_rows(problem):
+            if suspect[sample]:
                 graph.add(
                     constant_factor(problem, rows, alpha, gated_noise(rows.size, problem.gate))
                 )
-        else:
-            rows = np.arange(problem.n_observed)
-            for chunk in np.array_split(rows, max(1, int(np.ceil(rows.size / (4 * segment))))):
-                if chunk.size:
-                    graph.add(constant_factor(problem, chunk, alpha))
         return Graph(problem, timing, graph, initial, float(log_norm), alpha)
     if init_states is None:
         rate = np.exp(problem.prior_mean[1])
@@ -148,11 +149,7 @@ def build_graph(
         initial.insert(x_key(i), init_states[i].copy())
     # robust: samples that look like outliers at the start get a gated factor each; the
     # others share Gaussian segments (the same as gated ones while their errors stay small)
-    suspect = (
-        suspect_samples(problem, init_states[:, 0], eps0)
-        if problem.gate > 0
-        else np.zeros(n, dtype=bool)
-    )
+    suspect = suspect_samples(problem, init_states[:, 0], eps0)
     own = suspect[problem.rows[0]]
     for states, rows in row_segments(problem, segment):
         rows = rows[~own[rows]]
