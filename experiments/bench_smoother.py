@@ -54,7 +54,10 @@ def main(argv: list[str] | None = None) -> str:
             start = time.perf_counter()
             result = smooth(library, session)
             three.append(time.perf_counter() - start)
-            iters.append([result.tasks[k].iterations for k in library.names])
+            # tasks="likely" (the default) leaves clear losers out: 0 iterations
+            iters.append(
+                [result.tasks[k].iterations if k in result.tasks else 0 for k in library.names]
+            )
         rows.append(
             [
                 f"batch, {n} samples",

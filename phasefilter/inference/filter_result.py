@@ -51,6 +51,11 @@ class FilterResult(TaskPosterior):
     belief : Belief, optional
         The belief after the last sample; the posterior interface (``task``,
         ``phase(t)``, ``weight_posterior``, ``predict``, ...) reads it.
+    transition_jacobian, process_noise : arrays, shape (n_samples, n_tasks, 2, 2), or None
+        Kalman filter only: the Jacobian ``d(z, r)_j / d(z, r)_{j-1}`` of the prediction into
+        step ``j`` (from the previous filtered mean; step 0's from the prior at t = 0) and
+        the noise it added to the phase block; the weights' block is the identity without
+        noise. None for estimators without a single linearised transition.
     """
 
     method: str
@@ -69,6 +74,8 @@ class FilterResult(TaskPosterior):
     alpha_mean: FloatArray
     alpha_std: FloatArray
     belief: Any = field(default=None, repr=False, compare=False)
+    transition_jacobian: FloatArray | None = field(default=None, repr=False)
+    process_noise: FloatArray | None = field(default=None, repr=False)
 
     @property
     def n_samples(self) -> int:
@@ -99,6 +106,44 @@ class FilterResult(TaskPosterior):
             return self.filtered_mean[:, k, :2].copy()
         rate = np.maximum(self.alpha_mean[:, k], 1e-9) / duration
         return np.stack([rate * self.t, np.log(rate)], axis=1)
+
+    def rts(self, k: int = 0) -> tuple[FloatArray, FloatArray]:
+        """A Rauch-Tung-Striebel pass over task ``k``'s steps (the extended RTS smoother).
+
+        ``G_j = P_f[j] F~^T P_p[j+1]^-1`` with ``F~`` the step's Jacobian (the phase block of
+        ``transition_jacobian``, the identity on the weights), ``m_s[j] = m_f[j] +
+        G_j (m_s[j+1] - m_p[j+1])`` and ``P_s[j] = P_f[j] + G_j (P_s[j+1] - P_p[j+1]) G_j^T``,
+        with the stored predicted moments (so the non-linear mean propagation and the
+        log-rate variance cap are the filter's own).
+
+        Returns
+        -------
+        mean : array, shape (n_samples, n_state)
+        cov : array, shape (n_samples, n_state, n_state)
+
+        Raises
+        ------
+        ValueError
+            For a run without transitions (not the Kalman filter) or covariances.
+        """
+        if self.transition_jacobian is None or self.filtered_cov is None:
+            raise ValueError(
+                "Expected a Kalman filter run with covariances for an RTS pass "
+                f"(filter_session(..., 'kalman')); this is a {self.method!r} run"
+                + ("" if self.filtered_cov is not None else " without covariances")
+            )
+        m_f, P_f = self.filtered_mean[:, k], self.filtered_cov[:, k]
+        m_p, P_p = self.predicted_mean[:, k], self.predicted_cov[:, k]
+        mean, cov = m_f.copy(), P_f.copy()
+        for j in range(self.n_samples - 2, -1, -1):
+            cross = P_f[j].copy()  # P_f F~^T: only the phase columns change
+            cross[:, :2] = P_f[j][:, :2] @ self.transition_jacobian[j + 1, k].T
+            # a pseudo-inverse: a rank-deficient weight prior leaves P_p singular there
+            gain = cross @ np.linalg.pinv(P_p[j + 1], rcond=1e-12, hermitian=True)
+            mean[j] = m_f[j] + gain @ (mean[j + 1] - m_p[j + 1])
+            cov[j] = P_f[j] + gain @ (cov[j + 1] - P_p[j + 1]) @ gain.T
+            cov[j] = 0.5 * (cov[j] + cov[j].T)
+        return mean, cov
 
     def final_human_weights(self, k: int) -> FloatArray:
         """Task ``k``'s human-weight mean after the last sample, shape (n_human * n_basis,)."""

@@ -345,6 +345,21 @@ class KalmanBank:
         mean, cov = time_update(state.mean, state.cov, self.rate_noise, cap, dt)
         return KalmanBankState(mean, cov, state.loglik, t, state.n_observed, state.n_outliers)
 
+    def linearised_transition(
+        self, state: KalmanBankState, t: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """The phase block's Jacobian and process noise of :meth:`predict` to ``t``.
+
+        Returns
+        -------
+        F, Q : arrays, shape (n_tasks, 2, 2)
+            ``d(z', r') / d(z, r)`` at the state's means and the noise added to ``(z, r)``;
+            the weights' block is the identity without noise. (Where the log-rate variance
+            cap acts, the predicted covariance is the capped ``F P F^T + Q``.)
+        """
+        dt = t - state.t
+        return transition(state.mean, dt)[1], process_noise(state.mean, self.rate_noise, dt)
+
     def update(
         self,
         state: KalmanBankState,

@@ -200,6 +200,9 @@ def filter_session(
         for key in ("predicted_cov", "filtered_cov")
     }
     stats = {key: np.empty((n, K)) for key in ("inc", "logp", "z", "z_std", "a", "a_std")}
+    linearised = getattr(est, "linearised_transition", None)  # a Kalman filter's, for RTS
+    steps_F = np.empty((n, K, 2, 2)) if linearised else None
+    steps_Q = np.empty((n, K, 2, 2)) if linearised else None
     evidence = est.log_evidence(state)
     steps = range(n)
     if progress:
@@ -208,6 +211,8 @@ def filter_session(
         steps = tqdm(steps, desc="filtering", unit="sample")
     for j in steps:
         t = float(session.t[j])
+        if linearised:
+            steps_F[j], steps_Q[j] = linearised(state, t)
         state = est.predict(state, t)
         for when in ("predicted", "filtered"):
             if when == "filtered":
@@ -238,4 +243,6 @@ def filter_session(
         alpha_mean=stats["a"],
         alpha_std=stats["a_std"],
         belief=Belief.from_state(est, state, library.names, library.log_prior, n),
+        transition_jacobian=steps_F,
+        process_noise=steps_Q,
     )

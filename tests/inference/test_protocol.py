@@ -82,9 +82,7 @@ def test_estimator_keeps_the_protocol(library, toy_data, method):
             post = est.weight_posterior(state, k, average)
             assert isinstance(post, WeightPosterior)
             robot = models[k].predict(t_query, post, min_weight=0.0).robot.mean
-            np.testing.assert_allclose(
-                est.robot_mean(state, k, t_query, average), robot, atol=1e-9
-            )
+            np.testing.assert_allclose(est.robot_mean(state, k, t_query, average), robot, atol=1e-9)
     # time passes without a sample: the evidence does not move; an all-NaN sample neither
     later = est.predict(state, float(t[-1]) + 0.1)
     np.testing.assert_array_equal(est.log_evidence(later), est.log_evidence(state))

@@ -93,8 +93,8 @@ def test_constant_speed_map_equals_refined_grid_joint_map(small_model, seed):
     np.testing.assert_allclose(task.weights_mean, mean, atol=1e-5)
 
 
-def test_frozen_linearisation_gives_the_kalman_filter_at_the_last_sample(library):
-    """The RTS identity: the smoother's marginal at the end is the filter's final belief."""
+def test_frozen_linearisation_gives_the_kalman_filter_and_its_rts_pass(library):
+    """The linear posterior at the filter's points: the filter at the end, RTS everywhere."""
     name = library.names[0]
     single = pf.TaskLibrary({name: library[name]})
     rng = np.random.default_rng(5)
@@ -156,6 +156,15 @@ def test_frozen_linearisation_gives_the_kalman_filter_at_the_last_sample(library
     got_cov = T @ cov[np.ix_(idx, idx)] @ T.T
     np.testing.assert_allclose(got_mean, kf.filtered_mean[-1, 0], atol=1e-7)
     np.testing.assert_allclose(got_cov, kf.filtered_cov[-1, 0], atol=1e-9)
+    # and an RTS pass over the FilterResult is that linear posterior at every sample
+    rts_mean, rts_cov = kf.rts(0)
+    for i in range(n):
+        idx = np.r_[x(i), x(i) + 1, eps_idx]
+        np.testing.assert_allclose(rts_mean[i, :2], mean[idx[:2]], atol=1e-7)
+        np.testing.assert_allclose(rts_mean[i, 2:], problem.weights_h(mean[eps_idx]), atol=1e-7)
+        np.testing.assert_allclose(rts_cov[i], T @ cov[np.ix_(idx, idx)] @ T.T, atol=1e-9)
+    with pytest.raises(ValueError, match="Kalman filter run"):
+        pf.filter_session(single, session, "grid").rts(0)
 
 
 def numeric_jacobian(factor, values, key, dim, h=1e-6):

@@ -43,7 +43,7 @@ from phasefilter.model.promp import InteractionProMP
 
 FloatArray = NDArray[np.float64]
 
-METHODS = ("batch", "fixed-lag")
+METHODS = ("batch", "fixed-lag", "iterated")
 TIMINGS = ("variable", "constant")
 DEFAULT_SEGMENT = 20
 DEFAULT_LAG = 1.0  # s
@@ -125,16 +125,7 @@ def build_graph(
                     constant_factor(problem, rows, alpha, gated_noise(rows.size, problem.gate))
                 )
         return Graph(problem, timing, graph, initial, float(log_norm), alpha)
-    if init_states is None:
-        rate = np.exp(problem.prior_mean[1])
-        init_states = np.stack(
-            [
-                problem.prior_mean[0] + rate * (problem.t - problem.t[0]),
-                np.full(n, problem.prior_mean[1]),
-            ],
-            axis=1,
-        )
-    init_states = np.asarray(init_states, dtype=np.float64)
+    init_states = prior_path(problem) if init_states is None else np.asarray(init_states, float)
     graph.add(
         gtsam.PriorFactorVector(
             x_key(0), problem.prior_mean, gtsam.noiseModel.Gaussian.Covariance(problem.prior_cov)
@@ -159,6 +150,18 @@ def build_graph(
         if suspect[sample]:
             graph.add(observation_factor(problem, rows, sample))
     return Graph(problem, timing, graph, initial, float(log_norm), None)
+
+
+def prior_path(problem: TaskProblem) -> FloatArray:
+    """The prior mean run forward at its rate: ``(z, log zdot)`` per sample, shape (n, 2)."""
+    rate = np.exp(problem.prior_mean[1])
+    return np.stack(
+        [
+            problem.prior_mean[0] + rate * (problem.t - problem.t[0]),
+            np.full(problem.t.size, problem.prior_mean[1]),
+        ],
+        axis=1,
+    )
 
 
 def optimize(g: Graph, max_iterations: int = MAX_ITERATIONS) -> tuple[Any, int]:
@@ -219,9 +222,14 @@ def smooth_task(
     init_states: FloatArray | None = None,
     init_weights_h: FloatArray | None = None,
     segment: int = DEFAULT_SEGMENT,
+    solver: str = "gtsam",
     **options: Any,
 ) -> TaskSmooth:
     """Batch-smooth one task's observations (see :func:`smooth`).
+
+    ``solver``: ``"gtsam"`` (Levenberg-Marquardt on the factor graph) or ``"iterated"``
+    (the iterated extended Kalman smoother on the same cost, variable timing only,
+    :mod:`phasefilter.inference.smoother.iterated`).
 
     Constant timing with alpha unknown starts Levenberg-Marquardt at every node of the
     alpha grid (:func:`phasefilter.phase_posterior`) with at least 1e-3 of the best node's
@@ -235,6 +243,8 @@ def smooth_task(
         centre = problem.prior_mean[1]
         init_states[:, 1] = np.clip(init_states[:, 1], centre - spread, centre + spread)
         init_states[:, 0] = np.clip(init_states[:, 0], -START_PHASE_MARGIN, 1 + START_PHASE_MARGIN)
+    if solver == "iterated":
+        return _iterated_task(name, problem, init_states, init_weights_h)
     g = build_graph(problem, timing, init_states, init_weights_h, alpha, segment)
     if timing == "constant" and alpha is None:
         best = None
@@ -247,6 +257,36 @@ def smooth_task(
     else:
         values, iterations = optimize(g)
     return _task_smooth(name, g, values, iterations, laplace_log_evidence(g, values))
+
+
+def _iterated_task(
+    name: str,
+    problem: TaskProblem,
+    init_states: FloatArray | None,
+    init_weights_h: FloatArray | None,
+) -> TaskSmooth:
+    """One task by the iterated extended Kalman smoother, as a :class:`TaskSmooth`."""
+    from phasefilter.inference.smoother.iterated import IteratedSmoother
+
+    states = prior_path(problem) if init_states is None else init_states
+    eps = np.zeros(problem.rank) if init_weights_h is None else problem.eps_of(init_weights_h)
+    sol = IteratedSmoother(problem, states, eps).solve()
+    L = problem.factor
+    cov_h = L @ sol.cov_eps @ L.T
+    return TaskSmooth(
+        name,
+        problem.model,
+        "variable",
+        problem.t.copy(),
+        sol.states,
+        sol.state_cov,
+        sol.cross_eps @ L.T,
+        problem.weights_h(sol.eps),
+        0.5 * (cov_h + cov_h.T),
+        sol.log_evidence,
+        problem.n_observed,
+        sol.iterations,
+    )
 
 
 def _grid_modes(model: InteractionProMP, t: FloatArray, y: FloatArray) -> FloatArray:
@@ -292,9 +332,12 @@ def smooth(
         NaN = not seen), or a forward pass over one (:func:`phasefilter.filter_session`
         with any estimator), which the smoother then starts from instead of running the
         Kalman filter itself.
-    method : {"batch", "fixed-lag"}
+    method : {"batch", "fixed-lag", "iterated"}
         ``"batch"``: Levenberg-Marquardt over the whole session, initialised from the
         forward pass; tasks compared by their Laplace-approximate evidence.
+        ``"iterated"``: the same MAP, posterior and evidence by the iterated extended
+        Kalman smoother (Gauss-Newton by Kalman filter + RTS passes; variable timing; needs
+        no gtsam).
         ``"fixed-lag"``: every sample's timing as :class:`FixedLagSmoother` knew it ``lag``
         seconds after it (its weight-timing correlation dropped), the weights from the
         last update and the task probabilities of the forward Kalman filter.
@@ -339,8 +382,8 @@ def smooth(
         if timing != "constant":
             raise ValueError("Expected alpha only with timing='constant' (a known alpha)")
         alpha = check_scalar(alpha, "alpha", minimum=0.0, strict_min=True)
-    if method == "fixed-lag" and timing != "variable":
-        raise ValueError("Expected timing='variable' with method='fixed-lag'")
+    if method != "batch" and timing != "variable":
+        raise ValueError(f"Expected timing='variable' with method={method!r}")
     unknown = set(options) - set(KalmanBank.option_names)
     if unknown:
         raise TypeError(
@@ -372,6 +415,7 @@ def smooth(
         steps = tqdm(steps, desc="smoothing", unit="task")
     for k, name in steps:
         settings = dict(name=name, timing=timing, alpha=alpha, segment=segment, **options)
+        settings["solver"] = "iterated" if method == "iterated" else "gtsam"
         starts = (
             (forward.timing_path(k, library[name].duration), forward.final_human_weights(k)),
             (None, None),  # the prior: a forward filter that lost a wrong task misleads
