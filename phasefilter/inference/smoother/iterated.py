@@ -113,7 +113,7 @@ class IteratedSmoother:
         self.radius = np.array(
             [
                 gate_radius(int(c), problem.gate) if s else np.inf
-                for c, s in zip(counts, self.suspect)
+                for c, s in zip(counts, self.suspect, strict=True)
             ]
         )
 
