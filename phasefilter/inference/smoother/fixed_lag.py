@@ -48,17 +48,29 @@ class FixedLagSmoother:
     library : TaskLibrary
     lag : float
         Window length (s).
+    keep_history : bool
+        Keep each state's estimate as it leaves the window (what :func:`phasefilter.smooth`
+        with ``method="fixed-lag"`` reports for every sample). It costs a marginal per
+        sample and task (about a third of an update here), so online use leaves it off.
     **options
         ``onset_std``, ``rate_noise``, ``rate_std`` as for the Kalman filter.
     """
 
-    def __init__(self, library: TaskLibrary, lag: float = DEFAULT_LAG, **options: Any) -> None:
+    def __init__(
+        self,
+        library: TaskLibrary,
+        lag: float = DEFAULT_LAG,
+        *,
+        keep_history: bool = False,
+        **options: Any,
+    ) -> None:
         from phasefilter.inference.online import OnlineFilter
 
         if not isinstance(library, TaskLibrary):
             raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
         self.lag = check_scalar(lag, "lag", minimum=0.0, strict_min=True)
         self.library = library
+        self.keep_history = bool(keep_history)
         self.options = dict(options)
         self._forward = OnlineFilter(library, "kalman", **options)
         self.reset()
@@ -73,7 +85,7 @@ class FixedLagSmoother:
         """Forget every sample."""
         self._forward.reset()
         names = self.library.names
-        self._tasks = [_LagTask(self.library[n], self.lag, self.options) for n in names]
+        self._tasks = [_LagTask(self.library[n], self.lag, self.options, self.keep_history) for n in names]
         self._generation = 0
         self._belief = self._forward.belief
 
@@ -165,8 +177,12 @@ class FixedLagSmoother:
 class _LagTask:
     """One task's incremental fixed-lag smoother."""
 
-    def __init__(self, model: InteractionProMP, lag: float, options: dict[str, Any]) -> None:
+    def __init__(
+        self, model: InteractionProMP, lag: float, options: dict[str, Any], keep_history: bool
+    ) -> None:
         self.model, self.lag, self.options = model, lag, options
+        self.keep_history = keep_history
+        self.first_live = 0  # index of the oldest state still in the window
         self.t: list[float] = []
         self.problem: TaskProblem | None = None
         self.smoother: Any = None
@@ -240,9 +256,10 @@ class _LagTask:
         stamps.insert((w_key, t))
         stamps.insert((x_key(i), t))
         # keep the estimates of the states this update will marginalise
-        for j, tj in enumerate(self.t):
-            if j not in self.retired and tj < t - self.lag:
-                self.retired[j] = self._marginal(j)
+        while self.first_live < len(self.t) and self.t[self.first_live] < t - self.lag:
+            if self.keep_history:
+                self.retired[self.first_live] = self._marginal(self.first_live)
+            self.first_live += 1
         self.smoother.update(factors, values, stamps)
         self.n_observed += int(np.sum(~np.isnan(y)))
         self.t.append(t)
@@ -261,7 +278,7 @@ class _LagTask:
 
     def window(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Phase states still in the window: times, z means and z stds."""
-        live = [j for j in range(len(self.t)) if j not in self.retired]
+        live = range(self.first_live, len(self.t))
         stats = [self._marginal(j) for j in live]
         z = np.array([m[0] for m, _ in stats])
         z_std = np.sqrt(np.array([c[0, 0] for _, c in stats]))
@@ -277,6 +294,8 @@ class _LagTask:
 
     def states(self) -> tuple[FloatArray, FloatArray]:
         """Each state's last estimate: retired ones as they left, live ones now."""
+        if not self.keep_history:
+            raise ValueError("Expected a FixedLagSmoother(..., keep_history=True) for states()")
         out = [self.retired.get(j) or self._marginal(j) for j in range(len(self.t))]
         return np.stack([m for m, _ in out]), np.stack([c for _, c in out])
 
@@ -290,7 +309,7 @@ def smooth_fixed_lag(
     options: dict[str, Any],
 ) -> SmoothResult:
     """Every sample's timing as the fixed-lag smoother knew it ``lag`` s after it."""
-    smoother = FixedLagSmoother(library, lag, **options)
+    smoother = FixedLagSmoother(library, lag, keep_history=True, **options)
     steps = range(session.n_samples)
     if progress:
         from tqdm.auto import tqdm
