@@ -6,6 +6,14 @@ noise, dropouts and occlusions. The true task's model alone, ``onset_std=0.1`` f
 smoother and the Kalman filter. Scored: phase RMSE over every sample, robot error at
 mid-session, the fraction of samples with the truth inside +-2 std.
 
+A second table, the streaming case: ``--streams`` (default 50) sessions with the whole
+3-task library and library defaults throughout (a forward Kalman pass, then each smoother
+over it), speed warps up to 0.8, every 3rd sample of 50 Hz, 10 % dropped frames, every second
+session's clock started 0.3-0.6 s before the onset
+(:func:`experiments.harness.sessions.smooth_streams`). Scored: failures (raised, or the true
+task not smoothed), recognition, the true task's phase RMSE, +-2 std coverage and NEES, the
+smoother's time per session.
+
 Run: ``python -m experiments.smoothing [--quick]``.
 """
 
@@ -15,7 +23,7 @@ import numpy as np
 
 import phasefilter as pf
 from experiments._common import markdown_table, parser, write_result
-from experiments.harness.sessions import compare_with_filter
+from experiments.harness.sessions import compare_with_filter, smooth_streams
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import make_toy_dataset
 
@@ -26,6 +34,7 @@ def main(argv: list[str] | None = None) -> str:
     """Run, write ``smoothing.md``; return the table."""
     p = parser(__doc__)
     p.add_argument("--sessions", type=int, default=20)
+    p.add_argument("--streams", type=int, default=50, help="sessions of the streaming case")
     args = p.parse_args(argv)
     library = pf.TaskLibrary.fit(
         make_toy_dataset(np.random.default_rng(12345)), obs_noise=MOCAP_NOISE
@@ -69,16 +78,51 @@ def main(argv: list[str] | None = None) -> str:
         rows,
     )
     print(table)
-    cmd = "python experiments/smoothing.py" + (" --quick" if args.quick else "")
+    stream_table = streaming_table(library, 3 if args.quick else args.streams, args.seed)
+    print(stream_table)
+    cmd = "python -m experiments.smoothing" + (" --quick" if args.quick else "")
     # a --quick run never writes over the committed results
     out = args.out  # results/quick for --quick (see _common.ExperimentParser)
     write_result(
         out,
         "smoothing",
         "Smoothing against the online filter",
-        f"Command: `{cmd}`; {n} seeded sessions.\n\n{table}",
+        f"Command: `{cmd}`; {n} seeded sessions.\n\n{table}\n\n"
+        f"Streaming case, library defaults, the whole library:\n\n{stream_table}",
     )
-    return table
+    return table + "\n\n" + stream_table
+
+
+def streaming_table(library: pf.TaskLibrary, n: int, seed: int) -> str:
+    """The streaming case's table (see the module docstring)."""
+    scores = smooth_streams(library, n, seed, ("batch", "iterated", "fixed-lag"))
+    rows = [
+        [
+            method,
+            f"{len(s.failures)} / {n}",
+            f"{np.mean(s.right):.2f}",
+            f"{np.nanmedian(s.rmse):.4f}",
+            f"{s.coverage:.3f}",
+            f"{s.nees:.2f}",
+            f"{np.median(s.seconds):.2f}",
+        ]
+        for method, s in scores.items()
+    ]
+    for s in scores.values():
+        for line in s.failures:
+            print(f"{s.method}: {line}")
+    return markdown_table(
+        [
+            "smoother",
+            "failures",
+            "right task",
+            "phase RMSE (median)",
+            "phase ±2σ coverage",
+            "NEES",
+            "time per session [s] (median)",
+        ],
+        rows,
+    )
 
 
 if __name__ == "__main__":

@@ -143,3 +143,118 @@ def compare_with_filter(
         np.concatenate(out["sz"]),
         np.concatenate(out["fz"]),
     )
+
+
+#: The streaming case (issue 23): speed warps up to this strength, every 3rd sample of a
+#: 50 Hz trial, 10 % of frames dropped, and every second session's clock started 0.3-0.6 s
+#: before the onset.
+STREAM_WARP = 0.8
+STREAM_EVERY = 3
+STREAM_DROPOUT = 0.10
+STREAM_DELAY = (0.3, 0.6)  # s
+
+
+def streaming_session(
+    name: str, rng: np.random.Generator, early_clock: bool
+) -> tuple[Session, FloatArray]:
+    """One session of the streaming case and its true phase at every sample."""
+    warp = random_time_warp(rng, STREAM_WARP)
+    trial = toy_trial(name, rng, warp=warp)
+    delay = rng.uniform(*STREAM_DELAY) if early_clock else 0.0
+    seen = delay_onset(trial, delay)
+    offset = seen.duration - trial.duration
+    t = seen.t[::STREAM_EVERY]
+    y = MocapModel(dropout=STREAM_DROPOUT).observe(t, seen.human[::STREAM_EVERY], rng)
+    z_true = warp(np.clip((t - offset) / trial.duration, 0.0, 1.0))
+    session = Session(t, y, {"task": name, "delay_s": delay})
+    return session, np.asarray(z_true, dtype=np.float64)
+
+
+@dataclass(frozen=True, slots=True)
+class StreamScores:
+    """One smoother method over the streaming sessions, with library defaults.
+
+    Attributes
+    ----------
+    method : str
+    failures : list of str
+        One line per session that raised, or whose true task was not smoothed.
+    right : array of bool, shape (n_sessions,)
+        The smoothed task is the true one.
+    rmse : array, shape (n_sessions,)
+        Phase RMSE of the true task's smoothed phase (NaN where it failed).
+    z : array, shape (n_checks,)
+        ``(phase - truth) / std`` of the true task at every sample.
+    seconds : array, shape (n_sessions,)
+        Wall time of the smoother (the forward pass excluded: it is computed once).
+    """
+
+    method: str
+    failures: list
+    right: NDArray[np.bool_]
+    rmse: FloatArray
+    z: FloatArray
+    seconds: FloatArray
+
+    @property
+    def coverage(self) -> float:
+        """Fraction of samples with the true phase inside +-2 std."""
+        return float(np.mean(np.abs(self.z) <= 2.0))
+
+    @property
+    def nees(self) -> float:
+        """Mean squared normalised phase error (1 for an honest Gaussian)."""
+        return float(np.mean(self.z**2))
+
+
+def smooth_streams(
+    library: TaskLibrary, n_sessions: int, seed: int, methods: tuple[str, ...]
+) -> dict[str, StreamScores]:
+    """Smooth ``n_sessions`` streaming sessions with the whole library and default settings.
+
+    Every session is filtered once (the Kalman filter, defaults) and that forward pass is
+    smoothed by each method; a session counts as a failure if it raises or leaves its true
+    task unsmoothed.
+    """
+    import time
+
+    from phasefilter.inference.run import filter_session
+    from phasefilter.inference.smoother import smooth
+
+    n_sessions = check_int(n_sessions, "n_sessions", minimum=1)
+    rng = np.random.default_rng(seed)
+    out = {m: {"fail": [], "right": [], "rmse": [], "z": [], "sec": []} for m in methods}
+    for i in range(n_sessions):
+        name = library.names[i % len(library)]
+        session, z_true = streaming_session(name, rng, early_clock=bool(i % 2))
+        forward = filter_session(library, session, "kalman")
+        for method in methods:
+            acc = out[method]
+            start = time.perf_counter()
+            try:
+                result = smooth(library, forward, method)
+            except Exception as exc:  # a failure is a result here, counted and reported
+                acc["fail"].append(f"session {i}: {type(exc).__name__}: {exc}")
+                result = None
+            acc["sec"].append(time.perf_counter() - start)
+            if result is not None and name not in result.tasks:
+                acc["fail"].append(f"session {i}: true task not smoothed")
+                result = None
+            acc["right"].append(result is not None and result.task == name)
+            if result is None:
+                acc["rmse"].append(np.nan)
+                continue
+            z, z_std = result.phase(session.t, task=name)
+            acc["rmse"].append(np.sqrt(np.mean((z - z_true) ** 2)))
+            acc["z"].append((z - z_true) / np.maximum(z_std, 1e-12))
+    return {
+        m: StreamScores(
+            m,
+            acc["fail"],
+            np.array(acc["right"]),
+            np.array(acc["rmse"]),
+            np.concatenate(acc["z"]) if acc["z"] else np.zeros(0),
+            np.array(acc["sec"]),
+        )
+        for m, acc in out.items()
+    }

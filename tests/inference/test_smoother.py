@@ -8,6 +8,7 @@ from scipy import linalg, optimize, stats
 
 import phasefilter as pf
 from experiments.harness import sessions as sim_smoothing
+from phasefilter.inference import kalman
 from phasefilter.inference import smoother as sm
 from phasefilter.inference.alpha_grid import alpha_grid, grid_log_likelihood
 from phasefilter.sim.synthetic import toy_trial
@@ -104,7 +105,7 @@ def test_frozen_linearisation_gives_the_kalman_filter_and_its_rts_pass(library):
     y[rng.random(y.shape) < 0.2] = np.nan
     session = pf.Session(t, y)
     kf = pf.filter_session(single, session, "kalman")
-    problem = sm.make_problem(single[name], t, y)
+    problem = sm.make_problem(single[name], t, y, onset_std=kalman.DEFAULT_ONSET_STD)
     n, r = t.size, problem.rank
     dim = r + 2 * n
     A_rows, b_rows = [], []

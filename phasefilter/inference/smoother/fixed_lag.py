@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter._validation import check_scalar
+from phasefilter._validation import check_choice, check_scalar
 from phasefilter.inference.smoother.factors import (
     clipped_log_rate,
     graph_keys,
@@ -24,6 +24,7 @@ from phasefilter.inference.smoother.factors import (
 )
 from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module, make_problem
 from phasefilter.inference.smoother.smooth_result import SmoothResult, TaskSmooth
+from phasefilter.inference.smoother.solve import LIKELY
 from phasefilter.io.session import Session
 from phasefilter.model.library import TaskLibrary
 from phasefilter.model.phase_map import PhaseMap
@@ -32,6 +33,13 @@ from phasefilter.model.promp import InteractionProMP
 FloatArray = NDArray[np.float64]
 
 DEFAULT_LAG = 1.0  # s
+#: ISAM2 relinearises a variable's factors when its estimate moves by more than this (per
+#: component). The whitened weights touch every factor in the window, and gtsam's default
+#: of 0.1 relinearised all of them at most updates during a movement (20-40 ms each for 3
+#: tasks); the observations are linear in the weights (only their coupling with the phase
+#: is not), so a stale weight linearisation costs little.
+RELINEARIZE_WEIGHTS = 0.5  # in prior stds (eps is whitened)
+RELINEARIZE_PHASE = 0.1  # phase and log rate
 
 
 class FixedLagSmoother:
@@ -48,6 +56,12 @@ class FixedLagSmoother:
     library : TaskLibrary
     lag : float
         Window length (s).
+    tasks : {"likely", "all"}
+        ``"likely"`` (default): a task whose forward probability falls below
+        :data:`phasefilter.inference.smoother.solve.LIKELY` (and is not the most probable)
+        stops being smoothed until :meth:`reset`; its belief is then the forward Kalman
+        filter's. A wrong task fits badly, so its estimates keep moving and ISAM2 keeps
+        relinearising it: it cost most of a 3-task update. ``"all"`` smooths every task.
     keep_history : bool
         Keep each state's estimate as it leaves the window (what :func:`phasefilter.smooth`
         with ``method="fixed-lag"`` reports for every sample). It costs a marginal per
@@ -61,6 +75,7 @@ class FixedLagSmoother:
         library: TaskLibrary,
         lag: float = DEFAULT_LAG,
         *,
+        tasks: str = "likely",
         keep_history: bool = False,
         **options: Any,
     ) -> None:
@@ -71,6 +86,7 @@ class FixedLagSmoother:
         self.lag = check_scalar(lag, "lag", minimum=0.0, strict_min=True)
         self.library = library
         self.keep_history = bool(keep_history)
+        self.prune = check_choice(tasks, "tasks", ("likely", "all")) == "likely"
         self.options = dict(options)
         self._forward = OnlineFilter(library, "kalman", **options)
         self.reset()
@@ -87,6 +103,8 @@ class FixedLagSmoother:
         names = self.library.names
         self._tasks = [_LagTask(self.library[n], self.lag, self.options, self.keep_history) for n in names]
         self._generation = 0
+        self._active = [True] * len(names)
+        self.dropped: dict[str, int] = {}  # task -> samples seen when it stopped being smoothed
         self._belief = self._forward.belief
 
     @property
@@ -106,14 +124,21 @@ class FixedLagSmoother:
         forward = self._forward.update(t, y)  # validates the sample
         t = float(t)
         y = np.asarray(y, dtype=np.float64)
-        latest = []
-        for task in self._tasks:
+        p = np.exp(forward.log_probabilities)
+        best = int(np.argmax(p))
+        latest: list[tuple[FloatArray, FloatArray] | None] = []
+        maps = {}
+        for k, (name, task) in enumerate(zip(self.library.names, self._tasks, strict=True)):
+            if self.prune and self._active[k] and p[k] < LIKELY and k != best:
+                self._active[k] = False
+                self.dropped[name] = forward.n_samples
+            if not self._active[k]:
+                latest.append(None)
+                maps[name] = forward._phase_map(k)
+                continue
             task.update(t, y)
             latest.append(task.latest())
-        maps = {
-            name: PhaseMap.from_gaussian(t, mean, cov, task.model.duration)
-            for name, task, (mean, cov) in zip(self.library.names, self._tasks, latest, strict=True)
-        }
+            maps[name] = PhaseMap.from_gaussian(t, *latest[-1], task.model.duration)
         self._generation += 1
         generation = self._generation
 
@@ -123,6 +148,8 @@ class FixedLagSmoother:
                     "Expected the latest fixed-lag belief for weights and predictions (the "
                     "smoother revises its weights at every update); read smoother.belief"
                 )
+            if latest[k] is None:  # no longer smoothed: the forward filter's
+                return forward._weight_posterior(k, average)
             return self._latest_task(k, t, latest[k]).weight_posterior(-1, average)
 
         self._belief = Belief(
@@ -204,6 +231,7 @@ class _LagTask:
             self.base = first
             params = gtsam.ISAM2Params()
             params.relinearizeSkip = 1
+            params.setRelinearizeThreshold(_relinearize_threshold(first.rank))
             # QR: Cholesky declares the stiff phase chain of a badly fitting task indeterminate
             params.setFactorization("QR")
             self.smoother = gtsam.IncrementalFixedLagSmoother(self.lag, params)
@@ -300,6 +328,15 @@ class _LagTask:
         return np.stack([m for m, _ in out]), np.stack([c for _, c in out])
 
 
+def _relinearize_threshold(rank: int) -> Any:
+    """gtsam's per-variable-type relinearisation thresholds: weights ``w``, phase states ``x``."""
+    gtsam = gtsam_module()
+    thresholds = gtsam.ISAM2ThresholdMap()
+    thresholds.insert(("w", np.full((rank, 1), RELINEARIZE_WEIGHTS)))
+    thresholds.insert(("x", np.full((2, 1), RELINEARIZE_PHASE)))
+    return thresholds
+
+
 def smooth_fixed_lag(
     library: TaskLibrary,
     session: Session,
@@ -307,9 +344,13 @@ def smooth_fixed_lag(
     forward: Any,
     progress: bool,
     options: dict[str, Any],
+    tasks: str = "likely",
 ) -> SmoothResult:
-    """Every sample's timing as the fixed-lag smoother knew it ``lag`` s after it."""
-    smoother = FixedLagSmoother(library, lag, keep_history=True, **options)
+    """Every sample's timing as the fixed-lag smoother knew it ``lag`` s after it.
+
+    A task the smoother stopped smoothing (``tasks="likely"``) is left out with its reason.
+    """
+    smoother = FixedLagSmoother(library, lag, tasks=tasks, keep_history=True, **options)
     steps = range(session.n_samples)
     if progress:
         from tqdm.auto import tqdm
@@ -317,12 +358,18 @@ def smooth_fixed_lag(
         steps = tqdm(steps, desc="fixed-lag smoothing", unit="sample")
     for j in steps:
         smoother.update(session.t[j], session.y[j])
-    tasks = {}
+    done, failures = {}, {}
     for k, name in enumerate(library.names):
+        if name in smoother.dropped:
+            failures[name] = (
+                f"left out: forward probability below {LIKELY:g} after "
+                f"{smoother.dropped[name]} samples (tasks='all' smooths it)"
+            )
+            continue
         lag_task = smoother._tasks[k]
         mean, cov = lag_task.states()
         w_mean, w_cov = lag_task.weights()
-        tasks[name] = TaskSmooth(
+        done[name] = TaskSmooth(
             name,
             library[name],
             "variable",
@@ -339,7 +386,8 @@ def smooth_fixed_lag(
         library.names,
         "fixed-lag",
         "variable",
-        tasks,
+        done,
         forward.log_probabilities[-1].copy(),
         session,
+        failures,
     )

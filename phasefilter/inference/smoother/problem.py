@@ -33,6 +33,15 @@ FloatArray = NDArray[np.float64]
 
 RANK_TOL = 1e-10  # relative eigenvalue below which a prior direction counts as zero
 
+#: The smoother's default prior std of the phase at t = 0 (the online filters' is 0.02). A
+#: recorded clock often starts before the movement; smoothing, which relinearises the whole
+#: session, can carry a wide onset prior that a causal Kalman filter cannot (there it made
+#: things worse). Measured on 12 streaming sessions (experiments/smoothing.py, half with the
+#: clock started 0.3-0.6 s early): phase +-2 std coverage 0.85 with 0.02 (0.79 on the early
+#: ones, misses during the rest and after it), 0.964 with 0.1 and 0.962 with 0.25 (0.93
+#: on the clean ones with either).
+SMOOTHER_ONSET_STD = 0.25
+
 
 def gtsam_module() -> Any:
     """``gtsam``, imported on first use, or an ImportError naming the extra to install."""
@@ -121,13 +130,14 @@ def make_problem(
     rate_std: float | None = None,
     gate: float | None = DEFAULT_GATE,
 ) -> TaskProblem:
-    """The graph data of one task; the phase prior, ``q`` and the gate are the Kalman filter's."""
-    options = {
-        key: value
-        for key, value in (("onset_std", onset_std), ("rate_noise", rate_noise))
-        if value is not None
-    }
-    bank = KalmanBank((model,), rate_std=rate_std, **options)
+    """The graph data of one task; the phase prior, ``q`` and the gate are the Kalman filter's.
+
+    But for the onset: ``onset_std`` defaults to :data:`SMOOTHER_ONSET_STD`, not the
+    filter's 0.02.
+    """
+    onset_std = SMOOTHER_ONSET_STD if onset_std is None else onset_std
+    options = {"rate_noise": rate_noise} if rate_noise is not None else {}
+    bank = KalmanBank((model,), onset_std=onset_std, rate_std=rate_std, **options)
     state = bank.predict(bank.init(), float(t[0]) if t.size else 0.0)
     n_h = model.n_human_weights
     return TaskProblem(

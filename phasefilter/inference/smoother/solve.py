@@ -404,7 +404,9 @@ def smooth(
     if method == "fixed-lag":
         from phasefilter.inference.smoother.fixed_lag import smooth_fixed_lag
 
-        return smooth_fixed_lag(library, session, lag, forward, progress, options)
+        if not isinstance(tasks, str):
+            raise ValueError("Expected tasks='likely' or 'all' with method='fixed-lag'")
+        return smooth_fixed_lag(library, session, lag, forward, progress, options, tasks)
     names = library.names
     chosen, failures = _chosen_tasks(tasks, names, forward)
     done = {}
