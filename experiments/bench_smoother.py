@@ -3,8 +3,10 @@
 Problem: the toy assembly tasks, P = 3, Q = 7, N = 20 (60 whitened human weights), sessions
 of 50 / 150 / 500 samples at 50 Hz (5 mm noise, dropouts and occlusions; a trial long
 enough for the count), one task (the true one) and the 3-task library. Batch times include
-the forward Kalman pass that initialises Levenberg-Marquardt and the marginals of every
-phase state. The fixed-lag row is the per-sample ``FixedLagSmoother.update`` (one task and
+the forward Kalman pass that initialises the optimiser and the marginals of every phase
+state; rows for gtsam's Levenberg-Marquardt (``"batch"``, with the default
+``tasks="likely"`` and with ``tasks="all"``) and the iterated extended Kalman smoother
+(``"iterated"``). The fixed-lag row is the per-sample ``FixedLagSmoother.update`` (one task and
 3 tasks) at a 1 s lag, over a 150-sample session.
 
 Run: ``python -m experiments.bench_smoother`` and ``OPENBLAS_NUM_THREADS=1 python ...``.
@@ -35,6 +37,35 @@ def session_of(name: str, n: int, rng: np.random.Generator) -> pf.Session:
     return pf.Session(trial.t, MocapModel().observe(trial.t, trial.human, rng))
 
 
+def batch_row(
+    library: pf.TaskLibrary,
+    method: str,
+    tasks: str,
+    n: int,
+    repeats: int,
+    rng: np.random.Generator,
+) -> list[str]:
+    """Times of one batch method on ``repeats`` sessions of ``n`` samples (1 and 3 tasks)."""
+    one, three, iters = [], [], []
+    for r in range(repeats):
+        name = library.names[r % 3]
+        session = session_of(name, n, rng)
+        start = time.perf_counter()
+        smooth(library[name], session, method)
+        one.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        result = smooth(library, session, method, tasks=tasks)
+        three.append(time.perf_counter() - start)
+        # the iterations of the tasks smoothed ("likely" leaves clear losers out)
+        iters.append(sorted(t.iterations for t in result.tasks.values()))
+    return [
+        f"{method}, tasks={tasks!r}, {n} samples",
+        f"{np.median(one) * 1e3:.0f}",
+        f"{np.median(three) * 1e3:.0f}",
+        "; ".join(str(i) for i in iters),
+    ]
+
+
 def main(argv: list[str] | None = None) -> str:
     """Run the benchmark; print and return the table."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -43,29 +74,9 @@ def main(argv: list[str] | None = None) -> str:
     rng = np.random.default_rng(0)
     library = pf.TaskLibrary.fit(make_toy_dataset(rng), n_basis=20, obs_noise=0.005)
     rows = []
-    for n in SIZES:
-        one, three, iters = [], [], []
-        for r in range(args.repeats):
-            name = library.names[r % 3]
-            session = session_of(name, n, rng)
-            start = time.perf_counter()
-            smooth(library[name], session)
-            one.append(time.perf_counter() - start)
-            start = time.perf_counter()
-            result = smooth(library, session)
-            three.append(time.perf_counter() - start)
-            # tasks="likely" (the default) leaves clear losers out: 0 iterations
-            iters.append(
-                [result.tasks[k].iterations if k in result.tasks else 0 for k in library.names]
-            )
-        rows.append(
-            [
-                f"batch, {n} samples",
-                f"{np.median(one) * 1e3:.0f}",
-                f"{np.median(three) * 1e3:.0f}",
-                f"{np.median(np.array(iters), axis=0).astype(int).tolist()}",
-            ]
-        )
+    for method, tasks in (("batch", "likely"), ("batch", "all"), ("iterated", "likely")):
+        for n in SIZES:
+            rows.append(batch_row(library, method, tasks, n, args.repeats, rng))
     per_update = {}
     for label, lib in (("1 task", None), ("3 tasks", library)):
         times = []
@@ -91,7 +102,13 @@ def main(argv: list[str] | None = None) -> str:
         f"BLAS threads: {blas_threads()}"
     )
     table = markdown_table(
-        ["case", "1 task [ms]", "3 tasks [ms]", "LM iterations per task (3 tasks)"], rows
+        [
+            "case",
+            "1 task [ms]",
+            "3 tasks [ms]",
+            "iterations of the tasks smoothed, per session (3 tasks)",
+        ],
+        rows,
     )
     print(table)
     return table

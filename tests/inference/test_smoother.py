@@ -414,8 +414,10 @@ def test_a_diverged_wrong_task_start_still_gives_the_right_task(library):
     mean[:, k, 1] = np.linspace(-3.8, 27.0, mean.shape[0])
     mean[:, k, 0] = 2.9e11
     broken = dataclasses.replace(forward, filtered_mean=mean)
-    result = sm.smooth(library, broken, tasks="all")
-    assert result.task == "screw_handover" and result.probabilities["screw_handover"] > 0.99
+    for method in ("batch", "iterated"):
+        result = sm.smooth(library, broken, method, tasks="all")
+        assert result.task == "screw_handover"
+        assert result.probabilities["screw_handover"] > 0.99
 
 
 def test_unlikely_tasks_are_left_out_with_their_reason_and_survive_a_round_trip(library, tmp_path):
@@ -459,7 +461,7 @@ def test_a_task_whose_optimisation_fails_is_reported_not_raised(library, monkeyp
         sm.smooth(library, session, tasks="all")
 
 
-@pytest.mark.parametrize("method", ["batch", "fixed-lag"])
+@pytest.mark.parametrize("method", ["batch", "fixed-lag", "iterated"])
 def test_a_one_sample_session_gives_an_honest_answer(library, method):
     name = library.names[0]
     y = library[name].predict_phase(np.array([0.1])).human.mean
@@ -467,3 +469,40 @@ def test_a_one_sample_session_gives_an_honest_answer(library, method):
     assert max(result.probabilities.values()) < 0.9  # one sample cannot decide
     z = result.phase(0.3, task=name)
     assert abs(z.value - 0.1) < 3 * z.std and z.std > 0.01
+
+
+def test_fixed_lag_stops_smoothing_ruled_out_tasks_and_reads_them_from_the_filter(library):
+    session = _clear_cut_session(library)
+    pruned = sm.FixedLagSmoother(library, lag=0.5)  # tasks="likely"
+    full = sm.FixedLagSmoother(library, lag=0.5, tasks="all")
+    forward = pf.OnlineFilter(library, "kalman")
+    for j in range(session.n_samples):
+        a = pruned.update(session.t[j], session.y[j])
+        b = full.update(session.t[j], session.y[j])
+        f = forward.update(session.t[j], session.y[j])
+    assert set(pruned.dropped) == {"plate_handover", "hold_screwdriver"}
+    assert full.dropped == {}
+    np.testing.assert_array_equal(a.log_probabilities, f.log_probabilities)
+    for name in pruned.dropped:  # a dropped task's belief is the forward filter's
+        assert a.phase(task=name) == f.phase(task=name)
+        np.testing.assert_allclose(
+            a.predict([0.5, 1.0], name).mean, f.predict([0.5, 1.0], name).mean, atol=1e-12
+        )
+    # the likely task is smoothed alike either way
+    assert a.phase(task="screw_handover") == b.phase(task="screw_handover")
+    with pytest.raises(ValueError, match="keep_history=True"):
+        pruned._tasks[0].states()
+    result = sm.smooth(library, session, "fixed-lag", lag=0.5)
+    assert result.task == "screw_handover" and set(result.tasks) == {"screw_handover"}
+    assert all("left out" in result.failures[n] for n in pruned.dropped)
+    with pytest.raises(ValueError, match="tasks='likely' or 'all'"):
+        sm.smooth(library, session, "fixed-lag", tasks=["screw_handover"])
+
+
+def test_streaming_sessions_smooth_without_failure_and_with_honest_bands(library):
+    """The streaming case (sparse, dropped frames, early clocks, warps) with defaults."""
+    scores = sim_smoothing.smooth_streams(library, 6, 1, ("batch", "iterated"))
+    for s in scores.values():
+        assert s.failures == [] and s.right.all()
+        assert s.coverage >= 0.85 and s.nees < 3.0
+        assert np.nanmedian(s.rmse) < 0.05

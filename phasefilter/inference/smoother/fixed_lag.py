@@ -17,9 +17,7 @@ from phasefilter.inference.smoother.factors import (
     clipped_log_rate,
     graph_keys,
     motion_whitener,
-    observation_factor,
     segment_factor,
-    suspect_samples,
     unit_noise,
 )
 from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module, make_problem
@@ -101,7 +99,9 @@ class FixedLagSmoother:
         """Forget every sample."""
         self._forward.reset()
         names = self.library.names
-        self._tasks = [_LagTask(self.library[n], self.lag, self.options, self.keep_history) for n in names]
+        self._tasks = [
+            _LagTask(self.library[n], self.lag, self.options, self.keep_history) for n in names
+        ]
         self._generation = 0
         self._active = [True] * len(names)
         self.dropped: dict[str, int] = {}  # task -> samples seen when it stopped being smoothed
@@ -121,7 +121,12 @@ class FixedLagSmoother:
         """
         from phasefilter.inference.belief import Belief
 
+        seen_outliers = self._forward.belief.n_outliers
         forward = self._forward.update(t, y)  # validates the sample
+        # the forward filter's chi-square gate (on its predictive distribution) decides
+        # what is an outlier; judged by the noise alone, a lagging estimate gated good
+        # samples and never caught up (phase +-2 std coverage 0.855 on streaming sessions)
+        outlier = forward.n_outliers > seen_outliers
         t = float(t)
         y = np.asarray(y, dtype=np.float64)
         p = np.exp(forward.log_probabilities)
@@ -136,7 +141,7 @@ class FixedLagSmoother:
                 latest.append(None)
                 maps[name] = forward._phase_map(k)
                 continue
-            task.update(t, y)
+            task.update(t, y, outlier)
             latest.append(task.latest())
             maps[name] = PhaseMap.from_gaussian(t, *latest[-1], task.model.duration)
         self._generation += 1
@@ -220,7 +225,7 @@ class _LagTask:
     def _problem(self, t: float, y: FloatArray) -> TaskProblem:
         return make_problem(self.model, np.array([t]), y[None, :], **self.options)
 
-    def update(self, t: float, y: FloatArray) -> None:
+    def update(self, t: float, y: FloatArray, outlier: bool = False) -> None:
         gtsam = gtsam_module()
         w_key, x_key, _ = graph_keys()
         i = len(self.t)
@@ -270,16 +275,9 @@ class _LagTask:
             whitener = motion_whitener(
                 problem, clipped_log_rate(problem, self.last[1:2]), np.array([dt])
             )
-        rows = np.arange(problem.n_observed)
-        robust = False  # a sample that looks like an outlier gets a gated factor of its own
-        if problem.gate > 0 and rows.size:  # (the gate test spares the estimate's read)
-            eps = np.zeros(problem.rank) if i == 0 else self.smoother.calculateEstimateVector(w_key)
-            robust = bool(suspect_samples(problem, np.full(states.size, x_new[0]), eps)[-1])
-        if robust:
-            if states.size > 1:
-                factors.add(segment_factor(problem, local, rows[:0], whitener, states))
-            factors.add(observation_factor(problem, rows, i))
-        elif states.size > 1 or rows.size:
+        # an outlier (the forward filter's gate) counts as a sample not seen
+        rows = np.arange(0 if outlier else problem.n_observed)
+        if states.size > 1 or rows.size:
             factors.add(segment_factor(problem, local, rows, whitener, states))
         stamps.insert((w_key, t))
         stamps.insert((x_key(i), t))
@@ -289,7 +287,7 @@ class _LagTask:
                 self.retired[self.first_live] = self._marginal(self.first_live)
             self.first_live += 1
         self.smoother.update(factors, values, stamps)
-        self.n_observed += int(np.sum(~np.isnan(y)))
+        self.n_observed += 0 if outlier else int(np.sum(~np.isnan(y)))
         self.t.append(t)
         self.last = self.smoother.calculateEstimateVector(x_key(i))
 
@@ -329,7 +327,7 @@ class _LagTask:
 
 
 def _relinearize_threshold(rank: int) -> Any:
-    """gtsam's per-variable-type relinearisation thresholds: weights ``w``, phase states ``x``."""
+    """Gtsam's per-variable-type relinearisation thresholds: weights ``w``, phase states ``x``."""
     gtsam = gtsam_module()
     thresholds = gtsam.ISAM2ThresholdMap()
     thresholds.insert(("w", np.full((rank, 1), RELINEARIZE_WEIGHTS)))
