@@ -2,8 +2,9 @@
 
 20 seeded sessions (see :mod:`experiments.harness.sessions`): toy trials time-warped with
 strength 0.6, the clock started 0-0.6 s before the onset, 25 Hz motion capture with 5 mm
-noise, dropouts and occlusions. The true task's model alone, ``onset_std=0.1`` for both the
-smoother and the Kalman filter. Scored: phase RMSE over every sample, robot error at
+noise, dropouts and occlusions. The true task's model alone, library defaults for both the
+smoother and the Kalman filter (the smoother's onset prior is wider than the filter's:
+:data:`phasefilter.inference.smoother.problem.SMOOTHER_ONSET_STD`). Scored: phase RMSE over every sample, robot error at
 mid-session, the fraction of samples with the truth inside +-2 std.
 
 A second table, the streaming case: ``--streams`` (default 50) sessions with the whole
@@ -27,8 +28,6 @@ from experiments.harness.sessions import compare_with_filter, smooth_streams
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import make_toy_dataset
 
-ONSET_STD = 0.1
-
 
 def main(argv: list[str] | None = None) -> str:
     """Run, write ``smoothing.md``; return the table."""
@@ -42,7 +41,7 @@ def main(argv: list[str] | None = None) -> str:
     n = 3 if args.quick else args.sessions
     rows = []
     for method in ("batch", "fixed-lag"):
-        s = compare_with_filter(library, n, args.seed, method, onset_std=ONSET_STD)
+        s = compare_with_filter(library, n, args.seed, method)
         rows.append(
             [
                 f"{method} smoother",

@@ -492,6 +492,13 @@ def test_fixed_lag_stops_smoothing_ruled_out_tasks_and_reads_them_from_the_filte
     assert a.phase(task="screw_handover") == b.phase(task="screw_handover")
     with pytest.raises(ValueError, match="keep_history=True"):
         pruned._tasks[0].states()
+    # a task that becomes likely again is replayed: as if it had never been dropped
+    pruned._revive(library.index("plate_handover"))
+    assert pruned.revived == 1 and "plate_handover" not in pruned.dropped
+    for got, want in zip(
+        pruned.window("plate_handover"), full.window("plate_handover"), strict=True
+    ):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-10)
     result = sm.smooth(library, session, "fixed-lag", lag=0.5)
     assert result.task == "screw_handover" and set(result.tasks) == {"screw_handover"}
     assert all("left out" in result.failures[n] for n in pruned.dropped)

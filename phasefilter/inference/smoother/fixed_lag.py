@@ -105,6 +105,8 @@ class FixedLagSmoother:
         self._generation = 0
         self._active = [True] * len(names)
         self.dropped: dict[str, int] = {}  # task -> samples seen when it stopped being smoothed
+        self.revived = 0  # how often a dropped task was smoothed again from the start
+        self._samples: list[tuple[float, FloatArray, bool]] = []  # for a revival's replay
         self._belief = self._forward.belief
 
     @property
@@ -133,10 +135,13 @@ class FixedLagSmoother:
         best = int(np.argmax(p))
         latest: list[tuple[FloatArray, FloatArray] | None] = []
         maps = {}
-        for k, (name, task) in enumerate(zip(self.library.names, self._tasks, strict=True)):
+        for k, name in enumerate(self.library.names):
             if self.prune and self._active[k] and p[k] < LIKELY and k != best:
                 self._active[k] = False
                 self.dropped[name] = forward.n_samples
+            elif not self._active[k] and (p[k] >= LIKELY or k == best):
+                self._revive(k)
+            task = self._tasks[k]
             if not self._active[k]:
                 latest.append(None)
                 maps[name] = forward._phase_map(k)
@@ -144,6 +149,7 @@ class FixedLagSmoother:
             task.update(t, y, outlier)
             latest.append(task.latest())
             maps[name] = PhaseMap.from_gaussian(t, *latest[-1], task.model.duration)
+        self._samples.append((t, y.copy(), outlier))
         self._generation += 1
         generation = self._generation
 
@@ -169,6 +175,21 @@ class FixedLagSmoother:
             forward.n_outliers,
         )
         return self._belief
+
+    def _revive(self, k: int) -> None:
+        """Smooth task ``k`` again: a fresh smoother fed every sample so far (a replay).
+
+        Pruning is then only a saving: a revived task's estimates equal those of a smoother
+        that never dropped it, at the cost of one long update.
+        """
+        name = self.library.names[k]
+        task = _LagTask(self.library[name], self.lag, self.options, self.keep_history)
+        for t, y, outlier in self._samples:
+            task.update(t, y, outlier)
+        self._tasks[k] = task
+        self._active[k] = True
+        del self.dropped[name]
+        self.revived += 1
 
     def _latest_task(self, k: int, t: float, timing: tuple[FloatArray, FloatArray]) -> TaskSmooth:
         """Task ``k`` now: its newest phase state and its weights (correlation dropped)."""
