@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> str:
     library = pf.TaskLibrary.fit(make_toy_dataset(rng), n_basis=20, obs_noise=0.005)
     rows = []
     for method, tasks in (("batch", "likely"), ("batch", "all"), ("iterated", "likely")):
-        for n in SIZES:
+        for n in SIZES if tasks == "likely" else SIZES[:2]:  # all tasks, 500 samples: ~1 min
             rows.append(batch_row(library, method, tasks, n, args.repeats, rng))
     per_update = {}
     for label, lib in (("1 task", None), ("3 tasks", library)):

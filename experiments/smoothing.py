@@ -4,8 +4,9 @@
 strength 0.6, the clock started 0-0.6 s before the onset, 25 Hz motion capture with 5 mm
 noise, dropouts and occlusions. The true task's model alone, library defaults for both the
 smoother and the Kalman filter (the smoother's onset prior is wider than the filter's:
-:data:`phasefilter.inference.smoother.problem.SMOOTHER_ONSET_STD`). Scored: phase RMSE over every sample, robot error at
-mid-session, the fraction of samples with the truth inside +-2 std.
+:data:`phasefilter.inference.smoother.problem.SMOOTHER_ONSET_STD`). Scored: phase RMSE over
+every sample, robot error at mid-session, the fraction of samples with the truth inside +-2
+std.
 
 A second table, the streaming case: ``--streams`` (default 50) sessions with the whole
 3-task library and library defaults throughout (a forward Kalman pass, then each smoother
