@@ -79,6 +79,10 @@ def _command(sub: Any, name: str, func: Any, help: str) -> argparse.ArgumentPars
     return parser
 
 
+#: ``phasefilter smooth --method`` (the smoother's ``METHODS``; a test keeps them equal).
+SMOOTH_METHODS = ("batch", "iterated", "fixed-lag")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Argument parser of the ``phasefilter`` command."""
     from phasefilter import __version__
@@ -180,7 +184,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_library_and_noise(sm, None)
     sm.add_argument("-o", "--out", required=True, help="output name: writes OUT.npz and OUT.png")
     _add_force(sm)
-    sm.add_argument("--method", choices=("batch", "fixed-lag"), default="batch")
+    sm.add_argument(
+        "--method",
+        choices=SMOOTH_METHODS,
+        default="batch",
+        help="batch: gtsam's Levenberg-Marquardt; iterated: the iterated extended Kalman "
+        "smoother (same posterior, no gtsam); fixed-lag: as known lag seconds later",
+    )
     sm.add_argument("--lag", type=float, default=1.0, help="fixed-lag window (s)")
     sm.add_argument("--timing", choices=("variable", "constant"), default="variable")
     sm.add_argument("--onset-std", type=float, default=None, help="prior std of the phase at t = 0")

@@ -1,8 +1,10 @@
 """What an estimator run over a session keeps: every step's moments and beliefs.
 
 :class:`FilterResult` is the output of :func:`phasefilter.filter_session` and the input of
-:func:`phasefilter.smooth` (as filterpy's ``batch_filter`` output is ``rts_smoother``'s). Read
-as a :class:`phasefilter.inference.task_posterior.TaskPosterior` it is the belief at its last
+:func:`phasefilter.smooth`. A Kalman filter's run also keeps each step's linearised
+transition (``transition_jacobian``, ``process_noise``), so an extended Rauch-Tung-Striebel
+pass runs over it (:meth:`FilterResult.rts`; filterpy's ``rts_smoother`` would propagate the
+means linearly, wrong for this non-linear transition). Read as a :class:`phasefilter.inference.task_posterior.TaskPosterior` it is the belief at its last
 sample (equal to an :class:`phasefilter.OnlineFilter` fed the same samples).
 """
 
@@ -27,8 +29,8 @@ class FilterResult(TaskPosterior):
     """Every step of an estimator run over a session (the input of a smoother).
 
     Step ``j`` is the sample at ``t[j]``: the *predicted* moments are the state at ``t[j]``
-    before the sample, the *filtered* ones after it (as filterpy's ``batch_filter`` output
-    is ``rts_smoother``'s input).
+    before the sample, the *filtered* ones after it (the layout of filterpy's
+    ``batch_filter`` output).
 
     Attributes
     ----------

@@ -176,3 +176,10 @@ def test_a_missing_extra_is_named(monkeypatch, capsys):
     assert main(["demo"]) == 2
     err = capsys.readouterr().err
     assert 'pip install "phasefilter[sim]"' in err and len(err.strip().splitlines()) == 1
+
+
+def test_smooth_offers_every_smoother_method():
+    from phasefilter import cli
+    from phasefilter.inference.smoother import METHODS
+
+    assert set(cli.SMOOTH_METHODS) == set(METHODS)
