@@ -15,16 +15,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from experiments.harness.sessions import STREAM_DELAY, STREAM_DROPOUT, STREAM_EVERY, STREAM_WARP
 from phasefilter._validation import check_choice, check_int
 from phasefilter.inference.online import OnlineFilter
 from phasefilter.model.library import TaskLibrary
 from phasefilter.sim.human import constant_speed, random_time_warp
-from phasefilter.sim.observe import MOCAP_NOISE
+from phasefilter.sim.observe import MOCAP_NOISE, MocapModel
 from phasefilter.sim.synthetic import delay_onset, toy_trial
 
 FloatArray = NDArray[np.float64]
 
-CASES = ("constant", "warped", "onset")
+CASES = ("constant", "warped", "onset", "streaming")
 CHECK_FRACTIONS = (0.25, 0.5, 0.75)
 WARP_STRENGTH = 0.7
 ONSET_DELAY = (0.3, 0.8)  # s
@@ -81,9 +82,12 @@ def measure_coverage(
         Fitted on the toy assembly tasks (:func:`phasefilter.sim.synthetic.make_toy_dataset`).
     method : str
         A registered estimator.
-    case : {"constant", "warped", "onset"}
-        Constant speed; a random time warp of strength 0.7 within each movement; or the
-        clock started 0.3-0.8 s before the onset (the hand rests meanwhile).
+    case : {"constant", "warped", "onset", "streaming"}
+        Constant speed; a random time warp of strength 0.7 within each movement; the
+        clock started 0.3-0.8 s before the onset (the hand rests meanwhile); or the
+        streaming case of :mod:`experiments.harness.sessions` (warps up to 0.8, every 3rd
+        sample, motion capture with 10 % dropped frames and occlusion bursts, every second
+        trial's clock started 0.3-0.6 s early).
     n_trials : int
     seed : int
     **options
@@ -93,21 +97,32 @@ def measure_coverage(
     n_trials = check_int(n_trials, "n_trials", minimum=1)
     rng = np.random.default_rng(seed)
     phase_z, alpha_z, phase_err = [], [], []
+    streaming = case == "streaming"
+    every = STREAM_EVERY if streaming else 2
     for i in range(n_trials):
         name = library.names[i % len(library)]
-        warp = random_time_warp(rng, WARP_STRENGTH) if case == "warped" else constant_speed
+        strength = STREAM_WARP if streaming else WARP_STRENGTH
+        warped = case in ("warped", "streaming")
+        warp = random_time_warp(rng, strength) if warped else constant_speed
         trial = toy_trial(name, rng, warp=warp)
-        delay = rng.uniform(*ONSET_DELAY) if case == "onset" else 0.0
+        if streaming:
+            delay = rng.uniform(*STREAM_DELAY) if i % 2 else 0.0
+        else:
+            delay = rng.uniform(*ONSET_DELAY) if case == "onset" else 0.0
         seen = delay_onset(trial, delay) if delay else trial
         offset = seen.duration - trial.duration  # the true onset on the observation clock
         n_rest = seen.n_steps - trial.n_steps
         checks = {n_rest + int(round(f * trial.n_steps)) for f in CHECK_FRACTIONS}
         true_alpha = library[name].duration / trial.duration
         online = OnlineFilter(library, method, **options)
-        for j in range(0, seen.n_steps, 2):
-            y = seen.human[j] + rng.normal(0.0, MOCAP_NOISE, seen.n_human)
+        steps = np.arange(0, seen.n_steps, every)
+        if streaming:
+            ys = MocapModel(dropout=STREAM_DROPOUT).observe(seen.t[steps], seen.human[steps], rng)
+        else:
+            ys = seen.human[steps] + rng.normal(0.0, MOCAP_NOISE, (steps.size, seen.n_human))
+        for j, y in zip(steps, ys, strict=True):
             belief = online.update(seen.t[j], y)
-            if j in checks or j + 1 in checks:
+            if checks.intersection(range(j, j + every)):
                 u = np.clip((seen.t[j] - offset) / trial.duration, 0.0, 1.0)
                 z_true = float(warp(np.array(u)))
                 z = belief.phase(task=name)

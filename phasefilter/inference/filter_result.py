@@ -4,7 +4,8 @@
 :func:`phasefilter.smooth`. A Kalman filter's run also keeps each step's linearised
 transition (``transition_jacobian``, ``process_noise``), so an extended Rauch-Tung-Striebel
 pass runs over it (:meth:`FilterResult.rts`; filterpy's ``rts_smoother`` would propagate the
-means linearly, wrong for this non-linear transition). Read as a :class:`phasefilter.inference.task_posterior.TaskPosterior` it is the belief at its last
+means linearly, wrong for this non-linear transition). Read as a
+:class:`phasefilter.inference.task_posterior.TaskPosterior` it is the belief at its last
 sample (equal to an :class:`phasefilter.OnlineFilter` fed the same samples).
 """
 
