@@ -3,8 +3,10 @@
 Seeded toy assembly trials (library fitted with obs_noise = 5 mm), every 2nd sample with
 5 mm noise, checked at 25 / 50 / 75 % of the movement: the fraction of checks with the true
 phase (and alpha) inside the belief's +-2 std (honest: about 0.95), and the mean NEES
-(honest: 1). Cases: constant speed, a time warp of strength 0.7 within each movement, and
-an onset 0.3-0.8 s after the clock starts (see :mod:`experiments.harness.coverage`).
+(honest: 1). Cases: constant speed, a time warp of strength 0.7 within each movement, an
+onset 0.3-0.8 s after the clock starts, and the streaming case (warps up to 0.8, every 3rd
+sample, 10 % dropped frames and occlusion bursts, every second clock started 0.3-0.6 s
+early; see :mod:`experiments.harness.coverage`).
 
 Run: ``python -m experiments.calibration [--quick] [--n-jobs 2]``.
 """

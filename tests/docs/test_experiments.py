@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from experiments.harness.coverage import CASES
 from phasefilter.inference import estimator_names
 
 pytestmark = pytest.mark.slow
@@ -77,7 +78,7 @@ def test_reaction_time(tmp_path):
 
 def test_time_warp(tmp_path):
     rows = table_rows(load("time_warp").main(["--quick", "--out", str(tmp_path)]))
-    assert len(rows) == 3 * len(estimator_names())
+    assert len(rows) == len(CASES) * len(estimator_names())
     assert all(np.isfinite(first_number(r[3])) for r in rows)
 
 
@@ -100,7 +101,7 @@ def test_nuisi_quick_recognises_above_chance(tmp_path):
 def test_calibration(tmp_path):
     table = load("calibration").main(["--quick", "--out", str(tmp_path)])
     rows = table_rows(table)
-    assert len(rows) == 3 * len(estimator_names())
+    assert len(rows) == len(CASES) * len(estimator_names())
     assert all(0.0 <= first_number(r[3]) <= 1.0 for r in rows)
     assert (tmp_path / "calibration.md").exists()
 
@@ -128,7 +129,7 @@ def test_sweep_on_a_dask_cluster_equals_the_local_run(tmp_path):
         client.run(sys.path.insert, 0, str(ROOT))  # the workers import experiments.calibration
         remote = module.main(["--quick", "--n-jobs", "-1", "--out", str(tmp_path / "dask")])
     assert remote == local
-    assert len(table_rows(remote)) == 3 * len(estimator_names())
+    assert len(table_rows(remote)) == len(CASES) * len(estimator_names())
 
 
 def test_soak_quick(tmp_path):
