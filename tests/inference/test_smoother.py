@@ -12,6 +12,7 @@ from phasefilter.inference import kalman
 from phasefilter.inference import smoother as sm
 from phasefilter.inference.alpha_grid import alpha_grid, grid_log_likelihood
 from phasefilter.sim.synthetic import toy_trial
+from phasefilter.testing.references import linearised_smoother_posterior
 
 gtsam = pytest.importorskip("gtsam")
 
@@ -107,47 +108,16 @@ def test_frozen_linearisation_gives_the_kalman_filter_and_its_rts_pass(library):
     kf = pf.filter_session(single, session, "kalman")
     problem = sm.make_problem(single[name], t, y, onset_std=kalman.DEFAULT_ONSET_STD)
     n, r = t.size, problem.rank
-    dim = r + 2 * n
-    A_rows, b_rows = [], []
-
-    def add(block_cols: dict[int, np.ndarray], b: np.ndarray) -> None:
-        A = np.zeros((b.size, dim))
-        for col, block in block_cols.items():
-            A[:, col : col + block.shape[1]] = block
-        A_rows.append(A)
-        b_rows.append(b)
+    pred = kf.predicted_mean[:, 0]
+    filt = kf.filtered_mean[:, 0]
+    whitener = sm.motion_whitener(problem, filt[:-1, 1], np.diff(t))
+    # the EKF's points: observations at the predicted means, motion at the filtered ones
+    obs_eps = np.stack([problem.eps_of(p[2:]) for p in pred])
+    mean, cov = linearised_smoother_posterior(problem, pred[:, :2], obs_eps, filt[:, :2], whitener)
 
     def x(i: int) -> int:
         return r + 2 * i
 
-    add({0: np.eye(r)}, np.zeros(r))  # unit prior on eps
-    W0 = np.linalg.inv(np.linalg.cholesky(problem.prior_cov))
-    add({x(0): W0}, W0 @ problem.prior_mean)
-    pred = kf.predicted_mean[:, 0]
-    filt = kf.filtered_mean[:, 0]
-    whitener = sm.motion_whitener(problem, filt[:-1, 1], np.diff(t))
-    for i in range(n):
-        rows = np.flatnonzero(problem.rows[0] == i)
-        if rows.size:
-            z0, eps0 = pred[i, 0], problem.eps_of(pred[i, 2:])
-            e0, d_z, d_eps = sm.observation_terms(problem, rows, np.full(rows.size, z0), eps0)
-            zcol = np.zeros((rows.size, 2))
-            zcol[:, 0] = d_z
-            add({0: d_eps, x(i): zcol}, -(e0 - d_z * z0 - d_eps @ eps0))
-        if i + 1 < n:
-            x_from = filt[i, :2]
-            x_to = np.array([x_from[0] + np.exp(x_from[1]) * (t[i + 1] - t[i]), x_from[1]])
-            e0, d_from, d_to = sm.motion_terms(
-                x_from[None], x_to[None], np.array([t[i + 1] - t[i]]), whitener[i : i + 1]
-            )
-            add(
-                {x(i): d_from[0], x(i + 1): d_to[0]},
-                -(e0[0] - d_from[0] @ x_from - d_to[0] @ x_to),
-            )
-    A, b = np.vstack(A_rows), np.concatenate(b_rows)
-    info = A.T @ A
-    cov = np.linalg.inv(info)
-    mean = np.linalg.solve(info, A.T @ b)
     last = np.r_[x(n - 1), x(n - 1) + 1]
     eps_idx = np.arange(r)
     L = problem.factor

@@ -11,6 +11,7 @@ import phasefilter as pf
 from phasefilter.inference import smoother as sm
 from phasefilter.inference.smoother.iterated import IteratedSmoother
 from phasefilter.sim.synthetic import toy_trial
+from phasefilter.testing.references import linearised_smoother_posterior
 
 
 def _session(library, name, seed, n=45, every=2, spikes=()):
@@ -73,45 +74,12 @@ def test_a_gauss_newton_step_equals_the_dense_linearised_posterior(library):
     solver = IteratedSmoother(problem, states, eps)
     new_states, new_eps, _, (state_cov, cross, cov_eps) = solver.step(states, eps, True)
     n, r = t.size, problem.rank
-    dim = r + 2 * n
-    A_rows, b_rows = [], []
-
-    def add(blocks, b):
-        A = np.zeros((b.size, dim))
-        for col, block in blocks.items():
-            A[:, col : col + block.shape[1]] = block
-        A_rows.append(A)
-        b_rows.append(b)
+    eps_path = np.broadcast_to(eps, (n, r))
+    mean, cov = linearised_smoother_posterior(problem, states, eps_path, states, solver.whitener)
 
     def x(i):
         return r + 2 * i
 
-    add({0: np.eye(r)}, np.zeros(r))
-    W0 = np.linalg.inv(np.linalg.cholesky(problem.prior_cov))
-    add({x(0): W0}, W0 @ problem.prior_mean)
-    for i in range(n):
-        rows = np.flatnonzero(problem.rows[0] == i)
-        if rows.size:
-            z0 = states[i, 0]
-            e0, d_z, d_eps = sm.observation_terms(problem, rows, np.full(rows.size, z0), eps)
-            zcol = np.zeros((rows.size, 2))
-            zcol[:, 0] = d_z
-            add({0: d_eps, x(i): zcol}, -(e0 - d_z * z0 - d_eps @ eps))
-        if i + 1 < n:
-            e0, d_from, d_to = sm.motion_terms(
-                states[i : i + 1],
-                states[i + 1 : i + 2],
-                np.diff(t)[i : i + 1],
-                solver.whitener[i : i + 1],
-            )
-            add(
-                {x(i): d_from[0], x(i + 1): d_to[0]},
-                -(e0[0] - d_from[0] @ states[i] - d_to[0] @ states[i + 1]),
-            )
-    A, b = np.vstack(A_rows), np.concatenate(b_rows)
-    info = A.T @ A
-    mean = np.linalg.solve(info, A.T @ b)
-    cov = np.linalg.inv(info)
     np.testing.assert_allclose(new_eps, mean[:r], atol=1e-8)
     np.testing.assert_allclose(new_states, mean[r:].reshape(n, 2), atol=1e-8)
     np.testing.assert_allclose(cov_eps, cov[:r, :r], atol=1e-9)
