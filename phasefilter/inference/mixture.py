@@ -9,8 +9,10 @@ w_H]`` (:mod:`phasefilter.inference.kalman`), seeded at
 - onset delays ``t_0`` (``onsets``, seconds after the stream's first sample): the phase
   starts at ``z = -alpha t_0 / D_nom``; while it is negative the bases hold the start pose,
   which is what a person waiting to start looks like, so the data choose the onset;
-- two motion models (``motion="both"``): constant speed (rate noise 0, the grid's) and a
-  drifting rate (the Kalman filter's rate noise, for speed changes within a movement).
+- two motion models (``motion="both"``): a steady speed (a quarter of the Kalman filter's
+  rate noise, :data:`DEFAULT_STEADY`) and a drifting rate (the Kalman filter's rate noise,
+  for speed changes within a movement); ``motion="constant"`` is exactly constant speed
+  (rate noise 0, the grid's).
 
 Each sample updates every component (the Kalman bank's compiled step), and a component's
 log weight gains its predictive log-likelihood: the weights are the posterior over the
@@ -67,6 +69,14 @@ MOTIONS = ("both", "constant", "drift")
 DEFAULT_N_ALPHA = 9
 DEFAULT_ONSETS = (0.0, 0.3)
 DEFAULT_PRUNE = 25.0  # nats below the task's best component
+#: With ``motion="both"``, the steady model's rate noise as a fraction of the drifting
+#: model's. Exactly constant speed (0) made the mixture overconfident on time-warped trials:
+#: a constant-speed component that fits the first part of a warped movement keeps its weight
+#: with a small variance (calibration, 30 trials: phase coverage 0.856 warped, against the
+#: Kalman filter's 0.922). Measured on the calibration cases (constant / warped / onset /
+#: streaming): 0 gave 0.900 / 0.856 / 0.878 / 0.878, 0.1 gave 0.922 / 0.911 / 0.878 / 0.889,
+#: 0.25 gave 0.933 / 0.922 / 0.889 / 0.900.
+DEFAULT_STEADY = 0.25
 RATE_PRUNE_STDS = 6.0
 #: Components lighter than this (relative to the task's best) are left out of predictions.
 PREDICTION_FLOOR = 1e-4
@@ -119,7 +129,11 @@ class MixtureBank:
     onsets : sequence of float
         Onset delays after the stream's first sample (s), each equally likely a priori.
     motion : {"both", "constant", "drift"}
-        Constant speed, a drifting rate, or both (each half the prior mass).
+        Constant speed, a drifting rate, or both (a steady and a drifting model, each half
+        the prior mass).
+    steady : float
+        ``motion="both"``: the steady model's rate noise as a fraction of the drifting
+        model's (0: exactly constant speed).
     rate_noise : float or "learnt", optional
         ``q`` of the drifting model (1/s), as :class:`phasefilter.inference.KalmanBank`'s.
     onset_std : float
@@ -144,6 +158,7 @@ class MixtureBank:
         "spread",
         "gate",
         "prune",
+        "steady",
     )
 
     def __init__(
@@ -158,6 +173,7 @@ class MixtureBank:
         spread: bool = True,
         gate: float | None = DEFAULT_GATE,
         prune: float = DEFAULT_PRUNE,
+        steady: float = DEFAULT_STEADY,
     ) -> None:
         self.models = tuple(models)
         warm_up()
@@ -176,7 +192,9 @@ class MixtureBank:
         self._rate_prior = np.array(
             [log_rate_prior(m.alpha_mean, m.alpha_std, m.duration) for m in self.models]
         )
-        qs = {"both": (0.0, None), "constant": (0.0,), "drift": (None,)}[self.motion]
+        steady = check_scalar(steady, "steady", minimum=0.0)
+        # a model's rate noise as a fraction of the drifting q (None: the drifting q itself)
+        qs = {"both": (steady, None), "constant": (0.0,), "drift": (None,)}[self.motion]
         rows = []
         for k, model in enumerate(self.models):
             grid = alpha_grid(model, n_alpha, widen)
@@ -198,7 +216,7 @@ class MixtureBank:
                                 -np.exp(rate) * delay,
                                 rate,
                                 rate_var,
-                                drift_q[k] if q is None else q,
+                                drift_q[k] if q is None else q * drift_q[k],
                                 grid.log_prior[i] - np.log(onsets.size * len(qs)),
                             )
                         )

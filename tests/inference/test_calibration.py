@@ -1,6 +1,7 @@
 """Reported stds are promises: coverage of the true phase over seeded trials.
 
-The +-2 std coverage should lie in [0.90, 0.99]. Two cases miss the lower end by two points
+The +-2 std coverage should lie in [0.90, 0.99]. The Kalman filter on the streaming case
+(0.833) and the mixture on late-onset trials (0.889) miss it too, as strict xfails. Two cases miss the lower end by two points
 (measured 0.878 on 30 trials each): the grid at constant speed and the Kalman filter on
 late-onset trials. Both are a likelihood that is too sharp for the model's mismatch to new
 trials (with obs_noise=0.01 the grid reaches 0.93), the noise-default work of the
@@ -19,6 +20,11 @@ CASES = [
     ("kalman", "warped"),
     pytest.param("grid", "constant", marks=pytest.mark.xfail(strict=True, reason="0.878")),
     pytest.param("kalman", "onset", marks=pytest.mark.xfail(strict=True, reason="0.878")),
+    pytest.param("kalman", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.833")),
+    ("mixture", "constant"),
+    ("mixture", "warped"),  # 0.856 while its steady model was exactly constant speed
+    ("mixture", "streaming"),
+    pytest.param("mixture", "onset", marks=pytest.mark.xfail(strict=True, reason="0.889")),
 ]
 
 
