@@ -5,8 +5,8 @@ The +-2 std coverage should lie in [0.90, 0.99]. The Kalman filter on the stream
 miss the lower end by two points (measured 0.878 on 30 trials each): the grid at constant
 speed and the Kalman filter on late-onset trials. Both are a likelihood that is too sharp
 for the model's mismatch to new trials (with obs_noise=0.01 the grid reaches 0.93), the
-noise-default work of the real-timing issue; they are strict xfails so that a fix shows up here, and a separate
-floor catches regressions (before the estimator seam: 0.42 and 0.71).
+noise-default work of the real-timing issue; they are strict xfails so that a fix shows up
+here, and a separate floor catches regressions (before the estimator seam: 0.42 and 0.71).
 """
 
 import numpy as np
