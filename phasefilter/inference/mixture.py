@@ -9,10 +9,9 @@ w_H]`` (:mod:`phasefilter.inference.kalman`), seeded at
 - onset delays ``t_0`` (``onsets``, seconds after the stream's first sample): the phase
   starts at ``z = -alpha t_0 / D_nom``; while it is negative the bases hold the start pose,
   which is what a person waiting to start looks like, so the data choose the onset;
-- two motion models (``motion="both"``): a steady speed (a quarter of the Kalman filter's
-  rate noise, :data:`DEFAULT_STEADY`) and a drifting rate (the Kalman filter's rate noise,
-  for speed changes within a movement); ``motion="constant"`` is exactly constant speed
-  (rate noise 0, the grid's).
+- two motion models (``motion="both"``): a steady speed (by default exactly constant, the
+  grid's; ``steady=`` gives it a fraction of the drifting rate noise) and a drifting rate
+  (the Kalman filter's rate noise, for speed changes within a movement).
 
 Each sample updates every component (the Kalman bank's compiled step), and a component's
 log weight gains its predictive log-likelihood: the weights are the posterior over the
@@ -70,13 +69,13 @@ DEFAULT_N_ALPHA = 9
 DEFAULT_ONSETS = (0.0, 0.3)
 DEFAULT_PRUNE = 25.0  # nats below the task's best component
 #: With ``motion="both"``, the steady model's rate noise as a fraction of the drifting
-#: model's. Exactly constant speed (0) made the mixture overconfident on time-warped trials:
-#: a constant-speed component that fits the first part of a warped movement keeps its weight
-#: with a small variance (calibration, 30 trials: phase coverage 0.856 warped, against the
-#: Kalman filter's 0.922). Measured on the calibration cases (constant / warped / onset /
-#: streaming): 0 gave 0.900 / 0.856 / 0.878 / 0.878, 0.1 gave 0.922 / 0.911 / 0.878 / 0.889,
-#: 0.25 gave 0.933 / 0.922 / 0.889 / 0.900.
-DEFAULT_STEADY = 0.25
+#: model's: 0, exactly constant speed. A quarter (0.25) was tried: on the synthetic
+#: calibration cases (constant / warped / onset / streaming) phase coverage rose from 0.900 /
+#: 0.856 / 0.878 / 0.878 to 0.933 / 0.922 / 0.889 / 0.900, but on real skeletons (NuiSI,
+#: the authors' protocol) the prediction error rose on 5 of 8 action/role cells, up to 2.4x
+#: (agent 1 handshake 222 -> 531 cm^2): with a drifting rate in every component the mixture loses the
+#: phase on 30 Hz skeleton data as the Kalman filter does. Real data decides the default.
+DEFAULT_STEADY = 0.0
 RATE_PRUNE_STDS = 6.0
 #: Components lighter than this (relative to the task's best) are left out of predictions.
 PREDICTION_FLOOR = 1e-4
