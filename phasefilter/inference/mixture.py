@@ -73,8 +73,8 @@ DEFAULT_PRUNE = 25.0  # nats below the task's best component
 #: calibration cases (constant / warped / onset / streaming) phase coverage rose from 0.900 /
 #: 0.856 / 0.878 / 0.878 to 0.933 / 0.922 / 0.889 / 0.900, but on real skeletons (NuiSI,
 #: the authors' protocol) the prediction error rose on 5 of 8 action/role cells, up to 2.4x
-#: (agent 1 handshake 222 -> 531 cm^2): with a drifting rate in every component the mixture loses the
-#: phase on 30 Hz skeleton data as the Kalman filter does. Real data decides the default.
+#: (agent 1 handshake 222 -> 531 cm^2): with a drifting rate in every component the mixture
+#: loses the phase on 30 Hz skeleton data as the Kalman filter does. Real data decides.
 DEFAULT_STEADY = 0.0
 RATE_PRUNE_STDS = 6.0
 #: Components lighter than this (relative to the task's best) are left out of predictions.
