@@ -77,8 +77,9 @@ def test_reaction_time(tmp_path):
 
 
 def test_time_warp(tmp_path):
-    rows = table_rows(load("time_warp").main(["--quick", "--out", str(tmp_path)]))
-    assert len(rows) == len(CASES) * len(estimator_names())
+    module = load("time_warp")
+    rows = table_rows(module.main(["--quick", "--out", str(tmp_path)]))
+    assert len(rows) == len(module.CONDITIONS) * len(estimator_names())
     assert all(np.isfinite(first_number(r[3])) for r in rows)
 
 
