@@ -406,21 +406,44 @@ def warn_if_at_grid_edge(task: str, posterior: AlphaPosterior, stacklevel: int =
     return False
 
 
+#: How far beyond the slowest / fastest demonstration (as a fraction of its alpha) a person
+#: must be, by more than twice the estimate's std, before the speed warning fires.
+SPEED_MARGIN = 0.2
+
+
+def demonstrated_speeds(
+    model: InteractionProMP, margin: float = SPEED_MARGIN
+) -> tuple[float, float]:
+    """The alphas a task's demonstrations span, widened by ``margin``: ``(low, high)``.
+
+    From the demonstrations' durations the fit keeps (``model.info["durations"]``,
+    ``alpha = D_nom / duration``): ``min / (1 + margin)`` and ``max * (1 + margin)``. A model
+    without them (built by hand) falls back to its default alpha grid's span.
+    """
+    durations = model.info.get("durations")
+    if not durations:
+        grid = alpha_grid(model)
+        return float(grid.alphas[0]), float(grid.alphas[-1])
+    alphas = model.duration / np.asarray(durations, dtype=np.float64)
+    return float(alphas.min() / (1.0 + margin)), float(alphas.max() * (1.0 + margin))
+
+
 def warn_if_beyond_speeds(
     task: str, alpha: Any, low: float, high: float, stacklevel: int = 3
 ) -> bool:
     """Warn (UserWarning) when an alpha estimate lies beyond the demonstrated speeds.
 
-    For estimators without an alpha grid (the Kalman filter, the Gaussian sum): ``alpha``
-    (an :class:`~phasefilter.inference.task_posterior.Estimate`) outside ``[low, high]``, the
-    span of the task's default alpha grid, means the person is faster (or slower) than
-    every demonstration, and the timing is extrapolated. Returns whether it warned.
+    ``alpha`` (an :class:`~phasefilter.inference.task_posterior.Estimate`) more than twice
+    its std below ``low`` or above ``high`` (:func:`demonstrated_speeds`) means the person is
+    slower (or faster) than every demonstration, and the timing is extrapolated. Every
+    estimator checks it (the grid also has its edge warning). Returns whether it warned.
     """
-    value = float(alpha.value)
-    for beyond, how, edge in ((value < low, "slower", low), (value > high, "faster", high)):
+    value, std = float(alpha.value), float(alpha.std)
+    beyond_low, beyond_high = value + 2.0 * std < low, value - 2.0 * std > high
+    for beyond, how, edge in ((beyond_low, "slower", low), (beyond_high, "faster", high)):
         if beyond:
             warnings.warn(
-                f"The alpha estimate of {task!r} ({value:.3g} +- {float(alpha.std):.2g}) lies "
+                f"The alpha estimate of {task!r} ({value:.3g} +- {std:.2g}) lies "
                 f"beyond the demonstrated speeds (alpha {low:.3g} to {high:.3g}): the person "
                 f"is {how} than every demonstration, so the timing is extrapolated (edge "
                 f"{edge:.3g})",

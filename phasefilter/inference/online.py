@@ -31,7 +31,7 @@ from phasefilter._validation import (
 )
 from phasefilter.inference.alpha_grid import (
     AlphaPosterior,
-    alpha_grid,
+    demonstrated_speeds,
     warn_if_at_grid_edge,
     warn_if_beyond_speeds,
 )
@@ -186,12 +186,8 @@ class OnlineFilter:
         self.method = self.estimator.name
         #: The estimator's alpha posterior on its grid, where it has one (the edge check).
         self._alpha_posterior = getattr(self.estimator, "alpha_posterior", None)
-        #: Otherwise each task's demonstrated speeds: its default alpha grid's span.
-        self._speeds = (
-            []
-            if self._alpha_posterior is not None
-            else [(float(g.alphas[0]), float(g.alphas[-1])) for g in map(alpha_grid, self._models)]
-        )
+        #: Each task's demonstrated speeds (the speed warning, every estimator).
+        self._speeds = [demonstrated_speeds(m) for m in self._models]
         self.record = bool(record)
         self.reset()
 
@@ -209,6 +205,7 @@ class OnlineFilter:
         self._n_samples = 0
         self._range_checked = False  # the units check runs on the first seen sample
         self._edge_warned = False  # the grid-edge warning fires once per stream
+        self._speed_warned = False  # and the beyond-the-demonstrations one
         self._gate_warned = False  # so does the warning that most samples are gated
         self._records: list[FloatArray] = []  # one row per sample (see _record_row)
         self._belief = self._make_belief(self._state, 0)
@@ -286,10 +283,10 @@ class OnlineFilter:
             k = belief.index()
             post = self._alpha_posterior(state, k)
             self._edge_warned = warn_if_at_grid_edge(belief.names[k], post, stacklevel=3)
-        elif not self._edge_warned and self._n_samples % SPEED_CHECK_EVERY == 0:
+        if not self._speed_warned and self._n_samples % SPEED_CHECK_EVERY == 0:
             k = belief.index()
             name = belief.names[k]
-            self._edge_warned = warn_if_beyond_speeds(
+            self._speed_warned = warn_if_beyond_speeds(
                 name, belief.alpha[name], *self._speeds[k], stacklevel=3
             )
         if self.record:

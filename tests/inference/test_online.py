@@ -340,19 +340,27 @@ def test_a_belief_read_late_equals_one_read_at_once(library, toy_data, method):
         assert clone.probabilities == kept[-1].probabilities
 
 
-@pytest.mark.parametrize("method", ["kalman", "mixture"])
-def test_estimators_without_a_grid_warn_once_about_speeds_beyond_the_demos(library, method):
+@pytest.mark.parametrize("method", estimator_names())
+def test_every_estimator_warns_once_about_speeds_beyond_the_demos(library, method):
     import warnings
 
+    name = "plate_handover"
+    model = library[name]
+    demo_durations = np.asarray(model.info["durations"])
     rng = np.random.default_rng(5)
-    for duration, expected in ((1.0, 1), (3.0, 0)):  # 3x faster than nominal; nominal
-        demo = toy_trial("plate_handover", rng, duration=duration)
+    cases = (
+        (demo_durations.max() * 1.5, "slower"),  # 1.5x slower than every demonstration
+        (demo_durations.min() / 1.5, "faster"),  # 1.5x faster than the fastest
+        (float(np.median(demo_durations)), None),
+    )
+    for duration, how in cases:
+        demo = toy_trial(name, rng, duration=duration)
         online = pf.OnlineFilter(library, method)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            for t, y in zip(demo.t, demo.human, strict=True):
-                online.update(t, y)
+            for t, y in zip(demo.t[::2], demo.human[::2], strict=True):
+                online.update(t, y + rng.normal(0.0, 0.005, 3))
         speed = [w for w in caught if "beyond the demonstrated speeds" in str(w.message)]
-        assert len(speed) == expected, (duration, [str(w.message) for w in caught])
-        if expected:
-            assert "faster than every demonstration" in str(speed[0].message)
+        assert len(speed) == (how is not None), (duration, [str(w.message) for w in caught])
+        if how:
+            assert f"{how} than every demonstration" in str(speed[0].message)
