@@ -72,6 +72,21 @@ robot = result.predict(session.t).robot.mean
 print(f"robot RMS error over the session: {np.sqrt(np.mean((robot - session.robot) ** 2)):.4f} rad")
 
 # %% [markdown]
+# ## The same posterior without gtsam, and a plain RTS pass
+# `method="iterated"` reaches the same MAP and bands by Gauss-Newton, each step a Kalman filter
+# and a Rauch-Tung-Striebel pass (no gtsam needed). A Kalman run also keeps what an RTS pass
+# needs: `FilterResult.rts(k)` smooths its linearisation without iterating, which is cheaper
+# but stays with the filter's linearisation points.
+
+# %%
+iterated = smooth(library, filtered, "iterated")
+z_it, _ = iterated.phase(session.t)
+rts_mean, _ = filtered.rts(k)
+print(f"largest phase difference, iterated vs gtsam: {np.abs(z_it - z).max():.1e}")
+rmse_rts = np.sqrt(np.mean((np.clip(rts_mean[:, 0], 0, 1) - z_true) ** 2))
+print(f"phase RMSE of one RTS pass over the Kalman run: {rmse_rts:.4f}")
+
+# %% [markdown]
 # ## Fixed-lag: revise the recent past online
 # `FixedLagSmoother` has the same `update(t, y)` as `OnlineFilter`; after each sample its
 # `window()` holds the revised phase of the last `lag` seconds.
@@ -90,4 +105,4 @@ plt.xlabel("time since onset [s]")
 plt.ylabel("phase")
 plt.legend(fontsize=7)
 plt.show()
-print(belief.phase)
+print(f"phase now: {belief.phase()} (the fixed-lag belief at its latest sample)")
