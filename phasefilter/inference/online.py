@@ -48,7 +48,7 @@ FloatArray = NDArray[np.float64]
 
 #: The gate warning needs more than this many gated samples (and half of all).
 GATE_WARN_AFTER = 10
-#: Estimators without an alpha grid have their speed checked every this many samples.
+#: Every estimator has its speed checked every this many samples.
 SPEED_CHECK_EVERY = 10
 
 
