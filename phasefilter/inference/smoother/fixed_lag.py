@@ -106,7 +106,7 @@ class FixedLagSmoother:
         self._active = [True] * len(names)
         self.dropped: dict[str, int] = {}  # task -> samples seen when it stopped being smoothed
         self.revived = 0  # how often a dropped task was smoothed again from the start
-        self._samples: list[tuple[float, FloatArray, bool]] = []  # for a revival's replay
+        self._samples: list[tuple[float, FloatArray, bool]] = []  # a revival replays them
         self._belief = self._forward.belief
 
     @property
@@ -149,7 +149,8 @@ class FixedLagSmoother:
             task.update(t, y, outlier)
             latest.append(task.latest())
             maps[name] = PhaseMap.from_gaussian(t, *latest[-1], task.model.duration)
-        self._samples.append((t, y.copy(), outlier))
+        if self.prune:  # a revival replays them; without pruning nothing needs them
+            self._samples.append((t, y.copy(), outlier))
         self._generation += 1
         generation = self._generation
 

@@ -79,6 +79,13 @@ class IteratedSolution:
     log_evidence: float
     iterations: int
 
+    def __repr__(self) -> str:
+        return (
+            f"IteratedSolution(n_samples={self.states.shape[0]}, rank={self.eps.size}, "
+            f"cost={self.cost:.6g}, log_evidence={self.log_evidence:.6g}, "
+            f"iterations={self.iterations})"
+        )
+
 
 class IteratedSmoother:
     """Gauss-Newton by Kalman filter + RTS on one task's graph (see the module docstring).
@@ -169,15 +176,14 @@ class IteratedSmoother:
         loglik = 0.0
         lin = np.concatenate([states, np.broadcast_to(eps, (n, rank))], axis=1)
         for i in range(n):
+            m_p[i], P_p[i] = m, P
+            m, P = m_p[i], P_p[i]  # the prediction is made in place in the stored arrays
             if i:
                 a = rate_dt[i - 1]
-                m = m.copy()
                 m[0] += a * (1.0 + m[1] - states[i - 1, 1])  # f(x_bar) + F (m - x_bar)
-                P = P.copy()
                 P[0, :] += a * P[1, :]
                 P[:, 0] += a * P[:, 1]
                 P[:2, :2] += self.Q[i - 1]
-            m_p[i], P_p[i] = m, P
             lo, hi = self.starts[i], self.starts[i + 1]
             if hi > lo and active[i]:
                 H = np.zeros((hi - lo, dim))

@@ -183,7 +183,6 @@ def _task_smooth(
     w_key, x_key, a_key = graph_keys()
     problem = g.problem
     eps = values.atVector(w_key)
-    L = problem.factor
     if g.timing == "constant" and g.alpha is not None:
         keys = []
         state_mean = np.array([[g.alpha]])
@@ -193,16 +192,48 @@ def _task_smooth(
     cov_eps, state_cov, cross_eps = joint_marginals(g, values, keys)
     if not keys:
         state_cov, cross_eps = np.zeros((1, 1, 1)), np.zeros((1, 1, problem.rank))
-    state_cross = cross_eps @ L.T
+    return whitened_task_smooth(
+        name,
+        problem,
+        g.timing,
+        state_mean,
+        state_cov,
+        cross_eps,
+        eps,
+        cov_eps,
+        log_evidence,
+        iterations,
+    )
+
+
+def whitened_task_smooth(
+    name: str,
+    problem: TaskProblem,
+    timing: str,
+    state_mean: FloatArray,
+    state_cov: FloatArray,
+    cross_eps: FloatArray,
+    eps: FloatArray,
+    cov_eps: FloatArray,
+    log_evidence: float,
+    iterations: int,
+) -> TaskSmooth:
+    """A :class:`TaskSmooth` from a posterior over the whitened weights ``eps``.
+
+    ``w_H = mu_H + L eps``: the weights' mean, ``L cov_eps L^T`` and ``cross_eps L^T``
+    (covariances symmetrised). Shapes: ``state_mean`` (n_anchors, d), ``state_cov``
+    (n_anchors, d, d), ``cross_eps`` (n_anchors, d, rank), ``cov_eps`` (rank, rank).
+    """
+    L = problem.factor
     cov_h = L @ cov_eps @ L.T
     return TaskSmooth(
         name,
         problem.model,
-        g.timing,
-        problem.t.copy() if g.timing == "variable" else np.zeros(1),
+        timing,
+        problem.t.copy() if timing == "variable" else np.zeros(1),
         state_mean,
         0.5 * (state_cov + np.swapaxes(state_cov, 1, 2)),
-        state_cross,
+        cross_eps @ L.T,
         problem.weights_h(eps),
         0.5 * (cov_h + cov_h.T),
         log_evidence,
@@ -271,20 +302,16 @@ def _iterated_task(
     states = prior_path(problem) if init_states is None else init_states
     eps = np.zeros(problem.rank) if init_weights_h is None else problem.eps_of(init_weights_h)
     sol = IteratedSmoother(problem, states, eps).solve()
-    L = problem.factor
-    cov_h = L @ sol.cov_eps @ L.T
-    return TaskSmooth(
+    return whitened_task_smooth(
         name,
-        problem.model,
+        problem,
         "variable",
-        problem.t.copy(),
         sol.states,
         sol.state_cov,
-        sol.cross_eps @ L.T,
-        problem.weights_h(sol.eps),
-        0.5 * (cov_h + cov_h.T),
+        sol.cross_eps,
+        sol.eps,
+        sol.cov_eps,
         sol.log_evidence,
-        problem.n_observed,
         sol.iterations,
     )
 
