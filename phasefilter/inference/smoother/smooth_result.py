@@ -17,6 +17,7 @@ from numpy.polynomial.hermite_e import hermegauss
 from numpy.typing import ArrayLike, NDArray
 
 from phasefilter._validation import check_float_array
+from phasefilter.inference.smoother.problem import TaskProblem
 from phasefilter.inference.task_posterior import TaskPosterior
 from phasefilter.io.session import Session
 from phasefilter.model.library import TaskLibrary
@@ -156,6 +157,42 @@ class TaskSmooth:
             )
             mean[sel], var[sel] = dist.mean, dist.var
         return TrajectoryDistribution(t, mean, var, self.model.n_human)
+
+
+def whitened_task_smooth(
+    name: str,
+    problem: TaskProblem,
+    timing: str,
+    state_mean: FloatArray,
+    state_cov: FloatArray,
+    cross_eps: FloatArray,
+    eps: FloatArray,
+    cov_eps: FloatArray,
+    log_evidence: float,
+    iterations: int,
+) -> TaskSmooth:
+    """A :class:`TaskSmooth` from a posterior over the whitened weights ``eps``.
+
+    ``w_H = mu_H + L eps``: the weights' mean, ``L cov_eps L^T`` and ``cross_eps L^T``
+    (covariances symmetrised). Shapes: ``state_mean`` (n_anchors, d), ``state_cov``
+    (n_anchors, d, d), ``cross_eps`` (n_anchors, d, rank), ``cov_eps`` (rank, rank).
+    """
+    L = problem.factor
+    cov_h = L @ cov_eps @ L.T
+    return TaskSmooth(
+        name,
+        problem.model,
+        timing,
+        problem.t.copy() if timing == "variable" else np.zeros(1),
+        state_mean,
+        0.5 * (state_cov + np.swapaxes(state_cov, 1, 2)),
+        cross_eps @ L.T,
+        problem.weights_h(eps),
+        0.5 * (cov_h + cov_h.T),
+        log_evidence,
+        problem.n_observed,
+        iterations,
+    )
 
 
 @dataclass(frozen=True, eq=False)

@@ -35,7 +35,11 @@ from phasefilter.inference.smoother.factors import (
 )
 from phasefilter.inference.smoother.laplace import joint_marginals, laplace_log_evidence
 from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module, make_problem
-from phasefilter.inference.smoother.smooth_result import SmoothResult, TaskSmooth
+from phasefilter.inference.smoother.smooth_result import (
+    SmoothResult,
+    TaskSmooth,
+    whitened_task_smooth,
+)
 from phasefilter.io.session import Session
 from phasefilter.model.library import TaskLibrary
 from phasefilter.model.phase_map import log_normalize
@@ -202,42 +206,6 @@ def _task_smooth(
         eps,
         cov_eps,
         log_evidence,
-        iterations,
-    )
-
-
-def whitened_task_smooth(
-    name: str,
-    problem: TaskProblem,
-    timing: str,
-    state_mean: FloatArray,
-    state_cov: FloatArray,
-    cross_eps: FloatArray,
-    eps: FloatArray,
-    cov_eps: FloatArray,
-    log_evidence: float,
-    iterations: int,
-) -> TaskSmooth:
-    """A :class:`TaskSmooth` from a posterior over the whitened weights ``eps``.
-
-    ``w_H = mu_H + L eps``: the weights' mean, ``L cov_eps L^T`` and ``cross_eps L^T``
-    (covariances symmetrised). Shapes: ``state_mean`` (n_anchors, d), ``state_cov``
-    (n_anchors, d, d), ``cross_eps`` (n_anchors, d, rank), ``cov_eps`` (rank, rank).
-    """
-    L = problem.factor
-    cov_h = L @ cov_eps @ L.T
-    return TaskSmooth(
-        name,
-        problem.model,
-        timing,
-        problem.t.copy() if timing == "variable" else np.zeros(1),
-        state_mean,
-        0.5 * (state_cov + np.swapaxes(state_cov, 1, 2)),
-        cross_eps @ L.T,
-        problem.weights_h(eps),
-        0.5 * (cov_h + cov_h.T),
-        log_evidence,
-        problem.n_observed,
         iterations,
     )
 
