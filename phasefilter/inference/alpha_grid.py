@@ -1,16 +1,12 @@
 """Posterior over the temporal scaling alpha on a grid (SPEC section 5; the paper's method).
 
-The grid is made of deterministic quantiles of the alpha prior, optionally widened. The
-grid points are therefore themselves a (stratified) sample of a widened prior ``q``; the
-prior mass of point k is the importance weight ``N(alpha_k; mu, s^2) / q(alpha_k)``,
-normalised. With ``widen = 1`` all masses are equal and the posterior is the normalised
-likelihood over a prior sample, as in the paper. Adding the prior density on top of a
-quantile grid (as a literal reading of SPEC section 5 suggests) would count the prior twice.
+The grid's nodes and prior masses are built in :mod:`phasefilter.inference.alpha_nodes`
+(re-exported here); this module holds the likelihood over them, the posterior, and the
+checks that a person lies beyond the grid or the demonstrations.
 """
 
 from __future__ import annotations
 
-import functools
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,98 +16,30 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from phasefilter._linalg import (
-    LOG_2PI,
     design_matrix,
     gaussian_loglik_batched,
     lowrank_loglik_stacked,
 )
-from phasefilter._validation import check_choice, check_int, check_observations, check_scalar
-from phasefilter.model.phase_map import PhaseMap, log_normalize
+from phasefilter._validation import check_choice, check_observations
+from phasefilter.inference.alpha_nodes import (  # noqa: F401  (re-exported)
+    DEFAULT_N_ALPHA,
+    DEFAULT_REACH,
+    DEFAULT_WIDEN,
+    MIN_ALPHA_FRACTION,
+    TAIL_STEP,
+    AlphaGrid,
+    alpha_grid,
+    alpha_grids,
+    tail_points,
+)
+from phasefilter.model.phase_map import PhaseMap
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
 
 FloatArray = NDArray[np.float64]
 
-DEFAULT_N_ALPHA = 25
 #: Task-recognition rules of a grid estimate (SPEC section 6).
 RULES = ("plugin", "marginal")
-DEFAULT_WIDEN = 1.5
-MIN_ALPHA_FRACTION = 0.05
-
-
-@dataclass(frozen=True, slots=True)
-class AlphaGrid:
-    """Grid of temporal scalings with their prior log-masses.
-
-    Attributes
-    ----------
-    alphas : array, shape (n_alpha,)
-        Increasing, positive.
-    log_prior : array, shape (n_alpha,)
-        Normalised log prior mass of each grid point.
-    log_prior_density : array, shape (n_alpha,), optional
-        ``log N(alpha_k; mu_alpha, sigma_alpha^2)``: the prior density at the points, from
-        which the posterior is made continuous between them (:class:`phasefilter.PhaseMap`).
-    """
-
-    alphas: FloatArray
-    log_prior: FloatArray
-    log_prior_density: FloatArray | None = None
-
-    def __repr__(self) -> str:
-        return (
-            f"AlphaGrid(n_alpha={self.alphas.size}, alpha={self.alphas[0]:.4g}.."
-            f"{self.alphas[-1]:.4g})"
-        )
-
-    @property
-    def n_alpha(self) -> int:
-        """Number of grid points A."""
-        return int(self.alphas.shape[0])
-
-
-def alpha_grid(
-    model: InteractionProMP, n_alpha: int = DEFAULT_N_ALPHA, widen: float = DEFAULT_WIDEN
-) -> AlphaGrid:
-    """Deterministic alpha grid from the model's prior (cached per prior and size).
-
-    Parameters
-    ----------
-    model : InteractionProMP
-    n_alpha : int
-        Number of grid points A >= 1; A = 1 gives the prior mean.
-    widen : float >= 1
-        The grid is the ``(k + 0.5) / A`` quantiles of ``N(mu, (widen sigma)^2)``, so it
-        covers the prior's tails; points are kept above ``0.05 mu``.
-
-    Returns
-    -------
-    AlphaGrid
-    """
-    n_alpha = check_int(n_alpha, "n_alpha", minimum=1)
-    widen = check_scalar(widen, "widen", minimum=1.0)
-    return _alpha_grid(model.alpha_mean, model.alpha_std, n_alpha, widen)
-
-
-def _normal_logpdf(x: FloatArray, mu: float, sigma: float) -> FloatArray:
-    return -0.5 * ((x - mu) / sigma) ** 2 - np.log(sigma) - 0.5 * LOG_2PI
-
-
-@functools.lru_cache(maxsize=256)
-def _alpha_grid(mu: float, sigma: float, n_alpha: int, widen: float) -> AlphaGrid:
-    from scipy.special import ndtri  # the normal quantile; scipy is imported on first use
-
-    if n_alpha == 1:
-        alphas = np.array([mu])
-    else:
-        levels = (np.arange(n_alpha) + 0.5) / n_alpha
-        alphas = mu + widen * sigma * ndtri(levels)
-        alphas = np.maximum(alphas, MIN_ALPHA_FRACTION * mu)
-    density = _normal_logpdf(alphas, mu, sigma)
-    log_mass = log_normalize(density - _normal_logpdf(alphas, mu, widen * sigma))
-    for arr in (alphas, log_mass, density):
-        arr.setflags(write=False)
-    return AlphaGrid(alphas, log_mass, density)
 
 
 @dataclass(frozen=True, slots=True)

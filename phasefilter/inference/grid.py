@@ -30,7 +30,7 @@ from phasefilter.inference.alpha_grid import (
     PREDICTION_COMPONENTS,
     RULES,
     AlphaPosterior,
-    alpha_grid,
+    alpha_grids,
     grid_weight_posterior,
     rule_scores,
 )
@@ -122,7 +122,7 @@ class GridBank:
         warm_up()  # load the compiled kernel now, not on the first sample
         self.rule = check_choice(rule, "rule", RULES)
         self.basis = self.models[0].basis
-        grids = [alpha_grid(model, n_alpha, widen) for model in self.models]
+        grids = alpha_grids(self.models, n_alpha, widen)
         self.alphas = np.stack([g.alphas for g in grids])
         self.log_prior = np.stack([g.log_prior for g in grids])
         self.log_prior_density = np.stack([g.log_prior_density for g in grids])

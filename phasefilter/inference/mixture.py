@@ -41,7 +41,7 @@ from phasefilter import _repr
 from phasefilter._kernels import structured_update, warm_up
 from phasefilter._linalg import mixture_robot_mean
 from phasefilter._validation import check_choice, check_int, check_scalar
-from phasefilter.inference.alpha_grid import DEFAULT_WIDEN, alpha_grid
+from phasefilter.inference.alpha_grid import DEFAULT_WIDEN, alpha_grids
 from phasefilter.inference.kalman import (
     DEFAULT_ONSET_STD,
     N_PHASE_STATES,
@@ -195,8 +195,8 @@ class MixtureBank:
         # a model's rate noise as a fraction of the drifting q (None: the drifting q itself)
         qs = {"both": (steady, None), "constant": (0.0,), "drift": (None,)}[self.motion]
         rows = []
-        for k, model in enumerate(self.models):
-            grid = alpha_grid(model, n_alpha, widen)
+        grids = alpha_grids(self.models, n_alpha, widen)
+        for k, (model, grid) in enumerate(zip(self.models, grids, strict=True)):
             log_alpha = np.log(grid.alphas)
             gaps = np.diff(log_alpha) if log_alpha.size > 1 else np.zeros(0)
             cell = np.zeros(log_alpha.size)

@@ -360,9 +360,10 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         widen = grid.DEFAULT_WIDEN if widen is None else widen
         t, y = check_observations(t_obs, y_obs, self.n_human)
         far_out = warn_if_out_of_range(self, y) | check_time_base(self, t)
+        models = tuple(self._models.values())
         posteriors = tuple(
-            grid.phase_posterior(model, t, y, grid=grid.alpha_grid(model, n_alpha, widen))
-            for model in self._models.values()
+            grid.phase_posterior(model, t, y, grid=g)
+            for model, g in zip(models, grid.alpha_grids(models, n_alpha, widen), strict=True)
         )
         log_probs = task_log_scores(posteriors, self._log_prior, rule)
         if np.isnan(log_probs).any():

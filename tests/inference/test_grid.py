@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 import pytest
 from scipy import special
@@ -41,11 +43,68 @@ def test_grid_is_increasing_positive_and_prior_masses_normalised(small_model):
     grid = pf.alpha_grid(small_model, 25, widen=2.0)
     assert (np.diff(grid.alphas) > 0).all() and (grid.alphas > 0).all()
     assert special.logsumexp(grid.log_prior) == pytest.approx(0.0)
-    plain = pf.alpha_grid(small_model, 25, widen=1.0)
+    plain = pf.alpha_grid(small_model, 25, widen=1.0, reach=1.0)  # the core alone
     np.testing.assert_allclose(plain.log_prior, -np.log(25))
     # the widened grid's masses put most weight near the prior mean
-    assert np.argmax(grid.log_prior) in (12,)
+    core = pf.alpha_grid(small_model, 25, widen=2.0, reach=1.0)
+    assert np.argmax(core.log_prior) == 12
     assert pf.alpha_grid(small_model, 1).alphas[0] == small_model.alpha_mean
+
+
+def test_tail_points_reach_beyond_the_demonstrations(library):
+    """Tails out to 2x slower / faster than every demo, <= TAIL_STEP apart, one size per bank."""
+    from phasefilter.inference.alpha_grid import TAIL_STEP, alpha_grids
+
+    models = [library[n] for n in library.names]
+    grids = alpha_grids(models, 25)
+    assert len({g.n_alpha for g in grids}) == 1 and grids[0].n_alpha > 25
+    for model, grid in zip(models, grids, strict=True):
+        demo = model.duration / np.asarray(model.info["durations"])
+        core = pf.alpha_grid(model, 25, reach=1.0).alphas
+        low = max(demo.min() / 2.0, 0.05 * model.alpha_mean)
+        assert grid.alphas[0] <= max(low, core[0]) * (1 + 1e-9)
+        assert grid.alphas[-1] >= 2.0 * demo.max() * (1 - 1e-9)
+        assert (np.diff(grid.alphas) >= 0).all()
+        np.testing.assert_allclose(grid.alphas[np.isin(grid.alphas, core)], core)  # core kept
+        tails = grid.alphas[~np.isin(grid.alphas, core)]
+        assert tails.size and not np.isin(tails, core).any()
+        outer = np.log(grid.alphas[grid.alphas >= core[-1]])
+        assert np.diff(outer).max() <= TAIL_STEP + 1e-9
+        assert special.logsumexp(grid.log_prior) == pytest.approx(0.0)
+        # the heavy tail: a point 2x faster than every demo keeps a prior mass within
+        # 1/(M+1) of the log-uniform's, far above the fitted normal's
+        M = len(model.info["durations"])
+        lo, hi = low, grid.alphas[-1]
+        broad = 1.0 / (grid.alphas[-2] * np.log(hi / lo)) / (M + 1)
+        assert np.exp(grid.log_prior_density[-2]) == pytest.approx(broad, rel=0.05)
+
+
+def test_a_person_faster_than_every_demonstration_is_tracked(library):
+    """1.5x faster than the fastest demo: the grid's phase stays within its reported 3 stds.
+
+    Without the tails (``reach=1``) the same trials end 0.1-0.3 off at 30-250 stds.
+    """
+    from phasefilter.sim.synthetic import toy_trial
+
+    name = "screw_handover"
+    model = library[name]
+    rng = np.random.default_rng(7)
+    duration = min(model.info["durations"]) / 1.5
+    for _ in range(2):
+        trial = toy_trial(name, rng, duration=duration)
+        t, y = trial.t[::2], trial.human[::2] + rng.normal(0.0, 0.005, (trial.t[::2].size, 3))
+        half = t <= 0.5 * trial.duration
+        for reach, honest in ((pf.inference.alpha_grid.DEFAULT_REACH, True), (1.0, False)):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                post = pf.phase_posterior(
+                    model, t[half], y[half], grid=pf.alpha_grid(model, 25, reach=reach)
+                )
+            truth = model.duration / trial.duration
+            # the phase at half the movement is alpha * t / D_nom: its error and std
+            scale = 0.5 * trial.duration / model.duration
+            err, std = abs(post.mean - truth) * scale, post.std * scale
+            assert (err <= 3.0 * std + 0.005) == honest, (reach, post, truth)
 
 
 def test_nothing_observed_gives_the_prior(small_model):

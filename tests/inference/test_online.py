@@ -75,9 +75,25 @@ def test_no_sample_gives_the_prior(library, method):
     np.testing.assert_allclose(list(belief.probabilities.values()), 1 / 3)
     assert belief.n_samples == 0
     for name in library.names:
-        model = library[name]
-        assert belief.alpha[name].value == pytest.approx(model.alpha_mean, rel=0.02)
-        assert belief.alpha[name].std == pytest.approx(model.alpha_std, rel=0.1)
+        mean, std = _heavy_tailed_prior_moments(library[name], method)
+        assert belief.alpha[name].value == pytest.approx(mean, rel=0.02)
+        assert belief.alpha[name].std == pytest.approx(std, rel=0.1)
+
+
+def _heavy_tailed_prior_moments(model, method):
+    """Mean and std of the grid's alpha prior: the normal, or with the Kalman filter's
+    log-normal rate prior the same to 2 %, mixed with eps = 1/(M+1) of a log-uniform from
+    half the slowest to twice the fastest demo (``alpha_grid``'s tails)."""
+    mu, sigma = model.alpha_mean, model.alpha_std
+    if method == "kalman":
+        return mu, sigma
+    demo = model.duration / np.asarray(model.info["durations"])
+    lo, hi = max(demo.min() / 2.0, 0.05 * mu), 2.0 * demo.max()
+    eps = 1.0 / (demo.size + 1.0)
+    log_span = np.log(hi / lo)
+    first = (1 - eps) * mu + eps * (hi - lo) / log_span
+    second = (1 - eps) * (sigma**2 + mu**2) + eps * (hi**2 - lo**2) / (2 * log_span)
+    return first, np.sqrt(second - first**2)
 
 
 @pytest.mark.parametrize("method", estimator_names())
