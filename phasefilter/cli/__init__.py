@@ -45,6 +45,12 @@ def _add_grid(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--widen", type=float, default=None, help="alpha grid widening (default 1.5)"
     )
+    parser.add_argument(
+        "--reach",
+        type=float,
+        default=None,
+        help="alpha grid tails out to REACH x slower / faster than every demo (default 1: none)",
+    )
 
 
 def _add_force(parser: argparse.ArgumentParser) -> None:

@@ -60,8 +60,8 @@ def load_session(args: argparse.Namespace, name: str) -> Session:
 
 
 def grid_options(args: argparse.Namespace) -> dict[str, Any]:
-    """``--n-alpha`` / ``--widen`` as estimator options (only those given)."""
-    options = {"n_alpha": getattr(args, "n_alpha", None), "widen": getattr(args, "widen", None)}
+    """``--n-alpha`` / ``--widen`` / ``--reach`` as estimator options (only those given)."""
+    options = {key: getattr(args, key, None) for key in ("n_alpha", "widen", "reach")}
     return {key: value for key, value in options.items() if value is not None}
 
 

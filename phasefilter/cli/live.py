@@ -65,7 +65,7 @@ def serve(args: argparse.Namespace) -> int:
         sinks.append(McapSink(args.mcap))
     if args.foxglove is not None:
         sinks.append(FoxgloveSink(args.foxglove))
-    options = {"n_alpha": args.n_alpha, "widen": args.widen}
+    options = {"n_alpha": args.n_alpha, "widen": args.widen, "reach": args.reach}
     service = Service(
         library,
         _source(args),

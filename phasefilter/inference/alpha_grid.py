@@ -325,8 +325,9 @@ def warn_if_at_grid_edge(task: str, posterior: AlphaPosterior, stacklevel: int =
             warnings.warn(
                 f"The alpha posterior of {task!r} sits at the edge of its grid "
                 f"(alpha = {posterior.alphas[index]:.3g} holds {prob[index]:.0%}): the person "
-                f"is {how} than the grid covers; pass a larger widen= (or n_alpha=; --widen / "
-                "--n-alpha at the command line)",
+                f"is {how} than the grid covers; pass reach=2 (tails beyond the demonstrations) "
+                "or a larger widen= (or n_alpha=; --reach / --widen / --n-alpha at the command "
+                "line)",
                 UserWarning,
                 stacklevel=stacklevel,
             )

@@ -30,8 +30,12 @@ FloatArray = NDArray[np.float64]
 
 DEFAULT_N_ALPHA = 25
 DEFAULT_WIDEN = 1.5
-#: Tail points reach people this many times slower / faster than every demonstration.
-DEFAULT_REACH = 2.0
+#: Tail points reach people this many times slower / faster than every demonstration; the
+#: default, 1, adds none. With 2 the grid tracks toy trials 1.5x faster than every demo
+#: (0.1-0.3 phase error at 30-250 stds without), but on NuiSI v2 (real skeletons) it cost
+#: recognition (1.00 -> 0.91 at 30-50 % observed), alpha coverage (0.45 -> 0.36) and up to
+#: 30 % on the authors' protocol: wrong tasks fit better at extreme speeds too.
+DEFAULT_REACH = 1.0
 #: Largest spacing of tail points in log alpha.
 TAIL_STEP = 0.15
 MIN_ALPHA_FRACTION = 0.05

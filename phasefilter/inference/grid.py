@@ -26,6 +26,7 @@ from phasefilter._linalg import mixture_robot_mean
 from phasefilter._validation import check_choice
 from phasefilter.inference.alpha_grid import (
     DEFAULT_N_ALPHA,
+    DEFAULT_REACH,
     DEFAULT_WIDEN,
     PREDICTION_COMPONENTS,
     RULES,
@@ -85,6 +86,9 @@ class GridBank:
         Grid size per task (see :func:`phasefilter.alpha_grid`).
     widen : float
         Grid widening.
+    reach : float
+        Tail points out to ``reach`` times slower / faster than every demonstration
+        (:func:`phasefilter.alpha_grid`; default 1: none).
     rule : {"plugin", "marginal"}
         Task-recognition rule: the likelihood at each task's MAP alpha (the paper) or the
         evidence.
@@ -106,7 +110,7 @@ class GridBank:
 
     name: ClassVar[str] = "grid"
     state_names: ClassVar[tuple[str, ...]] = ("alpha",)
-    option_names: ClassVar[tuple[str, ...]] = ("n_alpha", "widen", "rule", "gate")
+    option_names: ClassVar[tuple[str, ...]] = ("n_alpha", "widen", "rule", "gate", "reach")
 
     def __init__(
         self,
@@ -115,6 +119,7 @@ class GridBank:
         widen: float = DEFAULT_WIDEN,
         rule: str = "plugin",
         gate: float | None = DEFAULT_GATE,
+        reach: float = DEFAULT_REACH,
     ) -> None:
         self.models = tuple(models)
         self._maps: dict[int, tuple[GridFilterState, Any]] = {}  # see _full_map
@@ -122,7 +127,7 @@ class GridBank:
         warm_up()  # load the compiled kernel now, not on the first sample
         self.rule = check_choice(rule, "rule", RULES)
         self.basis = self.models[0].basis
-        grids = alpha_grids(self.models, n_alpha, widen)
+        grids = alpha_grids(self.models, n_alpha, widen, reach)
         self.alphas = np.stack([g.alphas for g in grids])
         self.log_prior = np.stack([g.log_prior for g in grids])
         self.log_prior_density = np.stack([g.log_prior_density for g in grids])

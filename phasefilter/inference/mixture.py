@@ -41,7 +41,7 @@ from phasefilter import _repr
 from phasefilter._kernels import structured_update, warm_up
 from phasefilter._linalg import mixture_robot_mean
 from phasefilter._validation import check_choice, check_int, check_scalar
-from phasefilter.inference.alpha_grid import DEFAULT_WIDEN, alpha_grids
+from phasefilter.inference.alpha_grid import DEFAULT_REACH, DEFAULT_WIDEN, alpha_grids
 from phasefilter.inference.kalman import (
     DEFAULT_ONSET_STD,
     N_PHASE_STATES,
@@ -125,6 +125,9 @@ class MixtureBank:
         Speed hypotheses per task (alpha grid nodes).
     widen : float
         Grid widening (:func:`phasefilter.alpha_grid`).
+    reach : float
+        Tail speed hypotheses out to ``reach`` times slower / faster than every
+        demonstration (default 1: none).
     onsets : sequence of float
         Onset delays after the stream's first sample (s), each equally likely a priori.
     motion : {"both", "constant", "drift"}
@@ -158,6 +161,7 @@ class MixtureBank:
         "gate",
         "prune",
         "steady",
+        "reach",
     )
 
     def __init__(
@@ -173,6 +177,7 @@ class MixtureBank:
         gate: float | None = DEFAULT_GATE,
         prune: float = DEFAULT_PRUNE,
         steady: float = DEFAULT_STEADY,
+        reach: float = DEFAULT_REACH,
     ) -> None:
         self.models = tuple(models)
         warm_up()
@@ -195,7 +200,7 @@ class MixtureBank:
         # a model's rate noise as a fraction of the drifting q (None: the drifting q itself)
         qs = {"both": (steady, None), "constant": (0.0,), "drift": (None,)}[self.motion]
         rows = []
-        grids = alpha_grids(self.models, n_alpha, widen)
+        grids = alpha_grids(self.models, n_alpha, widen, reach)
         for k, (model, grid) in enumerate(zip(self.models, grids, strict=True)):
             log_alpha = np.log(grid.alphas)
             gaps = np.diff(log_alpha) if log_alpha.size > 1 else np.zeros(0)

@@ -325,6 +325,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         *,
         widen: float | None = None,
         obs_noise: float | ArrayLike | None = None,
+        reach: float | None = None,
     ) -> Recognition:
         """Which task, at which speed, from partial human observations (SPEC section 6).
 
@@ -341,6 +342,8 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
             ``"marginal"``: by its likelihood averaged over the alpha prior.
         widen : float, optional
             Grid widening, see :func:`phasefilter.inference.alpha_grid.alpha_grid`.
+        reach : float, optional
+            Tail points for people slower / faster than every demonstration (same).
         obs_noise : float or array_like, shape (n_human,), optional
             Sensor noise standard deviation of these observations (DoF units), replacing
             the one the library was fitted with (:meth:`with_sensor_noise`).
@@ -354,16 +357,19 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
 
         if obs_noise is not None:
             return self.with_sensor_noise(obs_noise).recognize(
-                t_obs, y_obs, n_alpha, rule, widen=widen
+                t_obs, y_obs, n_alpha, rule, widen=widen, reach=reach
             )
         n_alpha = grid.DEFAULT_N_ALPHA if n_alpha is None else n_alpha
         widen = grid.DEFAULT_WIDEN if widen is None else widen
+        reach = grid.DEFAULT_REACH if reach is None else reach
         t, y = check_observations(t_obs, y_obs, self.n_human)
         far_out = warn_if_out_of_range(self, y) | check_time_base(self, t)
         models = tuple(self._models.values())
         posteriors = tuple(
             grid.phase_posterior(model, t, y, grid=g)
-            for model, g in zip(models, grid.alpha_grids(models, n_alpha, widen), strict=True)
+            for model, g in zip(
+                models, grid.alpha_grids(models, n_alpha, widen, reach), strict=True
+            )
         )
         log_probs = task_log_scores(posteriors, self._log_prior, rule)
         if np.isnan(log_probs).any():

@@ -52,11 +52,11 @@ def test_grid_is_increasing_positive_and_prior_masses_normalised(small_model):
 
 
 def test_tail_points_reach_beyond_the_demonstrations(library):
-    """Tails out to 2x slower / faster than every demo, <= TAIL_STEP apart, one size per bank."""
+    """reach=2: tails out to 2x slower / faster than every demo, <= TAIL_STEP apart, one size."""
     from phasefilter.inference.alpha_grid import TAIL_STEP, alpha_grids
 
     models = [library[n] for n in library.names]
-    grids = alpha_grids(models, 25)
+    grids = alpha_grids(models, 25, reach=2.0)
     assert len({g.n_alpha for g in grids}) == 1 and grids[0].n_alpha > 25
     for model, grid in zip(models, grids, strict=True):
         demo = model.duration / np.asarray(model.info["durations"])
@@ -94,7 +94,7 @@ def test_a_person_faster_than_every_demonstration_is_tracked(library):
         trial = toy_trial(name, rng, duration=duration)
         t, y = trial.t[::2], trial.human[::2] + rng.normal(0.0, 0.005, (trial.t[::2].size, 3))
         half = t <= 0.5 * trial.duration
-        for reach, honest in ((pf.inference.alpha_grid.DEFAULT_REACH, True), (1.0, False)):
+        for reach, honest in ((2.0, True), (1.0, False)):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 post = pf.phase_posterior(

@@ -20,7 +20,8 @@ def _samples(seed=4, step=3, n=30):
     return trial.t[idx], y
 
 
-def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library):
+@pytest.mark.parametrize("reach", [1.0, 2.0])
+def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library, reach):
     models = tuple(library[n] for n in library.names)
     A = 7
     mix = MixtureBank(
@@ -32,8 +33,10 @@ def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library):
         spread=False,
         gate=0.0,
         prune=np.inf,
+        reach=reach,
     )
-    grid = GridBank(models, n_alpha=A, gate=0.0)
+    grid = GridBank(models, n_alpha=A, gate=0.0, reach=reach)
+    assert (grid.n_alpha == A) == (reach == 1.0)
     a, b = mix.init(), grid.init()
     for tj, yj in zip(*_samples(), strict=True):
         a, b = mix.update(a, tj, yj), grid.update(b, tj, yj)

@@ -18,17 +18,20 @@ def sparse_masked_trial(rng, name, n_obs=30, p_missing=0.25, fraction=1.0):
     return trial, trial.t[idx], y
 
 
-@pytest.mark.parametrize("rule", ["plugin", "marginal"])
-def test_recursive_grid_equals_batch_after_every_sample(library, rule):
+@pytest.mark.parametrize(("rule", "reach"), [("plugin", 1.0), ("marginal", 1.0), ("plugin", 2.0)])
+def test_recursive_grid_equals_batch_after_every_sample(library, rule, reach):
     rng = np.random.default_rng(17)
     trial, t, y = sparse_masked_trial(rng, "screw_handover", n_obs=25)
     y[5] = np.nan  # an all-NaN sample advances time only
-    online = pf.OnlineFilter(library, "grid", n_alpha=25, rule=rule)
-    session = pf.filter_session(library, pf.Session(t, y), "grid", n_alpha=25, rule=rule)
+    opts = {"n_alpha": 25, "rule": rule, "reach": reach}
+    online = pf.OnlineFilter(library, "grid", **opts)
+    session = pf.filter_session(library, pf.Session(t, y), "grid", **opts)
+    n_points = {post.alphas.size for post in online.phase_posteriors()}
+    assert n_points == ({25} if reach == 1.0 else n_points - {25}) and len(n_points) == 1
     tq = np.linspace(0.0, trial.duration, 40)
     for j in range(t.size):
         belief = online.update(t[j], y[j])
-        batch = library.recognize(t[: j + 1], y[: j + 1], n_alpha=25, rule=rule)
+        batch = library.recognize(t[: j + 1], y[: j + 1], **opts)
         np.testing.assert_allclose(
             belief.log_probabilities, batch.log_probabilities, atol=1e-9, rtol=0
         )
@@ -82,13 +85,15 @@ def test_no_sample_gives_the_prior(library, method):
 
 def _heavy_tailed_prior_moments(model, method):
     """Mean and std of the grid's alpha prior: the normal, or with the Kalman filter's
-    log-normal rate prior the same to 2 %, mixed with eps = 1/(M+1) of a log-uniform from
-    half the slowest to twice the fastest demo (``alpha_grid``'s tails)."""
+    log-normal rate prior the same to 2 %, mixed with eps = 1/(M+1) of a log-uniform out to
+    ``DEFAULT_REACH`` times the slowest / fastest demo (``alpha_grid``'s tails, if any)."""
+    from phasefilter.inference.alpha_grid import DEFAULT_REACH
+
     mu, sigma = model.alpha_mean, model.alpha_std
-    if method == "kalman":
+    if method == "kalman" or DEFAULT_REACH == 1.0:
         return mu, sigma
     demo = model.duration / np.asarray(model.info["durations"])
-    lo, hi = max(demo.min() / 2.0, 0.05 * mu), 2.0 * demo.max()
+    lo, hi = max(demo.min() / DEFAULT_REACH, 0.05 * mu), DEFAULT_REACH * demo.max()
     eps = 1.0 / (demo.size + 1.0)
     log_span = np.log(hi / lo)
     first = (1 - eps) * mu + eps * (hi - lo) / log_span
