@@ -31,7 +31,7 @@ writes to ``experiments/results/quick`` (never over the committed results).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -217,8 +217,20 @@ def protocol_ours(data: Path, variants, roles, fractions, n_jobs: int, limit: in
     return results, fit_times
 
 
-def protocol_authors(data: Path, roles, n_jobs: int, limit: int | None, fit: dict):
-    """Protocol 2: per role and action the windows' errors [cm^2] of the filter and prior."""
+def protocol_authors(
+    data: Path,
+    roles,
+    n_jobs: int,
+    limit: int | None,
+    fit: dict,
+    noise_scale: float = 1.0,
+    reach: float | None = None,
+):
+    """Protocol 2: per role and action the windows' errors [cm^2] of the filter and prior.
+
+    ``noise_scale`` multiplies every model's observation noise variance after the fit (a
+    tempered likelihood); ``reach`` is the grid and mixture's alpha-grid tail option.
+    """
     out = {}
     for role in roles:
         demos, labels, _, names = load_nuisi(data, role, ARM_ROLES)
@@ -227,9 +239,13 @@ def protocol_authors(data: Path, roles, n_jobs: int, limit: int | None, fit: dic
             idx = np.flatnonzero(labels == c)
             train[idx[: int(round(0.8 * idx.size))]] = True
         library = fit_library(demos, labels, names, train, fit)
+        if noise_scale != 1.0:
+            scaled = {n: library[n].noise_var * noise_scale for n in names}
+            library = pf.TaskLibrary({n: replace(library[n], noise_var=scaled[n]) for n in names})
         tests = np.flatnonzero(~train)[:limit]
         for method in AUTHORS_METHODS:
-            jobs = [(library, demos[i], names[labels[i]], method) for i in tests]
+            options = {} if reach is None or method == "kalman" else {"reach": reach}
+            jobs = [(library, demos[i], names[labels[i]], method, options) for i in tests]
             for task, errs, prior_errs, correct in parallel_map(
                 _authors_one, jobs, n_jobs, f"authors {role[:6]} {method}"
             ):
@@ -243,10 +259,10 @@ def protocol_authors(data: Path, roles, n_jobs: int, limit: int | None, fit: dic
 
 def _authors_one(args: tuple) -> tuple[str, list[float], list[float], list[bool]]:
     """All windows of one test recording: frames k+5..k+9 given frames 0..k+4."""
-    library, test, task, method = args
+    library, test, task, method, options = args
     model = library[task]
     prior = model.predict(test.t, alpha=model.duration / test.duration).robot.mean
-    online = pf.OnlineFilter(library, method)
+    online = pf.OnlineFilter(library, method, **options)
     errs, prior_errs, correct = [], [], []
 
     def window_error(pred: np.ndarray, k: int) -> float:
@@ -271,7 +287,22 @@ def main(argv: list[str] | None = None) -> str:
     """Run, write ``nuisi.md`` and its figure; return the markdown body."""
     p = parser(__doc__)
     p.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    p.add_argument(
+        "--authors-only", action="store_true", help="run the dataset authors' protocol only"
+    )
+    p.add_argument(
+        "--noise-scale",
+        type=float,
+        default=1.0,
+        help="authors' protocol: multiply every model's noise variance by this (default 1)",
+    )
+    p.add_argument(
+        "--reach", type=float, default=None, help="authors' protocol: the grid / mixture reach="
+    )
     args = p.parse_args(argv)
+    if args.noise_scale <= 0 or (args.reach is not None and args.reach < 1):
+        p.error("expected --noise-scale > 0 and --reach >= 1")
+    variant = args.authors_only or args.noise_scale != 1.0 or args.reach is not None
     quick = args.quick
     fractions = (0.3, 0.5, 1.0) if quick else FRACTIONS
     variants = (VARIANTS[0], VARIANTS[2], VARIANTS[4]) if quick else VARIANTS
@@ -279,12 +310,18 @@ def main(argv: list[str] | None = None) -> str:
     limit = 4 if quick else None
     out = args.out  # results/quick for --quick (see _common.ExperimentParser)
     start = time.perf_counter()
-    results, fit_times = protocol_ours(args.data, variants, roles, fractions, args.n_jobs, limit)
-    authors = protocol_authors(args.data, roles, args.n_jobs, 2 if quick else None, {})
+    results, fit_times = (
+        ({}, {})
+        if args.authors_only
+        else protocol_ours(args.data, variants, roles, fractions, args.n_jobs, limit)
+    )
+    authors = protocol_authors(
+        args.data, roles, args.n_jobs, 2 if quick else None, {}, args.noise_scale, args.reach
+    )
     elapsed = time.perf_counter() - start
 
     sections = []
-    for role in roles:
+    for role in [] if args.authors_only else roles:
         acc_rows, err_rows = [], []
         for v in variants:
             rows = results[role, v.name]
@@ -355,6 +392,28 @@ def main(argv: list[str] | None = None) -> str:
         + markdown_table(header + ["prior @ true timing [cm^2]"], auth_rows)
     )
     fits = ", ".join(f"{role[:6]} {key}: {s:.1f} s" for (role, key), s in fit_times.items())
+    figure = ""
+    if not args.authors_only:
+        _plot_recognition(out, roles, variants, results, fractions)
+        figure = "\n\n![recognition](nuisi_recognition.png)"
+    flags = [" --quick"] if quick else []
+    flags += [" --authors-only"] if args.authors_only else []
+    flags += [f" --noise-scale {args.noise_scale:g}"] if args.noise_scale != 1.0 else []
+    flags += [f" --reach {args.reach:g}"] if args.reach is not None else []
+    cmd = "python experiments/nuisi.py" + "".join(flags)
+    body = (
+        f"Command: `{cmd}` ({elapsed:.0f} s on 2 cores; library fits: {fits or 'none'}). Data: "
+        "NuiSI v2 (public repository souljaboy764/nuisi_dataset, AGPL-3.0), read from outside "
+        "the repository.\n\n" + "\n\n".join(sections) + figure
+    )
+    # a variant never writes over the default run's table
+    name = "nuisi" if not variant else "nuisi" + "".join(flags).replace(" --", "_").replace(" ", "")
+    write_result(out, name, "NuiSI v2: real recorded interactions", body)
+    return body
+
+
+def _plot_recognition(out: Path, roles, variants, results, fractions) -> None:
+    """Protocol 1's recognition against the observed fraction, one panel per role."""
     plt = pyplot()
     fig, axes = plt.subplots(1, len(roles), figsize=(5.5 * len(roles), 3.4), squeeze=False)
     for ax, role in zip(axes[0], roles, strict=True):
@@ -372,14 +431,6 @@ def main(argv: list[str] | None = None) -> str:
     out.mkdir(parents=True, exist_ok=True)
     fig.savefig(out / "nuisi_recognition.png", dpi=90)
     plt.close(fig)
-    cmd = "python experiments/nuisi.py" + (" --quick" if quick else "")
-    body = (
-        f"Command: `{cmd}` ({elapsed:.0f} s on 2 cores; library fits: {fits}). Data: NuiSI v2 "
-        "(public repository souljaboy764/nuisi_dataset, AGPL-3.0), read from outside the "
-        "repository.\n\n" + "\n\n".join(sections) + "\n\n![recognition](nuisi_recognition.png)"
-    )
-    write_result(out, "nuisi", "NuiSI v2: real recorded interactions", body)
-    return body
 
 
 if __name__ == "__main__":
