@@ -133,6 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--obs-noise", type=float, default=None, help="sensor noise std (DoF units); default auto"
     )
     tr.add_argument(
+        "--noise-time",
+        type=float,
+        default=None,
+        help="correlation time of the residuals (s; 0: independent samples); default auto",
+    )
+    tr.add_argument(
         "--trim-onset",
         action="store_true",
         help="cut each demo to its detected onset (what phasefilter serve's onset detection needs)",

@@ -126,10 +126,12 @@ def train(args: argparse.Namespace) -> int:
     options: dict = {"n_basis": args.n_basis, "phase": args.phase}
     if args.obs_noise is not None:
         options["obs_noise"] = args.obs_noise
+    if args.noise_time is not None:
+        options["noise_time"] = args.noise_time
     library = TaskLibrary.fit(data, trim_onset=args.trim_onset, **options)
     written = library.save(out)
     for name, model in library.items():
-        print(f"{name}: {len(data[name])} demos, {model!r}")
+        print(f"{name}: {len(data[name])} demos, {model!r}, noise_time {model.noise_time:.3g} s")
     noise = library[library.names[0]].info["sensor_std"]
     print(f"sensor noise {', '.join(f'{s:.4g}' for s in noise)}; wrote {written}")
     return 0

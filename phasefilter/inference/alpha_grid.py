@@ -32,7 +32,8 @@ from phasefilter.inference.alpha_nodes import (  # noqa: F401  (re-exported)
     alpha_grids,
     tail_points,
 )
-from phasefilter.model.phase_map import PhaseMap
+from phasefilter.inference.increments import grid_timing_log_likelihood
+from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
 
@@ -62,6 +63,10 @@ class AlphaPosterior:
         Prior density at the grid points (see :class:`AlphaGrid`); with it, :attr:`mean`,
         :attr:`std` and :meth:`phase_map` describe the continuous posterior between the
         grid points rather than the point masses.
+    timing_log_likelihood : array, shape (n_alpha,), optional
+        The tempered evidence ``sum_j w_j log p(y_j | y_<j, alpha_k)`` the posterior over
+        alpha is made of when the model's residuals are correlated
+        (:mod:`phasefilter.model.correlation`); None: ``log_likelihood`` itself.
     """
 
     alphas: FloatArray
@@ -71,6 +76,12 @@ class AlphaPosterior:
     log_evidence: float
     n_observed: int
     log_prior_density: FloatArray | None = None
+    timing_log_likelihood: FloatArray | None = None
+
+    @property
+    def _timing(self) -> FloatArray:
+        t = self.timing_log_likelihood
+        return self.log_likelihood if t is None else t
 
     def phase_map(
         self, duration: float, max_components: int | None = None
@@ -92,7 +103,7 @@ class AlphaPosterior:
             node = keep
         else:
             pm, node = PhaseMap.from_grid(
-                self.alphas, self.log_likelihood + self.log_prior_density, duration
+                self.alphas, self._timing + self.log_prior_density, duration
             )
         if max_components is not None:
             pm, representative = pm.compressed(max_components, node)
@@ -117,8 +128,14 @@ class AlphaPosterior:
 
     @property
     def map_log_likelihood(self) -> float:
-        """``log p(y* | alpha*, theta)``, the paper's plug-in task score."""
-        return float(self.log_likelihood[self.map_index])
+        """``log p(y* | alpha*, theta)``, the paper's plug-in task score.
+
+        ``alpha*`` maximises the untempered ``log p(y* | alpha) + log p(alpha)``, so the
+        recognition does not depend on the timing's tempering (the same node as
+        :attr:`map_alpha` when there is none).
+        """
+        joint = self.log_likelihood + self.log_prior
+        return float(self.log_likelihood[int(np.argmax(joint))])
 
     @property
     def prob(self) -> FloatArray:
@@ -137,7 +154,10 @@ class AlphaPosterior:
 
 
 def grid_log_likelihood(
-    model: InteractionProMP, t: FloatArray, y: FloatArray, alphas: FloatArray
+    model: InteractionProMP,
+    t: FloatArray,
+    y: FloatArray,
+    alphas: FloatArray,
 ) -> tuple[FloatArray, int]:
     """``log p(y* | alpha_k)`` for every grid value at once (no loop over alphas).
 
@@ -188,19 +208,27 @@ def grid_log_likelihood(
     return gaussian_loglik_batched(residual, S), n_obs
 
 
-def posterior_from_loglik(grid: AlphaGrid, loglik: FloatArray, n_observed: int) -> AlphaPosterior:
-    """Combine grid log-likelihoods with the grid's prior masses (log-sum-exp)."""
+def posterior_from_loglik(
+    grid: AlphaGrid, loglik: FloatArray, n_observed: int, timing: FloatArray | None = None
+) -> AlphaPosterior:
+    """Combine grid log-likelihoods with the grid's prior masses (log-sum-exp).
+
+    ``timing``: the tempered evidence the alpha posterior is made of (default ``loglik``);
+    the task's evidence is always ``loglik``'s.
+    """
     joint = loglik + grid.log_prior
     top = float(joint.max())
     evidence = top + float(np.log(np.exp(joint - top).sum()))
+    log_prob = joint - evidence if timing is None else log_normalize(timing + grid.log_prior)
     return AlphaPosterior(
         grid.alphas,
         grid.log_prior,
         loglik,
-        joint - evidence,
+        log_prob,
         evidence,
         n_observed,
         grid.log_prior_density,
+        timing,
     )
 
 
@@ -239,7 +267,8 @@ def phase_posterior(
     if grid is None:
         grid = alpha_grid(model, n_alpha, widen)
     loglik, n_observed = grid_log_likelihood(model, t, y, grid.alphas)
-    return posterior_from_loglik(grid, loglik, n_observed)
+    timing = grid_timing_log_likelihood(model, t, y, grid.alphas)
+    return posterior_from_loglik(grid, loglik, n_observed, timing)
 
 
 #: Mass groups of the continuous alpha posterior used for predictions (cut at node changes

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from phasefilter import _repr
-from phasefilter._kernels import structured_update, warm_up
+from phasefilter._kernels import warm_up
 from phasefilter._linalg import mixture_robot_mean
 from phasefilter._validation import check_choice
 from phasefilter.inference.alpha_grid import (
@@ -35,8 +35,10 @@ from phasefilter.inference.alpha_grid import (
     grid_weight_posterior,
     rule_scores,
 )
+from phasefilter.inference.increments import grid_step
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
+from phasefilter.model.correlation import timing_weight
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
@@ -62,6 +64,11 @@ class GridFilterState:
         Time of the latest sample (s since onset).
     n_outliers : int
         Samples the outlier gate kept out (:mod:`phasefilter.inference.robust`).
+    timing : array, shape (n_tasks * n_alpha,), optional
+        The tempered evidence ``sum_j w_j log p(y_j | y_<j, task, alpha)`` that the alpha
+        posterior is made of (:mod:`phasefilter.model.correlation`); None: ``loglik``.
+    t_seen : float
+        Time of the latest sample with an observed component (``-inf``: none yet).
     """
 
     mean: FloatArray
@@ -70,6 +77,8 @@ class GridFilterState:
     n_observed: int = 0
     t: float = 0.0
     n_outliers: int = 0
+    timing: FloatArray | None = None
+    t_seen: float = -np.inf
 
     def __repr__(self) -> str:
         return _repr.state(self, "n_hypotheses")
@@ -135,6 +144,8 @@ class GridBank:
         self.rate = (self.alphas / durations[:, None]).reshape(-1)
         self._task = np.repeat(np.arange(len(self.models)), self.alphas.shape[1])
         self.noise_var = np.repeat(noise, self.n_alpha, axis=0)
+        #: Each hypothesis' residual correlation time (its task's ``noise_time``, s).
+        self.noise_time = np.repeat([m.noise_time for m in self.models], self.n_alpha)
 
     @property
     def n_tasks(self) -> int:
@@ -154,7 +165,8 @@ class GridBank:
         """Every hypothesis at its task's human-block prior."""
         mean = np.repeat(self._mean0, self.n_alpha, axis=0)
         cov = np.repeat(self._cov0, self.n_alpha, axis=0)
-        return GridFilterState(mean, cov, np.zeros(mean.shape[0]), 0, 0.0)
+        timing = np.zeros(mean.shape[0]) if self.noise_time.any() else None
+        return GridFilterState(mean, cov, np.zeros(mean.shape[0]), 0, 0.0, 0, timing)
 
     def predict(self, state: GridFilterState, t: float) -> GridFilterState:
         """The weights are constant in time: only the state's time moves."""
@@ -181,22 +193,19 @@ class GridBank:
         observed = ~np.isnan(y)
         if not observed.any():
             return self.predict(state, t)
-        psi = self.basis(self.rate * t)  # (n_hyp, N)
-        n_basis = psi.shape[1]
-        dofs = np.flatnonzero(observed)
-        blocks = state.mean.reshape(state.mean.shape[0], -1, n_basis)[:, dofs, :]  # (B, m, N)
-        residual = y[dofs][None, :] - np.einsum("bn,bmn->bm", psi, blocks)
-        no_lead = np.empty((psi.shape[0], dofs.size, 0))
-        offsets, noise = dofs * n_basis, self.noise_var[:, dofs]
         # the update computes every hypothesis' innovation distance; the gate reads it
         # (the update is thrown away for an outlier)
-        d2 = np.empty(psi.shape[0])
-        mean, cov, increment = structured_update(
-            state.mean, state.cov, no_lead, psi, offsets, residual, noise, d2=d2
+        d2 = np.empty(self.rate.shape[0])
+        mean, cov, increment = grid_step(
+            self.basis, self.rate, state.mean, state.cov, self.noise_var, t, y, d2
         )
-        joint = state.loglik + self.log_prior.reshape(-1)
-        if screen(self.gate, d2, joint, self._task, dofs.size)[0]:
+        timing = state.loglik if state.timing is None else state.timing
+        joint = timing + self.log_prior.reshape(-1)  # the heaviest hypotheses judge
+        if screen(self.gate, d2, joint, self._task, int(observed.sum()))[0]:
             return dataclasses.replace(state, t=t, n_outliers=state.n_outliers + 1)
+        timing = state.timing
+        if timing is not None:
+            timing = timing + timing_weight(t - state.t_seen, self.noise_time) * increment
         return GridFilterState(
             mean,
             cov,
@@ -204,6 +213,8 @@ class GridBank:
             state.n_observed + int(observed.sum()),
             t,
             state.n_outliers,
+            timing,
+            t,
         )
 
     # ---------------------------------------------------------------- beliefs
@@ -230,6 +241,10 @@ class GridBank:
         joint = loglik + self.log_prior[k]
         log_prob = log_normalize(joint)
         evidence = float(joint[0] - log_prob[0])
+        timing = None
+        if state.timing is not None:
+            timing = state.timing.reshape(self.n_tasks, self.n_alpha)[k]
+            log_prob = log_normalize(timing + self.log_prior[k])
         return AlphaPosterior(
             self.alphas[k],
             self.log_prior[k],
@@ -238,6 +253,7 @@ class GridBank:
             evidence,
             state.n_observed,
             self.log_prior_density[k],
+            timing,
         )
 
     def phase_map(self, state: GridFilterState, k: int) -> PhaseMap:
@@ -292,7 +308,9 @@ class GridBank:
     def moments(self, state: GridFilterState) -> tuple[FloatArray, FloatArray]:
         """Per task the moment-matched Gaussian over ``(alpha, w_H)`` of its hypotheses."""
         K, A = self.n_tasks, self.n_alpha
-        p = np.exp(log_normalize(self._joint(state), axis=1))  # (K, A)
+        timing = state.loglik if state.timing is None else state.timing
+        joint = timing.reshape(K, A) + self.log_prior
+        p = np.exp(log_normalize(joint, axis=1))  # (K, A): the alpha posterior of each task
         x = np.concatenate([self.alphas[:, :, None], state.mean.reshape(K, A, -1)], axis=2)
         mean = np.einsum("ka,kan->kn", p, x)
         dev = x - mean[:, None, :]

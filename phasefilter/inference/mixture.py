@@ -53,6 +53,7 @@ from phasefilter.inference.kalman import (
 )
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gate_threshold, screen
+from phasefilter.model.correlation import timing_weight
 from phasefilter.model.phase_map import (
     PhaseMap,
     gauss_hermite_points,
@@ -99,6 +100,13 @@ class MixtureState:
     t : float
     n_observed : int
     n_outliers : int
+    timing_weight : array, shape (n_components,), optional
+        Log prior mass plus the tempered evidence ``sum_j w_j log p(y_j | y_<j, c)``: the
+        components' weights within their task when the residuals are correlated
+        (:mod:`phasefilter.model.correlation`); None: ``log_weight``. The task's evidence
+        is always ``log_weight``'s.
+    t_seen : float
+        Time of the latest sample with an observed component (``-inf``: none yet).
     """
 
     mean: FloatArray
@@ -109,6 +117,13 @@ class MixtureState:
     t: float = 0.0
     n_observed: int = 0
     n_outliers: int = 0
+    timing_weight: FloatArray | None = None
+    t_seen: float = -np.inf
+
+    @property
+    def within(self) -> FloatArray:
+        """The log weights that rank the components within their task."""
+        return self.log_weight if self.timing_weight is None else self.timing_weight
 
     def __repr__(self) -> str:
         return _repr.state(self, "n_components")
@@ -231,7 +246,10 @@ class MixtureBank:
         cov = np.zeros((task.size, n_state, n_state))
         cov[:, 0, 0], cov[:, 1, 1] = onset_std**2, var_r
         cov[:, N_PHASE_STATES:, N_PHASE_STATES:] = cov_h[self._task]
-        self._init = MixtureState(mean, cov, logw, self._task, q, 0.0, 0, 0)
+        #: Each component's residual correlation time (its task's ``noise_time``, s).
+        self.noise_time = np.array([m.noise_time for m in self.models])
+        timing = logw.copy() if self.noise_time.any() else None
+        self._init = MixtureState(mean, cov, logw, self._task, q, 0.0, 0, 0, timing)
 
     @property
     def n_tasks(self) -> int:
@@ -273,18 +291,24 @@ class MixtureBank:
         mean, cov, increment = structured_update(
             state.mean, state.cov, lead, psi, offsets, residual, noise, d2=all_d2
         )
-        outlier, ask, d2 = screen(self.gate, all_d2, state.log_weight, state.task, dofs.size)
+        outlier, ask, d2 = screen(self.gate, all_d2, state.within, state.task, dofs.size)
         if outlier:
             return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
         stay = ask[d2 > gate_threshold(dofs.size, self.gate)] if self.gate else ask
         # a heavy component the sample is an outlier for keeps its state (its weight pays)
         mean[stay], cov[stay] = state.mean[stay], state.cov[stay]
+        timing = state.timing_weight
+        if timing is not None:
+            w = timing_weight(t - state.t_seen, self.noise_time)[state.task]
+            timing = timing + w * increment
         new = dataclasses.replace(
             state,
             mean=mean,
             cov=cov,
             log_weight=state.log_weight + increment,
             n_observed=state.n_observed + int(observed.sum()),
+            timing_weight=timing,
+            t_seen=t,
         )
         return self._pruned(new)
 
@@ -292,20 +316,22 @@ class MixtureBank:
         """Drop light or implausible components, never a task's best."""
         if not np.isfinite(self.prune):
             return state
+        within = state.within
         best = np.full(self.n_tasks, -np.inf)
-        np.maximum.at(best, state.task, state.log_weight)
+        np.maximum.at(best, state.task, within)
         centre, var = self._rate_prior[state.task, 0], self._rate_prior[state.task, 1]
         plausible = np.abs(state.mean[:, 1] - centre) <= RATE_PRUNE_STDS * np.sqrt(
             RATE_VARIANCE_CAP * var
         )
-        keep = (state.log_weight >= best[state.task] - self.prune) & plausible
-        keep &= np.isfinite(state.log_weight) & np.isfinite(state.mean).all(axis=1)
+        keep = (within >= best[state.task] - self.prune) & plausible
+        keep &= np.isfinite(within) & np.isfinite(state.mean).all(axis=1)
         for k in range(self.n_tasks):  # the best of each task stays, whatever
             members = np.flatnonzero(state.task == k)
             if members.size and not keep[members].any():
-                keep[members[np.argmax(state.log_weight[members])]] = True
+                keep[members[np.argmax(within[members])]] = True
         if keep.all():
             return state
+        timing = state.timing_weight
         return dataclasses.replace(
             state,
             mean=state.mean[keep],
@@ -313,6 +339,7 @@ class MixtureBank:
             log_weight=state.log_weight[keep],
             task=state.task[keep],
             rate_noise=state.rate_noise[keep],
+            timing_weight=None if timing is None else timing[keep],
         )
 
     # ---------------------------------------------------------------- beliefs
@@ -331,7 +358,7 @@ class MixtureBank:
 
     def _members(self, state: MixtureState, k: int, floor: float = 0.0) -> tuple:
         idx = np.flatnonzero(state.task == k)
-        w = np.exp(log_normalize(state.log_weight[idx]))
+        w = np.exp(log_normalize(state.within[idx]))
         keep = w >= floor * w.max()
         idx, w = idx[keep], w[keep]
         return idx, w / w.sum()

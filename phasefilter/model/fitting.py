@@ -23,7 +23,7 @@ from phasefilter._validation import (
     check_noise_std,
     check_scalar,
 )
-from phasefilter.model import noise
+from phasefilter.model import correlation, noise
 from phasefilter.model.basis import GaussianBasis
 from phasefilter.model.demonstration import Demonstration, check_demonstrations
 
@@ -42,6 +42,11 @@ def fit_arguments(
     shrinkage, jitter, obs_noise = options["shrinkage"], options["jitter"], options["obs_noise"]
     min_alpha_std, outside, phase = options["min_alpha_std"], options["outside"], options["phase"]
     align, phases = options["align"], options["phases"]
+    noise_time = options["noise_time"]
+    if isinstance(noise_time, str):
+        check_choice(noise_time, "noise_time", ("auto",))
+    else:
+        noise_time = check_scalar(noise_time, "noise_time", minimum=0.0)
     demos = check_demonstrations(demos)
     basis = GaussianBasis(check_int(n_basis, "n_basis", minimum=2), basis_width, outside)
     settings = {
@@ -104,7 +109,7 @@ def fit_arguments(
     info["sensor_std"] = sensor.tolist()
     if auto:
         info["obs_noise"] = "auto"
-    return {
+    args = {
         "basis": basis,
         "mean": fit.mean,
         "cov": fit.cov,
@@ -116,6 +121,11 @@ def fit_arguments(
         "alpha_std": alpha_std,
         "info": info,
     }
+    if noise_time == "auto":
+        noise_time, report = _auto_noise_time(demos, phases, fit, args, settings)
+        info.update(report)
+    args["noise_time"] = noise_time
+    return args
 
 
 PHASE_MODES = ("linear", "aligned")
@@ -202,6 +212,131 @@ def _auto_noise(
         )
     scale = max(heldout or 0.0, noise.NOISE_FLOOR)
     return noise.NoiseChoice(scale * spread, scale, heldout, spread)
+
+
+def _auto_noise_time(
+    demos: Sequence[Demonstration],
+    phases: Sequence[FloatArray],
+    fit: Regression,
+    args: dict[str, Any],
+    settings: dict[str, float],
+) -> tuple[float, dict[str, Any]]:
+    """``noise_time="auto"``: the held-out timing's correlation time (module correlation).
+
+    Fold m refits the weight Gaussian, the nominal duration and the alpha prior without
+    demonstration m (the noise is the full fit's) and streams m's human samples, at their
+    recorded times, into the alpha grid; the timing weights of every candidate ``tau``
+    then reweight the same per-sample evidence.
+    """
+    from phasefilter.model.phase_map import PhaseMap
+
+    n_demos = len(demos)
+    if n_demos < 3:
+        return 0.0, {"noise_time": 0.0, "heldout_noise_time": None}
+    held = np.unique(np.linspace(0, n_demos - 1, min(n_demos, correlation.MAX_FOLDS)).round())
+    held = held.astype(int)
+    last = max(correlation.SCORE_FRACTIONS)
+    # the samples streamed from each held-out demonstration, thinned to at most MAX_STREAM
+    streams = [
+        np.unique(
+            np.linspace(0, round(last * d.n_steps) - 1, correlation.MAX_STREAM).round()
+        ).astype(int)
+        for d in (demos[m] for m in held)
+    ]
+    folds = [_fold_model(demos, m, fit, args, settings) for m in held]
+    increments = _heldout_increments([demos[m] for m in held], folds, streams)
+
+    def timing_of(f: int, fraction: float, times: FloatArray) -> tuple[Any, Any, float]:
+        demo, (model, grid), idx = demos[held[f]], folds[f], streams[f]
+        n = max(2, int(np.searchsorted(idx, fraction * demo.n_steps)))
+        t = demo.t[idx[:n]]
+        observed = ~np.isnan(demo.human[idx[:n]])
+        mean, std = np.empty(times.size), np.empty(times.size)
+        for i, tau in enumerate(times):
+            w = correlation.timing_weights(t, observed, float(tau))
+            log_density = increments[f][:, :n] @ w + grid.log_prior_density
+            pm, _ = PhaseMap.from_grid(grid.alphas, log_density, model.duration)
+            mean[i], std[i] = (v * float(t[-1]) / model.duration for v in pm.alpha())
+        return mean, std, float(phases[held[f]][idx[n - 1]])
+
+    times = correlation.TIME_GRID
+    tau, score, coverage = correlation.heldout_noise_time(held.size, timing_of, times)
+    report = {
+        "noise_time": tau,
+        "heldout_noise_time": tau,
+        "heldout_timing_coverage": float(coverage[np.argmin(np.abs(times - tau))]),
+        "heldout_timing_coverage_independent": float(coverage[0]),
+        "heldout_timing_times": times.tolist(),
+        "heldout_timing_score": score.tolist(),
+        "heldout_timing_coverages": coverage.tolist(),
+    }
+    return tau, report
+
+
+def _fold_model(
+    demos: Sequence[Demonstration],
+    m: int,
+    fit: Regression,
+    args: dict[str, Any],
+    settings: dict[str, float],
+) -> tuple[Any, Any]:
+    """The model fitted without demonstration ``m`` (the full fit's noise) and its grid."""
+    from phasefilter.inference.alpha_grid import alpha_grid
+    from phasefilter.model.promp import InteractionProMP
+
+    keep = [i for i in range(len(demos)) if i != m]
+    w = fit.weights[keep]
+    durations = np.array([demos[i].duration for i in keep])
+    duration = float(durations.mean())
+    alphas = duration / durations
+    min_std = args["info"]["min_alpha_std"] * float(alphas.mean())
+    cov = regularised_cov(w, settings["shrinkage"], settings["jitter"], args["basis"].n_basis)
+    model = InteractionProMP(
+        **{
+            **args,
+            "mean": w.mean(axis=0),
+            "cov": cov,
+            "duration": duration,
+            "alpha_mean": float(alphas.mean()),
+            "alpha_std": max(float(alphas.std(ddof=1)), min_std, 1e-9),
+            "info": {},
+        }
+    )
+    return model, alpha_grid(model)
+
+
+def _heldout_increments(
+    demos: Sequence[Demonstration],
+    folds: Sequence[tuple[Any, Any]],
+    streams: Sequence[NDArray[np.intp]],
+) -> list[FloatArray]:
+    """Per fold the held-out samples' predictive log-likelihoods, arrays (n_alpha, n_f).
+
+    Fold f streams the samples ``streams[f]`` of its demonstration ``demos[f]`` through its
+    grid; all folds run in one pass, and a shorter stream repeats its last sample, whose
+    increments are cut.
+    """
+    from phasefilter.inference.increments import stream_increments
+
+    ends = [idx.size for idx in streams]
+    pick = [
+        idx[np.minimum(np.arange(max(ends)), n - 1)] for idx, n in zip(streams, ends, strict=True)
+    ]
+    sizes = [grid.alphas.size for _, grid in folds]
+    rows = np.repeat(np.arange(len(demos)), sizes)
+    models = [model for model, _ in folds]
+    n_h = models[0].n_human * models[0].n_basis
+    increments = stream_increments(
+        models[0].basis,
+        np.concatenate([grid.alphas / model.duration for model, grid in folds]),
+        np.stack([model.mean[:n_h] for model in models])[rows],
+        np.stack([model.cov[:n_h, :n_h] for model in models])[rows],
+        np.stack([model.noise_var[: model.n_human] for model in models])[rows],
+        np.stack([d.t[p] for d, p in zip(demos, pick, strict=True)])[rows],
+        np.stack([d.human[p] for d, p in zip(demos, pick, strict=True)])[rows],
+    )
+    bounds = np.cumsum([0, *sizes])
+    return [increments[bounds[m] : bounds[m + 1], :n] for m, n in enumerate(ends)]
 
 
 def _check_human_moves(demos: Sequence[Demonstration]) -> None:

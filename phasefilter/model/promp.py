@@ -71,6 +71,10 @@ class InteractionProMP:
         Prior ``alpha ~ N(alpha_mean, alpha_std^2)`` of the temporal scaling.
     info : dict
         Fit settings and statistics (JSON-serialisable), kept in saved files.
+    noise_time : float
+        Correlation time ``tau`` (s) of the human residuals: a sample ``dt`` after the
+        previous one has the noise ``Sigma_y (1 + rho) / (1 - rho)``, ``rho = exp(-dt / tau)``
+        (:mod:`phasefilter.model.correlation`); 0 (default): independent samples.
     human_cov_factor : array, shape (n_human * n_basis, n_human * n_basis)
         Lower Cholesky factor of the human block of ``cov`` (derived, not an argument).
     robot_gain : array, shape (n_robot * n_basis, n_human * n_basis)
@@ -91,6 +95,7 @@ class InteractionProMP:
     alpha_mean: float
     alpha_std: float
     info: dict[str, Any] = field(default_factory=dict, compare=False)
+    noise_time: float = 0.0
     human_cov_factor: FloatArray = field(init=False, repr=False, compare=False)
     robot_gain: FloatArray = field(init=False, repr=False, compare=False)
     robot_residual_cov: FloatArray = field(init=False, repr=False, compare=False)
@@ -123,6 +128,9 @@ class InteractionProMP:
             object.__setattr__(
                 self, name, check_scalar(getattr(self, name), name, 0.0, strict_min=True)
             )
+        object.__setattr__(
+            self, "noise_time", check_scalar(self.noise_time, "noise_time", minimum=0.0)
+        )
         n_h = n_human * self.basis.n_basis
         factor = cholesky(0.5 * (cov[:n_h, :n_h] + cov[:n_h, :n_h].T), "human weight covariance")
         object.__setattr__(self, "human_cov_factor", _frozen(factor))
@@ -150,6 +158,7 @@ class InteractionProMP:
         phase: str = "linear",
         align: dict[str, Any] | None = None,
         phases: Sequence[ArrayLike] | None = None,
+        noise_time: float | str = "auto",
     ) -> InteractionProMP:
         """Learn the model from demonstrations of different durations (SPEC section 3).
 
@@ -196,6 +205,12 @@ class InteractionProMP:
         phases : sequence of array_like, optional
             Each demonstration's own phases, shape (n_steps_m,), increasing from 0 to 1
             (overrides ``phase``).
+        noise_time : "auto" or float
+            Correlation time (s) of the residuals, which tempers the timing evidence of
+            samples close in time (:mod:`phasefilter.model.correlation`). ``"auto"``
+            (default): the one whose leave-one-out timing on the demonstrations is best
+            scored (0 with fewer than 3; the choice and the held-out coverage are kept in
+            ``info``); 0: every sample is independent evidence (the paper).
 
         Returns
         -------
@@ -246,6 +261,7 @@ class InteractionProMP:
             self.alpha_mean,
             self.alpha_std,
             info,
+            self.noise_time,
         )
 
     # --------------------------------------------------------------- properties
@@ -573,6 +589,7 @@ class InteractionProMP:
             "duration": self.duration,
             "alpha_mean": self.alpha_mean,
             "alpha_std": self.alpha_std,
+            "noise_time": self.noise_time,
             "info": self.info,
         }
         return arrays, meta
@@ -606,6 +623,7 @@ class InteractionProMP:
             float(meta["alpha_mean"]),
             float(meta["alpha_std"]),
             dict(meta.get("info", {})),
+            float(meta.get("noise_time", 0.0)),
         )
 
     def save(self, path: str | os.PathLike[str]) -> Path:

@@ -60,6 +60,10 @@ def test_train_then_recognize(demo_csv, tmp_path, toy_data, capsys):
     assert main(["recognize", str(tmp_path / "partial.csv"), "--library", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "most probable: screw_handover" in printed
+    fixed = tmp_path / "fixed"  # --noise-time: a given correlation time instead of auto
+    assert main(["train", str(demo_csv), "-o", str(fixed), "--noise-time", "0.25"]) == 0
+    assert "noise_time 0.25 s" in capsys.readouterr().out
+    assert {m.noise_time for _, m in pf.TaskLibrary.load(fixed).items()} == {0.25}
 
 
 def test_cli_errors_are_one_line_without_traceback(tmp_path):

@@ -19,7 +19,7 @@ HONEST = (0.90, 0.99)
 CASES = [
     ("kalman", "constant"),
     ("kalman", "warped"),
-    pytest.param("grid", "constant", marks=pytest.mark.xfail(strict=True, reason="0.878")),
+    ("grid", "constant"),
     pytest.param("kalman", "onset", marks=pytest.mark.xfail(strict=True, reason="0.878")),
     pytest.param("kalman", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.833")),
     ("mixture", "constant"),

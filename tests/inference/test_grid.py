@@ -1,4 +1,5 @@
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -9,30 +10,52 @@ from phasefilter.testing import references as gaussian
 from tests.conftest import random_observations
 
 
-def loop_reference(model, t, y, grid):
-    """Python loop over alphas with the plain reference likelihood."""
+def dense_log_likelihood(model, t, y, alpha):
+    """``log p(y | alpha)`` from the dense joint Gaussian of every observed component."""
     observed = ~np.isnan(y)
-    logliks = []
-    for alpha in grid.alphas:
-        psi = model.basis(alpha * t / model.duration)
-        H = gaussian.observation_matrix(psi, observed, model.n_dofs)
-        R = np.diag(model.noise_var[np.nonzero(observed)[1]])
-        logliks.append(
-            gaussian.log_likelihood(y[observed], H @ model.mean, H @ model.cov @ H.T + R)
-        )
-    logliks = np.array(logliks)
-    joint = logliks + grid.log_prior
+    if not observed.any():
+        return 0.0
+    psi = model.basis(alpha * t / model.duration)
+    H = gaussian.observation_matrix(psi, observed, model.n_dofs)
+    R = np.diag(model.noise_var[np.nonzero(observed)[1]])
+    return gaussian.log_likelihood(y[observed], H @ model.mean, H @ model.cov @ H.T + R)
+
+
+def loop_reference(model, t, y, grid, tau=0.0):
+    """Python loop over alphas with the plain reference likelihood.
+
+    With ``tau > 0`` the alpha posterior is made of the tempered evidence: sample j's
+    increment ``log p(y_1..j) - log p(y_1..j-1)`` (dense Gaussians of the prefixes, time
+    order) times ``(1 - rho) / (1 + rho)``, ``rho = exp(-dt / tau)`` (the first: 1).
+    """
+    logliks = np.array([dense_log_likelihood(model, t, y, a) for a in grid.alphas])
+    timing = logliks
+    if tau > 0.0:
+        order = np.argsort(t, kind="stable")
+        order = order[~np.isnan(y[order]).all(axis=1)]
+        timing = np.zeros(grid.alphas.size)
+        for i, a in enumerate(grid.alphas):
+            prefix = [
+                dense_log_likelihood(model, t[order[:j]], y[order[:j]], a)
+                for j in range(order.size + 1)
+            ]
+            rho = np.exp(-np.diff(t[order]) / tau)
+            w = np.concatenate([[1.0], (1 - rho) / (1 + rho)])
+            timing[i] = w @ np.diff(prefix)
+    joint = timing + grid.log_prior
     return logliks, joint - special.logsumexp(joint)
 
 
+@pytest.mark.parametrize("tau", [0.0, 0.1])  # independent samples; correlated residuals
 @pytest.mark.parametrize("seed", range(3))
 @pytest.mark.parametrize("n_obs", [3, 6, 15, 40])  # fewer and more components than weights
-def test_grid_equals_loop_over_reference(small_model, seed, n_obs):
+def test_grid_equals_loop_over_reference(small_model, seed, n_obs, tau):
+    model = replace(small_model, noise_time=tau)
     rng = np.random.default_rng(seed)
-    t, y = random_observations(rng, small_model, n_obs, alpha=1.0, p_missing=0.25)
-    post = pf.phase_posterior(small_model, t, y, n_alpha=9)
-    grid = pf.alpha_grid(small_model, 9)
-    loglik, log_prob = loop_reference(small_model, t, y, grid)
+    t, y = random_observations(rng, model, n_obs, alpha=1.0, p_missing=0.25)
+    post = pf.phase_posterior(model, t, y, n_alpha=9)
+    grid = pf.alpha_grid(model, 9)
+    loglik, log_prob = loop_reference(model, t, y, grid, tau)
     np.testing.assert_allclose(post.log_likelihood, loglik, atol=1e-8, rtol=0)
     np.testing.assert_allclose(post.log_prob, log_prob, atol=1e-8, rtol=0)
     assert post.prob.sum() == pytest.approx(1.0)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -20,9 +22,10 @@ def _samples(seed=4, step=3, n=30):
     return trial.t[idx], y
 
 
-@pytest.mark.parametrize("reach", [1.0, 2.0])
-def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library, reach):
-    models = tuple(library[n] for n in library.names)
+@pytest.mark.parametrize(("reach", "tau"), [(1.0, 0.0), (2.0, 0.0), (1.0, 0.3)])
+def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library, reach, tau):
+    """The limit holds with tempered timing too (``tau``: every model's ``noise_time``)."""
+    models = tuple(replace(library[n], noise_time=tau) for n in library.names)
     A = 7
     mix = MixtureBank(
         models,
@@ -42,6 +45,12 @@ def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library, rea
         a, b = mix.update(a, tj, yj), grid.update(b, tj, yj)
         joint = b.loglik + grid.log_prior.reshape(-1)
         np.testing.assert_allclose(a.log_weight, joint, rtol=0, atol=1e-9)
+        if tau:  # the tempered weights within each task are the grid's alpha posterior
+            np.testing.assert_allclose(
+                a.timing_weight, b.timing + grid.log_prior.reshape(-1), rtol=0, atol=1e-9
+            )
+        else:
+            assert a.timing_weight is None and b.timing is None
         np.testing.assert_allclose(a.mean[:, 2:], b.mean, rtol=0, atol=1e-9)
         np.testing.assert_allclose(a.cov[:, 2:, 2:], b.cov, rtol=0, atol=1e-9)
         np.testing.assert_array_equal(a.cov[:, :2, :2], 0.0)  # the timing stays known

@@ -1,4 +1,5 @@
 import tracemalloc
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,8 +19,13 @@ def sparse_masked_trial(rng, name, n_obs=30, p_missing=0.25, fraction=1.0):
     return trial, trial.t[idx], y
 
 
-@pytest.mark.parametrize(("rule", "reach"), [("plugin", 1.0), ("marginal", 1.0), ("plugin", 2.0)])
-def test_recursive_grid_equals_batch_after_every_sample(library, rule, reach):
+@pytest.mark.parametrize(
+    ("rule", "reach", "tau"),
+    [("plugin", 1.0, 0.0), ("marginal", 1.0, 0.0), ("plugin", 2.0, 0.0), ("marginal", 1.0, 0.3)],
+)
+def test_recursive_grid_equals_batch_after_every_sample(library, rule, reach, tau):
+    """``tau``: every model's residual correlation time (tempered timing evidence)."""
+    library = pf.TaskLibrary({n: replace(library[n], noise_time=tau) for n in library.names})
     rng = np.random.default_rng(17)
     trial, t, y = sparse_masked_trial(rng, "screw_handover", n_obs=25)
     y[5] = np.nan  # an all-NaN sample advances time only

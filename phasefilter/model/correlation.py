@@ -1,0 +1,142 @@
+"""Residuals correlated in time: how much timing evidence each sample carries (SPEC 9).
+
+A new person's motion differs from the model's mean by a smooth curve, not by white noise:
+what the weight prior and the sensor noise do not explain is correlated from sample to
+sample (a skeleton's residuals over tens of frames). Independent per-sample noise then
+counts ``n`` samples as ``n`` pieces of evidence about the timing when they carry far
+fewer, and the alpha / phase posterior is too sharp (NuiSI: the true alpha inside +-2 sigma
+in 36-64 % of recordings; on the demonstrations' own leave-one-out timing 8-37 %).
+
+For residuals that follow a first-order autoregression of correlation time ``tau`` (s), a
+sample ``dt`` after the previous one repeats a fraction ``rho = exp(-dt / tau)`` of it and
+carries the information of
+
+    w_j = (1 - rho_j) / (1 + rho_j),   rho_j = exp(-(t_j - t_{j-1}) / tau)
+
+independent samples about a common offset (the first sample: 1). The hypotheses of a timing
+posterior (the grid's alphas, the mixture's components) are weighted by their tempered
+evidence ``sum_j w_j log p(y_j | y_<j, hypothesis)`` (a power likelihood, sample by sample),
+while each hypothesis' weight Gaussian and the task recognition keep the full likelihood:
+tempering the noise itself (``R / w_j``) was measured to widen the timing the same way but
+to drop NuiSI's recognition at 30 % observed from 1.00 to 0.55-0.64, because a task whose
+prior is broad then explains anything. The weight adapts to the rate: when ``dt << tau`` it
+is ``dt / (2 tau)``, so a second of motion carries about ``1 / (2 tau)`` samples' worth of
+timing evidence at 10, 30 or 100 Hz; when ``dt >> tau`` it is 1 (``tau = 0`` keeps the
+untempered posterior exactly). ``t_{j-1}`` is the previous sample with any observed
+component; a repeated time carries nothing.
+
+``tau`` is learnt from the demonstrations' own timing (:func:`heldout_noise_time`): each
+demonstration in turn is held out and streamed at its recorded times into the alpha grid of
+a model fitted on the others, and ``tau`` maximises the held-out log score of its true
+phase at 25 / 50 / 75 % of its samples, a proper rule whose optimum is a posterior as wide
+as its error (calibrated), not the sharpest one (of the correlation times scored within
+2 nats of the best, the smallest).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: Correlation times searched by :func:`heldout_noise_time` (s); 0 = independent samples.
+TIME_GRID = np.concatenate([[0.0], np.geomspace(0.01, 10.0, 25)])
+#: Log-score margin (nats, summed over the held-out checks) within which the smallest
+#: correlation time is preferred: the score flattens towards the prior's as ``tau`` grows
+#: (on NuiSI it rose by 1-3 nats from 1 s to 10 s, against hundreds from 0 to 0.1 s).
+SCORE_TOLERANCE = 2.0
+#: Demonstrations held out in turn (evenly spaced when there are more).
+MAX_FOLDS = 10
+#: Samples of each held-out demonstration streamed (evenly spaced when it has more within
+#: the last scored fraction); the timing weights follow the thinned stream's intervals.
+MAX_STREAM = 96
+#: Fractions of each held-out demonstration at which its timing is scored.
+SCORE_FRACTIONS = (0.25, 0.5, 0.75)
+
+
+def timing_weight(dt: float, tau: FloatArray) -> FloatArray:
+    """``(1 - rho) / (1 + rho)``, ``rho = exp(-dt / tau)``, per correlation time: shape of ``tau``.
+
+    Parameters
+    ----------
+    dt : float
+        Seconds since the previous observed sample (``inf``: none, weight 1).
+    tau : array
+        Correlation times (s), >= 0 (0: weight 1).
+    """
+    tau = np.asarray(tau, dtype=np.float64)
+    if not np.isfinite(dt):
+        return np.ones(tau.shape)
+    rho = np.exp(-max(dt, 0.0) / np.where(tau > 0.0, tau, 1.0))
+    return np.where(tau > 0.0, (1.0 - rho) / (1.0 + rho), 1.0)
+
+
+def timing_weights(t: FloatArray, observed: NDArray[np.bool_], tau: float) -> FloatArray:
+    """Per sample of a stream its timing weight, 0 where nothing is observed: shape (n,).
+
+    Parameters
+    ----------
+    t : array, shape (n,)
+        Sample times (s), in any order (the weights follow the time order).
+    observed : array of bool, shape (n, n_dofs)
+        Which components of each sample are observed.
+    tau : float
+        Correlation time (s), >= 0.
+    """
+    seen = np.flatnonzero(observed.any(axis=1))
+    out = np.zeros(t.shape[0])
+    order = seen[np.argsort(t[seen], kind="stable")]  # a batch need not arrive in order
+    if order.size:
+        out[order] = 1.0
+        if tau > 0.0:
+            rho = np.exp(-np.diff(t[order]) / tau)
+            out[order[1:]] = (1.0 - rho) / (1.0 + rho)
+    return out
+
+
+def heldout_noise_time(
+    n_demos: int,
+    timing_of: Callable[[int, float, FloatArray], tuple[FloatArray, FloatArray, float]],
+    times: FloatArray = TIME_GRID,
+    fractions: Sequence[float] = SCORE_FRACTIONS,
+) -> tuple[float, FloatArray, FloatArray]:
+    """The correlation time whose held-out timing is best scored, and the evidence for it.
+
+    Parameters
+    ----------
+    n_demos : int
+    timing_of : callable
+        ``timing_of(m, fraction, times) -> (phase_mean, phase_std, true_phase)``: the phase
+        estimates, arrays shape (n_times,), of demonstration ``m`` after ``fraction`` of its
+        samples by a model fitted without it, for each correlation time, and its own phase.
+    times : array, shape (n_times,)
+        Candidate correlation times (s).
+    fractions : sequence of float
+
+    Returns
+    -------
+    tau : float
+        The smallest candidate whose summed log score is within :data:`SCORE_TOLERANCE` of
+        the best (the sharpest timing that the held-out demonstrations cannot tell apart
+        from the best scored one).
+    score : array, shape (n_times,)
+        Summed Gaussian log density of the true phases.
+    coverage : array, shape (n_times,)
+        Fraction of held-out checks whose true phase lies within +-2 stds.
+    """
+    score = np.zeros(times.shape[0])
+    inside = np.zeros(times.shape[0])
+    n_checks = 0
+    for m in range(n_demos):
+        for fraction in fractions:
+            mean, std, truth = timing_of(m, fraction, times)
+            std = np.maximum(std, 1e-6)
+            err = (truth - mean) / std
+            score += -0.5 * err**2 - np.log(std)
+            inside += np.abs(err) <= 2.0
+            n_checks += 1
+    best = int(np.flatnonzero(score >= score.max() - SCORE_TOLERANCE)[0])
+    return float(times[best]), score, inside / max(n_checks, 1)

@@ -1,0 +1,94 @@
+"""Correlated residuals: timing weights, and the correlation time the held-out demos choose."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import phasefilter as pf
+from phasefilter.model.correlation import timing_weight, timing_weights
+
+
+def ar_demo(rng, tau, amp=0.02, rate=50.0):
+    """A 3-D reach whose deviation from its shape is an AR(1) of correlation time ``tau``."""
+    duration = rng.uniform(1.5, 3.0)
+    t = np.arange(0.0, duration, 1.0 / rate)
+    z = t / duration
+    base = np.stack([0.3 * np.sin(np.pi * z), 0.2 * z**2, 0.1 * np.cos(2 * z)], axis=1)
+    base = base * (1 + 0.1 * rng.standard_normal(3))
+    rho = np.exp(-1.0 / (rate * tau)) if tau > 0 else 0.0
+    e = np.zeros((t.size, 3))
+    e[0] = rng.standard_normal(3)
+    for j in range(1, t.size):
+        e[j] = rho * e[j - 1] + np.sqrt(1 - rho**2) * rng.standard_normal(3)
+    human = base + amp * e
+    return pf.Demonstration(t, human, np.stack([2 * human[:, 0], human[:, 1] - human[:, 2]], 1))
+
+
+def test_timing_weights_follow_the_formula_and_adapt_to_the_rate():
+    t = np.array([0.3, 0.0, 0.1, 0.1, 0.5])  # out of order, with a repeated time
+    observed = np.ones((5, 2), bool)
+    observed[4] = False  # nothing seen: no weight, and not a "previous sample"
+    w = timing_weights(t, observed, 0.2)
+    rho = np.exp(-0.1 / 0.2)
+    expected = [(1 - np.exp(-1.0)) / (1 + np.exp(-1.0)), 1.0, (1 - rho) / (1 + rho), 0.0, 0.0]
+    np.testing.assert_allclose(w, expected, rtol=1e-12)
+    np.testing.assert_array_equal(timing_weights(t, observed, 0.0), [1, 1, 1, 1, 0])
+    assert timing_weight(np.inf, np.array([0.5]))[0] == 1.0
+    # dt << tau: a second of samples carries ~1 / (2 tau) samples' worth, at any rate
+    for rate in (30.0, 100.0, 300.0):
+        ts = np.arange(0.0, 10.0, 1.0 / rate)
+        per_second = (timing_weights(ts, np.ones((ts.size, 1), bool), 1.0).sum() - 1) / 10.0
+        assert per_second == pytest.approx(0.5, rel=0.02)
+
+
+def test_held_out_demos_choose_a_correlation_time_that_makes_their_timing_honest():
+    """AR(1) residuals: tau > 0 and held-out coverage >= 0.9; white ones: tau = 0."""
+    rng = np.random.default_rng(3)
+    correlated = [ar_demo(rng, 0.4) for _ in range(12)]
+    model = pf.InteractionProMP.fit(correlated, n_basis=10)
+    info = model.info
+    assert model.noise_time > 0.0
+    assert info["heldout_timing_coverage"] >= 0.9
+    assert info["heldout_timing_coverage_independent"] <= 0.7
+    # new trials of the same kind, every 2nd sample of the first half: never less honest
+    covered = {0.0: [], model.noise_time: []}
+    for s in range(20):
+        trial = ar_demo(np.random.default_rng(100 + s), 0.4)
+        idx = np.arange(0, trial.n_steps // 2, 2)
+        truth = model.duration / trial.duration
+        for tau in covered:
+            post = pf.phase_posterior(
+                replace(model, noise_time=tau), trial.t[idx], trial.human[idx]
+            )
+            covered[tau].append(abs(post.mean - truth) <= 2 * post.std)
+    assert np.mean(covered[model.noise_time]) >= np.mean(covered[0.0])
+    rng = np.random.default_rng(3)
+    white = pf.InteractionProMP.fit([ar_demo(rng, 0.0) for _ in range(12)], n_basis=10)
+    assert white.noise_time == 0.0
+
+
+def test_noise_time_is_validated_kept_in_files_and_never_changes_recognition(library, tmp_path):
+    demos = [ar_demo(np.random.default_rng(s), 0.4) for s in range(3)]
+    with pytest.raises(ValueError, match="noise_time"):
+        pf.InteractionProMP.fit(demos, n_basis=5, noise_time="often")
+    with pytest.raises(ValueError, match="noise_time"):
+        pf.InteractionProMP.fit(demos, n_basis=5, noise_time=-1.0)
+    with pytest.raises(TypeError, match="noise_time"):
+        replace(library[library.names[0]], noise_time=None)
+    two = pf.InteractionProMP.fit(demos[:2], n_basis=5)  # too few to hold one out
+    assert two.noise_time == 0.0
+    tempered = pf.TaskLibrary({n: replace(library[n], noise_time=0.5) for n in library.names})
+    path = tempered.save(tmp_path / "lib")
+    assert {pf.TaskLibrary.load(path)[n].noise_time for n in library.names} == {0.5}
+    trial = pf.sim.synthetic.toy_trial("plate_handover", np.random.default_rng(2))
+    idx = np.arange(0, trial.n_steps // 3, 2)
+    plain = pf.TaskLibrary({n: replace(library[n], noise_time=0.0) for n in library.names})
+    for rule in ("plugin", "marginal"):
+        a = plain.recognize(trial.t[idx], trial.human[idx], rule=rule)
+        b = tempered.recognize(trial.t[idx], trial.human[idx], rule=rule)
+        np.testing.assert_allclose(a.log_probabilities, b.log_probabilities, atol=1e-12)
+        # the timing is wider, never narrower, than the independent samples' posterior
+        assert b.alpha_posterior().std > a.alpha_posterior().std
