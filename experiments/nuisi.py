@@ -73,9 +73,11 @@ class Variant:
     onset: bool = False  # time from the detected onset (phasefilter.model.onset), train and test
 
 
+FIRST_ROUND = {"obs_noise": 0.0, "noise_time": 0.0}
 VARIANTS = (
-    Variant("first round: noise = fit residual, grid MAP alpha", {"obs_noise": 0.0}),
-    Variant("first round: noise = fit residual, Kalman", {"obs_noise": 0.0}, "kalman"),
+    Variant("first round: noise = fit residual, grid MAP alpha", FIRST_ROUND),
+    Variant("first round: noise = fit residual, Kalman", FIRST_ROUND, "kalman"),
+    Variant("independent samples (noise_time=0): grid averaged", {"noise_time": 0.0}, average=True),
     Variant("defaults: grid MAP alpha"),
     Variant("defaults: grid averaged over alpha", average=True),
     Variant("defaults: Kalman", method="kalman"),
@@ -299,13 +301,27 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument(
         "--reach", type=float, default=None, help="authors' protocol: the grid / mixture reach="
     )
+    p.add_argument(
+        "--noise-time",
+        type=float,
+        default=None,
+        help="authors' protocol: fit with this noise_time (s; 0: independent samples)",
+    )
     args = p.parse_args(argv)
     if args.noise_scale <= 0 or (args.reach is not None and args.reach < 1):
         p.error("expected --noise-scale > 0 and --reach >= 1")
-    variant = args.authors_only or args.noise_scale != 1.0 or args.reach is not None
+    if args.noise_time is not None and args.noise_time < 0:
+        p.error("expected --noise-time >= 0")
+    variant = (
+        args.authors_only
+        or args.noise_scale != 1.0
+        or args.reach is not None
+        or args.noise_time is not None
+    )
+    authors_fit = {} if args.noise_time is None else {"noise_time": args.noise_time}
     quick = args.quick
     fractions = (0.3, 0.5, 1.0) if quick else FRACTIONS
-    variants = (VARIANTS[0], VARIANTS[2], VARIANTS[4]) if quick else VARIANTS
+    variants = (VARIANTS[0], VARIANTS[3], VARIANTS[5]) if quick else VARIANTS
     roles = list(ROLES)[:1] if quick else list(ROLES)
     limit = 4 if quick else None
     out = args.out  # results/quick for --quick (see _common.ExperimentParser)
@@ -316,7 +332,13 @@ def main(argv: list[str] | None = None) -> str:
         else protocol_ours(args.data, variants, roles, fractions, args.n_jobs, limit)
     )
     authors = protocol_authors(
-        args.data, roles, args.n_jobs, 2 if quick else None, {}, args.noise_scale, args.reach
+        args.data,
+        roles,
+        args.n_jobs,
+        2 if quick else None,
+        authors_fit,
+        args.noise_scale,
+        args.reach,
     )
     elapsed = time.perf_counter() - start
 
@@ -400,6 +422,7 @@ def main(argv: list[str] | None = None) -> str:
     flags += [" --authors-only"] if args.authors_only else []
     flags += [f" --noise-scale {args.noise_scale:g}"] if args.noise_scale != 1.0 else []
     flags += [f" --reach {args.reach:g}"] if args.reach is not None else []
+    flags += [f" --noise-time {args.noise_time:g}"] if args.noise_time is not None else []
     cmd = "python experiments/nuisi.py" + "".join(flags)
     body = (
         f"Command: `{cmd}` ({elapsed:.0f} s on 2 cores; library fits: {fits or 'none'}). Data: "

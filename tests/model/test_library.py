@@ -51,14 +51,14 @@ def test_task_prior_enters_and_nothing_observed_gives_prior(library):
 def test_loocv_recognition_at_25_percent(toy_data, rule):
     rng = np.random.default_rng(42)
     correct, total = 0, 0
-    models = {
-        name: pf.InteractionProMP.fit(demos, obs_noise=MOCAP_NOISE)
-        for name, demos in toy_data.items()
-    }
+    # the recognition does not depend on noise_time (tests/model/test_correlation.py), so
+    # the 48 refits skip its leave-one-out choice
+    fit = {"obs_noise": MOCAP_NOISE, "noise_time": 0.0}
+    models = {name: pf.InteractionProMP.fit(demos, **fit) for name, demos in toy_data.items()}
     for name, demos in toy_data.items():
         for i, held_out in enumerate(demos):
             fold = dict(models)
-            fold[name] = pf.InteractionProMP.fit(demos[:i] + demos[i + 1 :], obs_noise=MOCAP_NOISE)
+            fold[name] = pf.InteractionProMP.fit(demos[:i] + demos[i + 1 :], **fit)
             t, y = first_fraction(held_out, 0.25, rng)
             correct += pf.TaskLibrary(fold).recognize(t, y, rule=rule).task == name
             total += 1
