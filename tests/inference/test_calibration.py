@@ -1,13 +1,12 @@
 """Reported stds are promises: coverage of the true phase over seeded trials.
 
 The +-2 std coverage should lie in [0.90, 0.99]. The Kalman filter on the streaming case
-(0.833) and the mixture on warped, late-onset and streaming trials (0.856 / 0.878 / 0.878)
-miss it, as strict xfails; two cases
-miss the lower end by two points (measured 0.878 on 30 trials each): the grid at constant
-speed and the Kalman filter on late-onset trials. Both are a likelihood that is too sharp
-for the model's mismatch to new trials (with obs_noise=0.01 the grid reaches 0.93), the
-noise-default work of the real-timing issue; they are strict xfails so that a fix shows up
-here, and a separate floor catches regressions (before the estimator seam: 0.42 and 0.71).
+(0.833) and the mixture on warped, late-onset and streaming trials (0.867 / 0.889 / 0.878)
+miss it, as strict xfails, and so does the Kalman filter on late-onset trials (0.878): a
+likelihood too sharp for the model's mismatch to new trials. The grid at constant speed
+reached 0.900 with the tempered timing evidence of the default ``noise_time="auto"``
+(0.878 with independent samples). The xfails are strict so that a fix shows up here, and
+a separate floor catches regressions (before the estimator seam: 0.42 and 0.71).
 """
 
 import numpy as np
@@ -23,8 +22,8 @@ CASES = [
     pytest.param("kalman", "onset", marks=pytest.mark.xfail(strict=True, reason="0.878")),
     pytest.param("kalman", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.833")),
     ("mixture", "constant"),
-    pytest.param("mixture", "warped", marks=pytest.mark.xfail(strict=True, reason="0.856")),
-    pytest.param("mixture", "onset", marks=pytest.mark.xfail(strict=True, reason="0.878")),
+    pytest.param("mixture", "warped", marks=pytest.mark.xfail(strict=True, reason="0.867")),
+    pytest.param("mixture", "onset", marks=pytest.mark.xfail(strict=True, reason="0.889")),
     pytest.param("mixture", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.878")),
 ]
 
