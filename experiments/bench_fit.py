@@ -1,4 +1,4 @@
-"""Time fitting a task library: linear phase vs phase-aligned, default noise vs given.
+"""Time fitting a task library: linear vs aligned phase, noise and noise_time chosen or given.
 
 Run: ``python -m experiments.bench_fit [--data PATH]`` (and with ``OPENBLAS_NUM_THREADS=1``).
 Datasets: the seeded synthetic 3-task toy data (48 demonstrations), and all 44 NuiSI v2
@@ -19,8 +19,10 @@ from experiments.nuisi import DEFAULT_DATA, load_nuisi
 from phasefilter.sim.synthetic import make_toy_dataset
 
 SETTINGS = {
-    "linear phase, obs_noise=0.005": {"obs_noise": 0.005},
-    "linear phase, defaults (noise auto)": {},
+    "obs_noise=0.005, noise_time=0": {"obs_noise": 0.005, "noise_time": 0.0},
+    "obs_noise=0.005 (noise_time auto)": {"obs_noise": 0.005},
+    "defaults, noise_time=0": {"noise_time": 0.0},
+    "defaults (noise, noise_time auto)": {},
     "phase-aligned, defaults": {"phase": "aligned"},
 }
 

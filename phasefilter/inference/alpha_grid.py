@@ -266,9 +266,26 @@ def phase_posterior(
     t, y = check_observations(t_obs, y_obs, model.n_human)
     if grid is None:
         grid = alpha_grid(model, n_alpha, widen)
-    loglik, n_observed = grid_log_likelihood(model, t, y, grid.alphas)
-    timing = grid_timing_log_likelihood(model, t, y, grid.alphas)
-    return posterior_from_loglik(grid, loglik, n_observed, timing)
+    return grid_posteriors((model,), t, y, (grid,))[0]
+
+
+def grid_posteriors(
+    models: tuple[InteractionProMP, ...],
+    t: FloatArray,
+    y: FloatArray,
+    grids: tuple[AlphaGrid, ...] | list[AlphaGrid],
+) -> list[AlphaPosterior]:
+    """Every model's alpha posterior on its grid (checked observations; one stream pass).
+
+    The tempered timing evidence of the models with ``noise_time > 0`` comes from one
+    pass over the samples for all of them (:func:`grid_timing_log_likelihood`).
+    """
+    timings = grid_timing_log_likelihood(models, t, y, [g.alphas for g in grids])
+    out = []
+    for model, grid, timing in zip(models, grids, timings, strict=True):
+        loglik, n_observed = grid_log_likelihood(model, t, y, grid.alphas)
+        out.append(posterior_from_loglik(grid, loglik, n_observed, timing))
+    return out
 
 
 #: Mass groups of the continuous alpha posterior used for predictions (cut at node changes

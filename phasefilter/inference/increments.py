@@ -10,7 +10,7 @@ held-out demonstrations through many grids at once (:func:`stream_increments`).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -103,43 +103,66 @@ def stream_increments(
 
 
 def grid_increments(
-    model: InteractionProMP, t: FloatArray, y: FloatArray, alphas: FloatArray
-) -> FloatArray:
+    models: Sequence[InteractionProMP],
+    t: FloatArray,
+    y: FloatArray,
+    alphas: Sequence[FloatArray],
+) -> list[FloatArray]:
     """Each sample's predictive log-likelihood given the earlier ones, per grid value.
 
     The samples are taken in time order (ties in the given order), as a stream would
-    arrive; their sum over samples is :func:`grid_log_likelihood` (chain rule).
+    arrive; their sum over samples is :func:`grid_log_likelihood` (chain rule). All models'
+    grids run through the stream in one pass.
+
+    Parameters
+    ----------
+    models : sequence of InteractionProMP, sharing one basis
+    t : array, shape (n_obs,)
+    y : array, shape (n_obs, n_human), NaN = not observed
+    alphas : sequence of array, shape (n_alpha_k,), one grid per model
 
     Returns
     -------
-    array, shape (n_obs, n_alpha)
+    list of array, shape (n_obs, n_alpha_k)
         Row j is sample j's increment (0 where nothing of it is observed).
     """
-    n_h = model.n_human * model.n_basis
-    A = alphas.shape[0]
+    n_h = models[0].n_human * models[0].n_basis
+    sizes = [a.shape[0] for a in alphas]
+    rows = np.repeat(np.arange(len(models)), sizes)
     order = np.argsort(t, kind="stable")
-    out = np.empty((t.shape[0], A))
-    out[order] = stream_increments(
-        model.basis,
-        alphas / model.duration,
-        np.repeat(model.mean[None, :n_h], A, axis=0),
-        np.repeat(model.cov[None, :n_h, :n_h], A, axis=0),
-        np.repeat(model.noise_var[None, : model.n_human], A, axis=0),
-        np.broadcast_to(t[order], (A, t.shape[0])),
-        np.broadcast_to(y[order], (A, *y.shape)),
-    ).T
-    return out
+    increments = stream_increments(
+        models[0].basis,
+        np.concatenate([a / m.duration for m, a in zip(models, alphas, strict=True)]),
+        np.stack([m.mean[:n_h] for m in models])[rows],
+        np.stack([m.cov[:n_h, :n_h] for m in models])[rows],
+        np.stack([m.noise_var[: m.n_human] for m in models])[rows],
+        np.broadcast_to(t[order], (rows.size, t.shape[0])),
+        np.broadcast_to(y[order], (rows.size, *y.shape)),
+    )
+    out = np.empty((t.shape[0], rows.size))
+    out[order] = increments.T
+    bounds = np.cumsum([0, *sizes])
+    return [out[:, bounds[k] : bounds[k + 1]] for k in range(len(models))]
 
 
 def grid_timing_log_likelihood(
-    model: InteractionProMP, t: FloatArray, y: FloatArray, alphas: FloatArray
-) -> FloatArray | None:
-    """The tempered evidence of every grid value, shape (n_alpha,); None if ``noise_time`` is 0.
+    models: Sequence[InteractionProMP],
+    t: FloatArray,
+    y: FloatArray,
+    alphas: Sequence[FloatArray],
+) -> list[FloatArray | None]:
+    """Per model the tempered evidence of every grid value, (n_alpha_k,); None if untempered.
 
     ``sum_j w_j log p(y_j | y_<j, alpha)`` with the timing weights ``w_j`` of the model's
-    correlation time (:func:`phasefilter.model.correlation.timing_weights`).
+    correlation time (:func:`phasefilter.model.correlation.timing_weights`); the models
+    with ``noise_time`` 0 get None (their posterior is the untempered one).
     """
-    if model.noise_time <= 0.0:
-        return None
-    weights = timing_weights(t, ~np.isnan(y), model.noise_time)
-    return weights @ grid_increments(model, t, y, alphas)
+    tempered = [k for k, m in enumerate(models) if m.noise_time > 0.0]
+    out: list[FloatArray | None] = [None] * len(models)
+    if not tempered:
+        return out
+    observed = ~np.isnan(y)
+    parts = grid_increments([models[k] for k in tempered], t, y, [alphas[k] for k in tempered])
+    for k, increments in zip(tempered, parts, strict=True):
+        out[k] = timing_weights(t, observed, models[k].noise_time) @ increments
+    return out

@@ -366,10 +366,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         far_out = warn_if_out_of_range(self, y) | check_time_base(self, t)
         models = tuple(self._models.values())
         posteriors = tuple(
-            grid.phase_posterior(model, t, y, grid=g)
-            for model, g in zip(
-                models, grid.alpha_grids(models, n_alpha, widen, reach), strict=True
-            )
+            grid.grid_posteriors(models, t, y, grid.alpha_grids(models, n_alpha, widen, reach))
         )
         log_probs = task_log_scores(posteriors, self._log_prior, rule)
         if np.isnan(log_probs).any():
