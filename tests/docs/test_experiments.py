@@ -104,15 +104,17 @@ def test_nuisi_variant_never_writes_over_the_default_table(tmp_path):
     if not module.DEFAULT_DATA.exists():
         pytest.skip(f"NuiSI data not at {module.DEFAULT_DATA}")
     argv = ["--quick", "--out", str(tmp_path), "--authors-only", "--noise-scale", "4"]
-    body = module.main(argv + ["--reach", "2"])
-    assert "Protocol 1" not in body and "--noise-scale 4 --reach 2" in body
+    body = module.main(argv + ["--reach", "2", "--noise-time", "0"])
+    assert "Protocol 1" not in body and "--noise-scale 4 --reach 2 --noise-time 0" in body
     assert [p.name for p in tmp_path.iterdir()] == [
-        "nuisi_quick_authors-only_noise-scale4_reach2.md"
+        "nuisi_quick_authors-only_noise-scale4_reach2_noise-time0.md"
     ]
     authors = table_rows(body.split("## Protocol 2")[1])
     assert authors and all(first_number(r[3]) > 0 for r in authors)
     with pytest.raises(SystemExit):
         module.main(argv[:-1] + ["0"])
+    with pytest.raises(SystemExit):
+        module.main(argv + ["--noise-time", "-1"])
 
 
 def test_calibration(tmp_path):

@@ -4,6 +4,7 @@ dense sampling and long sessions. Every answer stays finite, normalised and PSD.
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -83,10 +84,21 @@ def test_phases_far_beyond_the_end(library, toy_data):
 
 @pytest.mark.slow
 def test_dense_sampling_stays_in_weight_space(library, toy_data):
-    """20 000 samples (60 000 values, 300 weights): no (m, m) matrix, same answer as 2 000."""
+    """20 000 samples (60 000 values, 300 weights): no (m, m) matrix, same answer as 2 000.
+
+    With independent samples (``noise_time=0``): the tempered timing of the default takes
+    the samples one by one (a recursive pass, no matrix either), and the dense stream then
+    pins each alpha's weights harder than the sparse one, so its averaged prediction is not
+    the sparse one's to 0.01; it is checked on the 2 000 samples below.
+    """
     demo = toy_data["plate_handover"][0]
     t = np.linspace(0.0, demo.t[-1], 20_000)
     y = np.stack([np.interp(t, demo.t, demo.human[:, d]) for d in range(3)], axis=1)
+    tempered = library.recognize(t[::10], y[::10])
+    _assert_normalised(tempered)
+    assert tempered.task == "plate_handover"
+    _assert_psd(tempered.weight_posterior().cov)
+    library = pf.TaskLibrary({n: replace(library[n], noise_time=0.0) for n in library.names})
     dense = library.recognize(t, y)
     sparse = library.recognize(t[::10], y[::10])
     _assert_normalised(dense)

@@ -11,14 +11,18 @@ from phasefilter.model import noise
 
 
 def _holdout_accuracy(data, noise_std, fraction=0.25, **fit_kwargs):
-    """Every third demonstration of each task held out, recognised from its first part."""
+    """Every third demonstration of each task held out, recognised from its first part.
+
+    The recognition does not depend on ``noise_time`` (tests/model/test_correlation.py), so
+    the refits skip its leave-one-out choice.
+    """
     rng = np.random.default_rng(42)
     hits = n = 0
     for name, demos in data.items():
         for i in range(0, len(demos), 3):
             fold = dict(data)
             fold[name] = demos[:i] + demos[i + 1 :]
-            library = pf.TaskLibrary.fit(fold, **fit_kwargs)
+            library = pf.TaskLibrary.fit(fold, noise_time=0.0, **fit_kwargs)
             demo = demos[i]
             idx = np.arange(0, max(int(fraction * demo.n_steps), 1), 2)
             y = demo.human[idx] + rng.normal(0.0, noise_std, (idx.size, demo.n_human))
