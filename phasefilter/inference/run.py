@@ -111,11 +111,9 @@ class Recognition(TaskPosterior):
 
     def _weight_posterior(self, k: int, average: bool) -> WeightPosterior:
         model, post = self._model(k), self.posteriors[k]
-        n_h = model.n_human_weights
 
         def weights_at(i: int) -> tuple[FloatArray, FloatArray]:
-            full = model.condition(self.t_obs, self.y_obs, post.alphas[i])
-            return full.mean[:n_h], full.cov[:n_h, :n_h]
+            return model.human_posterior(self.t_obs, self.y_obs, float(post.alphas[i]))
 
         return grid_weight_posterior(model, post, weights_at, average)
 

@@ -366,8 +366,26 @@ class InteractionProMP:
         n_observed : int
         """
         means = np.concatenate([means_h, self.robot_mean_given_human(means_h)], axis=1)
-        covs = np.stack([self._full_moments(means_h[0], c)[1] for c in covs_h])
-        return WeightPosterior.mixture(phase_map, means, covs, cov_index, n_observed)
+        return WeightPosterior.mixture(
+            phase_map, means, self._full_covs(np.asarray(covs_h)), cov_index, n_observed
+        )
+
+    def _full_covs(self, covs_h: FloatArray) -> FloatArray:
+        """:meth:`_full_moments`' covariance of G human blocks at once, shape (G, n, n)."""
+        G, n_h = covs_h.shape[0], covs_h.shape[1]
+        B = self.robot_gain
+        sym_h = 0.5 * (covs_h + np.swapaxes(covs_h, 1, 2))
+        # one GEMM for all groups: B [C_1 .. C_G] (the stacked matmul loops in numpy)
+        cross = (B @ sym_h.transpose(1, 0, 2).reshape(n_h, -1)).reshape(-1, G, n_h)
+        cross = cross.transpose(1, 0, 2)  # (G, n_r, n_h)
+        robot = cross @ B.T
+        out = np.empty((G, self.mean.shape[0], self.mean.shape[0]))
+        out[:, :n_h, :n_h] = sym_h
+        out[:, n_h:, :n_h] = cross
+        out[:, :n_h, n_h:] = np.swapaxes(cross, 1, 2)
+        residual = self.robot_residual_cov
+        out[:, n_h:, n_h:] = 0.5 * (residual + residual.T + robot + np.swapaxes(robot, 1, 2))
+        return out
 
     def predict_phase(
         self,
@@ -473,6 +491,33 @@ class InteractionProMP:
             PhaseMap.constant(alpha, self.duration),
             start.n_observed + int(observed.sum()),
         )
+
+    def human_posterior(
+        self, t: FloatArray, y: FloatArray, alpha: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """The human block of :meth:`condition` from the model prior, without the rest.
+
+        The human weights' posterior does not depend on the robot blocks (the observations
+        see only human DoFs), so it is the Kalman update of the (n_human * n_basis) block
+        alone: the same numbers at a fraction of the cost.
+
+        Parameters
+        ----------
+        t : array, shape (n_obs,), checked (seconds since onset)
+        y : array, shape (n_obs, n_human), checked (NaN = not observed)
+        alpha : float > 0
+
+        Returns
+        -------
+        mean : array, shape (n_human * n_basis,)
+        cov : array, shape (n_human * n_basis, n_human * n_basis)
+        """
+        n_h = self.n_human * self.n_basis
+        observed = ~np.isnan(y)
+        H = design_matrix(self.basis(self.phase(t, alpha)), observed)
+        r = self.noise_var[np.nonzero(observed)[1]]
+        mean, cov, _ = kalman_update(self.mean[:n_h], self.cov[:n_h, :n_h], H, y[observed], r)
+        return mean, cov
 
     # ---------------------------------------------------------------- prediction
     def predict(

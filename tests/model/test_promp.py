@@ -110,6 +110,17 @@ def test_order_of_observations_does_not_matter(small_model):
     np.testing.assert_allclose(a.cov, b.cov, atol=1e-10)
 
 
+@pytest.mark.parametrize("n_obs", [0, 3, 40])  # none, fewer and more values than weights
+def test_the_human_posterior_is_the_human_block_of_conditioning(small_model, n_obs):
+    rng = np.random.default_rng(4)
+    t, y = random_observations(rng, small_model, n_obs, alpha=1.2, p_missing=0.3)
+    full = small_model.condition(t, y, 1.2)
+    mean, cov = small_model.human_posterior(t, y, 1.2)
+    n_h = small_model.n_human * small_model.n_basis
+    np.testing.assert_allclose(mean, full.mean[:n_h], atol=1e-10)
+    np.testing.assert_allclose(cov, full.cov[:n_h, :n_h], atol=1e-10)
+
+
 def test_sequential_conditioning_equals_batch(small_model):
     rng = np.random.default_rng(9)
     t, y = random_observations(rng, small_model, 6, alpha=0.9)
