@@ -71,9 +71,12 @@ if DATA:
     print(f"partner-wrist RMSE over the rest: {100 * np.sqrt((err**2).sum(1).mean()):.1f} cm")
 
 # %% [markdown]
-# The task is right, but look at the alpha posterior: on these skeletons it is too
-# confident (here the truth lies several stds away). A tracker's residuals stay correlated
-# over several frames, so every third frame carries less evidence than the independent-noise
-# likelihood assumes; the README's NuiSI section measures this over all test recordings
-# (`python -m experiments.nuisi`), and the averaged prediction above (`average=True`) is
-# the safer one to drive a robot with.
+# The task is right, and the alpha posterior is wide. A tracker's residuals stay correlated
+# over several frames, so every third frame carries less timing evidence than independent
+# noise would; the library's default (`noise_time="auto"`, chosen from the demonstrations'
+# own held-out timing) weighs each sample accordingly, and the truth lies within two stds.
+# With `noise_time=0` (the paper's independent samples) this same recording gives a
+# posterior four times narrower that misses the truth by almost five stds. The README's
+# NuiSI section measures both over all test recordings (`python -m experiments.nuisi`): the
+# honest timing costs about a centimetre of wrist error there, and the averaged prediction
+# above (`average=True`) is the safer one to drive a robot with.
