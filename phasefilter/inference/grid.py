@@ -83,6 +83,11 @@ class GridFilterState:
     def __repr__(self) -> str:
         return _repr.state(self, "n_hypotheses")
 
+    @property
+    def within(self) -> FloatArray:
+        """The evidence that ranks the alpha hypotheses within their task."""
+        return self.loglik if self.timing is None else self.timing
+
 
 @register
 class GridBank:
@@ -199,8 +204,7 @@ class GridBank:
         mean, cov, increment = grid_step(
             self.basis, self.rate, state.mean, state.cov, self.noise_var, t, y, d2
         )
-        timing = state.loglik if state.timing is None else state.timing
-        joint = timing + self.log_prior.reshape(-1)  # the heaviest hypotheses judge
+        joint = state.within + self.log_prior.reshape(-1)  # the heaviest hypotheses judge
         if screen(self.gate, d2, joint, self._task, int(observed.sum()))[0]:
             return dataclasses.replace(state, t=t, n_outliers=state.n_outliers + 1)
         timing = state.timing
@@ -308,8 +312,7 @@ class GridBank:
     def moments(self, state: GridFilterState) -> tuple[FloatArray, FloatArray]:
         """Per task the moment-matched Gaussian over ``(alpha, w_H)`` of its hypotheses."""
         K, A = self.n_tasks, self.n_alpha
-        timing = state.loglik if state.timing is None else state.timing
-        joint = timing.reshape(K, A) + self.log_prior
+        joint = state.within.reshape(K, A) + self.log_prior
         p = np.exp(log_normalize(joint, axis=1))  # (K, A): the alpha posterior of each task
         x = np.concatenate([self.alphas[:, :, None], state.mean.reshape(K, A, -1)], axis=2)
         mean = np.einsum("ka,kan->kn", p, x)

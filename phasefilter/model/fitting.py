@@ -94,10 +94,7 @@ def fit_arguments(
     noise_var = np.maximum(noise_var, 1e-12)
 
     durations = np.array([demo.duration for demo in demos])
-    duration = float(durations.mean())
-    alphas = duration / durations
-    alpha_mean = float(alphas.mean())
-    alpha_std = max(float(alphas.std(ddof=1)), min_alpha_std * alpha_mean, 1e-9)
+    duration, alpha_mean, alpha_std = alpha_prior(durations, min_alpha_std)
     info = {
         "n_demos": len(demos),
         **settings,
@@ -129,6 +126,18 @@ def fit_arguments(
 
 
 PHASE_MODES = ("linear", "aligned")
+
+
+def alpha_prior(durations: FloatArray, min_alpha_std: float) -> tuple[float, float, float]:
+    """``D_nom`` (the mean duration, s) and the alpha prior's mean and std of demo durations.
+
+    Each demonstration's alpha is ``D_nom / D_m``; the std is at least ``min_alpha_std``
+    times the mean (and 1e-9).
+    """
+    duration = float(durations.mean())
+    alphas = duration / durations
+    alpha_mean = float(alphas.mean())
+    return duration, alpha_mean, max(float(alphas.std(ddof=1)), min_alpha_std * alpha_mean, 1e-9)
 
 
 @dataclass(frozen=True, slots=True)
@@ -287,9 +296,7 @@ def _fold_model(
     keep = [i for i in range(len(demos)) if i != m]
     w = fit.weights[keep]
     durations = np.array([demos[i].duration for i in keep])
-    duration = float(durations.mean())
-    alphas = duration / durations
-    min_std = args["info"]["min_alpha_std"] * float(alphas.mean())
+    duration, alpha_mean, alpha_std = alpha_prior(durations, args["info"]["min_alpha_std"])
     cov = regularised_cov(w, settings["shrinkage"], settings["jitter"], args["basis"].n_basis)
     model = InteractionProMP(
         **{
@@ -297,8 +304,8 @@ def _fold_model(
             "mean": w.mean(axis=0),
             "cov": cov,
             "duration": duration,
-            "alpha_mean": float(alphas.mean()),
-            "alpha_std": max(float(alphas.std(ddof=1)), min_std, 1e-9),
+            "alpha_mean": alpha_mean,
+            "alpha_std": alpha_std,
             "info": {},
         }
     )
