@@ -226,6 +226,7 @@ class InteractionProMP:
             f"InteractionProMP(n_human={self.n_human}, n_robot={self.n_robot}, "
             f"n_basis={self.n_basis}, duration={self.duration:.4g} s, "
             f"alpha={_repr.estimate(self.alpha_mean, self.alpha_std)}, phase={phase!r}"
+            + (f", noise_time={self.noise_time:.3g} s" if self.noise_time else "")
             + (f", n_demos={demos}" if demos is not None else "")
             + ")"
         )

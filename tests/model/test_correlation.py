@@ -81,6 +81,7 @@ def test_noise_time_is_validated_kept_in_files_and_never_changes_recognition(lib
     two = pf.InteractionProMP.fit(demos[:2], n_basis=5)  # too few to hold one out
     assert two.noise_time == 0.0
     tempered = pf.TaskLibrary({n: replace(library[n], noise_time=0.5) for n in library.names})
+    assert "noise_time=0.5 s" in repr(tempered[library.names[0]])
     path = tempered.save(tmp_path / "lib")
     assert {pf.TaskLibrary.load(path)[n].noise_time for n in library.names} == {0.5}
     trial = pf.sim.synthetic.toy_trial("plate_handover", np.random.default_rng(2))
