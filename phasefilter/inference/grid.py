@@ -1,14 +1,19 @@
-"""The recursive alpha grid: one Gaussian per (task, alpha) hypothesis (SPEC section 5).
+"""The recursive alpha grid: one Gaussian per (task, onset, alpha) hypothesis (SPEC section 5).
 
 Each arriving sample is one Kalman update of every hypothesis' human-weight Gaussian with
 that sample's rows of H, and the update's predictive log-likelihood is added to the
 hypothesis' running total; by the chain rule this equals the batch
-:func:`phasefilter.phase_posterior` after every sample. All hypotheses are updated as one
-batch. The robot blocks are recovered on demand from the prior cross-covariance.
+:func:`phasefilter.phase_posterior` after every sample when the clock starts at the onset
+(``onset_step=0``). All hypotheses are updated as one batch. The robot blocks are recovered
+on demand from the prior cross-covariance.
+
+With ``onset_step > 0`` the onset is latent (:mod:`phasefilter.inference.onsets`): a
+stream may start with the person at rest, and per task a waiting hypothesis hands its mass
+to slots of alpha hypotheses as the clock passes each possible onset.
 
 The timing belief of a task is its alpha posterior made continuous between the grid nodes
-(:meth:`phasefilter.PhaseMap.from_grid`), so reported stds do not collapse to zero when the
-posterior is narrower than the grid spacing.
+(:meth:`phasefilter.PhaseMap.from_grid`), per onset slot, so reported stds do not collapse
+to zero when the posterior is narrower than the grid spacing.
 """
 
 from __future__ import annotations
@@ -32,10 +37,20 @@ from phasefilter.inference.alpha_grid import (
     RULES,
     AlphaPosterior,
     alpha_grids,
-    grid_weight_posterior,
     rule_scores,
 )
 from phasefilter.inference.increments import grid_step
+from phasefilter.inference.onsets import (
+    DEFAULT_ALIGNED,
+    DEFAULT_MEAN,
+    DEFAULT_PRUNE,
+    GridHypotheses,
+    OnsetPrior,
+    initial_hypotheses,
+    marginal_over_onsets,
+    spawn_rows,
+    surviving_rows,
+)
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
 from phasefilter.model.correlation import timing_weight
@@ -45,30 +60,39 @@ from phasefilter.model.promp import InteractionProMP
 
 FloatArray = NDArray[np.float64]
 
+#: Where in its lattice cell a slot's onset may lie (in lattice steps): a discrete uniform
+#: over the cell (std 0.27 steps against 0.29 for the continuous one).
+ONSET_CELL = np.array([-1.0, 0.0, 1.0]) / 3.0
+
 
 @dataclass(frozen=True, slots=True)
 class GridFilterState:
     """Per-hypothesis Gaussian over the human weight blocks and running log-likelihood.
 
-    Hypothesis ``h = k * n_alpha + i`` is task k at grid value i.
+    Row ``h`` is the hypothesis ``hypotheses`` describes (task, alpha node, onset); without
+    a latent onset ``h = k * n_alpha + i`` is task k at grid value i.
 
     Attributes
     ----------
-    mean : array, shape (n_tasks * n_alpha, n_human * n_basis)
-    cov : array, shape (n_tasks * n_alpha, n_human * n_basis, n_human * n_basis)
-    loglik : array, shape (n_tasks * n_alpha,)
-        ``log p(y_1..j | task, alpha)`` so far (chain rule of the increments).
+    mean : array, shape (n_hypotheses, n_human * n_basis)
+    cov : array, shape (n_hypotheses, n_human * n_basis, n_human * n_basis)
+    loglik : array, shape (n_hypotheses,)
+        ``log p(y_1..j | hypothesis)`` so far (chain rule of the increments).
     n_observed : int
         Scalar components observed so far.
     t : float
-        Time of the latest sample (s since onset).
+        Time of the latest sample (s on the stream's clock).
     n_outliers : int
         Samples the outlier gate kept out (:mod:`phasefilter.inference.robust`).
-    timing : array, shape (n_tasks * n_alpha,), optional
-        The tempered evidence ``sum_j w_j log p(y_j | y_<j, task, alpha)`` that the alpha
+    timing : array, shape (n_hypotheses,), optional
+        The tempered evidence ``sum_j w_j log p(y_j | y_<j, hypothesis)`` that the timing
         posterior is made of (:mod:`phasefilter.model.correlation`); None: ``loglik``.
     t_seen : float
         Time of the latest sample with an observed component (``-inf``: none yet).
+    hypotheses : GridHypotheses
+        Task, alpha node, onset and prior mass of every row.
+    next_onset : float
+        The next onset lattice point to spawn a slot at (s; ``inf``: none).
     """
 
     mean: FloatArray
@@ -79,19 +103,21 @@ class GridFilterState:
     n_outliers: int = 0
     timing: FloatArray | None = None
     t_seen: float = -np.inf
+    hypotheses: GridHypotheses | None = None
+    next_onset: float = np.inf
 
     def __repr__(self) -> str:
         return _repr.state(self, "n_hypotheses")
 
     @property
     def within(self) -> FloatArray:
-        """The evidence that ranks the alpha hypotheses within their task."""
+        """The evidence that ranks the timing hypotheses within their task."""
         return self.loglik if self.timing is None else self.timing
 
 
 @register
 class GridBank:
-    """The paper's alpha grid, recursive: ``OnlineFilter(library, method="grid")``.
+    """The paper's alpha grid, recursive, onset latent: ``OnlineFilter(library, "grid")``.
 
     Parameters
     ----------
@@ -104,11 +130,23 @@ class GridBank:
         Tail points out to ``reach`` times slower / faster than every demonstration
         (:func:`phasefilter.alpha_grid`; default 1: none).
     rule : {"plugin", "marginal"}
-        Task-recognition rule: the likelihood at each task's MAP alpha (the paper) or the
-        evidence.
+        Task-recognition rule: the likelihood at each task's MAP hypothesis (the paper) or
+        the evidence.
     gate : float, optional
         Tail probability of the outlier gate (:mod:`phasefilter.inference.robust`); 0 or
         None: no gate. A gated sample leaves the state as it was.
+    onset_step : float
+        Lattice step (s) of the latent onset (:mod:`phasefilter.inference.onsets`; 0.1 s
+        is ``DEFAULT_STEP`` there) for a stream that may start with the person at rest;
+        0 (the default): the clock starts at the movement's onset (the paper's grid, equal
+        to the batch :func:`phasefilter.phase_posterior`). Not the default yet: see the
+        module's notes on a person slower than every demonstration.
+    onset_mean : float
+        Mean delay (s) of an onset after the clock's start, when it is not at the start.
+    aligned : float
+        Prior probability that the clock starts at the onset (1: no latent onset).
+    prune : float
+        Onset slots this many nats below their task's best are dropped (``inf``: never).
 
     Attributes
     ----------
@@ -119,12 +157,23 @@ class GridBank:
     log_prior_density : array, shape (n_tasks, n_alpha)
         The alpha prior densities at the grid values.
     rate : array, shape (n_tasks * n_alpha,)
-        Phase rate ``alpha / D_nom`` of each hypothesis (1/s).
+        Phase rate ``alpha / D_nom`` of each grid node (1/s).
+    onset_prior : OnsetPrior
     """
 
     name: ClassVar[str] = "grid"
     state_names: ClassVar[tuple[str, ...]] = ("alpha",)
-    option_names: ClassVar[tuple[str, ...]] = ("n_alpha", "widen", "rule", "gate", "reach")
+    option_names: ClassVar[tuple[str, ...]] = (
+        "n_alpha",
+        "widen",
+        "rule",
+        "gate",
+        "reach",
+        "onset_step",
+        "onset_mean",
+        "aligned",
+        "prune",
+    )
 
     def __init__(
         self,
@@ -134,10 +183,15 @@ class GridBank:
         rule: str = "plugin",
         gate: float | None = DEFAULT_GATE,
         reach: float = DEFAULT_REACH,
+        onset_step: float = 0.0,
+        onset_mean: float = DEFAULT_MEAN,
+        aligned: float = DEFAULT_ALIGNED,
+        prune: float = DEFAULT_PRUNE,
     ) -> None:
         self.models = tuple(models)
         self._maps: dict[int, tuple[GridFilterState, Any]] = {}  # see _full_map
         self.gate = check_gate(gate)
+        self.onset_prior = OnsetPrior(onset_step, onset_mean, aligned, prune)
         warm_up()  # load the compiled kernel now, not on the first sample
         self.rule = check_choice(rule, "rule", RULES)
         self.basis = self.models[0].basis
@@ -145,12 +199,17 @@ class GridBank:
         self.alphas = np.stack([g.alphas for g in grids])
         self.log_prior = np.stack([g.log_prior for g in grids])
         self.log_prior_density = np.stack([g.log_prior_density for g in grids])
-        self._mean0, self._cov0, noise, durations = stack_human_priors(self.models)
-        self.rate = (self.alphas / durations[:, None]).reshape(-1)
-        self._task = np.repeat(np.arange(len(self.models)), self.alphas.shape[1])
-        self.noise_var = np.repeat(noise, self.n_alpha, axis=0)
-        #: Each hypothesis' residual correlation time (its task's ``noise_time``, s).
-        self.noise_time = np.repeat([m.noise_time for m in self.models], self.n_alpha)
+        self._mean0, self._cov0, self._noise, self.durations = stack_human_priors(self.models)
+        self._rates = self.alphas / self.durations[:, None]
+        self.rate = self._rates.reshape(-1)
+        #: Each task's residual correlation time (its model's ``noise_time``, s).
+        self._noise_time = np.array([m.noise_time for m in self.models])
+        p = np.exp(self.log_prior)
+        #: Each task's alpha prior mean and variance over its grid (the waiting hypotheses').
+        self._alpha_prior = np.stack(
+            [(p * self.alphas).sum(1), (p * self.alphas**2).sum(1) - (p * self.alphas).sum(1) ** 2],
+            axis=1,
+        )
 
     @property
     def n_tasks(self) -> int:
@@ -163,18 +222,40 @@ class GridBank:
         return int(self.alphas.shape[1])
 
     def __repr__(self) -> str:
-        return f"GridBank(n_tasks={self.n_tasks}, n_alpha={self.n_alpha}, rule={self.rule!r})"
+        onset = f", onset_step={self.onset_prior.step:.4g}" if self.onset_prior.latent else ""
+        return (
+            f"GridBank(n_tasks={self.n_tasks}, n_alpha={self.n_alpha}, rule={self.rule!r}{onset})"
+        )
 
     # ------------------------------------------------------------------ state
     def init(self) -> GridFilterState:
-        """Every hypothesis at its task's human-block prior."""
-        mean = np.repeat(self._mean0, self.n_alpha, axis=0)
-        cov = np.repeat(self._cov0, self.n_alpha, axis=0)
-        timing = np.zeros(mean.shape[0]) if self.noise_time.any() else None
-        return GridFilterState(mean, cov, np.zeros(mean.shape[0]), 0, 0.0, 0, timing)
+        """Per task its onset-0 slot at the human-block prior (and its waiting hypothesis)."""
+        hyp = initial_hypotheses(self._rates, self.log_prior, self.onset_prior)
+        mean, cov = self._mean0[hyp.task], self._cov0[hyp.task]
+        timing = np.zeros(hyp.size) if self._noise_time.any() else None
+        next_onset = self.onset_prior.step if self.onset_prior.latent else np.inf
+        return GridFilterState(
+            mean, cov, np.zeros(hyp.size), 0, 0.0, 0, timing, -np.inf, hyp, next_onset
+        )
 
     def predict(self, state: GridFilterState, t: float) -> GridFilterState:
-        """The weights are constant in time: only the state's time moves."""
+        """The weights are constant in time: the time moves, and onsets passed get slots."""
+        if t >= state.next_onset:
+            hyp, source, next_onset = spawn_rows(
+                state.hypotheses, state.next_onset, t, self.onset_prior, self._rates, self.log_prior
+            )
+            rows = np.concatenate([np.arange(state.loglik.size), source])
+            timing = None if state.timing is None else state.timing[rows]
+            return dataclasses.replace(
+                state,
+                mean=state.mean[rows],
+                cov=state.cov[rows],
+                loglik=state.loglik[rows],
+                timing=timing,
+                t=t,
+                hypotheses=hyp,
+                next_onset=next_onset,
+            )
         if t == state.t:
             return state
         return dataclasses.replace(state, t=t)
@@ -191,26 +272,36 @@ class GridBank:
         ----------
         state : GridFilterState
         t : float
-            Seconds since onset.
+            Seconds on the stream's clock (since the onset when ``onset_step=0``).
         y : array, shape (n_human,)
             NaN marks occluded components; an all-NaN sample only moves the time.
         """
+        state = self.predict(state, t)
         observed = ~np.isnan(y)
         if not observed.any():
-            return self.predict(state, t)
+            return state
+        hyp = state.hypotheses
         # the update computes every hypothesis' innovation distance; the gate reads it
         # (the update is thrown away for an outlier)
-        d2 = np.empty(self.rate.shape[0])
+        d2 = np.empty(hyp.size)
         mean, cov, increment = grid_step(
-            self.basis, self.rate, state.mean, state.cov, self.noise_var, t, y, d2
+            self.basis,
+            hyp.rate,
+            state.mean,
+            state.cov,
+            self._noise[hyp.task],
+            t - hyp.onset,
+            y,
+            d2,
         )
-        joint = state.within + self.log_prior.reshape(-1)  # the heaviest hypotheses judge
-        if screen(self.gate, d2, joint, self._task, int(observed.sum()))[0]:
-            return dataclasses.replace(state, t=t, n_outliers=state.n_outliers + 1)
+        joint = state.within + hyp.log_mass  # the heaviest hypotheses judge
+        if screen(self.gate, d2, joint, hyp.task, int(observed.sum()))[0]:
+            return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
         timing = state.timing
         if timing is not None:
-            timing = timing + timing_weight(t - state.t_seen, self.noise_time) * increment
-        return GridFilterState(
+            noise_time = self._noise_time[hyp.task]
+            timing = timing + timing_weight(t - state.t_seen, noise_time) * increment
+        new = GridFilterState(
             mean,
             cov,
             state.loglik + increment,
@@ -219,39 +310,70 @@ class GridBank:
             state.n_outliers,
             timing,
             t,
+            hyp,
+            state.next_onset,
+        )
+        return self._pruned(new)
+
+    def _pruned(self, state: GridFilterState) -> GridFilterState:
+        """The state without the hypotheses that no longer matter."""
+        hyp = state.hypotheses
+        rows = surviving_rows(hyp, state.within + hyp.log_mass, self.onset_prior.prune)
+        if rows is None:
+            return state
+        kept = hyp.take(rows)
+        return dataclasses.replace(
+            state,
+            mean=state.mean[rows],
+            cov=state.cov[rows],
+            loglik=state.loglik[rows],
+            timing=None if state.timing is None else state.timing[rows],
+            hypotheses=kept,
+            next_onset=state.next_onset if (kept.node < 0).any() else np.inf,
         )
 
     # ---------------------------------------------------------------- beliefs
-    def _joint(self, state: GridFilterState) -> FloatArray:
-        return state.loglik.reshape(self.n_tasks, self.n_alpha) + self.log_prior
+    def _rows(self, state: GridFilterState, k: int) -> NDArray[np.intp]:
+        return np.flatnonzero(state.hypotheses.task == k)
 
     def log_evidence(self, state: GridFilterState) -> FloatArray:
-        """``log sum_i p(y | alpha_i, k) p(alpha_i)`` of every task."""
-        joint = self._joint(state)
-        top = joint.max(axis=1)
-        return top + np.log(np.exp(joint - top[:, None]).sum(axis=1))
+        """``log sum_h p(y | h) p(h)`` of every task (h over its onsets and alphas)."""
+        joint = state.loglik + state.hypotheses.log_mass
+        return np.array([_logsumexp(joint[self._rows(state, k)]) for k in range(self.n_tasks)])
+
+    def _best(self, state: GridFilterState, k: int, values: FloatArray) -> int:
+        """Task ``k``'s row of the largest ``values + log_mass``."""
+        rows = self._rows(state, k)
+        return int(rows[np.argmax(values[rows] + state.hypotheses.log_mass[rows])])
 
     def task_scores(self, state: GridFilterState) -> FloatArray:
-        """Scores by the estimator's rule (:func:`phasefilter.inference.alpha_grid.rule_scores`)."""
-        loglik = state.loglik.reshape(self.n_tasks, self.n_alpha)
-        best = np.argmax(self._joint(state), axis=1)
-        return rule_scores(
-            self.rule, loglik[np.arange(self.n_tasks), best], self.log_evidence(state)
-        )
+        """Scores by the estimator's rule (:func:`phasefilter.inference.alpha_grid.rule_scores`).
+
+        The plug-in score is the likelihood at the task's most probable hypothesis by the
+        untempered evidence, so tempering the timing never changes the recognition.
+        """
+        best = [self._best(state, k, state.loglik) for k in range(self.n_tasks)]
+        return rule_scores(self.rule, state.loglik[best], self.log_evidence(state))
 
     def alpha_posterior(self, state: GridFilterState, k: int) -> AlphaPosterior:
-        """The alpha posterior of task ``k`` (equal to the batch :func:`phase_posterior`)."""
-        loglik = state.loglik.reshape(self.n_tasks, self.n_alpha)[k]
-        joint = loglik + self.log_prior[k]
+        """The alpha posterior of task ``k``, marginal over the onset.
+
+        Without a latent onset it equals the batch :func:`phase_posterior`. Its own
+        :meth:`~AlphaPosterior.phase_map` puts the onset at ``t = 0``; the estimator's
+        :meth:`phase_map` keeps every onset.
+        """
+        hyp, rows, lp = state.hypotheses, self._rows(state, k), self.log_prior[k]
+        loglik = marginal_over_onsets(hyp, state.loglik, rows, lp)
+        joint = loglik + lp
         log_prob = log_normalize(joint)
-        evidence = float(joint[0] - log_prob[0])
+        evidence = float(joint[0] - log_prob[0]) if np.isfinite(log_prob[0]) else _logsumexp(joint)
         timing = None
         if state.timing is not None:
-            timing = state.timing.reshape(self.n_tasks, self.n_alpha)[k]
-            log_prob = log_normalize(timing + self.log_prior[k])
+            timing = marginal_over_onsets(hyp, state.timing, rows, lp)
+            log_prob = log_normalize(timing + lp)
         return AlphaPosterior(
             self.alphas[k],
-            self.log_prior[k],
+            lp,
             loglik,
             log_prob,
             evidence,
@@ -260,36 +382,121 @@ class GridBank:
             timing,
         )
 
+    def onset_posterior(self, state: GridFilterState, k: int) -> tuple[FloatArray, FloatArray]:
+        """Task ``k``'s posterior over the movement's onset.
+
+        Returns
+        -------
+        onsets : array, shape (n_onsets,)
+            Increasing onset times (s on the stream's clock); ``inf`` stands for "not
+            started yet" (the waiting hypothesis).
+        prob : array, shape (n_onsets,)
+            Their posterior probabilities (the timing weights within the task), summing to one.
+        """
+        hyp, rows = state.hypotheses, self._rows(state, k)
+        onset = np.where(hyp.node[rows] < 0, np.inf, hyp.onset[rows])
+        p = np.exp(log_normalize(state.within[rows] + hyp.log_mass[rows]))
+        onsets, index = np.unique(onset, return_inverse=True)
+        return onsets, np.bincount(index, p, minlength=onsets.size)
+
     def phase_map(self, state: GridFilterState, k: int) -> PhaseMap:
-        """The continuous alpha posterior of task ``k`` as a phase map."""
+        """The continuous timing posterior of task ``k`` over its onsets and alphas."""
         return self._full_map(state, k)[0]
 
     def _full_map(self, state: GridFilterState, k: int) -> tuple[PhaseMap, NDArray[np.intp]]:
-        """Task ``k``'s refined phase map and its components' nodes, built once per state.
+        """Task ``k``'s refined phase map and its components' rows, built once per state.
 
+        Per onset slot, the continuous alpha posterior of its hypotheses
+        (:meth:`PhaseMap.from_grid`), shifted to start at the slot's onset and weighted by
+        the slot's posterior mass; the waiting hypothesis is the alpha prior starting now.
         The belief's timing, the edge check and the robot prediction after one sample all
         need it; states are immutable, so the latest state's map is kept per task.
         """
         memo = self._maps.get(k)
         if memo is not None and memo[0] is state:
             return memo[1]
-        value = self.alpha_posterior(state, k).phase_map(self.models[k].duration)
+        value = self._build_map(state, k)
         self._maps[k] = (state, value)
         return value
 
-    def _hypothesis(self, state: GridFilterState, k: int, i: int) -> tuple[FloatArray, FloatArray]:
-        h = k * self.n_alpha + i
-        return state.mean[h], state.cov[h]
+    def _build_map(self, state: GridFilterState, k: int) -> tuple[PhaseMap, NDArray[np.intp]]:
+        hyp, rows = state.hypotheses, self._rows(state, k)
+        within = state.within
+        duration = float(self.durations[k])
+        lpd = self.log_prior_density[k]
+        parts = []
+        for s in np.unique(hyp.slot[rows]):
+            r = rows[hyp.slot[rows] == s]
+            if hyp.node[r[0]] < 0:  # waiting: every alpha, from now on
+                values = np.full(self.n_alpha, within[r[0]])
+                mass = within[r[0]] + hyp.log_mass[r[0]]
+                onset, labels = state.t, np.full(self.n_alpha, r[0])
+            else:
+                r = r[np.argsort(hyp.node[r])]
+                values = within[r]
+                mass = _logsumexp(values + hyp.log_mass[r])
+                onset, labels = float(hyp.onset[r[0]]), r
+            pm, node = PhaseMap.from_grid(self.alphas[k], values + lpd, duration)
+            parts.append((pm, labels[node], onset, mass))
+        log_w = log_normalize(np.array([p[3] for p in parts]))
+        # a slot stands for the onsets of its lattice cell: spread evenly over it (the
+        # std of the phase then holds the lattice's resolution, alpha (t - t_0) / D_nom)
+        shift = self.onset_prior.step * ONSET_CELL if self.onset_prior.latent else np.zeros(1)
+        rates = np.concatenate([np.repeat(p[0].rates, shift.size) for p in parts])
+        offsets = np.concatenate(
+            [
+                -np.repeat(p[0].rates, shift.size) * np.tile(p[2] + shift, p[0].rates.size)
+                for p in parts
+            ]
+        )
+        weights = np.concatenate(
+            [
+                np.repeat(p[0].weights * np.exp(w) / shift.size, shift.size)
+                for p, w in zip(parts, log_w, strict=True)
+            ]
+        )
+        labels = np.concatenate([np.repeat(p[1], shift.size) for p in parts])
+        keep = weights > 0
+        weights = weights[keep] / weights[keep].sum()
+        return PhaseMap(offsets[keep] + 0.0, rates[keep], weights, duration), labels[keep]
+
+    def _prediction_map(
+        self, state: GridFilterState, k: int, average: bool
+    ) -> tuple[PhaseMap, NDArray[np.intp]]:
+        """The map a prediction uses and each component's row.
+
+        ``average``: the refined map compressed to ``PREDICTION_COMPONENTS`` mass groups
+        (never across rows); otherwise the most probable hypothesis at its known timing
+        (the paper's plug-in; a waiting one at its prior's most probable alpha, from now).
+        """
+        if average:
+            full, labels = self._full_map(state, k)
+            pm, representative = full.compressed(PREDICTION_COMPONENTS, labels)
+            return pm, labels[representative]
+        h = self._best(state, k, state.within)
+        hyp = state.hypotheses
+        if hyp.node[h] >= 0:
+            rate, onset = float(hyp.rate[h]), float(hyp.onset[h])
+        else:
+            rate = float(self._rates[k, np.argmax(self.log_prior[k])])
+            onset = state.t
+        pm = PhaseMap(
+            np.array([-rate * onset + 0.0]), np.array([rate]), np.ones(1), float(self.durations[k])
+        )
+        return pm, np.array([h])
 
     def weight_posterior(
         self, state: GridFilterState, k: int, average: bool = True
     ) -> WeightPosterior:
-        """Mixture over the continuous alpha posterior, or the MAP alpha's Gaussian."""
-        return grid_weight_posterior(
-            self.models[k],
-            self.alpha_posterior(state, k),
-            lambda i: self._hypothesis(state, k, i),
-            average,
+        """Mixture over the continuous timing posterior, or the MAP hypothesis' Gaussian."""
+        model = self.models[k]
+        pm, row = self._prediction_map(state, k, average)
+        if not average:
+            h = int(row[0])
+            return model.from_human_posterior(state.mean[h], state.cov[h], pm, state.n_observed)
+        rows, cov_index = np.unique(row, return_inverse=True)
+        return model.mixture_from_human(
+            pm, state.mean[row], state.cov[rows], cov_index, state.n_observed
         )
 
     def robot_mean(
@@ -297,28 +504,41 @@ class GridBank:
     ) -> FloatArray:
         """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
         model = self.models[k]
-        if average:
-            full, nodes = self._full_map(state, k)
-            pm, representative = full.compressed(PREDICTION_COMPONENTS, nodes)
-            node = nodes[representative]
-        else:
-            post = self.alpha_posterior(state, k)
-            pm, node = PhaseMap.constant(post.map_alpha, model.duration), [post.map_index]
-        mean_r = model.robot_mean_given_human(state.mean[k * self.n_alpha + np.asarray(node)])
+        pm, row = self._prediction_map(state, k, average)
+        mean_r = model.robot_mean_given_human(state.mean[row])
         psi = self.basis(pm.component_phases(t))  # (C, n_t, N)
         blocks = mean_r.reshape(len(pm.weights), model.n_robot, model.n_basis)
         return mixture_robot_mean(pm.weights, psi, blocks)
 
     def moments(self, state: GridFilterState) -> tuple[FloatArray, FloatArray]:
-        """Per task the moment-matched Gaussian over ``(alpha, w_H)`` of its hypotheses."""
-        K, A = self.n_tasks, self.n_alpha
-        joint = state.within.reshape(K, A) + self.log_prior
-        p = np.exp(log_normalize(joint, axis=1))  # (K, A): the alpha posterior of each task
-        x = np.concatenate([self.alphas[:, :, None], state.mean.reshape(K, A, -1)], axis=2)
-        mean = np.einsum("ka,kan->kn", p, x)
-        dev = x - mean[:, None, :]
-        cov = np.einsum("ka,kan,kam->knm", p, dev, dev)
-        cov[:, 1:, 1:] += np.einsum(
-            "ka,kanm->knm", p, state.cov.reshape(K, A, *state.cov.shape[1:])
+        """Per task the moment-matched Gaussian over ``(alpha, w_H)`` of its hypotheses.
+
+        A waiting hypothesis stands for every alpha: its alpha is the prior's mean, with the
+        prior's variance.
+        """
+        hyp = state.hypotheses
+        n = state.mean.shape[1] + 1
+        mean, cov = np.zeros((self.n_tasks, n)), np.zeros((self.n_tasks, n, n))
+        waiting = hyp.node < 0
+        alpha = np.where(
+            waiting, self._alpha_prior[hyp.task, 0], hyp.rate * self.durations[hyp.task]
         )
+        alpha_var = np.where(waiting, self._alpha_prior[hyp.task, 1], 0.0)
+        joint = state.within + hyp.log_mass
+        for k in range(self.n_tasks):
+            rows = self._rows(state, k)
+            p = np.exp(log_normalize(joint[rows]))
+            x = np.concatenate([alpha[rows, None], state.mean[rows]], axis=1)
+            mean[k] = p @ x
+            dev = x - mean[k]
+            cov[k] = np.einsum("a,an,am->nm", p, dev, dev)
+            cov[k, 1:, 1:] += np.einsum("a,anm->nm", p, state.cov[rows])
+            cov[k, 0, 0] += p @ alpha_var[rows]
         return mean, cov
+
+
+def _logsumexp(values: FloatArray) -> float:
+    top = float(np.max(values))
+    if not np.isfinite(top):
+        return top
+    return top + float(np.log(np.exp(values - top).sum()))

@@ -183,3 +183,164 @@ def test_lowrank_loglik_equals_scipy():
     for a in range(4):
         expected = multivariate_normal(np.zeros(30), G[a] @ G[a].T + np.diag(r)).logpdf(res[a])
         assert got[a] == pytest.approx(expected, abs=1e-8)
+
+
+def _rest_then_trial(task, delay, seed, step=2):
+    """A trial whose clock starts ``delay`` s before the movement, the person at rest."""
+    from phasefilter.sim.observe import MOCAP_NOISE
+    from phasefilter.sim.synthetic import toy_trial
+
+    rng = np.random.default_rng(seed)
+    trial = toy_trial(task, rng)
+    dt = float(trial.t[1] - trial.t[0])
+    t_rest = np.arange(0.0, delay - 1e-9, dt)
+    t = np.concatenate([t_rest, delay + trial.t])[::step]
+    y = np.concatenate([np.repeat(trial.human[:1], t_rest.size, axis=0), trial.human])[::step]
+    phase = np.concatenate([np.zeros(t_rest.size), trial.t / trial.duration])[::step]
+    return t, y + rng.normal(0.0, MOCAP_NOISE, y.shape), phase, trial
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.3])
+def test_latent_onset_without_pruning_is_the_grid_over_shifted_clocks(library, tau):
+    """Each onset slot is the onset-free grid run on the clock ``t - t_0``; the waiting
+    hypothesis is that grid with the onset never reached; the prior masses are the
+    lattice's change-point prior and sum to one."""
+    from phasefilter.inference import GridBank
+
+    models = tuple(replace(library[n], noise_time=tau) for n in library.names)
+    t, y, _, _ = _rest_then_trial("plate_handover", 0.25, seed=3, step=3)
+    t, y = t[:14], y[:14].copy()  # 0.78 s: slots at 0, 0.1, ..., 0.7
+    y[4, 1] = np.nan
+    step, mean, aligned = 0.1, 0.8, 0.4
+    opts = {"n_alpha": 9, "gate": 0.0, "prune": np.inf}
+    grid = GridBank(models, onset_step=step, onset_mean=mean, aligned=aligned, **opts)
+    plain = GridBank(models, onset_step=0.0, **opts)
+    state = grid.init()
+    for tj, yj in zip(t, y, strict=True):
+        state = grid.update(state, tj, yj)
+    hyp, A = state.hypotheses, 9
+    log_h, log_stay = np.log(-np.expm1(-step / mean)), -step / mean
+    n_slots = 8
+    assert hyp.size == len(models) * (n_slots * A + 1)
+    for k in range(len(models)):
+        rows = np.flatnonzero(hyp.task == k)
+        np.testing.assert_allclose(special.logsumexp(hyp.log_mass[rows]), 0.0, atol=1e-12)
+        for m, t0 in enumerate([*(step * np.arange(n_slots)), None]):
+            ref = plain.init()
+            shift = 1e6 if t0 is None else t0  # never started: the phase stays at 0
+            for tj, yj in zip(t, y, strict=True):
+                ref = plain.update(ref, tj - shift, yj)
+            if t0 is None:
+                ours = rows[hyp.node[rows] < 0]
+                theirs = np.array([k * A])  # every node of a resting grid is alike
+                mass = np.log1p(-aligned) + (n_slots - 1) * log_stay
+            else:
+                ours = rows[(hyp.node[rows] >= 0) & np.isclose(hyp.onset[rows], t0)]
+                ours = ours[np.argsort(hyp.node[ours])]
+                theirs = k * A + np.arange(A)
+                onset_mass = (
+                    np.log(aligned) if m == 0 else (np.log1p(-aligned) + (m - 1) * log_stay + log_h)
+                )
+                mass = onset_mass + plain.log_prior[k]
+            np.testing.assert_allclose(state.loglik[ours], ref.loglik[theirs], atol=1e-9)
+            np.testing.assert_allclose(state.mean[ours], ref.mean[theirs], atol=1e-9)
+            np.testing.assert_allclose(state.cov[ours], ref.cov[theirs], atol=1e-9)
+            if tau:
+                np.testing.assert_allclose(state.timing[ours], ref.timing[theirs], atol=1e-9)
+            np.testing.assert_allclose(hyp.log_mass[ours], mass, atol=1e-12)
+    # the task evidence is the prior-weighted sum over every (onset, alpha)
+    joint = state.loglik + hyp.log_mass
+    expected = [special.logsumexp(joint[hyp.task == k]) for k in range(len(models))]
+    np.testing.assert_allclose(grid.log_evidence(state), expected, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("delay", "seed"),
+    [
+        (0.35, 1),
+        (0.73, 2),
+        (1.5, 3),
+        pytest.param(
+            2.6,
+            4,
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="the (onset, alpha) lattice is too coarse for this sharp likelihood: "
+                "the posterior sits on onset 2.7 s, alpha 0.758 (truth 2.6 s, 0.689) and the "
+                "phase is 3.8 stds off",
+            ),
+        ),
+    ],
+)
+def test_a_stream_started_at_rest_finds_its_onset(library, delay, seed):
+    """The clock starts before the movement: the onset is found within a lattice step and
+    a half (two samples where it lies near a lattice point), the task is right and the
+    phase within three of its stds; the onset-free grid is more than three stds off."""
+    from phasefilter.inference.onsets import DEFAULT_STEP
+
+    task = "screw_handover"
+    t, y, phase, trial = _rest_then_trial(task, delay, seed)
+    dt = float(t[1] - t[0])
+    online = pf.OnlineFilter(library, "grid", onset_step=DEFAULT_STEP)
+    aligned = pf.OnlineFilter(library, "grid")
+    stop = int(np.searchsorted(t, delay + 0.6 * trial.duration))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the onset-free grid sees a slow person
+        for tj, yj in zip(t[:stop], y[:stop], strict=True):
+            belief = online.update(tj, yj)
+            wrong = aligned.update(tj, yj)
+    onsets, prob = online.estimator.onset_posterior(online.state, belief.index(task))
+    assert np.isfinite(onsets).all()  # nobody waits any more
+    step = online.estimator.onset_prior.step
+    error = abs(float(prob @ onsets) - delay)
+    off_lattice = abs(delay / step - round(delay / step)) * step
+    assert error <= (2 * dt if off_lattice <= dt else 1.5 * step)
+    assert belief.task == task
+    z, truth = belief.phase(task=task), phase[stop - 1]
+    assert abs(z.value - truth) <= 3.0 * z.std
+    other = wrong.phase(task=task)
+    assert abs(other.value - truth) > 3.0 * other.std
+
+
+def test_the_hypothesis_count_stays_bounded_at_rest_and_shrinks_in_motion(library):
+    from phasefilter.inference.onsets import DEFAULT_STEP, MAX_SLOTS
+
+    t, y, _, trial = _rest_then_trial("hold_screwdriver", 5.0, seed=8, step=3)
+    online = pf.OnlineFilter(library, "grid", onset_step=DEFAULT_STEP)
+    A, K = online.estimator.n_alpha, len(library.names)
+    counts = []
+    for tj, yj in zip(t, y, strict=True):
+        online.update(tj, yj)
+        counts.append(online.state.loglik.size)
+        assert counts[-1] <= K * (MAX_SLOTS * A + 1)
+        assert np.isfinite(online.state.loglik).all()
+    assert max(counts) > K * A  # the onsets were hypotheses
+    assert counts[-1] <= max(counts) // 2  # and the movement settled most of them
+    # a one-hour gap spawns a bounded number of slots and stays finite
+    belief = online.update(t[-1] + 3600.0, y[-1])
+    assert online.state.loglik.size <= K * (MAX_SLOTS * A + 1)
+    assert np.isfinite(belief.log_probabilities).all()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="why the latent onset is not the default: a person 1.5x slower than every demo, "
+    "clock at the onset, is explained as a later onset at a demonstrated speed (measured: "
+    "phase 0.84 +- 0.008 against 0.73 at 4.8 s; without pruning 0.81 +- 0.006)",
+)
+def test_latent_onset_tracks_a_person_slower_than_every_demo(library):
+    from phasefilter.inference.onsets import DEFAULT_STEP
+    from phasefilter.sim.synthetic import toy_trial
+
+    name = "plate_handover"
+    model = library[name]
+    rng = np.random.default_rng(5)
+    demo = toy_trial(name, rng, duration=max(model.info["durations"]) * 1.5)
+    online = pf.OnlineFilter(library, "grid", onset_step=DEFAULT_STEP)
+    stop = int(0.75 * demo.n_steps)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for t, y in zip(demo.t[:stop:2], demo.human[:stop:2], strict=True):
+            belief = online.update(t, y + rng.normal(0.0, 0.005, 3))
+    z = belief.phase(task=name)
+    assert abs(z.value - demo.t[stop - 1] / demo.duration) <= 3.0 * z.std

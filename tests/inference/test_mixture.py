@@ -38,7 +38,7 @@ def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library, rea
         prune=np.inf,
         reach=reach,
     )
-    grid = GridBank(models, n_alpha=A, gate=0.0, reach=reach)
+    grid = GridBank(models, n_alpha=A, gate=0.0, reach=reach, onset_step=0.0)
     assert (grid.n_alpha == A) == (reach == 1.0)
     a, b = mix.init(), grid.init()
     for tj, yj in zip(*_samples(), strict=True):

@@ -30,8 +30,9 @@ def test_recursive_grid_equals_batch_after_every_sample(library, rule, reach, ta
     trial, t, y = sparse_masked_trial(rng, "screw_handover", n_obs=25)
     y[5] = np.nan  # an all-NaN sample advances time only
     opts = {"n_alpha": 25, "rule": rule, "reach": reach}
-    online = pf.OnlineFilter(library, "grid", **opts)
-    session = pf.filter_session(library, pf.Session(t, y), "grid", **opts)
+    # the batch functions take the clock at the onset: so does this grid
+    online = pf.OnlineFilter(library, "grid", onset_step=0.0, **opts)
+    session = pf.filter_session(library, pf.Session(t, y), "grid", onset_step=0.0, **opts)
     n_points = {post.alphas.size for post in online.phase_posteriors()}
     assert n_points == ({25} if reach == 1.0 else n_points - {25}) and len(n_points) == 1
     tq = np.linspace(0.0, trial.duration, 40)
@@ -199,7 +200,7 @@ def test_long_run_stays_symmetric_psd_and_memory_flat(library, method):
 def test_grid_weight_posterior_equals_batch_conditioning_at_map_alpha(library):
     rng = np.random.default_rng(23)
     _, t, y = sparse_masked_trial(rng, "hold_screwdriver", n_obs=15)
-    online = pf.OnlineFilter(library, "grid")
+    online = pf.OnlineFilter(library, "grid", onset_step=0.0)
     for tj, yj in zip(t, y, strict=True):
         online.update(tj, yj)
     batch = library.recognize(t, y)
