@@ -182,3 +182,11 @@ def test_bench_serve_quick_loses_nothing_and_reports_the_latency_target():
     assert row[0] == "grid" and int(row[1]) > 300
     assert int(row[3]) == 0 and int(row[1]) == int(row[2])  # every sample answered
     assert 0 < float(row[4]) <= float(row[5]) and row[7] in ("met", "missed")
+
+
+def test_latent_onset(tmp_path):
+    rows = table_rows(load("latent_onset").main(["--quick", "--out", str(tmp_path)]))
+    assert len(rows) == 4 and (tmp_path / "latent_onset.md").exists()
+    early = {row[1]: row for row in rows if row[0] == "0.2-3 s early"}
+    # a clock started early: the latent onset keeps the truth within its stds far more often
+    assert float(early["onset_step=0.1"][3]) > float(early["onset_step=0"][3])

@@ -1,0 +1,115 @@
+"""The grid with the onset at t = 0 against the grid with a latent onset (``onset_step``).
+
+Toy tasks (the seeded toy data set), streams of every 2nd sample (25 Hz) with motion-capture
+noise: the clock at the onset, and the clock started 0.2-3 s early with the person at rest
+(:func:`phasefilter.sim.synthetic.delay_onset`). The phase of the true task is checked at
+30 / 60 / 90 % of the movement: how often the truth lies within two reported stds, the
+median of |error| / std, the recognition, the onset error (latent onset only, in samples, at
+90 %) and the time of one update (3 tasks).
+
+Run: ``python -m experiments.latent_onset [--quick]``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+import phasefilter as pf
+from experiments._common import markdown_table, parser, write_result
+from phasefilter.inference.onsets import DEFAULT_STEP
+from phasefilter.sim.observe import MOCAP_NOISE
+from phasefilter.sim.synthetic import delay_onset, make_toy_dataset, toy_trial
+
+CHECKS = (0.3, 0.6, 0.9)
+STEP = 2  # every 2nd sample of 50 Hz
+
+
+def run(library: pf.TaskLibrary, seed: int, at_rest: bool, onset_step: float) -> dict:
+    """One stream through one grid; the checks' numbers."""
+    rng = np.random.default_rng(100 + seed)
+    delay = float(rng.uniform(0.2, 3.0)) if at_rest else 0.0
+    task = library.names[seed % len(library.names)]
+    trial = toy_trial(task, rng)
+    seen = delay_onset(trial, delay)
+    shift = float(seen.t[-1] - trial.t[-1])  # the delay on the sample lattice
+    t = seen.t[::STEP]
+    y = seen.human[::STEP] + rng.normal(0.0, MOCAP_NOISE, seen.human[::STEP].shape)
+    phase = np.clip((t - shift) / trial.duration, 0.0, 1.0)
+    marks = {int(np.searchsorted(t, shift + f * trial.duration)) - 1 for f in CHECKS}
+    online = pf.OnlineFilter(library, "grid", onset_step=onset_step)
+    z, correct, times = [], [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the onset-free grid warns about slow people
+        for j in range(max(marks) + 1):
+            start = time.perf_counter()
+            belief = online.update(float(t[j]), y[j])
+            times.append(time.perf_counter() - start)
+            if j in marks:
+                e = belief.phase(task=task)
+                z.append(abs(e.value - phase[j]) / max(e.std, 1e-12))
+                correct.append(belief.task == task)
+    onset_error = np.nan
+    if onset_step > 0:
+        onsets, prob = online.estimator.onset_posterior(online.state, library.names.index(task))
+        finite = np.isfinite(onsets)
+        estimate = prob[finite] @ onsets[finite] / prob[finite].sum()
+        onset_error = abs(estimate - shift) / float(t[1] - t[0])
+    return {"z": z, "correct": correct, "times": times, "onset_error": onset_error}
+
+
+def main(argv: list[str] | None = None) -> str:
+    """Run, write ``latent_onset.md``; return the table."""
+    p = parser(__doc__)
+    p.add_argument("--streams", type=int, default=20, help="streams per case")
+    args = p.parse_args(argv)
+    library = pf.TaskLibrary.fit(
+        make_toy_dataset(np.random.default_rng(12345)), obs_noise=MOCAP_NOISE
+    )
+    n = 3 if args.quick else args.streams
+    rows = []
+    for at_rest in (False, True):
+        for onset_step in (0.0, DEFAULT_STEP):
+            runs = [run(library, args.seed + s, at_rest, onset_step) for s in range(n)]
+            z = np.concatenate([r["z"] for r in runs])
+            times = 1e3 * np.concatenate([r["times"] for r in runs])
+            errors = [r["onset_error"] for r in runs]
+            rows.append(
+                [
+                    "0.2-3 s early" if at_rest else "at the onset",
+                    f"onset_step={onset_step:g}",
+                    n,
+                    f"{np.mean(z <= 2.0):.2f}",
+                    f"{np.median(z):.2f}",
+                    f"{np.mean(np.concatenate([r['correct'] for r in runs])):.2f}",
+                    "–" if onset_step == 0 else f"{np.median(errors):.1f} / {np.max(errors):.1f}",
+                    f"{np.median(times):.2f} / {np.percentile(times, 90):.2f}",
+                ]
+            )
+    table = markdown_table(
+        [
+            "clock",
+            "grid",
+            "streams",
+            "phase within 2 std",
+            "median abs error / std",
+            "task recognised",
+            "onset error [samples] median / max",
+            "update [ms] median / p90",
+        ],
+        rows,
+    )
+    cmd = "python -m experiments.latent_onset" + (" --quick" if args.quick else "")
+    write_result(
+        args.out,
+        "latent_onset",
+        "The grid's latent onset",
+        f"Command: `{cmd}`; phase checked at 30 / 60 / 90 % of each movement.\n\n{table}",
+    )
+    return table
+
+
+if __name__ == "__main__":
+    main()
