@@ -14,6 +14,11 @@ to slots of alpha hypotheses as the clock passes each possible onset.
 The timing belief of a task is its alpha posterior made continuous between the grid nodes
 (:meth:`phasefilter.PhaseMap.from_grid`), per onset slot, so reported stds do not collapse
 to zero when the posterior is narrower than the grid spacing.
+
+Why this module is long: one estimator, its state and every belief the protocol reads off
+it (evidence, scores, alpha and onset posteriors, the phase map over onset slots, weight
+posteriors, robot means, moments); the onset bookkeeping itself lives in
+:mod:`phasefilter.inference.onsets`.
 """
 
 from __future__ import annotations
