@@ -6,7 +6,9 @@ phase (and alpha) inside the belief's +-2 std (honest: about 0.95), and the mean
 (honest: 1). Cases: constant speed, a time warp of strength 0.7 within each movement, an
 onset 0.3-0.8 s after the clock starts, and the streaming case (warps up to 0.8, every 3rd
 sample, 10 % dropped frames and occlusion bursts, every second clock started 0.3-0.6 s
-early; see :mod:`experiments.harness.coverage`).
+early; see :mod:`experiments.harness.coverage`), and people 1.25-1.6x slower or faster than
+every demonstration ("beyond"). Besides every registered method with its defaults, the grid
+with its latent onset (``onset_step=0.1``, not the default).
 
 Run: ``python -m experiments.calibration [--quick] [--n-jobs 2]``.
 """
@@ -22,12 +24,15 @@ from phasefilter.inference import estimator_names
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import make_toy_dataset
 
-METHODS = estimator_names()
+#: (label, method, options): every estimator with its defaults, and the grid's latent onset.
+METHODS = tuple((m, m, {}) for m in estimator_names()) + (
+    ("grid, onset_step=0.1", "grid", {"onset_step": 0.1}),
+)
 
 
-def run(args: tuple) -> object:
-    library, method, case, n_trials, seed = args
-    return measure_coverage(library, method, case, n_trials=n_trials, seed=seed)
+def run(args: tuple) -> tuple[str, object]:
+    library, (label, method, options), case, n_trials, seed = args
+    return label, measure_coverage(library, method, case, n_trials=n_trials, seed=seed, **options)
 
 
 def main(argv: list[str] | None = None) -> str:
@@ -48,14 +53,14 @@ def main(argv: list[str] | None = None) -> str:
     rows = [
         [
             r.case,
-            r.method,
+            label,
             r.phase_z.size,
             f"{r.phase_coverage:.3f}",
-            f"{r.alpha_coverage:.3f}" if r.case == "constant" else "–",
+            f"{r.alpha_coverage:.3f}" if r.case in ("constant", "beyond") else "–",
             f"{r.phase_nees:.2f}" if r.phase_nees < 100 else "> 100",
             f"{r.phase_error.mean():.4f}",
         ]
-        for r in results
+        for label, r in results
     ]
     table = markdown_table(
         [

@@ -16,7 +16,9 @@ Two protocols:
    residual), the library defaults (``obs_noise="auto"``), phase-aligned learning, the
    grid (MAP alpha or averaged over the alpha posterior) and the Kalman filter, and time
    measured from the onset detected in the stream (``phasefilter.model.onset``: the first sample
-   10 % of the motion's spread away from rest; the same rule trims the training recordings).
+   10 % of the motion's spread away from rest; the same rule trims the training recordings),
+   and the grid's latent onset (``onset_step=0.1``) on the raw test stream of a library
+   trained from the detected onsets.
 2. **The dataset authors'** (per action the first 80 % of recordings train, the rest test).
    Observed: one agent's shoulder, elbow and wrist (P = 9), every frame; predicted: the
    partner's same three joints at frames k+5 ... k+9 given the first k+5 frames, for every k.
@@ -71,6 +73,9 @@ class Variant:
     average: bool = False
     options: dict[str, Any] = field(default_factory=dict)
     onset: bool = False  # time from the detected onset (phasefilter.model.onset), train and test
+    #: with ``onset``: the test stream keeps its own clock (the filter's latent onset finds it)
+    raw_test: bool = False
+    online: bool = False  # the grid as an OnlineFilter (sample by sample) instead of recognize
 
 
 FIRST_ROUND = {"obs_noise": 0.0, "noise_time": 0.0}
@@ -83,6 +88,14 @@ VARIANTS = (
     Variant("defaults: Kalman", method="kalman"),
     Variant("defaults + detected onset: grid averaged", average=True, onset=True),
     Variant("defaults + detected onset: Kalman", method="kalman", onset=True),
+    Variant(
+        "trained from the detected onset, raw test clock, latent onset: grid averaged",
+        average=True,
+        onset=True,
+        raw_test=True,
+        online=True,
+        options={"onset_step": 0.1},
+    ),
     Variant("aligned: grid averaged over alpha", {"phase": "aligned"}, average=True),
     Variant("aligned: Kalman", {"phase": "aligned"}, "kalman"),
     Variant(
@@ -130,16 +143,18 @@ def evaluate_recording(args: tuple) -> list[dict]:
     library, test, task, variant, fractions, threshold = args
     model = library[task]
     truth = test.robot
-    clock = test.t
+    clock = truth_clock = test.t
     if variant.onset:  # causal: decided on the observed samples alone (every STEP-th frame)
         seen_all = np.arange(0, test.n_steps, STEP)
         onset = detect_onset(test.t[seen_all], test.human[seen_all], threshold)
-        clock = test.t - (0.0 if onset is None else onset)
-    true_alpha = model.duration / (clock[-1] if variant.onset else test.duration)
-    prior = model.predict(np.maximum(clock, 0.0), alpha=true_alpha).robot.mean
+        truth_clock = test.t - (0.0 if onset is None else onset)
+        if not variant.raw_test:
+            clock = truth_clock
+    true_alpha = model.duration / (truth_clock[-1] if variant.onset else test.duration)
+    prior = model.predict(np.maximum(truth_clock, 0.0), alpha=true_alpha).robot.mean
     online = (
-        pf.OnlineFilter(library, "kalman", **variant.options)
-        if variant.method == "kalman"
+        pf.OnlineFilter(library, variant.method, **variant.options)
+        if variant.online or variant.method != "grid"
         else None
     )
     rows, fed = [], 0
@@ -155,7 +170,8 @@ def evaluate_recording(args: tuple) -> list[dict]:
                 belief = online.update(clock[j], test.human[j])
             fed = seen.size
             recognised, (alpha, alpha_std) = belief.task, belief.alpha[task]
-            pred = online.predict(query, task).robot.mean
+            plug_in = {"average": variant.average} if variant.method == "grid" else {}
+            pred = online.predict(query, task, **plug_in).robot.mean
         else:
             rec = library.recognize(t, y)
             recognised = rec.task

@@ -25,10 +25,12 @@ from phasefilter.sim.synthetic import delay_onset, toy_trial
 
 FloatArray = NDArray[np.float64]
 
-CASES = ("constant", "warped", "onset", "streaming")
+CASES = ("constant", "warped", "onset", "streaming", "beyond")
 CHECK_FRACTIONS = (0.25, 0.5, 0.75)
 WARP_STRENGTH = 0.7
 ONSET_DELAY = (0.3, 0.8)  # s
+#: The "beyond" case: this many times slower than the slowest / faster than the fastest demo.
+BEYOND = (1.25, 1.6)
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,12 +84,13 @@ def measure_coverage(
         Fitted on the toy assembly tasks (:func:`phasefilter.sim.synthetic.make_toy_dataset`).
     method : str
         A registered estimator.
-    case : {"constant", "warped", "onset", "streaming"}
+    case : {"constant", "warped", "onset", "streaming", "beyond"}
         Constant speed; a random time warp of strength 0.7 within each movement; the
         clock started 0.3-0.8 s before the onset (the hand rests meanwhile); or the
         streaming case of :mod:`experiments.harness.sessions` (warps up to 0.8, every 3rd
         sample, motion capture with 10 % dropped frames and occlusion bursts, every second
-        trial's clock started 0.3-0.6 s early).
+        trial's clock started 0.3-0.6 s early); or constant speed 1.25-1.6x slower than the
+        slowest demonstration of the task (odd trials) or faster than the fastest (even).
     n_trials : int
     seed : int
     **options
@@ -104,7 +107,13 @@ def measure_coverage(
         strength = STREAM_WARP if streaming else WARP_STRENGTH
         warped = case in ("warped", "streaming")
         warp = random_time_warp(rng, strength) if warped else constant_speed
-        trial = toy_trial(name, rng, warp=warp)
+        if case == "beyond":
+            durations = library[name].info["durations"]
+            factor = rng.uniform(*BEYOND)
+            duration = max(durations) * factor if i % 2 else min(durations) / factor
+        else:
+            duration = None  # toy_trial's default speed range
+        trial = toy_trial(name, rng, duration=duration, warp=warp)
         if streaming:
             delay = rng.uniform(*STREAM_DELAY) if i % 2 else 0.0
         else:

@@ -118,9 +118,10 @@ def test_nuisi_variant_never_writes_over_the_default_table(tmp_path):
 
 
 def test_calibration(tmp_path):
-    table = load("calibration").main(["--quick", "--out", str(tmp_path)])
+    module = load("calibration")
+    table = module.main(["--quick", "--out", str(tmp_path)])
     rows = table_rows(table)
-    assert len(rows) == len(CASES) * len(estimator_names())
+    assert len(rows) == len(CASES) * len(module.METHODS) > len(CASES) * len(estimator_names())
     assert all(0.0 <= first_number(r[3]) <= 1.0 for r in rows)
     assert (tmp_path / "calibration.md").exists()
 
@@ -148,7 +149,7 @@ def test_sweep_on_a_dask_cluster_equals_the_local_run(tmp_path):
         client.run(sys.path.insert, 0, str(ROOT))  # the workers import experiments.calibration
         remote = module.main(["--quick", "--n-jobs", "-1", "--out", str(tmp_path / "dask")])
     assert remote == local
-    assert len(table_rows(remote)) == len(CASES) * len(estimator_names())
+    assert len(table_rows(remote)) == len(CASES) * len(module.METHODS)
 
 
 def test_soak_quick(tmp_path):

@@ -3,10 +3,13 @@
 The +-2 std coverage should lie in [0.90, 0.99]. The Kalman filter on the streaming case
 (0.833) and the mixture on warped, late-onset and streaming trials (0.867 / 0.889 / 0.878)
 miss it, as strict xfails, and so does the Kalman filter on late-onset trials (0.878): a
-likelihood too sharp for the model's mismatch to new trials. The grid at constant speed
-reached 0.900 with the tempered timing evidence of the default ``noise_time="auto"``
-(0.878 with independent samples). The xfails are strict so that a fix shows up here, and
-a separate floor catches regressions (before the estimator seam: 0.42 and 0.71).
+likelihood too sharp for the model's mismatch to new trials. On people 1.25-1.6x slower or
+faster than every demonstration only the mixture is honest (0.911); the grid (0.322: its
+quantile nodes lie 17-28 % apart out there) and the Kalman filter (0.700) are strict
+xfails. The grid at constant speed reached 0.900 with the tempered timing evidence of the
+default ``noise_time="auto"`` (0.878 with independent samples). The xfails are strict so
+that a fix shows up here, and a separate floor catches regressions (before the estimator
+seam: 0.42 and 0.71).
 """
 
 import numpy as np
@@ -25,6 +28,10 @@ CASES = [
     pytest.param("mixture", "warped", marks=pytest.mark.xfail(strict=True, reason="0.867")),
     pytest.param("mixture", "onset", marks=pytest.mark.xfail(strict=True, reason="0.889")),
     pytest.param("mixture", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.878")),
+    # people 1.25-1.6x slower / faster than every demonstration
+    ("mixture", "beyond"),
+    pytest.param("grid", "beyond", marks=pytest.mark.xfail(strict=True, reason="0.322")),
+    pytest.param("kalman", "beyond", marks=pytest.mark.xfail(strict=True, reason="0.700")),
 ]
 
 
@@ -32,10 +39,11 @@ CASES = [
 def coverage(library):
     cache = {}
 
-    def get(method, case):
-        if (method, case) not in cache:
-            cache[method, case] = measure_coverage(library, method, case, n_trials=30, seed=1)
-        return cache[method, case]
+    def get(method, case, **options):
+        key = method, case, tuple(sorted(options.items()))
+        if key not in cache:
+            cache[key] = measure_coverage(library, method, case, n_trials=30, seed=1, **options)
+        return cache[key]
 
     return get
 
@@ -56,6 +64,14 @@ def test_coverage_floor(coverage, method, case):
     assert result.phase_coverage >= 0.85
     if case == "constant":
         assert result.alpha_coverage >= 0.85
+
+
+@pytest.mark.parametrize("case", ["constant", "onset"])
+def test_the_grid_latent_onset_is_honest_on_clocks_started_early(coverage, case):
+    """``onset_step=0.1`` (not the default): the onset-free grid covers 0.24 on late onsets."""
+    result = coverage("grid", case, onset_step=0.1)
+    assert HONEST[0] <= result.phase_coverage <= HONEST[1]
+    assert result.phase_coverage > coverage("grid", case).phase_coverage - 0.02
 
 
 def test_kalman_nees_within_its_95_percent_band(coverage):
