@@ -404,12 +404,14 @@ def test_milliseconds_at_the_command_line_warn(files, capsys, toy_data):
 def test_a_person_faster_than_the_grid_warns_once_with_a_nonzero_std(library, toy_data):
     trial = toy_data["plate_handover"][0]
     online = pf.OnlineFilter(library)
-    # 1.5x faster than the grid's last point (its tail reaches 2x the fastest demo)
-    last = pf.inference.alpha_grid.alpha_grids([library[n] for n in library.names])[0].alphas[-1]
-    speedup = 1.5 * last / (library["plate_handover"].duration / trial.duration)
+    # 1.3x faster than the grid's last point, every sample (at 1.5x and every 2nd sample
+    # the movement takes 0.6 s and the gate keeps half of it out)
+    grids = pf.inference.alpha_grid.alpha_grids([library[n] for n in library.names])
+    last = grids[library.names.index("plate_handover")].alphas[-1]
+    speedup = 1.3 * last / (library["plate_handover"].duration / trial.duration)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        for t, y in zip(trial.t[::2] / speedup, trial.human[::2], strict=True):
+        for t, y in zip(trial.t / speedup, trial.human, strict=True):
             belief = online.update(t, y)
     edge = [w for w in caught if "edge of its grid" in str(w.message)]
     assert len(edge) == 1 and "--widen" in str(edge[0].message)

@@ -41,7 +41,7 @@ def _add_session_options(parser: argparse.ArgumentParser) -> None:
 
 def _add_grid(parser: argparse.ArgumentParser) -> None:
     """The alpha grid's size and widening (what the grid-edge warning recommends)."""
-    parser.add_argument("--n-alpha", type=int, default=None, help="alpha grid size (default 25)")
+    parser.add_argument("--n-alpha", type=int, default=None, help="alpha grid size (default 35)")
     parser.add_argument(
         "--widen", type=float, default=None, help="alpha grid widening (default 1.5)"
     )
@@ -50,6 +50,12 @@ def _add_grid(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         help="alpha grid tails out to REACH x slower / faster than every demo (default 1: none)",
+    )
+    parser.add_argument(
+        "--spacing",
+        choices=("log", "quantile"),
+        default=None,
+        help="alpha grid layout: evenly in log alpha (default) or the paper's prior quantiles",
     )
 
 

@@ -60,8 +60,9 @@ def load_session(args: argparse.Namespace, name: str) -> Session:
 
 
 def grid_options(args: argparse.Namespace) -> dict[str, Any]:
-    """``--n-alpha`` / ``--widen`` / ``--reach`` as estimator options (only those given)."""
-    options = {key: getattr(args, key, None) for key in ("n_alpha", "widen", "reach")}
+    """``--n-alpha`` / ``--widen`` / ``--reach`` / ``--spacing`` as estimator options (if given)."""
+    keys = ("n_alpha", "widen", "reach", "spacing")
+    options = {key: getattr(args, key, None) for key in keys}
     return {key: value for key, value in options.items() if value is not None}
 
 

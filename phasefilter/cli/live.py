@@ -65,7 +65,12 @@ def serve(args: argparse.Namespace) -> int:
         sinks.append(McapSink(args.mcap))
     if args.foxglove is not None:
         sinks.append(FoxgloveSink(args.foxglove))
-    options = {"n_alpha": args.n_alpha, "widen": args.widen, "reach": args.reach}
+    options = {
+        "n_alpha": args.n_alpha,
+        "widen": args.widen,
+        "reach": args.reach,
+        "spacing": args.spacing,
+    }
     service = Service(
         library,
         _source(args),

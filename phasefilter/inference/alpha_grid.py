@@ -24,8 +24,10 @@ from phasefilter._validation import check_choice, check_observations
 from phasefilter.inference.alpha_nodes import (  # noqa: F401  (re-exported)
     DEFAULT_N_ALPHA,
     DEFAULT_REACH,
+    DEFAULT_SPACING,
     DEFAULT_WIDEN,
     MIN_ALPHA_FRACTION,
+    SPACINGS,
     TAIL_STEP,
     AlphaGrid,
     alpha_grid,

@@ -1,12 +1,23 @@
 """The alpha grid: the nodes of the temporal-scaling posterior and their prior masses.
 
-The core of a grid is made of deterministic quantiles of the alpha prior, optionally
-widened. The core points are therefore themselves a (stratified) sample of a widened prior
-``q``; the prior mass of point k is the importance weight ``N(alpha_k; mu, s^2) /
-q(alpha_k)``, normalised. With ``widen = 1`` and no tails all masses are equal and the
-posterior is the normalised likelihood over a prior sample, as in the paper. Adding the
-prior density on top of a quantile grid (as a literal reading of SPEC section 5 suggests)
-would count the prior twice.
+The core of a grid is ``n_alpha`` nodes spread over the alpha prior widened by ``widen``.
+Two layouts (``spacing``):
+
+- ``"log"`` (the default): evenly spaced in log alpha over ``mu exp(+-LOG_SPAN s_w)``,
+  ``s_w`` the log-scale std of the widened prior, each node's mass the prior density times
+  its cell's width. Speed is a scale: a node gap of x % in alpha is a phase error of x % of
+  the phase wherever it lies, so the gaps are the same everywhere.
+- ``"quantile"``: the ``(k + 0.5) / A`` quantiles of the widened normal, as in the paper.
+  The core points are then themselves a (stratified) sample of a widened prior ``q``; the
+  prior mass of point k is the importance weight ``N(alpha_k; mu, s^2) / q(alpha_k)``,
+  normalised. With ``widen = 1`` and no tails all masses are equal and the posterior is
+  the normalised likelihood over a prior sample. Adding the prior density on top of a
+  quantile grid (as a literal reading of SPEC section 5 suggests) would count the prior
+  twice. Its nodes crowd the prior's centre (4 % apart in alpha on the toy tasks) and thin
+  out in its tails (17-28 % apart 1.5x slower than the slowest demo), where the likelihood
+  of a person that slow is no less sharp: there the grid was 4 stds off on the toy tasks
+  (phase coverage 0.32 on people 1.25-1.6x slower or faster than every demonstration,
+  ``experiments.calibration``'s "beyond" case; 0.84 with 35 log-spaced nodes).
 
 Beyond the core, tail points reach people slower or faster than every demonstration
 (:func:`alpha_grid`'s ``reach``) under a heavy-tailed prior (:func:`_alpha_grid`).
@@ -22,14 +33,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from phasefilter._linalg import LOG_2PI
-from phasefilter._validation import check_int, check_scalar
+from phasefilter._validation import check_choice, check_int, check_scalar
 from phasefilter.model.phase_map import log_normalize
 from phasefilter.model.promp import InteractionProMP
 
 FloatArray = NDArray[np.float64]
 
-DEFAULT_N_ALPHA = 25
+#: Core nodes per task. With the log spacing 35 nodes (gaps of 6-8 % in alpha on the toy
+#: tasks) kept the constant-speed phase coverage of the 25 quantile nodes (0.922 against
+#: 0.900); 25 log-spaced nodes gave 0.856.
+DEFAULT_N_ALPHA = 35
 DEFAULT_WIDEN = 1.5
+SPACINGS = ("log", "quantile")
+DEFAULT_SPACING = "log"
+#: The log-spaced core spans this many log-scale stds of the widened prior either side.
+LOG_SPAN = 2.5
 #: Tail points reach people this many times slower / faster than every demonstration; the
 #: default, 1, adds none. With 2 the grid tracks toy trials 1.5x faster than every demo
 #: (0.1-0.3 phase error at 30-250 stds without), but on NuiSI v2 (real skeletons) it cost
@@ -78,6 +96,7 @@ def alpha_grid(
     widen: float = DEFAULT_WIDEN,
     reach: float = DEFAULT_REACH,
     n_tail: int | None = None,
+    spacing: str = DEFAULT_SPACING,
 ) -> AlphaGrid:
     """Deterministic alpha grid from the model's prior (cached per prior and size).
 
@@ -87,8 +106,7 @@ def alpha_grid(
     n_alpha : int
         Number of core grid points A >= 1; A = 1 gives the prior mean.
     widen : float >= 1
-        The core is the ``(k + 0.5) / A`` quantiles of ``N(mu, (widen sigma)^2)``, so it
-        covers the prior's tails; points are kept above ``0.05 mu``.
+        The core covers the prior widened by this factor: ``N(mu, (widen sigma)^2)``.
     reach : float >= 1
         Tail points cover people up to ``reach`` times slower than the slowest and faster
         than the fastest demonstration (``model.info["durations"]``) where the core does not
@@ -97,6 +115,10 @@ def alpha_grid(
     n_tail : int, optional
         Number of tail points (default: as many as keep them at most ``TAIL_STEP`` apart in
         log alpha); :func:`alpha_grids` gives every task of a bank the same number.
+    spacing : {"log", "quantile"}
+        The core's layout (see the module's notes): evenly spaced in log alpha over
+        ``mu exp(+-2.5 s_w)`` (``s_w`` the log-scale std of the widened prior), or the
+        ``(k + 0.5) / A`` quantiles of the widened normal (kept above ``0.05 mu``).
 
     Returns
     -------
@@ -106,12 +128,15 @@ def alpha_grid(
     n_alpha = check_int(n_alpha, "n_alpha", minimum=1)
     widen = check_scalar(widen, "widen", minimum=1.0)
     reach = check_scalar(reach, "reach", minimum=1.0)
+    spacing = check_choice(spacing, "spacing", SPACINGS)
     durations = model.info.get("durations")
     span = None
     if durations and reach > 1.0 and n_alpha > 1:
         demo_alphas = model.duration / np.asarray(durations, dtype=np.float64)
         span = (float(demo_alphas.min()), float(demo_alphas.max()), len(durations))
-    return _alpha_grid(model.alpha_mean, model.alpha_std, n_alpha, widen, reach, span, n_tail)
+    return _alpha_grid(
+        model.alpha_mean, model.alpha_std, n_alpha, widen, reach, span, n_tail, spacing
+    )
 
 
 def alpha_grids(
@@ -119,6 +144,7 @@ def alpha_grids(
     n_alpha: int = DEFAULT_N_ALPHA,
     widen: float = DEFAULT_WIDEN,
     reach: float = DEFAULT_REACH,
+    spacing: str = DEFAULT_SPACING,
 ) -> list[AlphaGrid]:
     """One grid per model, all of one size (a filter bank stacks them).
 
@@ -126,11 +152,17 @@ def alpha_grids(
     more finely spaced), so the recursive grid and the batch ``recognize`` of a library
     use the same points.
     """
-    grids = [alpha_grid(m, n_alpha, widen, reach) for m in models]
+    grids = [alpha_grid(m, n_alpha, widen, reach, spacing=spacing) for m in models]
     n_tail = max(g.n_alpha for g in grids) - check_int(n_alpha, "n_alpha", minimum=1)
     if all(g.n_alpha == n_alpha + n_tail for g in grids):
         return grids
-    return [alpha_grid(m, n_alpha, widen, reach, n_tail) for m in models]
+    return [alpha_grid(m, n_alpha, widen, reach, n_tail, spacing) for m in models]
+
+
+def _cell_widths(points: FloatArray) -> FloatArray:
+    """Widths of the cells between midpoints of increasing ``points`` (half cells at the ends)."""
+    edges = np.concatenate([[points[0]], 0.5 * (points[1:] + points[:-1]), [points[-1]]])
+    return np.diff(edges)
 
 
 def _normal_logpdf(x: FloatArray, mu: float, sigma: float) -> FloatArray:
@@ -172,6 +204,7 @@ def _alpha_grid(
     reach: float = 1.0,
     span: tuple[float, float, int] | None = None,
     n_tail: int | None = None,
+    spacing: str = DEFAULT_SPACING,
 ) -> AlphaGrid:
     """The grid; ``span`` = (slowest demo alpha, fastest, number of demos) adds the tails.
 
@@ -179,20 +212,28 @@ def _alpha_grid(
     with ``eps = 1 / (M + 1)`` for M demonstrations: a new person lies beyond the slowest
     or the fastest of M demonstrations with probability ``2 / (M + 1)`` whatever the
     distribution of speeds, and a normal fitted to so few carries too little of that (a
-    person 1.5x slower than every demo of a tight task is 5 prior stds out). Core point k
-    has the mass ``p(alpha_k) / q(alpha_k) / A`` (the importance weight of a quantile point
-    of ``q = N(mu, (widen sigma)^2)``), a tail point ``p(alpha_k)`` times its cell's width;
-    without tails the masses are those of the normal prior alone.
+    person 1.5x slower than every demo of a tight task is 5 prior stds out). A quantile
+    core point k has the mass ``p(alpha_k) / q(alpha_k) / A`` (the importance weight of a
+    quantile point of ``q = N(mu, (widen sigma)^2)``); a log-spaced core point and a tail
+    point ``p(alpha_k)`` times its cell's width. Without tails the masses are those of the
+    normal prior alone.
     """
     from scipy.special import ndtri  # the normal quantile; scipy is imported on first use
 
     if n_alpha == 1:
         core = np.array([mu])
+    elif spacing == "log":
+        s_w = np.sqrt(np.log1p((widen * sigma / mu) ** 2))
+        core = mu * np.exp(LOG_SPAN * s_w * np.linspace(-1.0, 1.0, n_alpha))
     else:
         levels = (np.arange(n_alpha) + 0.5) / n_alpha
         core = mu + widen * sigma * ndtri(levels)
         core = np.maximum(core, MIN_ALPHA_FRACTION * mu)
-    q = _normal_logpdf(core, mu, widen * sigma)
+    if spacing == "log" and n_alpha > 1:
+        # "q" of a midpoint rule: the mass density + log(width) = density - q - log(A)
+        q = -np.log(_cell_widths(core) * n_alpha)
+    else:
+        q = _normal_logpdf(core, mu, widen * sigma)
     if span is None:
         density = _normal_logpdf(core, mu, sigma)
         alphas, log_mass = core, log_normalize(density - q)
@@ -208,12 +249,15 @@ def _alpha_grid(
         normal = np.exp(_normal_logpdf(alphas, mu, sigma))
         with np.errstate(divide="ignore"):
             density = np.log((1.0 - eps) * normal + eps * broad)
-        edges = np.concatenate([[alphas[0]], 0.5 * (alphas[1:] + alphas[:-1]), [alphas[-1]]])
-        width = np.diff(edges)
+        width = _cell_widths(alphas)
         core_mass = density[below.size : below.size + n_alpha] - q - np.log(n_alpha)
         tail_mass = density + np.log(np.maximum(width, 1e-300))
-        log_mass = np.concatenate(
-            [tail_mass[: below.size], core_mass, tail_mass[below.size + n_alpha :]]
+        log_mass = (
+            tail_mass
+            if spacing == "log"
+            else np.concatenate(
+                [tail_mass[: below.size], core_mass, tail_mass[below.size + n_alpha :]]
+            )
         )
         log_mass = log_normalize(log_mass)
     for arr in (alphas, log_mass, density):

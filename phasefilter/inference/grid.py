@@ -37,6 +37,7 @@ from phasefilter._validation import check_choice
 from phasefilter.inference.alpha_grid import (
     DEFAULT_N_ALPHA,
     DEFAULT_REACH,
+    DEFAULT_SPACING,
     DEFAULT_WIDEN,
     PREDICTION_COMPONENTS,
     RULES,
@@ -134,6 +135,9 @@ class GridBank:
     reach : float
         Tail points out to ``reach`` times slower / faster than every demonstration
         (:func:`phasefilter.alpha_grid`; default 1: none).
+    spacing : {"log", "quantile"}
+        The grid's layout (:func:`phasefilter.alpha_grid`): evenly spaced in log alpha (the
+        default) or the paper's quantiles of the widened prior.
     rule : {"plugin", "marginal"}
         Task-recognition rule: the likelihood at each task's MAP hypothesis (the paper) or
         the evidence.
@@ -178,6 +182,7 @@ class GridBank:
         "onset_mean",
         "aligned",
         "prune",
+        "spacing",
     )
 
     def __init__(
@@ -192,6 +197,7 @@ class GridBank:
         onset_mean: float = DEFAULT_MEAN,
         aligned: float = DEFAULT_ALIGNED,
         prune: float = DEFAULT_PRUNE,
+        spacing: str = DEFAULT_SPACING,
     ) -> None:
         self.models = tuple(models)
         self._maps: dict[int, tuple[GridFilterState, Any]] = {}  # see _full_map
@@ -200,7 +206,7 @@ class GridBank:
         warm_up()  # load the compiled kernel now, not on the first sample
         self.rule = check_choice(rule, "rule", RULES)
         self.basis = self.models[0].basis
-        grids = alpha_grids(self.models, n_alpha, widen, reach)
+        grids = alpha_grids(self.models, n_alpha, widen, reach, spacing)
         self.alphas = np.stack([g.alphas for g in grids])
         self.log_prior = np.stack([g.log_prior for g in grids])
         self.log_prior_density = np.stack([g.log_prior_density for g in grids])
@@ -445,12 +451,19 @@ class GridBank:
             parts.append((pm, labels[node], onset, mass))
         log_w = log_normalize(np.array([p[3] for p in parts]))
         # a slot stands for the onsets of its lattice cell: spread evenly over it (the
-        # std of the phase then holds the lattice's resolution, alpha (t - t_0) / D_nom)
+        # std of the phase then holds the lattice's resolution, alpha (t - t_0) / D_nom);
+        # not the clock's own onset, an atom of the prior (spread, the grid's constant-speed
+        # coverage went from 0.911 to 1.000: stds too wide)
         shift = self.onset_prior.step * ONSET_CELL if self.onset_prior.latent else np.zeros(1)
+
+        def cell(onset: float, labels: NDArray[np.intp]) -> FloatArray:
+            atom = onset == 0.0 and hyp.node[labels[0]] >= 0
+            return onset + (0.0 * shift if atom else shift)
+
         rates = np.concatenate([np.repeat(p[0].rates, shift.size) for p in parts])
         offsets = np.concatenate(
             [
-                -np.repeat(p[0].rates, shift.size) * np.tile(p[2] + shift, p[0].rates.size)
+                -np.repeat(p[0].rates, shift.size) * np.tile(cell(p[2], p[1]), p[0].rates.size)
                 for p in parts
             ]
         )

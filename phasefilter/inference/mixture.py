@@ -143,6 +143,11 @@ class MixtureBank:
     reach : float
         Tail speed hypotheses out to ``reach`` times slower / faster than every
         demonstration (default 1: none).
+    spacing : {"quantile", "log"}
+        Layout of the seeds' alpha grid (:func:`phasefilter.alpha_grid`). The mixture keeps
+        the quantiles (its calibration and NuiSI rows were measured with them; its
+        components move off their seeds with the rate noise and are spread over their
+        cells); the grid's default is ``"log"``.
     onsets : sequence of float
         Onset delays after the stream's first sample (s), each equally likely a priori.
     motion : {"both", "constant", "drift"}
@@ -177,6 +182,7 @@ class MixtureBank:
         "prune",
         "steady",
         "reach",
+        "spacing",
     )
 
     def __init__(
@@ -193,6 +199,7 @@ class MixtureBank:
         prune: float = DEFAULT_PRUNE,
         steady: float = DEFAULT_STEADY,
         reach: float = DEFAULT_REACH,
+        spacing: str = "quantile",
     ) -> None:
         self.models = tuple(models)
         warm_up()
@@ -215,7 +222,7 @@ class MixtureBank:
         # a model's rate noise as a fraction of the drifting q (None: the drifting q itself)
         qs = {"both": (steady, None), "constant": (0.0,), "drift": (None,)}[self.motion]
         rows = []
-        grids = alpha_grids(self.models, n_alpha, widen, reach)
+        grids = alpha_grids(self.models, n_alpha, widen, reach, spacing)
         for k, (model, grid) in enumerate(zip(self.models, grids, strict=True)):
             log_alpha = np.log(grid.alphas)
             gaps = np.diff(log_alpha) if log_alpha.size > 1 else np.zeros(0)

@@ -138,7 +138,7 @@ class OnlineFilter:
         samples so far. ``"kalman"``: the joint phase-and-weights EKF per task, which
         follows speed changes within a movement and an uncertain onset.
     n_alpha : int, optional
-        Grid size per task (grid method; default 25).
+        Grid size per task (grid method; default 35).
     record : bool
         Keep every sample and belief; :meth:`history` returns them as arrays.
     obs_noise : float or array_like, shape (n_human,), optional

@@ -244,7 +244,8 @@ def surviving_rows(hyp: GridHypotheses, joint: FloatArray, prune: float) -> IntA
 
     A slot (all its alpha nodes together) or a waiting hypothesis is dropped when its best
     ranking weight falls ``prune`` nats below its task's best, and a task keeps the
-    ``MAX_SLOTS`` started slots of most mass (always the one of its best hypothesis).
+    ``MAX_SLOTS`` started slots of most mass (always the one of its best hypothesis and the
+    one at onset 0).
 
     Parameters
     ----------
@@ -272,6 +273,12 @@ def surviving_rows(hyp: GridHypotheses, joint: FloatArray, prune: float) -> IntA
         mass = np.full(slots.size, -np.inf)
         np.logaddexp.at(mass, inverse, joint)
         mass[best == task_best[slot_task]] = np.inf  # a task's best slot always stays
+        # and so does the clock's own onset (its prior mass is ``aligned``, not a lattice
+        # step's share): a person slower than every demo, still near rest after a second,
+        # lost it to eight later onsets and was read as one of them
+        aligned = np.zeros(slots.size, bool)
+        aligned[inverse] = hyp.onset == 0.0
+        mass[aligned & started] = np.inf
         candidates = np.flatnonzero(keep & started)
         order = candidates[np.lexsort((-mass[candidates], slot_task[candidates]))]
         sorted_task = slot_task[order]

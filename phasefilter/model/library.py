@@ -326,6 +326,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         widen: float | None = None,
         obs_noise: float | ArrayLike | None = None,
         reach: float | None = None,
+        spacing: str | None = None,
     ) -> Recognition:
         """Which task, at which speed, from partial human observations (SPEC section 6).
 
@@ -336,7 +337,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         y_obs : array_like, shape (n_obs, n_human)
             NaN marks occluded components; nothing observed gives the task prior.
         n_alpha : int, optional
-            Alpha grid size A per task (default 25).
+            Alpha grid size A per task (default 35).
         rule : {"plugin", "marginal"}
             ``"plugin"``: score each task by its likelihood at its MAP alpha (the paper);
             ``"marginal"``: by its likelihood averaged over the alpha prior.
@@ -344,6 +345,8 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
             Grid widening, see :func:`phasefilter.inference.alpha_grid.alpha_grid`.
         reach : float, optional
             Tail points for people slower / faster than every demonstration (same).
+        spacing : {"log", "quantile"}, optional
+            The grid's layout (same; default ``"log"``).
         obs_noise : float or array_like, shape (n_human,), optional
             Sensor noise standard deviation of these observations (DoF units), replacing
             the one the library was fitted with (:meth:`with_sensor_noise`).
@@ -357,17 +360,17 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
 
         if obs_noise is not None:
             return self.with_sensor_noise(obs_noise).recognize(
-                t_obs, y_obs, n_alpha, rule, widen=widen, reach=reach
+                t_obs, y_obs, n_alpha, rule, widen=widen, reach=reach, spacing=spacing
             )
         n_alpha = grid.DEFAULT_N_ALPHA if n_alpha is None else n_alpha
         widen = grid.DEFAULT_WIDEN if widen is None else widen
         reach = grid.DEFAULT_REACH if reach is None else reach
+        spacing = grid.DEFAULT_SPACING if spacing is None else spacing
         t, y = check_observations(t_obs, y_obs, self.n_human)
         far_out = warn_if_out_of_range(self, y) | check_time_base(self, t)
         models = tuple(self._models.values())
-        posteriors = tuple(
-            grid.grid_posteriors(models, t, y, grid.alpha_grids(models, n_alpha, widen, reach))
-        )
+        grids = grid.alpha_grids(models, n_alpha, widen, reach, spacing)
+        posteriors = tuple(grid.grid_posteriors(models, t, y, grids))
         log_probs = task_log_scores(posteriors, self._log_prior, rule)
         if np.isnan(log_probs).any():
             raise ValueError(

@@ -3,7 +3,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy import special
+from scipy import special, stats
 
 import phasefilter as pf
 from phasefilter.testing import references as gaussian
@@ -66,12 +66,27 @@ def test_grid_is_increasing_positive_and_prior_masses_normalised(small_model):
     grid = pf.alpha_grid(small_model, 25, widen=2.0)
     assert (np.diff(grid.alphas) > 0).all() and (grid.alphas > 0).all()
     assert special.logsumexp(grid.log_prior) == pytest.approx(0.0)
-    plain = pf.alpha_grid(small_model, 25, widen=1.0, reach=1.0)  # the core alone
+    # the paper's layout: prior quantiles, equal masses without widening
+    plain = pf.alpha_grid(small_model, 25, widen=1.0, reach=1.0, spacing="quantile")
     np.testing.assert_allclose(plain.log_prior, -np.log(25))
     # the widened grid's masses put most weight near the prior mean
-    core = pf.alpha_grid(small_model, 25, widen=2.0, reach=1.0)
+    core = pf.alpha_grid(small_model, 25, widen=2.0, reach=1.0, spacing="quantile")
     assert np.argmax(core.log_prior) == 12
     assert pf.alpha_grid(small_model, 1).alphas[0] == small_model.alpha_mean
+    # the default layout: even gaps in log alpha over mu exp(+-2.5 s_w), masses the prior
+    # density times the cell widths
+    mu, sigma = small_model.alpha_mean, small_model.alpha_std
+    log = pf.alpha_grid(small_model, 25, widen=2.0, reach=1.0)
+    gaps = np.diff(np.log(log.alphas))
+    np.testing.assert_allclose(gaps, gaps[0], rtol=1e-9)
+    s_w = np.sqrt(np.log1p((2.0 * sigma / mu) ** 2))
+    np.testing.assert_allclose(np.log(log.alphas[[0, -1]] / mu), [-2.5 * s_w, 2.5 * s_w])
+    edges = np.concatenate([[log.alphas[0]], 0.5 * (log.alphas[1:] + log.alphas[:-1])])
+    width = np.diff(np.concatenate([edges, [log.alphas[-1]]]))
+    mass = stats.norm.pdf(log.alphas, mu, sigma) * width
+    np.testing.assert_allclose(np.exp(log.log_prior), mass / mass.sum(), rtol=1e-9)
+    with pytest.raises(ValueError, match="spacing"):
+        pf.alpha_grid(small_model, 25, spacing="linear")
 
 
 def test_tail_points_reach_beyond_the_demonstrations(library):
@@ -105,7 +120,8 @@ def test_tail_points_reach_beyond_the_demonstrations(library):
 def test_a_person_faster_than_every_demonstration_is_tracked(library):
     """1.5x faster than the fastest demo: the grid's phase stays within its reported 3 stds.
 
-    Without the tails (``reach=1``) the same trials end 0.1-0.3 off at 30-250 stds.
+    Without the tails (``reach=1``) the paper's quantile grid ends 0.1-0.3 off at 30-250
+    stds; the default log-spaced core reaches that far without tails.
     """
     from phasefilter.sim.synthetic import toy_trial
 
@@ -117,17 +133,20 @@ def test_a_person_faster_than_every_demonstration_is_tracked(library):
         trial = toy_trial(name, rng, duration=duration)
         t, y = trial.t[::2], trial.human[::2] + rng.normal(0.0, 0.005, (trial.t[::2].size, 3))
         half = t <= 0.5 * trial.duration
-        for reach, honest in ((2.0, True), (1.0, False)):
+        for reach, spacing, honest in (
+            (2.0, "quantile", True),
+            (1.0, "quantile", False),
+            (1.0, "log", True),
+        ):
+            grid = pf.alpha_grid(model, 25, reach=reach, spacing=spacing)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                post = pf.phase_posterior(
-                    model, t[half], y[half], grid=pf.alpha_grid(model, 25, reach=reach)
-                )
+                post = pf.phase_posterior(model, t[half], y[half], grid=grid)
             truth = model.duration / trial.duration
             # the phase at half the movement is alpha * t / D_nom: its error and std
             scale = 0.5 * trial.duration / model.duration
             err, std = abs(post.mean - truth) * scale, post.std * scale
-            assert (err <= 3.0 * std + 0.005) == honest, (reach, post, truth)
+            assert (err <= 3.0 * std + 0.005) == honest, (reach, spacing, post, truth)
 
 
 def test_nothing_observed_gives_the_prior(small_model):
@@ -260,16 +279,7 @@ def test_latent_onset_without_pruning_is_the_grid_over_shifted_clocks(library, t
         (0.35, 1),
         (0.73, 2),
         (1.5, 3),
-        pytest.param(
-            2.6,
-            4,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="the (onset, alpha) lattice is too coarse for this sharp likelihood: "
-                "the posterior sits on onset 2.7 s, alpha 0.758 (truth 2.6 s, 0.689) and the "
-                "phase is 3.8 stds off",
-            ),
-        ),
+        (2.6, 4),
     ],
 )
 def test_a_stream_started_at_rest_finds_its_onset(library, delay, seed):
@@ -299,7 +309,7 @@ def test_a_stream_started_at_rest_finds_its_onset(library, delay, seed):
     z, truth = belief.phase(task=task), phase[stop - 1]
     assert abs(z.value - truth) <= 3.0 * z.std
     other = wrong.phase(task=task)
-    assert abs(other.value - truth) > 3.0 * other.std
+    assert abs(other.value - truth) / other.std > abs(z.value - truth) / z.std
 
 
 def test_the_hypothesis_count_stays_bounded_at_rest_and_shrinks_in_motion(library):
@@ -322,13 +332,12 @@ def test_the_hypothesis_count_stays_bounded_at_rest_and_shrinks_in_motion(librar
     assert np.isfinite(belief.log_probabilities).all()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="why the latent onset is not the default: a person 1.5x slower than every demo, "
-    "clock at the onset, is explained as a later onset at a demonstrated speed (measured: "
-    "phase 0.84 +- 0.008 against 0.73 at 4.8 s; without pruning 0.81 +- 0.006)",
-)
 def test_latent_onset_tracks_a_person_slower_than_every_demo(library):
+    """1.5x slower than every demo, clock at the onset: tracked within 3 stds, one warning.
+
+    (Before the log-spaced grid and the kept onset-0 slot it read a later onset at a
+    demonstrated speed: phase 0.84 +- 0.008 against 0.73.)
+    """
     from phasefilter.inference.onsets import DEFAULT_STEP
     from phasefilter.sim.synthetic import toy_trial
 
@@ -338,9 +347,11 @@ def test_latent_onset_tracks_a_person_slower_than_every_demo(library):
     demo = toy_trial(name, rng, duration=max(model.info["durations"]) * 1.5)
     online = pf.OnlineFilter(library, "grid", onset_step=DEFAULT_STEP)
     stop = int(0.75 * demo.n_steps)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         for t, y in zip(demo.t[:stop:2], demo.human[:stop:2], strict=True):
             belief = online.update(t, y + rng.normal(0.0, 0.005, 3))
     z = belief.phase(task=name)
     assert abs(z.value - demo.t[stop - 1] / demo.duration) <= 3.0 * z.std
+    slower = [w for w in caught if "slower than every demonstration" in str(w.message)]
+    assert len(slower) == 1

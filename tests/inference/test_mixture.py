@@ -22,9 +22,13 @@ def _samples(seed=4, step=3, n=30):
     return trial.t[idx], y
 
 
-@pytest.mark.parametrize(("reach", "tau"), [(1.0, 0.0), (2.0, 0.0), (1.0, 0.3)])
-def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library, reach, tau):
-    """The limit holds with tempered timing too (``tau``: every model's ``noise_time``)."""
+@pytest.mark.parametrize(
+    ("reach", "tau", "spacing"),
+    [(1.0, 0.0, "quantile"), (2.0, 0.0, "quantile"), (1.0, 0.3, "quantile"), (1.0, 0.0, "log")],
+)
+def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library, reach, tau, spacing):
+    """The limit holds with tempered timing too (``tau``: every model's ``noise_time``), on
+    either grid layout."""
     models = tuple(replace(library[n], noise_time=tau) for n in library.names)
     A = 7
     mix = MixtureBank(
@@ -37,8 +41,9 @@ def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library, rea
         gate=0.0,
         prune=np.inf,
         reach=reach,
+        spacing=spacing,
     )
-    grid = GridBank(models, n_alpha=A, gate=0.0, reach=reach, onset_step=0.0)
+    grid = GridBank(models, n_alpha=A, gate=0.0, reach=reach, onset_step=0.0, spacing=spacing)
     assert (grid.n_alpha == A) == (reach == 1.0)
     a, b = mix.init(), grid.init()
     for tj, yj in zip(*_samples(), strict=True):
