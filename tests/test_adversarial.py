@@ -422,6 +422,7 @@ def test_the_grid_options_reach_the_command_line(files, capsys):
     argv = ["recognize", files["session"], "--library", files["lib"], "--n-alpha", "7"]
     assert _cli(capsys, *argv, "--widen", "2.0")[0] == 0
     assert _cli(capsys, *argv, "--reach", "2.0")[0] == 0
+    assert _cli(capsys, *argv, "--spacing", "quantile")[0] == 0
     assert "reach >= 1" in _one_line_error(*_cli(capsys, *argv, "--reach", "0.5"))
 
 

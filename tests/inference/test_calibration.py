@@ -1,15 +1,15 @@
 """Reported stds are promises: coverage of the true phase over seeded trials.
 
 The +-2 std coverage should lie in [0.90, 0.99]. The Kalman filter on the streaming case
-(0.833) and the mixture on warped, late-onset and streaming trials (0.867 / 0.889 / 0.878)
+(0.833) and the mixture on warped, late-onset and streaming trials (0.856 / 0.889 / 0.878)
 miss it, as strict xfails, and so does the Kalman filter on late-onset trials (0.878): a
 likelihood too sharp for the model's mismatch to new trials. On people 1.25-1.6x slower or
-faster than every demonstration only the mixture is honest (0.911); the grid (0.322: its
-quantile nodes lie 17-28 % apart out there) and the Kalman filter (0.700) are strict
-xfails. The grid at constant speed reached 0.900 with the tempered timing evidence of the
-default ``noise_time="auto"`` (0.878 with independent samples). The xfails are strict so
-that a fix shows up here, and a separate floor catches regressions (before the estimator
-seam: 0.42 and 0.71).
+faster than every demonstration only the mixture is honest (0.911); the grid (0.856; 0.322
+on the paper's quantile nodes, 17-28 % apart out there) and the Kalman filter (0.700) are
+strict xfails. The grid at constant speed reaches 0.911 (0.900 on quantile nodes) with the
+tempered timing evidence of the default ``noise_time="auto"``. The xfails are strict so that
+a fix shows up here, and a separate floor catches regressions (before the estimator seam:
+0.42 and 0.71).
 """
 
 import numpy as np
@@ -25,12 +25,12 @@ CASES = [
     pytest.param("kalman", "onset", marks=pytest.mark.xfail(strict=True, reason="0.878")),
     pytest.param("kalman", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.833")),
     ("mixture", "constant"),
-    pytest.param("mixture", "warped", marks=pytest.mark.xfail(strict=True, reason="0.867")),
+    pytest.param("mixture", "warped", marks=pytest.mark.xfail(strict=True, reason="0.856")),
     pytest.param("mixture", "onset", marks=pytest.mark.xfail(strict=True, reason="0.889")),
     pytest.param("mixture", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.878")),
     # people 1.25-1.6x slower / faster than every demonstration
     ("mixture", "beyond"),
-    pytest.param("grid", "beyond", marks=pytest.mark.xfail(strict=True, reason="0.322")),
+    pytest.param("grid", "beyond", marks=pytest.mark.xfail(strict=True, reason="0.856")),
     pytest.param("kalman", "beyond", marks=pytest.mark.xfail(strict=True, reason="0.700")),
 ]
 
