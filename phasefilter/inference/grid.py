@@ -148,8 +148,9 @@ class GridBank:
         Lattice step (s) of the latent onset (:mod:`phasefilter.inference.onsets`; 0.1 s
         is ``DEFAULT_STEP`` there) for a stream that may start with the person at rest;
         0 (the default): the clock starts at the movement's onset (the paper's grid, equal
-        to the batch :func:`phasefilter.phase_posterior`). Not the default yet: see the
-        module's notes on a person slower than every demonstration.
+        to the batch :func:`phasefilter.phase_posterior`). Not the default yet: a stream
+        at rest keeps up to 8 onset slots of every alpha node alive, several times the
+        onset-free grid's work per sample (``experiments.latent_onset``).
     onset_mean : float
         Mean delay (s) of an onset after the clock's start, when it is not at the start.
     aligned : float
