@@ -1,8 +1,10 @@
-"""How many alpha grid points are needed: error and time for A in {2, 3, 5, 10, 25, 50, 100}.
+"""How many alpha grid points are needed: error and time for A in {2, ..., 100}, per layout.
 
 Plate handover, leave-one-out, first 50 % observed through the motion-capture model at
 10 Hz; recognition among the three tasks (plug-in rule), final robot pose of the recognised
 task. Time: one ``recognize`` call (3 tasks x A alphas) plus the final prediction, median.
+Both grid layouts (``spacing``): the default, evenly in log alpha, and the paper's prior
+quantiles.
 
 Run: ``python -m experiments.alpha_samples [--quick] [--n-jobs 2]``.
 """
@@ -27,7 +29,8 @@ from experiments._common import (
 from phasefilter.sim.observe import MOCAP_NOISE, MocapModel
 
 TASK = "plate_handover"
-GRID_SIZES = (2, 3, 5, 10, 25, 50, 100)
+GRID_SIZES = (2, 3, 5, 10, 25, 35, 50, 100)
+SPACINGS = ("log", "quantile")
 
 
 def fold(args: tuple) -> list[dict]:
@@ -43,21 +46,23 @@ def fold(args: tuple) -> list[dict]:
     t, y = test.t[idx], y_all[idx]
     true_alpha = models[TASK].duration / test.duration
     rows = []
-    for size in sizes:
-        library.recognize(t, y, n_alpha=size)  # warm the grid cache
-        start = time.perf_counter()
-        rec = library.recognize(t, y, n_alpha=size)
-        final = rec.final_pose(average=False).robot.mean[0]
-        elapsed = time.perf_counter() - start
-        rows.append(
-            {
-                "A": size,
-                "error": rms_deg(final, test.robot[-1]),
-                "time": elapsed,
-                "correct": rec.task == TASK,
-                "alpha_error": abs(rec.map_alpha[TASK] - true_alpha),
-            }
-        )
+    for spacing in SPACINGS:
+        for size in sizes:
+            library.recognize(t, y, n_alpha=size, spacing=spacing)  # warm the grid cache
+            start = time.perf_counter()
+            rec = library.recognize(t, y, n_alpha=size, spacing=spacing)
+            final = rec.final_pose(average=False).robot.mean[0]
+            elapsed = time.perf_counter() - start
+            rows.append(
+                {
+                    "spacing": spacing,
+                    "A": size,
+                    "error": rms_deg(final, test.robot[-1]),
+                    "time": elapsed,
+                    "correct": rec.task == TASK,
+                    "alpha_error": abs(rec.map_alpha[TASK] - true_alpha),
+                }
+            )
     return rows
 
 
@@ -74,22 +79,25 @@ def main(argv: list[str] | None = None) -> str:
         )
         for r in rs
     ]
-    table_rows, curve = [], []
-    for size in sizes:
-        sel = [r for r in rows if r["A"] == size]
-        t_ms = np.median([r["time"] for r in sel]) * 1e3
-        curve.append((size, np.mean([r["error"] for r in sel]), t_ms))
-        table_rows.append(
-            [
-                size,
-                mean_std([r["error"] for r in sel]),
-                mean_std([r["alpha_error"] for r in sel], 3),
-                f"{np.mean([r['correct'] for r in sel]):.2f}",
-                f"{t_ms:.1f}",
-            ]
-        )
+    table_rows, curves = [], {s: [] for s in SPACINGS}
+    for spacing in SPACINGS:
+        for size in sizes:
+            sel = [r for r in rows if r["A"] == size and r["spacing"] == spacing]
+            t_ms = np.median([r["time"] for r in sel]) * 1e3
+            curves[spacing].append((size, np.mean([r["error"] for r in sel]), t_ms))
+            table_rows.append(
+                [
+                    spacing,
+                    size,
+                    mean_std([r["error"] for r in sel]),
+                    mean_std([r["alpha_error"] for r in sel], 3),
+                    f"{np.mean([r['correct'] for r in sel]):.2f}",
+                    f"{t_ms:.1f}",
+                ]
+            )
     table = markdown_table(
         [
+            "grid layout",
             "alpha grid size A",
             "final joint error [deg]",
             "abs(alpha* - alpha)",
@@ -99,14 +107,16 @@ def main(argv: list[str] | None = None) -> str:
         table_rows,
     )
     plt = pyplot()
-    c = np.array(curve)
     fig, ax = plt.subplots(figsize=(5, 3.2))
-    ax.semilogx(c[:, 0], c[:, 1], "o-", label="final joint error [deg]")
+    twin = ax.twinx()
+    for spacing, style in zip(SPACINGS, ("-", ":"), strict=True):
+        c = np.array(curves[spacing])
+        ax.semilogx(c[:, 0], c[:, 1], "o" + style, color="C0", label=f"error, {spacing}")
+        twin.semilogx(c[:, 0], c[:, 2], "s" + style, color="C1", label=f"time, {spacing}")
     ax.set_xlabel("alpha grid size A")
     ax.set_ylabel("final joint error [deg]")
-    twin = ax.twinx()
-    twin.semilogx(c[:, 0], c[:, 2], "s--", color="C1")
     twin.set_ylabel("time [ms]", color="C1")
+    ax.legend(loc="upper center", fontsize=7)
     fig.tight_layout()
     args.out.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out / "alpha_samples.png", dpi=90)

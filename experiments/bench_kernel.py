@@ -1,9 +1,10 @@
 """Per-sample cost of the online filter against the performance targets, and its scaling.
 
-Problem: K = 3 tasks, A = 25 alphas, P = 3, Q = 7, N = 20; trials of 150 samples at 50 Hz
-(>= 1500 updates per method). Reported: medians (and p99 for the update), each against its
-target; the import time and the first update in a fresh process, with the compile cache
-empty (cold) and filled (warm); a scaling table of the grid update against K, A and N.
+Problem: K = 3 tasks, A = the grid's default (35) alphas, P = 3, Q = 7, N = 20; trials of
+150 samples at 50 Hz (>= 1500 updates per method). Reported: medians (and p99 for the
+update), each against its target; the import time and the first update in a fresh process,
+with the compile cache empty (cold) and filled (warm); a scaling table of the grid update
+against K, A and N.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python experiments/bench_kernel.py`` (and without the
 variable). ``--quick``: fewer trials and a smaller scaling table (a smoke test).
@@ -24,6 +25,7 @@ import phasefilter as pf
 from experiments._common import blas_threads, markdown_table, time_call
 from phasefilter import _kernels
 from phasefilter.inference import estimator_names
+from phasefilter.inference.alpha_grid import DEFAULT_N_ALPHA as A_DEFAULT
 from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
 
 N_SAMPLES = 150
@@ -136,7 +138,11 @@ def main(argv: list[str] | None = None) -> str:
             )
             row(f"{method}: full predict, 150 steps, {label}", full_ms * 1e3, "full predict")
     recognize = time_call(lambda: library.recognize(trial.t[:m], trial.human[:m]), 30)
-    row("batch recognize, 3 x 25, m = 50", np.median(recognize) * 1e3, "batch recognize m=50")
+    row(
+        f"batch recognize, 3 x {A_DEFAULT}, m = 50",
+        np.median(recognize) * 1e3,
+        "batch recognize m=50",
+    )
     with tempfile.TemporaryDirectory() as cache:
         cold = fresh_process_ms(cache)
         runs = np.array([fresh_process_ms(cache) for _ in range(2 if args.quick else 5)])
@@ -147,7 +153,8 @@ def main(argv: list[str] | None = None) -> str:
     row("first update after a cold start", cold[2])
     row("first update, compile cache warm", warm[2], "first update, warm cache")
     kernel = "numba" if _kernels.kernel_available() else "numpy (numba missing or switched off)"
-    head = f"K=3, A=25, P=3, Q=7, N=20; BLAS threads: {blas_threads()}; bank kernel: {kernel}"
+    problem = f"K=3, A={A_DEFAULT}, P=3, Q=7, N=20"
+    head = f"{problem}; BLAS threads: {blas_threads()}; bank kernel: {kernel}"
     table = markdown_table(["quantity", "ms", "target"], rows)
 
     scaling = []
@@ -155,7 +162,7 @@ def main(argv: list[str] | None = None) -> str:
         [("K", k, 25, 20) for k in (1, 3)] + [("A", 3, a, 20) for a in (10, 25)]
         if args.quick
         else [("K", k, 25, 20) for k in (1, 2, 3, 5, 10)]
-        + [("A", 3, a, 20) for a in (10, 25, 50, 100)]
+        + [("A", 3, a, 20) for a in (10, 25, 35, 50, 100)]
         + [("N", 3, 25, n) for n in (10, 20, 30, 40)]
     )
     short = trials[:2]

@@ -6,7 +6,9 @@ Two layouts (``spacing``):
 - ``"log"`` (the default): evenly spaced in log alpha over ``mu exp(+-LOG_SPAN s_w)``,
   ``s_w`` the log-scale std of the widened prior, each node's mass the prior density times
   its cell's width. Speed is a scale: a node gap of x % in alpha is a phase error of x % of
-  the phase wherever it lies, so the gaps are the same everywhere.
+  the phase wherever it lies, so the gaps are the same everywhere. With few nodes its ends
+  lie far out and the centre, where the typical person is, goes thin: with 2-10 nodes the
+  quantiles below gave a smaller error (``experiments.alpha_samples``; equal at 35).
 - ``"quantile"``: the ``(k + 0.5) / A`` quantiles of the widened normal, as in the paper.
   The core points are then themselves a (stratified) sample of a widened prior ``q``; the
   prior mass of point k is the importance weight ``N(alpha_k; mu, s^2) / q(alpha_k)``,
@@ -17,7 +19,7 @@ Two layouts (``spacing``):
   out in its tails (17-28 % apart 1.5x slower than the slowest demo), where the likelihood
   of a person that slow is no less sharp: there the grid was 4 stds off on the toy tasks
   (phase coverage 0.32 on people 1.25-1.6x slower or faster than every demonstration,
-  ``experiments.calibration``'s "beyond" case; 0.84 with 35 log-spaced nodes).
+  ``experiments.calibration``'s "beyond" case; 0.856 with 35 log-spaced nodes).
 
 Beyond the core, tail points reach people slower or faster than every demonstration
 (:func:`alpha_grid`'s ``reach``) under a heavy-tailed prior (:func:`_alpha_grid`).
@@ -40,8 +42,8 @@ from phasefilter.model.promp import InteractionProMP
 FloatArray = NDArray[np.float64]
 
 #: Core nodes per task. With the log spacing 35 nodes (gaps of 6-8 % in alpha on the toy
-#: tasks) kept the constant-speed phase coverage of the 25 quantile nodes (0.922 against
-#: 0.900); 25 log-spaced nodes gave 0.856.
+#: tasks) kept the constant-speed phase coverage of the 25 quantile nodes (0.911 against
+#: 0.900, ``experiments.calibration``); 25 log-spaced nodes gave 0.856.
 DEFAULT_N_ALPHA = 35
 DEFAULT_WIDEN = 1.5
 SPACINGS = ("log", "quantile")

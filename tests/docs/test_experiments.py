@@ -55,9 +55,12 @@ def test_fig5(tmp_path):
 
 def test_alpha_samples(tmp_path):
     rows = table_rows(load("alpha_samples").main(["--quick", "--out", str(tmp_path)]))
-    assert [r[0] for r in rows] == ["2", "5", "25"]
-    assert all(np.isfinite(first_number(r[1])) for r in rows)
-    assert first_number(rows[-1][2]) < first_number(rows[0][2])  # alpha error falls with A
+    assert [(r[0], r[1]) for r in rows] == [
+        (spacing, size) for spacing in ("log", "quantile") for size in ("2", "5", "25")
+    ]
+    assert all(np.isfinite(first_number(r[2])) for r in rows)
+    for first, last in ((rows[0], rows[2]), (rows[3], rows[5])):  # alpha error falls with A
+        assert first_number(last[3]) < first_number(first[3])
 
 
 def test_timing(tmp_path):
