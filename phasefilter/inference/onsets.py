@@ -50,6 +50,9 @@ DEFAULT_ALIGNED = 0.5
 #: Slots whose best hypothesis is this far (nats) below their task's best are dropped.
 DEFAULT_PRUNE = 15.0
 #: Most onset slots a task keeps (the heaviest); the waiting hypothesis is not counted.
+#: Tried 4 (``experiments.latent_onset``): the update at rest fell from 6.8 to 4.7 ms
+#: median, but the phase coverage on clocks started 0.2-3 s early fell from 0.88 to 0.48
+#: (the right onset was evicted before the movement told the slots apart).
 MAX_SLOTS = 8
 #: Most slots spawned by one sample (after a long gap only the latest onsets are kept; the
 #: older ones predict the end pose long since, like the latest of them).
