@@ -135,6 +135,19 @@ def assembly_data(seed: int = 0) -> dict:
     return make_assembly_dataset(seed)
 
 
+#: Seed of the toy tasks' demonstrations every toy-task experiment fits its library on.
+TOY_SEED = 12345
+
+
+def toy_library(**fit: Any) -> Any:
+    """``TaskLibrary.fit`` on the seeded toy tasks (``phasefilter.sim.synthetic``), ``fit``
+    passed on (e.g. ``obs_noise``)."""
+    import phasefilter as pf
+    from phasefilter.sim.synthetic import make_toy_dataset
+
+    return pf.TaskLibrary.fit(make_toy_dataset(np.random.default_rng(TOY_SEED)), **fit)
+
+
 def pyplot() -> Any:
     """matplotlib.pyplot on the Agg backend."""
     import matplotlib

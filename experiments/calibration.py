@@ -15,14 +15,10 @@ Run: ``python -m experiments.calibration [--quick] [--n-jobs 2]``.
 
 from __future__ import annotations
 
-import numpy as np
-
-import phasefilter as pf
-from experiments._common import markdown_table, parallel_map, parser, write_result
+from experiments._common import markdown_table, parallel_map, parser, toy_library, write_result
 from experiments.harness.coverage import CASES, measure_coverage
 from phasefilter.inference import estimator_names
 from phasefilter.sim.observe import MOCAP_NOISE
-from phasefilter.sim.synthetic import make_toy_dataset
 
 #: (label, method, options): every estimator with its defaults, and the grid's latent onset.
 METHODS = tuple((m, m, {}) for m in estimator_names()) + (
@@ -46,7 +42,7 @@ def main(argv: list[str] | None = None) -> str:
     )
     args = p.parse_args(argv)
     noise = {} if args.defaults else {"obs_noise": MOCAP_NOISE}
-    library = pf.TaskLibrary.fit(make_toy_dataset(np.random.default_rng(12345)), **noise)
+    library = toy_library(**noise)
     n = 3 if args.quick else args.trials
     jobs = [(library, m, c, n, args.seed + 1) for m in METHODS for c in CASES]
     results = parallel_map(run, jobs, args.n_jobs, "cases")

@@ -18,10 +18,10 @@ import warnings
 import numpy as np
 
 import phasefilter as pf
-from experiments._common import markdown_table, parser, write_result
+from experiments._common import markdown_table, parser, toy_library, write_result
 from phasefilter.inference.onsets import DEFAULT_STEP
 from phasefilter.sim.observe import MOCAP_NOISE
-from phasefilter.sim.synthetic import delay_onset, make_toy_dataset, toy_trial
+from phasefilter.sim.synthetic import delay_onset, toy_trial
 
 CHECKS = (0.3, 0.6, 0.9)
 STEP = 2  # every 2nd sample of 50 Hz
@@ -65,9 +65,7 @@ def main(argv: list[str] | None = None) -> str:
     p = parser(__doc__)
     p.add_argument("--streams", type=int, default=20, help="streams per case")
     args = p.parse_args(argv)
-    library = pf.TaskLibrary.fit(
-        make_toy_dataset(np.random.default_rng(12345)), obs_noise=MOCAP_NOISE
-    )
+    library = toy_library(obs_noise=MOCAP_NOISE)
     n = 3 if args.quick else args.streams
     rows = []
     for at_rest in (False, True):

@@ -24,10 +24,9 @@ from __future__ import annotations
 import numpy as np
 
 import phasefilter as pf
-from experiments._common import markdown_table, parser, write_result
+from experiments._common import markdown_table, parser, toy_library, write_result
 from experiments.harness.sessions import compare_with_filter, smooth_streams
 from phasefilter.sim.observe import MOCAP_NOISE
-from phasefilter.sim.synthetic import make_toy_dataset
 
 
 def main(argv: list[str] | None = None) -> str:
@@ -36,9 +35,7 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("--sessions", type=int, default=20)
     p.add_argument("--streams", type=int, default=50, help="sessions of the streaming case")
     args = p.parse_args(argv)
-    library = pf.TaskLibrary.fit(
-        make_toy_dataset(np.random.default_rng(12345)), obs_noise=MOCAP_NOISE
-    )
+    library = toy_library(obs_noise=MOCAP_NOISE)
     n = 3 if args.quick else args.sessions
     rows = []
     for method in ("batch", "fixed-lag"):

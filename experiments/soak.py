@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 
 import phasefilter as pf
-from experiments._common import markdown_table, parser, write_result
+from experiments._common import markdown_table, parser, toy_library, write_result
 from phasefilter.inference import estimator_names
 from phasefilter.sim.observe import MOCAP_NOISE, MocapModel
-from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
+from phasefilter.sim.synthetic import toy_trial
 
 METHODS = estimator_names()
 
@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("--samples", type=int, default=100_000, help="samples per method")
     args = p.parse_args(argv)
     n = 1500 if args.quick else args.samples
-    library = pf.TaskLibrary.fit(make_toy_dataset(np.random.default_rng(12345)))
+    library = toy_library()
     rows = []
     for stream, label in ((trial_stream, "trials"), (one_session_stream, "one session")):
         for method in METHODS:
