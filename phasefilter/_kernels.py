@@ -54,8 +54,11 @@ def reference_update(
     residual: FloatArray,
     r_diag: FloatArray,
     out: tuple[FloatArray, FloatArray] | None = None,
+    source: NDArray[np.intp] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The numpy form of :func:`structured_update` (same arguments and results)."""
+    if source is not None:
+        mean, cov = mean[source], cov[source]
     H = structured_rows(lead, psi, offsets, mean.shape[1])
     N = psi.shape[1]
     L = lead.shape[2]
@@ -77,8 +80,11 @@ def _compiled() -> Any:
         return None
 
     @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-    def kernel(mean, cov, lead, psi, offsets, residual, r_diag, out_mean, out_cov, loglik, d2):
-        B, n = mean.shape
+    def kernel(
+        mean, cov, source, lead, psi, offsets, residual, r_diag, out_mean, out_cov, loglik, d2
+    ):
+        B = source.shape[0]
+        n = mean.shape[1]
         m = offsets.shape[0]
         L = lead.shape[2]
         N = psi.shape[1]
@@ -89,7 +95,7 @@ def _compiled() -> Any:
         white = np.empty(m)
         zero = np.zeros(n)
         for b in range(B):
-            C = cov[b]
+            C = cov[source[b]]
             p = psi[b]
             # HC[r] = lead[b, r] @ C[:L] + p @ C[offset_r : offset_r + N]
             for r in range(m):
@@ -145,8 +151,9 @@ def _compiled() -> Any:
                     for k in range(r):
                         acc -= chol[r, k] * U[k, j]
                     U[r, j] = acc / chol[r, r]
+            src_mean = mean[source[b]]
             for j in range(n):
-                acc = mean[b, j]
+                acc = src_mean[j]
                 for r in range(m):
                     acc += U[r, j] * white[r]
                 out_mean[b, j] = acc
@@ -202,13 +209,15 @@ def structured_update(
     r_diag: FloatArray,
     out: tuple[FloatArray, FloatArray] | None = None,
     d2: FloatArray | None = None,
+    source: NDArray[np.intp] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """One Kalman step of each of B Gaussians on m observed components (structure above).
 
     Parameters
     ----------
-    mean : array, shape (B, n)
-    cov : array, shape (B, n, n), symmetric
+    mean : array, shape (B_in, n)
+    cov : array, shape (B_in, n, n), symmetric
+        The Gaussians before the sample (``B_in = B`` unless ``source`` is given).
     lead : array, shape (B, m, L)
         Dense part of each row on the first L states (L may be 0).
     psi : array, shape (B, N)
@@ -225,6 +234,10 @@ def structured_update(
         Filled with each Gaussian's squared innovation distance ``v^T S^-1 v`` (what the
         outlier gate tests, :func:`phasefilter.inference.robust.innovation_distance`), which
         the update computes anyway.
+    source : array of int, shape (B,), optional
+        Row ``b`` of the result updates the input's Gaussian ``source[b]`` (default: row
+        ``b``). A bank that spawns or drops hypotheses passes the rows it keeps and copies,
+        and the update gathers them as it reads: no copy of the (B, n, n) stack first.
 
     Returns
     -------
@@ -236,11 +249,18 @@ def structured_update(
         if d2 is not None:
             from phasefilter.inference.robust import innovation_distance
 
-            d2[:] = innovation_distance(cov, lead, psi, offsets, residual, r_diag)
-        return reference_update(mean, cov, lead, psi, offsets, residual, r_diag, out)
+            picked = cov if source is None else cov[source]
+            d2[:] = innovation_distance(picked, lead, psi, offsets, residual, r_diag)
+        return reference_update(mean, cov, lead, psi, offsets, residual, r_diag, out, source)
+    B = mean.shape[0] if source is None else len(source)
+    if source is None:
+        source = np.arange(B)
+    elif B and not 0 <= int(np.min(source)) <= int(np.max(source)) < mean.shape[0]:
+        raise ValueError(f"Expected source rows in [0, {mean.shape[0]}), got {source}")
+    n = mean.shape[1]
     if out is None:
-        out = (np.empty_like(mean), np.empty_like(cov))
-    loglik = np.empty(mean.shape[0])
+        out = (np.empty((B, n)), np.empty((B, n, n)))
+    loglik = np.empty(B)
 
     def arg(x: Any, dtype: Any = np.float64) -> Any:
         # one compiled signature: C-contiguous and writable (a read-only array copies)
@@ -256,6 +276,7 @@ def structured_update(
     ok = kernel(
         arg(mean),
         arg(cov),
+        arg(source, np.int64),
         arg(lead),
         arg(psi),
         arg(offsets, np.int64),
@@ -264,8 +285,8 @@ def structured_update(
         out[0],
         out[1],
         loglik,
-        np.empty(mean.shape[0]) if d2 is None else d2,
+        np.empty(B) if d2 is None else d2,
     )
     if not ok:  # let the reference raise its clear error
-        return reference_update(mean, cov, lead, psi, offsets, residual, r_diag)
+        return reference_update(mean, cov, lead, psi, offsets, residual, r_diag, None, source)
     return out[0], out[1], loglik

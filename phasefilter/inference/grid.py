@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from phasefilter import _repr
 from phasefilter._kernels import warm_up
 from phasefilter._linalg import mixture_robot_mean
-from phasefilter._validation import check_choice
+from phasefilter._validation import check_choice, check_int
 from phasefilter.inference.alpha_grid import (
     DEFAULT_N_ALPHA,
     DEFAULT_REACH,
@@ -52,6 +52,7 @@ from phasefilter.inference.onsets import (
     DEFAULT_PRUNE,
     GridHypotheses,
     OnsetPrior,
+    concatenate,
     initial_hypotheses,
     marginal_over_onsets,
     spawn_rows,
@@ -59,6 +60,15 @@ from phasefilter.inference.onsets import (
 )
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
+from phasefilter.inference.slot_refinement import (
+    SLOT_NODES,
+    Seed,
+    SlotReplay,
+    coarse_log_prior,
+    coarse_nodes,
+    replay,
+    slots_to_refine,
+)
 from phasefilter.model.correlation import timing_weight
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
@@ -99,6 +109,9 @@ class GridFilterState:
         Task, alpha node, onset and prior mass of every row.
     next_onset : float
         The next onset lattice point to spawn a slot at (s; ``inf``: none).
+    replay : SlotReplay, optional
+        The seeds of the coarse onset slots and the samples since
+        (:mod:`phasefilter.inference.slot_refinement`); None: every slot is full.
     """
 
     mean: FloatArray
@@ -111,6 +124,7 @@ class GridFilterState:
     t_seen: float = -np.inf
     hypotheses: GridHypotheses | None = None
     next_onset: float = np.inf
+    replay: SlotReplay | None = None
 
     def __repr__(self) -> str:
         return _repr.state(self, "n_hypotheses")
@@ -157,6 +171,10 @@ class GridBank:
         Prior probability that the clock starts at the onset (1: no latent onset).
     prune : float
         Onset slots this many nats below their task's best are dropped (``inf``: never).
+    slot_nodes : int
+        Alpha nodes of a late onset slot until the data turn to it; it then becomes the
+        full grid, exactly (:mod:`phasefilter.inference.slot_refinement`). ``n_alpha`` or
+        more: every slot full from its onset.
 
     Attributes
     ----------
@@ -184,6 +202,7 @@ class GridBank:
         "aligned",
         "prune",
         "spacing",
+        "slot_nodes",
     )
 
     def __init__(
@@ -199,6 +218,7 @@ class GridBank:
         aligned: float = DEFAULT_ALIGNED,
         prune: float = DEFAULT_PRUNE,
         spacing: str = DEFAULT_SPACING,
+        slot_nodes: int = SLOT_NODES,
     ) -> None:
         self.models = tuple(models)
         self._maps: dict[int, tuple[GridFilterState, Any]] = {}  # see _full_map
@@ -216,6 +236,10 @@ class GridBank:
         self.rate = self._rates.reshape(-1)
         #: Each task's residual correlation time (its model's ``noise_time``, s).
         self._noise_time = np.array([m.noise_time for m in self.models])
+        #: The alpha nodes (and their prior log masses) of a coarse onset slot.
+        self._nodes = coarse_nodes(self.n_alpha, check_int(slot_nodes, "slot_nodes", minimum=2))
+        self._nodes_log_prior = coarse_log_prior(self.log_prior, self._nodes)
+        self._coarse = self.onset_prior.latent and self._nodes.size < self.n_alpha
         p = np.exp(self.log_prior)
         #: Each task's alpha prior mean and variance over its grid (the waiting hypotheses').
         self._alpha_prior = np.stack(
@@ -246,31 +270,138 @@ class GridBank:
         mean, cov = self._mean0[hyp.task], self._cov0[hyp.task]
         timing = np.zeros(hyp.size) if self._noise_time.any() else None
         next_onset = self.onset_prior.step if self.onset_prior.latent else np.inf
+        replay = SlotReplay() if self._coarse else None
         return GridFilterState(
-            mean, cov, np.zeros(hyp.size), 0, 0.0, 0, timing, -np.inf, hyp, next_onset
+            mean, cov, np.zeros(hyp.size), 0, 0.0, 0, timing, -np.inf, hyp, next_onset, replay
         )
 
     def predict(self, state: GridFilterState, t: float) -> GridFilterState:
-        """The weights are constant in time: the time moves, and onsets passed get slots."""
-        if t >= state.next_onset:
+        """The weights are constant in time: the time moves, and onsets passed get slots.
+
+        Slots and waiting hypotheses the last sample ruled out are dropped first
+        (:func:`~phasefilter.inference.onsets.surviving_rows`).
+        """
+        hyp, rows, next_onset, slots = self._plan(state, t)
+        if rows is None:
+            return state if t == state.t else dataclasses.replace(state, t=t)
+        return dataclasses.replace(
+            state,
+            mean=state.mean[rows],
+            cov=state.cov[rows],
+            loglik=state.loglik[rows],
+            timing=None if state.timing is None else state.timing[rows],
+            t=t,
+            hypotheses=hyp,
+            next_onset=next_onset,
+            replay=slots,
+        )
+
+    def _plan(
+        self, state: GridFilterState, t: float
+    ) -> tuple[GridHypotheses, NDArray[np.intp] | None, float, SlotReplay | None]:
+        """The hypotheses at ``t``, the state's row each continues, the next onset, the seeds.
+
+        Drops what the state's evidence ruled out, then spawns the slots of the onsets the
+        clock passed (coarse ones keep their seed); ``rows`` is None when nothing changes.
+        The update gathers the rows as it reads the covariances, so neither step copies
+        the (B, n, n) stack.
+        """
+        hyp, next_onset, slots = state.hypotheses, state.next_onset, state.replay
+        rows = None
+        if self.onset_prior.latent:  # otherwise a task is one slot, which always stays
+            rows = surviving_rows(hyp, state.within + hyp.log_mass, self.onset_prior.prune)
+        if rows is not None:
+            hyp = hyp.take(rows)
+            if slots is not None:
+                slots = slots.keeping(hyp.slot)
+            if not (hyp.node < 0).any():
+                next_onset = np.inf  # no task waits: no more slots
+        if t >= next_onset:
+            n_before = hyp.size
+            nodes = (self._nodes, self._nodes_log_prior) if self._coarse else (None, None)
             hyp, source, next_onset = spawn_rows(
-                state.hypotheses, state.next_onset, t, self.onset_prior, self._rates, self.log_prior
+                hyp, next_onset, t, self.onset_prior, self._rates, self.log_prior, *nodes
             )
-            rows = np.concatenate([np.arange(state.loglik.size), source])
-            timing = None if state.timing is None else state.timing[rows]
-            return dataclasses.replace(
-                state,
-                mean=state.mean[rows],
-                cov=state.cov[rows],
-                loglik=state.loglik[rows],
-                timing=timing,
-                t=t,
-                hypotheses=hyp,
-                next_onset=next_onset,
+            kept = np.arange(state.loglik.size) if rows is None else rows
+            if slots is not None:
+                slots = slots.adding(self._seeds(state, hyp, n_before, kept[source], slots))
+            rows = np.concatenate([kept, kept[source]])
+        return hyp, rows, next_onset, slots
+
+    def _seeds(
+        self,
+        state: GridFilterState,
+        hyp: GridHypotheses,
+        n_before: int,
+        source: NDArray[np.intp],
+        slots: SlotReplay,
+    ) -> dict[int, Seed]:
+        """The seeds of the coarse slots just spawned (rows ``n_before`` on of ``hyp``)."""
+        seeds = {}
+        for g in range(0, hyp.size - n_before, self._nodes.size):
+            h, src = n_before + g, int(source[g])
+            k = int(hyp.task[h])
+            seeds[int(hyp.slot[h])] = Seed(
+                k,
+                float(hyp.onset[h]),
+                float(hyp.log_mass[h] - self._nodes_log_prior[k, 0]),
+                state.mean[src].copy(),
+                state.cov[src].copy(),
+                float(state.loglik[src]),
+                None if state.timing is None else float(state.timing[src]),
+                slots.n_next,
             )
-        if t == state.t:
+        return seeds
+
+    def _refined(self, state: GridFilterState) -> GridFilterState:
+        """``state`` with the coarse slots the data now turn to made full (replayed)."""
+        hyp, slots = state.hypotheses, state.replay
+        joint = state.within + hyp.log_mass
+        wanted = slots_to_refine(hyp.slot, hyp.task, hyp.node < 0, joint, slots.seeds, self.n_tasks)
+        if not wanted:
             return state
-        return dataclasses.replace(state, t=t)
+        keep = np.flatnonzero(~np.isin(hyp.slot, wanted))
+        parts = [(state.mean[keep], state.cov[keep], state.loglik[keep], state.timing)]
+        if state.timing is not None:
+            parts[0] = (*parts[0][:3], state.timing[keep])
+        new_hyp = [hyp.take(keep)]
+        A = self.n_alpha
+        for s in wanted:
+            seed = slots.seeds[s]
+            k = seed.task
+            parts.append(
+                replay(
+                    seed,
+                    slots.samples,
+                    self.basis,
+                    self._rates[k],
+                    self._noise[k],
+                    float(self._noise_time[k]),
+                )
+            )
+            new_hyp.append(
+                GridHypotheses(
+                    np.full(A, k),
+                    np.arange(A),
+                    np.full(A, seed.onset),
+                    self._rates[k].copy(),
+                    seed.log_onset + self.log_prior[k],
+                    np.full(A, s),
+                )
+            )
+        merged = new_hyp[0]
+        for extra in new_hyp[1:]:
+            merged = concatenate(merged, extra)
+        timing = None if state.timing is None else np.concatenate([p[3] for p in parts])
+        return dataclasses.replace(
+            state,
+            mean=np.concatenate([p[0] for p in parts]),
+            cov=np.concatenate([p[1] for p in parts]),
+            loglik=np.concatenate([p[2] for p in parts]),
+            timing=timing,
+            hypotheses=merged,
+            replay=slots.without(wanted),
+        )
 
     def update(
         self,
@@ -288,11 +419,10 @@ class GridBank:
         y : array, shape (n_human,)
             NaN marks occluded components; an all-NaN sample only moves the time.
         """
-        state = self.predict(state, t)
         observed = ~np.isnan(y)
         if not observed.any():
-            return state
-        hyp = state.hypotheses
+            return self.predict(state, t)
+        hyp, rows, next_onset, slots = self._plan(state, t)
         # the update computes every hypothesis' innovation distance; the gate reads it
         # (the update is thrown away for an outlier)
         d2 = np.empty(hyp.size)
@@ -305,44 +435,35 @@ class GridBank:
             t - hyp.onset,
             y,
             d2,
+            rows,
         )
-        joint = state.within + hyp.log_mass  # the heaviest hypotheses judge
+        loglik, timing = state.loglik, state.timing
+        if rows is not None:
+            loglik = loglik[rows]
+            timing = None if timing is None else timing[rows]
+        joint = (loglik if timing is None else timing) + hyp.log_mass  # the heaviest judge
         if screen(self.gate, d2, joint, hyp.task, int(observed.sum()))[0]:
+            state = self.predict(state, t)
             return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
-        timing = state.timing
         if timing is not None:
             noise_time = self._noise_time[hyp.task]
             timing = timing + timing_weight(t - state.t_seen, noise_time) * increment
+        if slots is not None:
+            slots = slots.logged(t, y, t - state.t_seen)
         new = GridFilterState(
             mean,
             cov,
-            state.loglik + increment,
+            loglik + increment,
             state.n_observed + int(observed.sum()),
             t,
             state.n_outliers,
             timing,
             t,
             hyp,
-            state.next_onset,
+            next_onset,
+            slots,
         )
-        return self._pruned(new)
-
-    def _pruned(self, state: GridFilterState) -> GridFilterState:
-        """The state without the hypotheses that no longer matter."""
-        hyp = state.hypotheses
-        rows = surviving_rows(hyp, state.within + hyp.log_mass, self.onset_prior.prune)
-        if rows is None:
-            return state
-        kept = hyp.take(rows)
-        return dataclasses.replace(
-            state,
-            mean=state.mean[rows],
-            cov=state.cov[rows],
-            loglik=state.loglik[rows],
-            timing=None if state.timing is None else state.timing[rows],
-            hypotheses=kept,
-            next_onset=state.next_onset if (kept.node < 0).any() else np.inf,
-        )
+        return self._refined(new) if slots is not None and slots.seeds else new
 
     # ---------------------------------------------------------------- beliefs
     def _rows(self, state: GridFilterState, k: int) -> NDArray[np.intp]:
@@ -440,15 +561,17 @@ class GridBank:
         for s in np.unique(hyp.slot[rows]):
             r = rows[hyp.slot[rows] == s]
             if hyp.node[r[0]] < 0:  # waiting: every alpha, from now on
+                nodes = np.arange(self.n_alpha)
                 values = np.full(self.n_alpha, within[r[0]])
                 mass = within[r[0]] + hyp.log_mass[r[0]]
                 onset, labels = state.t, np.full(self.n_alpha, r[0])
             else:
                 r = r[np.argsort(hyp.node[r])]
+                nodes = hyp.node[r]  # every node, or a coarse slot's few
                 values = within[r]
                 mass = _logsumexp(values + hyp.log_mass[r])
                 onset, labels = float(hyp.onset[r[0]]), r
-            pm, node = PhaseMap.from_grid(self.alphas[k], values + lpd, duration)
+            pm, node = PhaseMap.from_grid(self.alphas[k, nodes], values + lpd[nodes], duration)
             parts.append((pm, labels[node], onset, mass))
         log_w = log_normalize(np.array([p[3] for p in parts]))
         # a slot stands for the onsets of its lattice cell: spread evenly over it (the

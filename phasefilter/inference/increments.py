@@ -34,6 +34,7 @@ def grid_step(
     t: float | FloatArray,
     y: FloatArray,
     d2: FloatArray | None = None,
+    source: NDArray[np.intp] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """One sample's Kalman update of every grid hypothesis' human-weight Gaussian.
 
@@ -42,14 +43,17 @@ def grid_step(
     basis : callable, ``basis(z) -> psi`` of shape (B, N)
     rate : array, shape (B,)
         Phase rate ``alpha / D_nom`` of each hypothesis (1/s).
-    mean : array, shape (B, n_human * n_basis)
-    cov : array, shape (B, n_human * n_basis, n_human * n_basis)
+    mean : array, shape (B_in, n_human * n_basis)
+    cov : array, shape (B_in, n_human * n_basis, n_human * n_basis)
+        The Gaussians before the sample (``B_in = B`` unless ``source`` is given).
     noise_var : array, shape (B, n_human)
     t : float, or array shape (B,) (a sample per hypothesis)
     y : array, shape (n_human,), or (B, n_human) with the same components observed in
         every row (NaN = not observed; some component observed)
     d2 : array, shape (B,), optional
         Filled with the innovation distances (see :func:`structured_update`).
+    source : array of int, shape (B,), optional
+        Hypothesis ``b`` continues the input's Gaussian ``source[b]`` (default: ``b``).
 
     Returns
     -------
@@ -59,12 +63,13 @@ def grid_step(
     dofs = np.flatnonzero(~np.isnan(y if y.ndim == 1 else y[0]))
     psi = basis(rate * t)  # (B, N)
     n_basis = psi.shape[1]
-    blocks = mean.reshape(mean.shape[0], -1, n_basis)[:, dofs, :]  # (B, m, N)
+    picked = mean if source is None else mean[source]
+    blocks = picked.reshape(picked.shape[0], -1, n_basis)[:, dofs, :]  # (B, m, N)
     observed = y[..., dofs] if y.ndim == 2 else y[dofs][None, :]
     residual = observed - np.einsum("bn,bmn->bm", psi, blocks)
     no_lead = np.empty((psi.shape[0], dofs.size, 0))
     return structured_update(
-        mean, cov, no_lead, psi, dofs * n_basis, residual, noise_var[:, dofs], d2=d2
+        mean, cov, no_lead, psi, dofs * n_basis, residual, noise_var[:, dofs], d2=d2, source=source
     )
 
 

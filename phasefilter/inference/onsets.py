@@ -194,6 +194,8 @@ def spawn_rows(
     prior: OnsetPrior,
     rates: FloatArray,
     log_prior: FloatArray,
+    nodes: IntArray | None = None,
+    nodes_log_prior: FloatArray | None = None,
 ) -> tuple[GridHypotheses, IntArray, float]:
     """The slots whose onsets the clock passed up to ``t``, split off the waiting hypotheses.
 
@@ -206,6 +208,11 @@ def spawn_rows(
         The clock now (s), ``>= next_onset``.
     prior : OnsetPrior
     rates, log_prior : arrays, shape (n_tasks, n_alpha)
+    nodes : array of int, shape (n_nodes,), optional
+        The alpha nodes a new slot holds (default: all); see
+        :mod:`phasefilter.inference.slot_refinement`.
+    nodes_log_prior : array, shape (n_tasks, n_nodes), optional
+        Their prior log masses (each node's share of the grid; required with ``nodes``).
 
     Returns
     -------
@@ -224,16 +231,20 @@ def spawn_rows(
     keep = onsets[-MAX_SPAWN:]  # the older ones' mass is left out (renormalised away)
     first = n_passed - keep.size
     log_h, log_stay = prior.log_hazard
-    A = rates.shape[1]
+    if nodes is None:
+        nodes, nodes_log_prior = np.arange(rates.shape[1]), log_prior
+    A = nodes.size
     tasks = hyp.task[waiting]
     # (waiting w, onset o, node i), row-major
     n_w, n_o = waiting.size, keep.size
     source = np.repeat(waiting, n_o * A)
     task = np.repeat(tasks, n_o * A)
-    node = np.tile(np.arange(A), n_w * n_o)
+    position = np.tile(np.arange(A), n_w * n_o)
+    node = nodes[position]
     onset = np.tile(np.repeat(keep, A), n_w)
     steps_before = np.tile(np.repeat(first + np.arange(n_o), A), n_w)
-    log_mass = hyp.log_mass[source] + steps_before * log_stay + log_h + log_prior[task, node]
+    log_onset = hyp.log_mass[source] + steps_before * log_stay + log_h
+    log_mass = log_onset + nodes_log_prior[task, position]
     slot = hyp.slot.max() + 1 + np.repeat(np.arange(n_w * n_o), A)
     new = GridHypotheses(task, node, onset, rates[task, node], log_mass, slot)
     reduced = hyp.log_mass.copy()

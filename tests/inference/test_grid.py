@@ -219,12 +219,18 @@ def _rest_then_trial(task, delay, seed, step=2):
     return t, y + rng.normal(0.0, MOCAP_NOISE, y.shape), phase, trial
 
 
-@pytest.mark.parametrize("tau", [0.0, 0.3])
-def test_latent_onset_without_pruning_is_the_grid_over_shifted_clocks(library, tau):
+@pytest.mark.parametrize(("tau", "slot_nodes"), [(0.0, 9), (0.3, 9), (0.0, 4), (0.3, 4)])
+def test_latent_onset_without_pruning_is_the_grid_over_shifted_clocks(library, tau, slot_nodes):
     """Each onset slot is the onset-free grid run on the clock ``t - t_0``; the waiting
     hypothesis is that grid with the onset never reached; the prior masses are the
-    lattice's change-point prior and sum to one."""
+    lattice's change-point prior and sum to one.
+
+    With coarse late slots (``slot_nodes`` < 9) a slot still coarse holds exactly the full
+    slot's Gaussians at its few nodes, each with the prior mass of its nearest nodes, and a
+    refined slot is exactly the full slot (it was replayed from its seed).
+    """
     from phasefilter.inference import GridBank
+    from phasefilter.inference.slot_refinement import coarse_log_prior, coarse_nodes
 
     models = tuple(replace(library[n], noise_time=tau) for n in library.names)
     t, y, _, _ = _rest_then_trial("plate_handover", 0.25, seed=3, step=3)
@@ -232,7 +238,9 @@ def test_latent_onset_without_pruning_is_the_grid_over_shifted_clocks(library, t
     y[4, 1] = np.nan
     step, mean, aligned = 0.1, 0.8, 0.4
     opts = {"n_alpha": 9, "gate": 0.0, "prune": np.inf}
-    grid = GridBank(models, onset_step=step, onset_mean=mean, aligned=aligned, **opts)
+    grid = GridBank(
+        models, onset_step=step, onset_mean=mean, aligned=aligned, slot_nodes=slot_nodes, **opts
+    )
     plain = GridBank(models, onset_step=0.0, **opts)
     state = grid.init()
     for tj, yj in zip(t, y, strict=True):
@@ -240,7 +248,13 @@ def test_latent_onset_without_pruning_is_the_grid_over_shifted_clocks(library, t
     hyp, A = state.hypotheses, 9
     log_h, log_stay = np.log(-np.expm1(-step / mean)), -step / mean
     n_slots = 8
-    assert hyp.size == len(models) * (n_slots * A + 1)
+    nodes = coarse_nodes(A, slot_nodes)
+    coarse_prior = coarse_log_prior(plain.log_prior, nodes)
+    sizes = np.bincount(np.unique(hyp.slot, return_inverse=True)[1])
+    if slot_nodes >= A:
+        assert hyp.size == len(models) * (n_slots * A + 1)
+    else:
+        assert (sizes == nodes.size).sum() >= len(models)  # late slots still coarse
     for k in range(len(models)):
         rows = np.flatnonzero(hyp.task == k)
         np.testing.assert_allclose(special.logsumexp(hyp.log_mass[rows]), 0.0, atol=1e-12)
@@ -256,11 +270,13 @@ def test_latent_onset_without_pruning_is_the_grid_over_shifted_clocks(library, t
             else:
                 ours = rows[(hyp.node[rows] >= 0) & np.isclose(hyp.onset[rows], t0)]
                 ours = ours[np.argsort(hyp.node[ours])]
-                theirs = k * A + np.arange(A)
+                theirs = k * A + hyp.node[ours]
                 onset_mass = (
                     np.log(aligned) if m == 0 else (np.log1p(-aligned) + (m - 1) * log_stay + log_h)
                 )
-                mass = onset_mass + plain.log_prior[k]
+                full = ours.size == A
+                assert full or (m > 0 and np.array_equal(hyp.node[ours], nodes))
+                mass = onset_mass + (plain.log_prior[k] if full else coarse_prior[k])
             np.testing.assert_allclose(state.loglik[ours], ref.loglik[theirs], atol=1e-9)
             np.testing.assert_allclose(state.mean[ours], ref.mean[theirs], atol=1e-9)
             np.testing.assert_allclose(state.cov[ours], ref.cov[theirs], atol=1e-9)
@@ -312,8 +328,57 @@ def test_a_stream_started_at_rest_finds_its_onset(library, delay, seed):
     assert abs(other.value - truth) / other.std > abs(z.value - truth) / z.std
 
 
+def test_a_refined_slot_is_exactly_the_full_slot(library):
+    """Rest, then a movement: the slots near the true onset are refined, and every refined
+    slot equals the one a grid of full slots holds (no pruning, so both keep the same onsets);
+    the latest onsets stay coarse."""
+    from phasefilter.inference import GridBank
+
+    t, y, _, _ = _rest_then_trial("screw_handover", 0.8, seed=5, step=2)
+    t, y = t[t < 2.0], y[t < 2.0]
+    opts = {"onset_step": 0.1, "gate": 0.0, "prune": np.inf}
+    coarse, full = (
+        GridBank(tuple(library[n] for n in library.names), **opts),
+        GridBank(tuple(library[n] for n in library.names), slot_nodes=100, **opts),
+    )
+    a, b = coarse.init(), full.init()
+    for tj, yj in zip(t, y, strict=True):
+        a, b = coarse.update(a, tj, yj), full.update(b, tj, yj)
+    k = library.names.index("screw_handover")
+    slot_size = {}
+    for s in np.unique(a.hypotheses.slot):
+        slot_size[s] = int((a.hypotheses.slot == s).sum())
+    refined = [
+        s
+        for s, n in slot_size.items()
+        if n == coarse.n_alpha and a.hypotheses.onset[np.flatnonzero(a.hypotheses.slot == s)[0]] > 0
+    ]
+    assert refined and any(n < coarse.n_alpha and n > 1 for n in slot_size.values())
+    onsets_refined = set()
+    for s in refined:
+        ours = np.flatnonzero(a.hypotheses.slot == s)
+        ours = ours[np.argsort(a.hypotheses.node[ours])]
+        task, onset = a.hypotheses.task[ours[0]], a.hypotheses.onset[ours[0]]
+        onsets_refined.add((int(task), round(float(onset), 3)))
+        hb = b.hypotheses
+        theirs = np.flatnonzero((hb.task == task) & np.isclose(hb.onset, onset) & (hb.node >= 0))
+        theirs = theirs[np.argsort(hb.node[theirs])]
+        np.testing.assert_allclose(a.loglik[ours], b.loglik[theirs], atol=1e-9)
+        if a.timing is not None:
+            np.testing.assert_allclose(a.timing[ours], b.timing[theirs], atol=1e-9)
+        np.testing.assert_allclose(a.mean[ours], b.mean[theirs], atol=1e-9)
+        np.testing.assert_allclose(a.cov[ours], b.cov[theirs], atol=1e-9)
+        np.testing.assert_allclose(a.hypotheses.log_mass[ours], hb.log_mass[theirs], atol=1e-12)
+    # the movement began at 0.8 s: the true task's slots there were refined
+    assert {(k, 0.7), (k, 0.8)} & onsets_refined or {(k, 0.9)} & onsets_refined
+    # and the beliefs agree closely (the coarse slots left hold little mass)
+    pa, pb = coarse.phase_map(a, k), full.phase_map(b, k)
+    (za, sa), (zb, sb) = pa.phase(float(t[-1])), pb.phase(float(t[-1]))
+    assert abs(za - zb) < 0.25 * sb and sa == pytest.approx(sb, rel=0.25)
+
+
 def test_the_hypothesis_count_stays_bounded_at_rest_and_shrinks_in_motion(library):
-    from phasefilter.inference.onsets import DEFAULT_STEP, MAX_SLOTS
+    from phasefilter.inference.onsets import DEFAULT_STEP, MAX_SLOTS, MAX_SPAWN
 
     t, y, _, trial = _rest_then_trial("hold_screwdriver", 5.0, seed=8, step=3)
     online = pf.OnlineFilter(library, "grid", onset_step=DEFAULT_STEP)
@@ -322,13 +387,14 @@ def test_the_hypothesis_count_stays_bounded_at_rest_and_shrinks_in_motion(librar
     for tj, yj in zip(t, y, strict=True):
         online.update(tj, yj)
         counts.append(online.state.loglik.size)
-        assert counts[-1] <= K * (MAX_SLOTS * A + 1)
+        # the kept slots and the one this sample spawned (ranked at the next sample)
+        assert counts[-1] <= K * ((MAX_SLOTS + 1) * A + 1)
         assert np.isfinite(online.state.loglik).all()
     assert max(counts) > K * A  # the onsets were hypotheses
     assert counts[-1] <= max(counts) // 2  # and the movement settled most of them
     # a one-hour gap spawns a bounded number of slots and stays finite
     belief = online.update(t[-1] + 3600.0, y[-1])
-    assert online.state.loglik.size <= K * (MAX_SLOTS * A + 1)
+    assert online.state.loglik.size <= K * ((MAX_SLOTS + MAX_SPAWN) * A + 1)
     assert np.isfinite(belief.log_probabilities).all()
 
 

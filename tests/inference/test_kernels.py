@@ -50,6 +50,26 @@ def test_kernel_equals_reference(L, dofs):
         assert got[2][b] == pytest.approx(ll, abs=1e-10)
 
 
+@pytest.mark.parametrize("L", [0, 2])
+def test_gathered_rows_equal_the_update_of_a_gathered_copy(L):
+    rng = np.random.default_rng(6 + L)
+    mean, cov, lead, psi, offsets, residual, r_diag = _problem(rng, 5, 3, 4, L, [0, 2])
+    source = np.array([4, 0, 0, 2])  # drops rows 1 and 3, copies row 0
+    rows = (lead[: source.size], psi[: source.size], offsets)
+    rest = (residual[: source.size], r_diag[: source.size])
+    d2, d2_ref = np.empty(source.size), np.empty(source.size)
+    got = _kernels.structured_update(mean, cov, *rows, *rest, d2=d2, source=source)
+    want = _kernels.structured_update(mean[source], cov[source], *rows, *rest, d2=d2_ref)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(d2, d2_ref)
+    ref = _kernels.reference_update(mean, cov, *rows, *rest, source=source)
+    for a, b in zip(got, ref, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10 * max(1.0, np.abs(b).max()))
+    with pytest.raises(ValueError, match="source rows"):
+        _kernels.structured_update(mean, cov, *rows, *rest, source=np.array([0, 1, 2, 5]))
+
+
 def test_kernel_writes_into_the_buffers_and_leaves_the_input():
     rng = np.random.default_rng(4)
     args = _problem(rng, B=4, P=2, N=5, L=0, dofs=[1])

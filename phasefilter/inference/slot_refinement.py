@@ -1,0 +1,241 @@
+"""Late onset slots start coarse, and are made the full grid, exactly, when the data turn to them.
+
+With a latent onset (:mod:`phasefilter.inference.onsets`) a stream at rest keeps up to
+``MAX_SLOTS`` onset slots per task. With every alpha node in each, a sample at rest cost
+about eight times the onset-free grid's (6.5 ms against 0.8 ms for 3 tasks x 35 nodes). Yet
+while the person rests, the samples say next to nothing about the speed of a movement that
+has not begun. So a late slot is spawned with ``SLOT_NODES`` nodes of its task's grid
+(:func:`coarse_nodes`: evenly spread, both edges included; each carries the prior mass of
+the fine nodes nearest to it, :func:`coarse_log_prior`), and becomes the full grid as soon
+as it matters: when its best hypothesis outweighs its task's waiting one and lies within
+``REFINE_NATS`` of the task's best (:func:`slots_to_refine`).
+
+The refinement is exact, not an interpolation. A slot's Gaussians are a function of the
+waiting Gaussian it was copied from and of the samples since its onset, so the copy (its
+:class:`Seed`) and those samples are kept (:class:`SlotReplay`) and replayed through every
+node (:func:`replay`). A refined slot equals, to rounding, the slot that the full grid would
+have held since its onset (``tests/inference/test_grid.py``). Only a slot still coarse is an
+approximation: its alpha posterior is sampled at fewer nodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter.inference.increments import grid_step
+from phasefilter.model.correlation import timing_weight
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+#: Alpha nodes of a late slot until it is refined. Measured by ``experiments.latent_onset``
+#: (clocks started 0.2-3 s early, 3 tasks x 35 nodes); see the README for the numbers.
+SLOT_NODES = 7
+#: A coarse slot whose best hypothesis comes this close (nats) to its task's best, and
+#: outweighs the task's waiting hypothesis, is refined. A coarse slot can miss the peak of
+#: a sharp alpha likelihood by a few nats (its nodes are about 6 fine cells apart), so this
+#: is wider than that, and narrower than the onsets' pruning (15 nats).
+REFINE_NATS = 8.0
+
+
+def coarse_nodes(n_alpha: int, n_nodes: int) -> IntArray:
+    """``n_nodes`` indices evenly spread over ``0 .. n_alpha - 1``, both ends included."""
+    if n_nodes >= n_alpha:
+        return np.arange(n_alpha)
+    return np.unique(np.round(np.linspace(0, n_alpha - 1, max(n_nodes, 2))).astype(np.intp))
+
+
+def coarse_log_prior(log_prior: FloatArray, nodes: IntArray) -> FloatArray:
+    """The prior log mass each coarse node carries: its nearest fine nodes', summed.
+
+    Parameters
+    ----------
+    log_prior : array, shape (n_tasks, n_alpha)
+        The grids' prior log masses.
+    nodes : array of int, shape (n_nodes,)
+
+    Returns
+    -------
+    array, shape (n_tasks, n_nodes)
+        Per task the masses sum to the grid's.
+    """
+    fine = np.arange(log_prior.shape[1])
+    nearest = np.argmin(np.abs(fine[:, None] - nodes[None, :]), axis=1)  # ties: the lower
+    out = np.full((log_prior.shape[0], nodes.size), -np.inf)
+    for j in range(nodes.size):
+        group = log_prior[:, nearest == j]
+        top = group.max(axis=1)
+        out[:, j] = top + np.log(np.exp(group - top[:, None]).sum(axis=1))
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class Seed:
+    """What a coarse slot was copied from: its task's waiting hypothesis at its onset.
+
+    Attributes
+    ----------
+    task : int
+    onset : float
+        The slot's onset (s on the stream's clock).
+    log_onset : float
+        The prior log mass of the onset (without the alpha node's).
+    mean : array, shape (n,)
+    cov : array, shape (n, n)
+    loglik : float
+    timing : float or None
+        The waiting hypothesis' evidence (and tempered evidence) then.
+    first : int
+        Index of the first sample the slot took (``SlotReplay.n_next`` at its spawn).
+    """
+
+    task: int
+    onset: float
+    log_onset: float
+    mean: FloatArray
+    cov: FloatArray
+    loglik: float
+    timing: float | None
+    first: int
+
+
+@dataclass(frozen=True, slots=True)
+class SlotReplay:
+    """The seeds of a grid state's coarse slots and the samples they took since.
+
+    Attributes
+    ----------
+    seeds : mapping of slot id to Seed
+        Never modified: a state that changes them holds a new mapping.
+    samples : tuple of (index, t, y, dt)
+        The accepted samples from the oldest seed's first on: their index, time (s), the
+        sample (shape (n_human,), NaN = not observed) and the time since the sample before
+        (the tempering weight's argument, :func:`phasefilter.model.correlation.timing_weight`).
+    n_next : int
+        Index the next accepted sample gets.
+    """
+
+    seeds: Mapping[int, Seed] = dataclasses.field(default_factory=dict)
+    samples: tuple[tuple[int, float, FloatArray, float], ...] = ()
+    n_next: int = 0
+
+    def keeping(self, slots: IntArray) -> SlotReplay:
+        """Without the seeds of slots not in ``slots`` (pruned or refined)."""
+        alive = set(slots.tolist())
+        if all(s in alive for s in self.seeds):
+            return self
+        seeds = {s: seed for s, seed in self.seeds.items() if s in alive}
+        return dataclasses.replace(self, seeds=seeds)._trimmed()
+
+    def without(self, slots: list[int]) -> SlotReplay:
+        """Without the seeds of ``slots`` (refined)."""
+        seeds = {s: seed for s, seed in self.seeds.items() if s not in slots}
+        return dataclasses.replace(self, seeds=seeds)._trimmed()
+
+    def adding(self, new: Mapping[int, Seed]) -> SlotReplay:
+        """With the seeds of newly spawned coarse slots."""
+        return dataclasses.replace(self, seeds={**self.seeds, **new}) if new else self
+
+    def logged(self, t: float, y: FloatArray, dt: float) -> SlotReplay:
+        """After one more accepted sample (kept only while a coarse slot may replay it)."""
+        samples = (*self.samples, (self.n_next, t, y, dt)) if self.seeds else ()
+        return SlotReplay(self.seeds, samples, self.n_next + 1)
+
+    def _trimmed(self) -> SlotReplay:
+        if not self.seeds:
+            return dataclasses.replace(self, samples=())
+        first = min(seed.first for seed in self.seeds.values())
+        drop = 0
+        while drop < len(self.samples) and self.samples[drop][0] < first:
+            drop += 1
+        return dataclasses.replace(self, samples=self.samples[drop:]) if drop else self
+
+
+def replay(
+    seed: Seed,
+    samples: tuple[tuple[int, float, FloatArray, float], ...],
+    basis: Callable[[FloatArray], FloatArray],
+    rates: FloatArray,
+    noise_var: FloatArray,
+    noise_time: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
+    """The slot ``seed`` began at every node of ``rates``, after the samples since its onset.
+
+    Parameters
+    ----------
+    seed : Seed
+    samples : the :attr:`SlotReplay.samples` (those before ``seed.first`` are skipped)
+    basis : callable, ``basis(z) -> psi`` of shape (B, N)
+    rates : array, shape (n_alpha,)
+        The task's phase rates (1/s).
+    noise_var : array, shape (n_human,)
+        The task's observation noise variances.
+    noise_time : float
+        The task's residual correlation time (s).
+
+    Returns
+    -------
+    mean (n_alpha, n), cov (n_alpha, n, n), loglik (n_alpha,), timing (n_alpha,) or None
+    """
+    A = rates.size
+    mean, cov = seed.mean[None, :], seed.cov[None, :, :]
+    source: IntArray | None = np.zeros(A, np.intp)  # every node starts from the seed
+    loglik = np.full(A, seed.loglik)
+    timing = None if seed.timing is None else np.full(A, seed.timing)
+    noise = np.broadcast_to(noise_var, (A, noise_var.size))
+    for index, t, y, dt in samples:
+        if index < seed.first:
+            continue
+        mean, cov, increment = grid_step(
+            basis, rates, mean, cov, noise, t - seed.onset, y, None, source
+        )
+        source = None
+        loglik = loglik + increment
+        if timing is not None:
+            timing = timing + timing_weight(dt, noise_time) * increment
+    if source is not None:  # no sample since the onset
+        mean, cov = np.repeat(mean, A, axis=0), np.repeat(cov, A, axis=0)
+    return mean, cov, loglik, timing
+
+
+def slots_to_refine(
+    slot: IntArray,
+    task: IntArray,
+    waiting: NDArray[np.bool_],
+    joint: FloatArray,
+    coarse: Mapping[int, Seed],
+    n_tasks: int,
+) -> list[int]:
+    """The coarse slots the data now turn to (see the module's description).
+
+    Parameters
+    ----------
+    slot, task : arrays of int, shape (n_hypotheses,)
+    waiting : array of bool, shape (n_hypotheses,)
+        The waiting hypotheses.
+    joint : array, shape (n_hypotheses,)
+        Ranking weight within the task (evidence plus prior log mass).
+    coarse : mapping of slot id to Seed
+        The slots still coarse.
+    n_tasks : int
+    """
+    if not coarse:
+        return []
+    task_best = np.full(n_tasks, -np.inf)
+    np.maximum.at(task_best, task, joint)
+    task_waiting = np.full(n_tasks, -np.inf)
+    np.maximum.at(task_waiting, task[waiting], joint[waiting])
+    ids = np.fromiter(coarse, np.intp, len(coarse))
+    member = np.isin(slot, ids)
+    order = np.argsort(ids)
+    position = order[np.searchsorted(ids, slot[member], sorter=order)]
+    best = np.full(ids.size, -np.inf)
+    np.maximum.at(best, position, joint[member])
+    k = np.array([coarse[int(s)].task for s in ids])
+    wanted = (best >= task_waiting[k]) & (best >= task_best[k] - REFINE_NATS)
+    return [int(s) for s in ids[wanted]]
