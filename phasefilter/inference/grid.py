@@ -135,6 +135,30 @@ class GridFilterState:
         return self.loglik if self.timing is None else self.timing
 
 
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """What a grid state becomes at the next time, before that sample is taken.
+
+    Attributes
+    ----------
+    hypotheses : GridHypotheses
+        The main rows (kept, then spawned), then every refined slot's full rows.
+    rows : array of int, or None
+        The state's row each main row continues (None: every row as it is, nothing new).
+    next_onset : float
+    replay : SlotReplay or None
+        The coarse slots' seeds, refined ones removed and spawned ones added.
+    refined : list of Seed
+        The coarse slots to refine, in the order of their rows.
+    """
+
+    hypotheses: GridHypotheses
+    rows: NDArray[np.intp] | None
+    next_onset: float
+    replay: SlotReplay | None
+    refined: list[Seed]
+
+
 @register
 class GridBank:
     """The paper's alpha grid, recursive, onset latent: ``OnlineFilter(library, "grid")``.
@@ -278,44 +302,60 @@ class GridBank:
     def predict(self, state: GridFilterState, t: float) -> GridFilterState:
         """The weights are constant in time: the time moves, and onsets passed get slots.
 
-        Slots and waiting hypotheses the last sample ruled out are dropped first
-        (:func:`~phasefilter.inference.onsets.surviving_rows`).
+        What the last sample decided is carried out first: slots and waiting hypotheses
+        it ruled out are dropped (:func:`~phasefilter.inference.onsets.surviving_rows`),
+        coarse slots it turned to are refined
+        (:mod:`phasefilter.inference.slot_refinement`).
         """
-        hyp, rows, next_onset, slots = self._plan(state, t)
-        if rows is None:
+        plan = self._plan(state, t)
+        if plan.rows is None:
             return state if t == state.t else dataclasses.replace(state, t=t)
+        parts = [(state.mean, state.cov, state.loglik, state.timing)]
+        parts[0] = tuple(None if x is None else x[plan.rows] for x in parts[0])
+        parts += [self._replayed(seed, state.replay) for seed in plan.refined]
+        timing = None if state.timing is None else np.concatenate([p[3] for p in parts])
         return dataclasses.replace(
             state,
-            mean=state.mean[rows],
-            cov=state.cov[rows],
-            loglik=state.loglik[rows],
-            timing=None if state.timing is None else state.timing[rows],
+            mean=np.concatenate([p[0] for p in parts]),
+            cov=np.concatenate([p[1] for p in parts]),
+            loglik=np.concatenate([p[2] for p in parts]),
+            timing=timing,
             t=t,
-            hypotheses=hyp,
-            next_onset=next_onset,
-            replay=slots,
+            hypotheses=plan.hypotheses,
+            next_onset=plan.next_onset,
+            replay=plan.replay,
         )
 
-    def _plan(
-        self, state: GridFilterState, t: float
-    ) -> tuple[GridHypotheses, NDArray[np.intp] | None, float, SlotReplay | None]:
-        """The hypotheses at ``t``, the state's row each continues, the next onset, the seeds.
+    def _plan(self, state: GridFilterState, t: float) -> _Plan:
+        """What the state becomes at ``t``, from what its evidence decided (see :class:`_Plan`).
 
-        Drops what the state's evidence ruled out, then spawns the slots of the onsets the
-        clock passed (coarse ones keep their seed); ``rows`` is None when nothing changes.
-        The update gathers the rows as it reads the covariances, so neither step copies
-        the (B, n, n) stack.
+        Drops the slots the evidence ruled out, takes the coarse slots it turned to out of
+        the main rows (they are replayed full and go last), then spawns the slots of the
+        onsets the clock passed (coarse ones keep their seed). The update gathers the
+        main rows as it reads the covariances, so none of this copies the (B, n, n) stack.
         """
         hyp, next_onset, slots = state.hypotheses, state.next_onset, state.replay
+        joint = state.within + hyp.log_mass
         rows = None
         if self.onset_prior.latent:  # otherwise a task is one slot, which always stays
-            rows = surviving_rows(hyp, state.within + hyp.log_mass, self.onset_prior.prune)
+            rows = surviving_rows(hyp, joint, self.onset_prior.prune)
         if rows is not None:
-            hyp = hyp.take(rows)
+            hyp, joint = hyp.take(rows), joint[rows]
             if slots is not None:
                 slots = slots.keeping(hyp.slot)
             if not (hyp.node < 0).any():
                 next_onset = np.inf  # no task waits: no more slots
+        refined: list[Seed] = []
+        if slots is not None and slots.seeds:
+            wanted = slots_to_refine(
+                hyp.slot, hyp.task, hyp.node < 0, joint, slots.seeds, self.n_tasks
+            )
+            if wanted:
+                keep = np.flatnonzero(~np.isin(hyp.slot, wanted))
+                rows = keep if rows is None else rows[keep]
+                hyp = hyp.take(keep)
+                refined = [slots.seeds[s] for s in wanted]
+                slots = slots.without(wanted)
         if t >= next_onset:
             n_before = hyp.size
             nodes = (self._nodes, self._nodes_log_prior) if self._coarse else (None, None)
@@ -326,7 +366,9 @@ class GridBank:
             if slots is not None:
                 slots = slots.adding(self._seeds(state, hyp, n_before, kept[source], slots))
             rows = np.concatenate([kept, kept[source]])
-        return hyp, rows, next_onset, slots
+        for seed in refined:
+            hyp = concatenate(hyp, self._full_slot(seed))
+        return _Plan(hyp, rows, next_onset, slots, refined)
 
     def _seeds(
         self,
@@ -342,6 +384,7 @@ class GridBank:
             h, src = n_before + g, int(source[g])
             k = int(hyp.task[h])
             seeds[int(hyp.slot[h])] = Seed(
+                int(hyp.slot[h]),
                 k,
                 float(hyp.onset[h]),
                 float(hyp.log_mass[h] - self._nodes_log_prior[k, 0]),
@@ -353,54 +396,30 @@ class GridBank:
             )
         return seeds
 
-    def _refined(self, state: GridFilterState) -> GridFilterState:
-        """``state`` with the coarse slots the data now turn to made full (replayed)."""
-        hyp, slots = state.hypotheses, state.replay
-        joint = state.within + hyp.log_mass
-        wanted = slots_to_refine(hyp.slot, hyp.task, hyp.node < 0, joint, slots.seeds, self.n_tasks)
-        if not wanted:
-            return state
-        keep = np.flatnonzero(~np.isin(hyp.slot, wanted))
-        parts = [(state.mean[keep], state.cov[keep], state.loglik[keep], state.timing)]
-        if state.timing is not None:
-            parts[0] = (*parts[0][:3], state.timing[keep])
-        new_hyp = [hyp.take(keep)]
-        A = self.n_alpha
-        for s in wanted:
-            seed = slots.seeds[s]
-            k = seed.task
-            parts.append(
-                replay(
-                    seed,
-                    slots.samples,
-                    self.basis,
-                    self._rates[k],
-                    self._noise[k],
-                    float(self._noise_time[k]),
-                )
-            )
-            new_hyp.append(
-                GridHypotheses(
-                    np.full(A, k),
-                    np.arange(A),
-                    np.full(A, seed.onset),
-                    self._rates[k].copy(),
-                    seed.log_onset + self.log_prior[k],
-                    np.full(A, s),
-                )
-            )
-        merged = new_hyp[0]
-        for extra in new_hyp[1:]:
-            merged = concatenate(merged, extra)
-        timing = None if state.timing is None else np.concatenate([p[3] for p in parts])
-        return dataclasses.replace(
-            state,
-            mean=np.concatenate([p[0] for p in parts]),
-            cov=np.concatenate([p[1] for p in parts]),
-            loglik=np.concatenate([p[2] for p in parts]),
-            timing=timing,
-            hypotheses=merged,
-            replay=slots.without(wanted),
+    def _full_slot(self, seed: Seed) -> GridHypotheses:
+        """The hypotheses of ``seed``'s slot at every alpha node."""
+        A, k = self.n_alpha, seed.task
+        return GridHypotheses(
+            np.full(A, k),
+            np.arange(A),
+            np.full(A, seed.onset),
+            self._rates[k].copy(),
+            seed.log_onset + self.log_prior[k],
+            np.full(A, seed.slot),
+        )
+
+    def _replayed(
+        self, seed: Seed, slots: SlotReplay
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
+        """The full slot of ``seed`` after the samples ``slots`` logged."""
+        k = seed.task
+        return replay(
+            seed,
+            slots.samples,
+            self.basis,
+            self._rates[k],
+            self._noise[k],
+            float(self._noise_time[k]),
         )
 
     def update(
@@ -422,48 +441,68 @@ class GridBank:
         observed = ~np.isnan(y)
         if not observed.any():
             return self.predict(state, t)
-        hyp, rows, next_onset, slots = self._plan(state, t)
-        # the update computes every hypothesis' innovation distance; the gate reads it
-        # (the update is thrown away for an outlier)
-        d2 = np.empty(hyp.size)
-        mean, cov, increment = grid_step(
-            self.basis,
-            hyp.rate,
-            state.mean,
-            state.cov,
-            self._noise[hyp.task],
-            t - hyp.onset,
-            y,
-            d2,
-            rows,
-        )
-        loglik, timing = state.loglik, state.timing
-        if rows is not None:
-            loglik = loglik[rows]
-            timing = None if timing is None else timing[rows]
-        joint = (loglik if timing is None else timing) + hyp.log_mass  # the heaviest judge
+        plan = self._plan(state, t)
+        hyp = plan.hypotheses
+        B, n = hyp.size, state.mean.shape[1]
+        n_main = B - self.n_alpha * len(plan.refined)
+        # one output buffer: the main rows are gathered from the state as the update reads
+        # them, each refined slot is replayed and then takes this sample into its segment
+        mean, cov = np.empty((B, n)), np.empty((B, n, n))
+        increment, d2 = np.empty(B), np.empty(B)
+        noise, elapsed = self._noise[hyp.task], t - hyp.onset
+        loglik, timing = [state.loglik], [state.timing]
+        if plan.rows is not None:
+            loglik = [state.loglik[plan.rows]]
+            timing = [None if state.timing is None else state.timing[plan.rows]]
+        segments = [(slice(0, n_main), state.mean, state.cov, plan.rows)]
+        for i, seed in enumerate(plan.refined):
+            m0, c0, ll0, tm0 = self._replayed(seed, state.replay)
+            start = n_main + i * self.n_alpha
+            segments.append((slice(start, start + self.n_alpha), m0, c0, None))
+            loglik.append(ll0)
+            timing.append(tm0)
+        for seg, m0, c0, source in segments:
+            # the update computes every hypothesis' innovation distance; the gate reads it
+            # (the update is thrown away for an outlier)
+            increment[seg] = grid_step(
+                self.basis,
+                hyp.rate[seg],
+                m0,
+                c0,
+                noise[seg],
+                elapsed[seg],
+                y,
+                d2[seg],
+                source,
+                (mean[seg], cov[seg]),
+            )[2]
+        before = np.concatenate(loglik) if len(loglik) > 1 else loglik[0]
+        timing_before = None
+        if state.timing is not None:
+            timing_before = np.concatenate(timing) if len(timing) > 1 else timing[0]
+        joint = (before if timing_before is None else timing_before) + hyp.log_mass
         if screen(self.gate, d2, joint, hyp.task, int(observed.sum()))[0]:
-            state = self.predict(state, t)
+            state = self.predict(state, t)  # the heaviest hypotheses judged it an outlier
             return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
-        if timing is not None:
+        if timing_before is not None:
             noise_time = self._noise_time[hyp.task]
-            timing = timing + timing_weight(t - state.t_seen, noise_time) * increment
+            timing_before = timing_before + timing_weight(t - state.t_seen, noise_time) * increment
+        slots = plan.replay
         if slots is not None:
             slots = slots.logged(t, y, t - state.t_seen)
-        new = GridFilterState(
+        return GridFilterState(
             mean,
             cov,
-            loglik + increment,
+            before + increment,
             state.n_observed + int(observed.sum()),
             t,
             state.n_outliers,
-            timing,
+            timing_before,
             t,
             hyp,
-            next_onset,
+            plan.next_onset,
             slots,
         )
-        return self._refined(new) if slots is not None and slots.seeds else new
 
     # ---------------------------------------------------------------- beliefs
     def _rows(self, state: GridFilterState, k: int) -> NDArray[np.intp]:

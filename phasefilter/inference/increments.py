@@ -35,6 +35,8 @@ def grid_step(
     y: FloatArray,
     d2: FloatArray | None = None,
     source: NDArray[np.intp] | None = None,
+    out: tuple[FloatArray, FloatArray] | None = None,
+    psi: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """One sample's Kalman update of every grid hypothesis' human-weight Gaussian.
 
@@ -54,6 +56,10 @@ def grid_step(
         Filled with the innovation distances (see :func:`structured_update`).
     source : array of int, shape (B,), optional
         Hypothesis ``b`` continues the input's Gaussian ``source[b]`` (default: ``b``).
+    out : (array (B, n), array (B, n, n)), optional
+        Buffers for the updated Gaussians (C-contiguous, not aliasing the input).
+    psi : array, shape (B, N), optional
+        ``basis(rate * t)``, when the caller has it already.
 
     Returns
     -------
@@ -61,7 +67,8 @@ def grid_step(
         The updated Gaussians and each one's predictive log-likelihood of ``y``, (B,).
     """
     dofs = np.flatnonzero(~np.isnan(y if y.ndim == 1 else y[0]))
-    psi = basis(rate * t)  # (B, N)
+    if psi is None:
+        psi = basis(rate * t)  # (B, N)
     n_basis = psi.shape[1]
     picked = mean if source is None else mean[source]
     blocks = picked.reshape(picked.shape[0], -1, n_basis)[:, dofs, :]  # (B, m, N)
@@ -69,7 +76,16 @@ def grid_step(
     residual = observed - np.einsum("bn,bmn->bm", psi, blocks)
     no_lead = np.empty((psi.shape[0], dofs.size, 0))
     return structured_update(
-        mean, cov, no_lead, psi, dofs * n_basis, residual, noise_var[:, dofs], d2=d2, source=source
+        mean,
+        cov,
+        no_lead,
+        psi,
+        dofs * n_basis,
+        residual,
+        noise_var[:, dofs],
+        d2=d2,
+        source=source,
+        out=out,
     )
 
 

@@ -36,6 +36,10 @@ IntArray = NDArray[np.intp]
 #: Alpha nodes of a late slot until it is refined. Measured by ``experiments.latent_onset``
 #: (clocks started 0.2-3 s early, 3 tasks x 35 nodes); see the README for the numbers.
 SLOT_NODES = 7
+#: Most slots refined by one sample (the heaviest first; the others wait for the next): at
+#: a movement's start every task's recent onsets qualify at once, and replaying them all in
+#: one sample took up to 50 ms.
+MAX_REFINE = 3
 #: A coarse slot whose best hypothesis comes this close (nats) to its task's best, and
 #: outweighs the task's waiting hypothesis, is refined. A coarse slot can miss the peak of
 #: a sharp alpha likelihood by a few nats (its nodes are about 6 fine cells apart), so this
@@ -80,6 +84,8 @@ class Seed:
 
     Attributes
     ----------
+    slot : int
+        The slot's id (:attr:`phasefilter.inference.onsets.GridHypotheses.slot`).
     task : int
     onset : float
         The slot's onset (s on the stream's clock).
@@ -94,6 +100,7 @@ class Seed:
         Index of the first sample the slot took (``SlotReplay.n_next`` at its spawn).
     """
 
+    slot: int
     task: int
     onset: float
     log_onset: float
@@ -188,11 +195,12 @@ def replay(
     loglik = np.full(A, seed.loglik)
     timing = None if seed.timing is None else np.full(A, seed.timing)
     noise = np.broadcast_to(noise_var, (A, noise_var.size))
-    for index, t, y, dt in samples:
-        if index < seed.first:
-            continue
+    taken = [s for s in samples if s[0] >= seed.first]
+    if taken:  # every sample's basis rows at once, (n_taken, A, N)
+        psi = basis(rates[None, :] * (np.array([s[1] for s in taken]) - seed.onset)[:, None])
+    for j, (_, t, y, dt) in enumerate(taken):
         mean, cov, increment = grid_step(
-            basis, rates, mean, cov, noise, t - seed.onset, y, None, source
+            basis, rates, mean, cov, noise, t - seed.onset, y, None, source, None, psi[j]
         )
         source = None
         loglik = loglik + increment
@@ -237,5 +245,6 @@ def slots_to_refine(
     best = np.full(ids.size, -np.inf)
     np.maximum.at(best, position, joint[member])
     k = np.array([coarse[int(s)].task for s in ids])
-    wanted = (best >= task_waiting[k]) & (best >= task_best[k] - REFINE_NATS)
-    return [int(s) for s in ids[wanted]]
+    wanted = np.flatnonzero((best >= task_waiting[k]) & (best >= task_best[k] - REFINE_NATS))
+    heaviest = wanted[np.argsort(-(best[wanted] - task_best[k[wanted]]), kind="stable")]
+    return [int(s) for s in ids[heaviest[:MAX_REFINE]]]
