@@ -7,8 +7,9 @@ phase (and alpha) inside the belief's +-2 std (honest: about 0.95), and the mean
 onset 0.3-0.8 s after the clock starts, and the streaming case (warps up to 0.8, every 3rd
 sample, 10 % dropped frames and occlusion bursts, every second clock started 0.3-0.6 s
 early; see :mod:`experiments.harness.coverage`), and people 1.25-1.6x slower or faster than
-every demonstration ("beyond"). Besides every registered method with its defaults, the grid
-with its latent onset (``onset_step=0.1``, not the default).
+every demonstration ("beyond"). Besides every registered method with its defaults (the grid's
+onset latent, ``onset_step=0.1``), the paper's grid, whose clock starts at the onset
+(``onset_step=0``).
 
 Run: ``python -m experiments.calibration [--quick] [--n-jobs 2]``.
 """
@@ -20,9 +21,9 @@ from experiments.harness.coverage import CASES, measure_coverage
 from phasefilter.inference import estimator_names
 from phasefilter.sim.observe import MOCAP_NOISE
 
-#: (label, method, options): every estimator with its defaults, and the grid's latent onset.
+#: (label, method, options): every estimator with its defaults, and the paper's grid.
 METHODS = tuple((m, m, {}) for m in estimator_names()) + (
-    ("grid, onset_step=0.1", "grid", {"onset_step": 0.1}),
+    ("grid, onset_step=0", "grid", {"onset_step": 0.0}),
 )
 
 

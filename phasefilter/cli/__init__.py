@@ -59,6 +59,17 @@ def _add_grid(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_onset_step(parser: argparse.ArgumentParser) -> None:
+    """The grid's latent onset (an online filter's option)."""
+    parser.add_argument(
+        "--onset-step",
+        type=float,
+        default=None,
+        help="grid: onset lattice step (s) for a stream that may start at rest (default 0.1); "
+        "0: the clock starts at the movement's onset (the paper's grid)",
+    )
+
+
 def _add_force(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--force", action="store_true", help="replace existing output files (never an input)"
@@ -169,6 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("-o", "--out", required=True, help="output name: writes OUT.csv and OUT.png")
     _add_force(fl)
     _add_grid(fl)
+    _add_onset_step(fl)
     fl.add_argument("--method", choices=estimator_names(), default=DEFAULT_METHOD)
     fl.add_argument(
         "--mcap",
@@ -234,6 +246,7 @@ def _add_live(sub: Any) -> None:
     sv.add_argument("--markers", default=None, help="LSL marker stream: a marker starts a trial")
     sv.add_argument("--method", choices=estimator_names(), default=DEFAULT_METHOD)
     _add_grid(sv)
+    _add_onset_step(sv)
     sv.add_argument("--obs-noise", type=float, default=None, help="sensor noise std of the stream")
     sv.add_argument("--onset", choices=("detect", "first"), default="detect")
     sv.add_argument(

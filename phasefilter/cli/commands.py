@@ -175,9 +175,10 @@ def filter_(args: argparse.Namespace) -> int:
     check_session(library, session)
     if session.n_samples == 0:
         raise UsageError(f"{args.session} has no samples: nothing to filter")
-    online = OnlineFilter(
-        library, args.method, record=True, obs_noise=args.obs_noise, **grid_options(args)
-    )
+    options = grid_options(args)
+    if args.onset_step is not None:
+        options["onset_step"] = args.onset_step
+    online = OnlineFilter(library, args.method, record=True, obs_noise=args.obs_noise, **options)
     robot = []
     for t, y in tqdm(zip(session.t, session.y, strict=True), total=session.t.size, unit="sample"):
         belief = online.update(t, y)

@@ -70,6 +70,7 @@ def serve(args: argparse.Namespace) -> int:
         "widen": args.widen,
         "reach": args.reach,
         "spacing": args.spacing,
+        "onset_step": args.onset_step,
     }
     service = Service(
         library,

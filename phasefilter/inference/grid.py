@@ -7,9 +7,11 @@ hypothesis' running total; by the chain rule this equals the batch
 (``onset_step=0``). All hypotheses are updated as one batch. The robot blocks are recovered
 on demand from the prior cross-covariance.
 
-With ``onset_step > 0`` the onset is latent (:mod:`phasefilter.inference.onsets`): a
-stream may start with the person at rest, and per task a waiting hypothesis hands its mass
-to slots of alpha hypotheses as the clock passes each possible onset.
+By default the onset is latent (``onset_step=0.1``, :mod:`phasefilter.inference.onsets`):
+a stream may start with the person at rest, and per task a waiting hypothesis hands its
+mass to slots of alpha hypotheses as the clock passes each possible onset. Late slots start
+with a few alpha nodes and are made full, exactly, when the data turn to them
+(:mod:`phasefilter.inference.slot_refinement`).
 
 The timing belief of a task is its alpha posterior made continuous between the grid nodes
 (:meth:`phasefilter.PhaseMap.from_grid`), per onset slot, so reported stds do not collapse
@@ -50,6 +52,7 @@ from phasefilter.inference.onsets import (
     DEFAULT_ALIGNED,
     DEFAULT_MEAN,
     DEFAULT_PRUNE,
+    DEFAULT_STEP,
     GridHypotheses,
     OnsetPrior,
     concatenate,
@@ -112,6 +115,10 @@ class GridFilterState:
     replay : SlotReplay, optional
         The seeds of the coarse onset slots and the samples since
         (:mod:`phasefilter.inference.slot_refinement`); None: every slot is full.
+    settled : bool
+        Whether the rows already are what the evidence decided (the slots it ruled out
+        dropped, those it turned to refined): true after :meth:`GridBank.predict`, so that
+        a prediction before an update changes nothing the update would not.
     """
 
     mean: FloatArray
@@ -125,6 +132,7 @@ class GridFilterState:
     hypotheses: GridHypotheses | None = None
     next_onset: float = np.inf
     replay: SlotReplay | None = None
+    settled: bool = False
 
     def __repr__(self) -> str:
         return _repr.state(self, "n_hypotheses")
@@ -183,12 +191,12 @@ class GridBank:
         Tail probability of the outlier gate (:mod:`phasefilter.inference.robust`); 0 or
         None: no gate. A gated sample leaves the state as it was.
     onset_step : float
-        Lattice step (s) of the latent onset (:mod:`phasefilter.inference.onsets`; 0.1 s
-        is ``DEFAULT_STEP`` there) for a stream that may start with the person at rest;
-        0 (the default): the clock starts at the movement's onset (the paper's grid, equal
-        to the batch :func:`phasefilter.phase_posterior`). Not the default yet: a stream
-        at rest keeps up to 8 onset slots of every alpha node alive, several times the
-        onset-free grid's work per sample (``experiments.latent_onset``).
+        Lattice step (s) of the latent onset (:mod:`phasefilter.inference.onsets`; the
+        default 0.1 s is ``DEFAULT_STEP`` there), for a stream that may start with the
+        person at rest. 0: the clock starts at the movement's onset (the paper's grid,
+        equal to the batch :func:`phasefilter.phase_posterior`, and about half the work per
+        sample). On a clock started early the onset-free grid is confidently wrong
+        (``experiments.latent_onset``: 5 % of phases within 2 stds, against 88 %).
     onset_mean : float
         Mean delay (s) of an onset after the clock's start, when it is not at the start.
     aligned : float
@@ -237,7 +245,7 @@ class GridBank:
         rule: str = "plugin",
         gate: float | None = DEFAULT_GATE,
         reach: float = DEFAULT_REACH,
-        onset_step: float = 0.0,
+        onset_step: float = DEFAULT_STEP,
         onset_mean: float = DEFAULT_MEAN,
         aligned: float = DEFAULT_ALIGNED,
         prune: float = DEFAULT_PRUNE,
@@ -324,6 +332,7 @@ class GridBank:
             hypotheses=plan.hypotheses,
             next_onset=plan.next_onset,
             replay=plan.replay,
+            settled=True,
         )
 
     def _plan(self, state: GridFilterState, t: float) -> _Plan:
@@ -337,7 +346,8 @@ class GridBank:
         hyp, next_onset, slots = state.hypotheses, state.next_onset, state.replay
         joint = state.within + hyp.log_mass
         rows = None
-        if self.onset_prior.latent:  # otherwise a task is one slot, which always stays
+        decide = self.onset_prior.latent and not state.settled  # a task is one slot otherwise
+        if decide:
             rows = surviving_rows(hyp, joint, self.onset_prior.prune)
         if rows is not None:
             hyp, joint = hyp.take(rows), joint[rows]
@@ -346,7 +356,7 @@ class GridBank:
             if not (hyp.node < 0).any():
                 next_onset = np.inf  # no task waits: no more slots
         refined: list[Seed] = []
-        if slots is not None and slots.seeds:
+        if decide and slots is not None and slots.seeds:
             wanted = slots_to_refine(
                 hyp.slot, hyp.task, hyp.node < 0, joint, slots.seeds, self.n_tasks
             )

@@ -132,6 +132,35 @@ def test_simulate_train_filter(tmp_path, capsys):
     assert len(messages[BELIEF_TOPIC]) == len(messages[ROBOT_TOPIC]) == len(rows) - 1
 
 
+def test_filter_takes_the_grids_onset_step(tmp_path, capsys):
+    """``--onset-step 0`` is the paper's grid (clock at the onset); the default is latent."""
+    data = tmp_path / "sim.csv"
+    assert main(["simulate", "-o", str(data), "--seed", "2"]) == 0
+    assert main(["train", str(data), "-o", str(tmp_path / "lib")]) == 0
+    library = pf.TaskLibrary.load(tmp_path / "lib.npz")
+    trial = read_demonstrations(data)["screw_handover"][1]
+    rest = np.repeat(trial.human[:1], 15, axis=0)  # the clock started 0.6 s early
+    t = np.concatenate([0.04 * np.arange(15), 0.6 + trial.t[::2]])
+    y = np.concatenate([rest, trial.human[::2]])
+    pf.Session(t, y).save(tmp_path / "session")
+    args = ["filter", str(tmp_path / "session.npz"), "--library", str(tmp_path / "lib.npz")]
+    for step, name in ((None, "latent"), (0.0, "paper")):
+        extra = [] if step is None else ["--onset-step", str(step)]
+        assert main([*args, "-o", str(tmp_path / name), *extra]) == 0
+        last = np.array(
+            (tmp_path / f"{name}.csv").read_text().splitlines()[-1].split(","), dtype=float
+        )
+        online = pf.OnlineFilter(library, **({} if step is None else {"onset_step": step}))
+        for tj, yj in zip(t, y, strict=True):
+            online.update(tj, yj)
+        robot = online.predict_robot_mean([t[-1]])[0]
+        np.testing.assert_allclose(last[-7:], robot, rtol=1e-5, atol=1e-6)
+    rows = [(tmp_path / f"{n}.csv").read_text().splitlines()[-1] for n in ("latent", "paper")]
+    assert rows[0] != rows[1]  # the early clock tells them apart
+    assert main([*args, "-o", str(tmp_path / "bad"), "--onset-step", "-1"]) == 2
+    assert "onset_step" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_experiment_command_runs_a_script(tmp_path, capsys):
     code = main(["experiment", "time_warp", "--quick", "--out", str(tmp_path)])

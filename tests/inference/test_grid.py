@@ -308,7 +308,7 @@ def test_a_stream_started_at_rest_finds_its_onset(library, delay, seed):
     t, y, phase, trial = _rest_then_trial(task, delay, seed)
     dt = float(t[1] - t[0])
     online = pf.OnlineFilter(library, "grid", onset_step=DEFAULT_STEP)
-    aligned = pf.OnlineFilter(library, "grid")
+    aligned = pf.OnlineFilter(library, "grid", onset_step=0.0)
     stop = int(np.searchsorted(t, delay + 0.6 * trial.duration))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the onset-free grid sees a slow person

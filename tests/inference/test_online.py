@@ -297,10 +297,15 @@ def test_filter_session_equals_online_filter(library, method):
     mean, cov = online.estimator.moments(online.state)
     np.testing.assert_allclose(result.filtered_mean[-1], mean, atol=1e-12)
     np.testing.assert_allclose(result.filtered_cov[-1], cov, atol=1e-12)
-    # predicted = the previous filtered state propagated in time (weights are static)
+    # predicted = the previous filtered state propagated in time (weights are static); the
+    # default grid's prediction also carries out what the last sample decided (it drops
+    # ruled-out onsets and refines coarse ones), so there it holds without the latent onset
     n_lead = len(result.state_names)
+    static = result
+    if method == "grid":
+        static = pf.filter_session(library, pf.Session(t, y), method, onset_step=0.0)
     np.testing.assert_allclose(
-        result.predicted_mean[1:, :, n_lead:], result.filtered_mean[:-1, :, n_lead:], atol=1e-12
+        static.predicted_mean[1:, :, n_lead:], static.filtered_mean[:-1, :, n_lead:], atol=1e-12
     )
     assert result.predicted_cov.shape == result.filtered_cov.shape == (15, 3) + cov.shape[1:]
     assert "FilterResult" in repr(result) and len(repr(result)) < 300

@@ -73,7 +73,8 @@ def test_batch_recognition_ignores_observation_order(sets, obs, seed):
 def test_recursive_grid_filter_equals_batch_recognition(sets, obs):
     library = _library(sets)
     t, y = obs
-    online = pf.OnlineFilter(library, "grid", gate=0.0)  # random data; the batch has no gate
+    # random data; the batch has no gate and starts its clock at the onset
+    online = pf.OnlineFilter(library, "grid", gate=0.0, onset_step=0.0)
     for tj, yj in zip(t, y, strict=True):
         belief = online.update(tj, yj)
     batch = library.recognize(t, y)

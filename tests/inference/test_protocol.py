@@ -131,7 +131,7 @@ def test_recognition_reads_as_the_grid_belief(library, toy_data):
     """Batch recognition and the recursive grid: the same posterior through one interface."""
     t, y = _stream(toy_data)
     rec = library.recognize(t, y)
-    online = pf.OnlineFilter(library, "grid")
+    online = pf.OnlineFilter(library, "grid", onset_step=0.0)  # the batch's clock
     for tj, yj in zip(t, y, strict=True):
         belief = online.update(tj, yj)
     t_query = np.linspace(0.0, 3.0, 7)
