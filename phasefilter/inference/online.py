@@ -231,7 +231,8 @@ class OnlineFilter:
         Parameters
         ----------
         t : float
-            Seconds since onset, >= 0 and not before the previous sample.
+            Seconds on the stream's clock, >= 0 and not before the previous sample: since the
+            movement's onset, or earlier for the default grid, whose onset is latent.
         y : array_like, shape (n_human,)
             NaN marks occluded components; an all-NaN sample advances time only.
 

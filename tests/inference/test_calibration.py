@@ -7,9 +7,11 @@ likelihood too sharp for the model's mismatch to new trials. On people 1.25-1.6x
 faster than every demonstration only the mixture is honest (0.911); the grid (0.856; 0.322
 on the paper's quantile nodes, 17-28 % apart out there) and the Kalman filter (0.700) are
 strict xfails. The grid at constant speed reaches 0.911 (0.900 on quantile nodes) with the
-tempered timing evidence of the default ``noise_time="auto"``. The xfails are strict so that
-a fix shows up here, and a separate floor catches regressions (before the estimator seam:
-0.42 and 0.71).
+tempered timing evidence of the default ``noise_time="auto"``, and with its latent onset
+(the default) 0.900 on late onsets. Its model has one speed per movement, so it is not
+honest on warped and streaming trials (0.489 / 0.589): strict xfails too, since it is the
+default estimator. The xfails are strict so that a fix shows up here, and a separate floor
+catches regressions (before the estimator seam: 0.42 and 0.71).
 """
 
 import numpy as np
@@ -22,6 +24,9 @@ CASES = [
     ("kalman", "constant"),
     ("kalman", "warped"),
     ("grid", "constant"),
+    ("grid", "onset"),
+    pytest.param("grid", "warped", marks=pytest.mark.xfail(strict=True, reason="0.489")),
+    pytest.param("grid", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.589")),
     pytest.param("kalman", "onset", marks=pytest.mark.xfail(strict=True, reason="0.878")),
     pytest.param("kalman", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.833")),
     ("mixture", "constant"),
@@ -68,10 +73,13 @@ def test_coverage_floor(coverage, method, case):
 
 @pytest.mark.parametrize("case", ["constant", "onset"])
 def test_the_grid_latent_onset_is_honest_on_clocks_started_early(coverage, case):
-    """``onset_step=0.1`` (not the default): the onset-free grid covers 0.24 on late onsets."""
-    result = coverage("grid", case, onset_step=0.1)
+    """The default latent onset against the paper's grid (``onset_step=0``): as honest at
+    constant speed, and honest on late onsets where the paper's grid covers 0.23."""
+    result, paper = coverage("grid", case), coverage("grid", case, onset_step=0.0)
     assert HONEST[0] <= result.phase_coverage <= HONEST[1]
-    assert result.phase_coverage > coverage("grid", case).phase_coverage - 0.02
+    assert result.phase_coverage > paper.phase_coverage - 0.02
+    if case == "onset":
+        assert paper.phase_coverage < 0.5
 
 
 def test_kalman_nees_within_its_95_percent_band(coverage):
