@@ -377,6 +377,23 @@ def test_a_refined_slot_is_exactly_the_full_slot(library):
     assert abs(za - zb) < 0.25 * sb and sa == pytest.approx(sb, rel=0.25)
 
 
+def test_a_long_rest_keeps_a_bounded_replay_log(library):
+    """A minute at rest at 50 Hz: the coarse slots' seeds and the samples kept for their
+    replay stay bounded (old onsets are ruled out or evicted)."""
+    from phasefilter.inference.onsets import MAX_SLOTS
+
+    t, y, _, _ = _rest_then_trial("plate_handover", 60.0, seed=9, step=1)
+    online = pf.OnlineFilter(library, "grid")
+    kept, seeds = [], []
+    for tj, yj in zip(t[t < 60.0], y[t < 60.0], strict=True):
+        online.update(tj, yj)
+        kept.append(len(online.state.replay.samples))
+        seeds.append(len(online.state.replay.seeds))
+    # measured: 61 samples (1.2 s), 27 seeds; bounds: 4 s, per task 8 slots kept + 1 spawned
+    assert max(kept) <= 200 and max(seeds) <= len(library.names) * (MAX_SLOTS + 1)
+    assert np.isfinite(online.belief.log_probabilities).all()
+
+
 def test_the_hypothesis_count_stays_bounded_at_rest_and_shrinks_in_motion(library):
     from phasefilter.inference.onsets import DEFAULT_STEP, MAX_SLOTS, MAX_SPAWN
 
