@@ -3,8 +3,8 @@
 Problem: K = 3 tasks, A = the grid's default (35) alphas, P = 3, Q = 7, N = 20; trials of
 150 samples at 50 Hz (>= 1500 updates per method). Reported: medians (and p99 for the
 update), each against its target; the import time and the first update in a fresh process,
-with the compile cache empty (cold) and filled (warm); a scaling table of the grid update
-against K, A and N.
+with the compile cache empty (cold) and filled (warm); a scaling table of the onset-free
+grid update (``onset_step=0``: K x A hypotheses) against K, A and N.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python experiments/bench_kernel.py`` (and without the
 variable). ``--quick``: fewer trials and a smaller scaling table (a smoke test).
@@ -118,9 +118,12 @@ def main(argv: list[str] | None = None) -> str:
         rows.append([name, f"{value_ms:.3f}", verdict(target, value_ms) if target else ""])
 
     grid = update_times(library, "grid", trials, noise)
+    paper = update_times(library, "grid", trials, noise, onset_step=0.0)
     kalman = update_times(library, "kalman", trials, noise)
     row(f"grid update (median of {grid.size})", np.median(grid) * 1e3, "grid update")
     row("grid update p99", np.percentile(grid, 99) * 1e3, "grid update p99")
+    row("grid update, onset_step=0 (the paper's clock)", np.median(paper) * 1e3, "grid update")
+    row("grid update, onset_step=0, p99", np.percentile(paper, 99) * 1e3, "grid update p99")
     per_task = np.median(kalman) * 1e3 / len(library)
     row(f"kalman update per task (median of {kalman.size})", per_task, "kalman update per task")
     row("kalman update p99 (3 tasks)", np.percentile(kalman, 99) * 1e3)
@@ -168,13 +171,14 @@ def main(argv: list[str] | None = None) -> str:
     short = trials[:2]
     for varied, K, A, N in sizes:
         lib = renamed_library(data, K, N)
-        times = update_times(lib, "grid", short, noise[:2], n_alpha=A)
+        times = update_times(lib, "grid", short, noise[:2], n_alpha=A, onset_step=0.0)
         ms = float(np.median(times)) * 1e3
         scaling.append([varied, K, A, N, K * A, f"{ms:.3f}", f"{ms / (K * A) * 1e3:.2f}"])
     scale_table = markdown_table(
         ["varied", "K", "A", "N", "K·A", "grid update [ms]", "per hypothesis [µs]"], scaling
     )
-    text = f"{head}\n\n{table}\n\nGrid update against the problem size:\n\n{scale_table}"
+    scale_head = "Grid update against the problem size (onset-free, onset_step=0):"
+    text = f"{head}\n\n{table}\n\n{scale_head}\n\n{scale_table}"
     print(text)
     return text
 

@@ -173,7 +173,8 @@ def test_bench_kernel_quick_prints_every_target():
     rows = table_rows(timings)
     assert "bank kernel: numba" in text
     targets = [r for r in rows if r[2].startswith("≤")]
-    assert len(targets) == 6 + 4 * len(estimator_names())  # 4 prediction targets per estimator
+    # the grid (default and onset-free) twice each, 4 prediction targets per estimator
+    assert len(targets) == 8 + 4 * len(estimator_names())
     assert all(r[2].endswith(("met", "missed")) for r in targets)
     assert all(float(r[1]) > 0 for r in rows)
     assert [r[0] for r in table_rows(scaling)] == ["K", "K", "A", "A"]
