@@ -286,10 +286,11 @@ class PhaseMap:
         """The map with about ``max_components`` components, for cheaper predictions.
 
         Components sorted by rate are split into consecutive groups of about equal mass
-        (and never across a change of ``labels``, e.g. the grid node whose weights a
-        component uses: then a group may be cut in two, up to ``max_components`` plus the
-        number of labels); each group becomes one component with the group's mass and its
-        weighted mean offset and rate. A linear map's phase is linear in (offset, rate), so
+        (and never across a change of ``labels``, e.g. the grid hypothesis whose weights a
+        component uses: then the components are sorted by label first and by rate within
+        it, and a group may be cut in two, up to ``max_components`` plus the number of
+        labels); each group becomes one component with the group's mass and its weighted
+        mean offset and rate. A linear map's phase is linear in (offset, rate), so
         the mean phase at every time is exact; the spread within a group is lost (with 16
         groups of a Gaussian, 2.2 % of the rate's variance; of a prediction's variance,
         which also holds the weights' uncertainty, far less).
@@ -303,7 +304,12 @@ class PhaseMap:
         if self.n_components <= max_components:
             return self, np.arange(self.n_components)
         key = self.rates if self.alphas is None else self.alphas
-        order = np.argsort(key, kind="stable")
+        if labels is None:
+            order = np.argsort(key, kind="stable")
+        else:
+            # by label, then rate: labels interleaved in rate (a grid's onset slots) would
+            # cut a group at nearly every component (352 of 1341 left, against 32 now)
+            order = np.lexsort((key, np.asarray(labels)))
         w = self.weights[order]
         centre = np.cumsum(w) - 0.5 * w  # cumulative mass at each component's middle
         bins = np.minimum((centre * max_components).astype(np.intp), max_components - 1)

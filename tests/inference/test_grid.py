@@ -377,6 +377,35 @@ def test_a_refined_slot_is_exactly_the_full_slot(library):
     assert abs(za - zb) < 0.25 * sb and sa == pytest.approx(sb, rel=0.25)
 
 
+def test_the_latent_grids_prediction_map_stays_small_and_faithful(library):
+    """With onset slots the refined timing map has its hypotheses interleaved in rate; the
+    prediction's compression groups by hypothesis first (it used to keep 352 of 1341
+    components, 17 ms per robot-mean prediction), and the robot mean over the compressed
+    map stays within 1 % of the prior's spread of the full map's."""
+    from phasefilter._linalg import mixture_robot_mean
+    from phasefilter.inference.alpha_grid import PREDICTION_COMPONENTS
+
+    task = "screw_handover"
+    t, y, _, trial = _rest_then_trial(task, 0.6, seed=4, step=2)
+    online = pf.OnlineFilter(library)
+    for tj, yj in zip(t[t < 1.6], y[t < 1.6], strict=True):
+        online.update(tj, yj)
+    est, state, k = online.estimator, online.state, library.names.index(task)
+    full, labels = est.phase_map(state, k), est._full_map(state, k)[1]
+    pm, _ = est._prediction_map(state, k, True)
+    assert full.n_components > 10 * pm.n_components
+    assert pm.n_components <= PREDICTION_COMPONENTS + np.unique(labels).size
+    t_query = np.linspace(0.0, float(t[-1]), 60)
+    model = library[task]
+    blocks = model.robot_mean_given_human(state.mean[labels])
+    psi = est.basis(full.component_phases(t_query))
+    exact = mixture_robot_mean(
+        full.weights, psi, blocks.reshape(labels.size, model.n_robot, model.n_basis)
+    )
+    spread = np.sqrt(np.diagonal(model.cov)).max()
+    np.testing.assert_allclose(est.robot_mean(state, k, t_query), exact, atol=0.01 * spread)
+
+
 def test_a_long_rest_keeps_a_bounded_replay_log(library):
     """A minute at rest at 50 Hz: the coarse slots' seeds and the samples kept for their
     replay stay bounded (old onsets are ruled out or evicted)."""
