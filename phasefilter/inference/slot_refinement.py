@@ -33,8 +33,10 @@ from phasefilter.model.correlation import timing_weight
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
-#: Alpha nodes of a late slot until it is refined. Measured by ``experiments.latent_onset``
-#: (clocks started 0.2-3 s early, 3 tasks x 35 nodes); see the README for the numbers.
+#: Alpha nodes of a late slot until it is refined. 12 were tried: the calibration's late-onset
+#: and streaming coverage is then that of full slots (0.922 / 0.611 against 0.900 / 0.589),
+#: but an update on a clock started early costs 2.49 ms instead of 1.75 ms (3 tasks x 35
+#: nodes, ``experiments.latent_onset``'s streams).
 SLOT_NODES = 7
 #: Most slots refined by one sample (the heaviest first; the others wait for the next): at
 #: a movement's start every task's recent onsets qualify at once, and replaying them all in
@@ -150,7 +152,11 @@ class SlotReplay:
 
     def logged(self, t: float, y: FloatArray, dt: float) -> SlotReplay:
         """After one more accepted sample (kept only while a coarse slot may replay it)."""
-        samples = (*self.samples, (self.n_next, t, y, dt)) if self.seeds else ()
+        if not self.seeds:
+            return SlotReplay(self.seeds, (), self.n_next + 1)
+        kept = np.array(y, dtype=np.float64)  # a copy: the caller may reuse its buffer
+        kept.setflags(write=False)
+        samples = (*self.samples, (self.n_next, t, kept, dt))
         return SlotReplay(self.seeds, samples, self.n_next + 1)
 
     def _trimmed(self) -> SlotReplay:
