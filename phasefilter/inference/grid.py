@@ -17,10 +17,12 @@ The timing belief of a task is its alpha posterior made continuous between the g
 (:meth:`phasefilter.PhaseMap.from_grid`), per onset slot, so reported stds do not collapse
 to zero when the posterior is narrower than the grid spacing.
 
-Why this module is long: one estimator, its state and every belief the protocol reads off
-it (evidence, scores, alpha and onset posteriors, the phase map over onset slots, weight
-posteriors, robot means, moments); the onset bookkeeping itself lives in
-:mod:`phasefilter.inference.onsets`.
+Why this module is long: one estimator, its state, its update with the plan that carries
+out what the last sample decided (the rows dropped, refined and spawned, gathered by the
+update rather than copied), and every belief the protocol reads off it (evidence, scores,
+alpha and onset posteriors, the phase map over onset slots, weight posteriors, robot means,
+moments); the onset bookkeeping itself lives in :mod:`phasefilter.inference.onsets` and
+:mod:`phasefilter.inference.slot_refinement`.
 """
 
 from __future__ import annotations
