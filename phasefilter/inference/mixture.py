@@ -56,7 +56,9 @@ from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gate_threshol
 from phasefilter.model.correlation import timing_weight
 from phasefilter.model.phase_map import (
     PhaseMap,
+    condition_on_nodes,
     gauss_hermite_points,
+    gauss_hermite_weights,
     gaussian_components,
     log_normalize,
 )
@@ -80,8 +82,13 @@ DEFAULT_STEADY = 0.0
 RATE_PRUNE_STDS = 6.0
 #: Components lighter than this (relative to the task's best) are left out of predictions.
 PREDICTION_FLOOR = 1e-4
-_GH_W = np.outer(*(2 * [np.polynomial.hermite_e.hermegauss(5)[1]])).ravel()
-_GH_W = _GH_W / _GH_W.sum()
+_GH_W = gauss_hermite_weights(5)
+#: Gauss-Hermite nodes per timing axis of each component in a prediction over the timing
+#: belief (3 x 3 = 9 per component instead of 25). Measured on a plate-handover trial
+#: streamed at 50 Hz (3 tasks): the robot mean over 150 steps moved by at most 0.2 % of its
+#: range from a 15 x 15 rule's (5 x 5: 0.00 %, 2 x 2: 0.7 %).
+PREDICTION_ORDER = 3
+_PREDICTION_W = gauss_hermite_weights(PREDICTION_ORDER)
 
 
 @dataclass(frozen=True, slots=True)
@@ -382,9 +389,7 @@ class MixtureBank:
             return PhaseMap.from_gaussian(
                 state.t, state.mean[c, :2], state.cov[c, :2, :2], duration
             )
-        nodes = np.concatenate(
-            [gauss_hermite_points(state.mean[c, :2], state.cov[c, :2, :2]) for c in idx]
-        )
+        nodes = gauss_hermite_points(state.mean[idx, :2], state.cov[idx, :2, :2]).reshape(-1, 2)
         rates = np.exp(nodes[:, 1])
         weights = (w[:, None] * _GH_W[None, :]).ravel()
         return PhaseMap(nodes[:, 0] - rates * state.t, rates, weights, duration)
@@ -392,41 +397,51 @@ class MixtureBank:
     def _components(
         self, state: MixtureState, k: int, average: bool
     ) -> tuple[PhaseMap, FloatArray, FloatArray, NDArray[np.intp] | None]:
-        """Phase map, human-weight means per map component, covariances and their index."""
+        """Phase map, human-weight means per map component, covariances and their index.
+
+        ``average``: each member's ``PREDICTION_ORDER``-squared Gauss-Hermite timing nodes
+        with its weights conditioned on each (all members at once); otherwise the heaviest
+        member at its mean timing, with its marginal weights.
+        """
         idx, w = self._members(state, k, PREDICTION_FLOOR if average else 0.0)
-        if not average:
-            idx, w = idx[[int(np.argmax(w))]], np.ones(1)
-        parts = [
-            gaussian_components(
+        duration = self.duration[k]
+        if not average or idx.size == 1:
+            c = int(idx[np.argmax(w)])
+            pm, means_h, cov_h = gaussian_components(
                 state.t,
                 state.mean[c, :2],
                 state.cov[c, :2, :2],
                 state.mean[c, 2:],
                 state.cov[c, 2:, 2:],
                 state.cov[c, :2, 2:],
-                self.duration[k],
+                duration,
                 average,
             )
-            for c in idx
-        ]
-        if len(parts) == 1:
-            pm, means_h, cov_h = parts[0]
             return pm, means_h, cov_h[None], None
-        pm = PhaseMap(
-            np.concatenate([p.offsets for p, _, _ in parts]),
-            np.concatenate([p.rates for p, _, _ in parts]),
-            np.concatenate([wi * p.weights for wi, (p, _, _) in zip(w, parts, strict=True)]),
-            self.duration[k],
+        timing_mean, timing_cov = state.mean[idx, :2], state.cov[idx, :2, :2]
+        nodes = gauss_hermite_points(timing_mean, timing_cov, PREDICTION_ORDER)  # (C, n, 2)
+        means_h, covs = condition_on_nodes(
+            state.mean[idx, 2:],
+            state.cov[idx, 2:, 2:],
+            timing_mean,
+            timing_cov,
+            state.cov[idx, :2, 2:],
+            nodes,
         )
-        means_h = np.concatenate([m for _, m, _ in parts])
-        covs = np.stack([c for _, _, c in parts])
-        index = np.repeat(np.arange(len(parts)), [m.shape[0] for _, m, _ in parts])
-        return pm, means_h, covs, index
+        rates = np.exp(nodes[..., 1])
+        pm = PhaseMap(
+            (nodes[..., 0] - rates * state.t).ravel(),
+            rates.ravel(),
+            (w[:, None] * _PREDICTION_W[None, :]).ravel(),
+            duration,
+        )
+        index = np.repeat(np.arange(idx.size), _PREDICTION_W.size)
+        return pm, means_h.reshape(-1, means_h.shape[-1]), covs, index
 
     def weight_posterior(
         self, state: MixtureState, k: int, average: bool = True
     ) -> WeightPosterior:
-        """The mixture over the components (their Gauss-Hermite nodes), or the best one's."""
+        """The mixture over the components (their timing nodes), or the best one's."""
         pm, means_h, covs, index = self._components(state, k, average)
         return self.models[k].mixture_from_human(pm, means_h, covs, index, state.n_observed)
 

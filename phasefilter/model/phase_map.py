@@ -420,16 +420,25 @@ class PhaseMap:
         return f"PhaseMap({kind}, alpha={mean:.4g} ± {std:.4g}, D_nom={self.duration:.4g} s)"
 
 
-def gauss_hermite_points(mean: FloatArray, cov: FloatArray) -> FloatArray:
-    """The 5 x 5 Gauss-Hermite nodes of a 2-D Gaussian, array shape (25, 2).
+def gauss_hermite_points(mean: FloatArray, cov: FloatArray, order: int = 5) -> FloatArray:
+    """The ``order`` x ``order`` Gauss-Hermite nodes of a 2-D Gaussian, shape (..., order**2, 2).
 
-    Their weights are the outer product of the 1-D weights, in row-major order. A singular
-    covariance (e.g. a known onset) is allowed: the factor comes from an eigendecomposition.
+    ``mean`` (..., 2) and ``cov`` (..., 2, 2) may stack several Gaussians. The nodes' weights
+    are :func:`gauss_hermite_weights`, in row-major order. A singular covariance (e.g. a known
+    onset) is allowed: the factor comes from an eigendecomposition.
     """
-    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
-    factor = vecs * np.sqrt(np.maximum(vals, 0.0))
-    grid = np.stack(np.meshgrid(_GH_NODES, _GH_NODES, indexing="ij"), axis=-1).reshape(-1, 2)
-    return mean[None, :] + grid @ factor.T
+    vals, vecs = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
+    factor = vecs * np.sqrt(np.maximum(vals, 0.0))[..., None, :]
+    x = _GH_NODES if order == 5 else hermegauss(order)[0]
+    grid = np.stack(np.meshgrid(x, x, indexing="ij"), axis=-1).reshape(-1, 2)
+    return mean[..., None, :] + grid @ np.swapaxes(factor, -1, -2)
+
+
+def gauss_hermite_weights(order: int = 5) -> FloatArray:
+    """The weights of :func:`gauss_hermite_points`' nodes, shape (order**2,), summing to 1."""
+    w = hermegauss(order)[1]
+    w = np.outer(w, w).reshape(-1)
+    return w / w.sum()
 
 
 def condition_on_nodes(
@@ -450,16 +459,19 @@ def condition_on_nodes(
         ``Cov(s, w)``.
     nodes : array, shape (n_nodes, d)
 
+    Every argument may carry the same leading axes (a stack of Gaussians), and so do the
+    results.
+
     Returns
     -------
     means : array, shape (n_nodes, n_w)
     cov : array, shape (n_w, n_w)
         The conditional covariance (the same at every node), symmetrised.
     """
-    gain = cross.T @ np.linalg.pinv(cov_s, hermitian=True)
-    means = mean_w + (nodes - mean_s) @ gain.T
+    gain = np.swapaxes(cross, -1, -2) @ np.linalg.pinv(cov_s, hermitian=True)
+    means = mean_w[..., None, :] + (nodes - mean_s[..., None, :]) @ np.swapaxes(gain, -1, -2)
     cov = cov_w - gain @ cross
-    return means, 0.5 * (cov + cov.T)
+    return means, 0.5 * (cov + np.swapaxes(cov, -1, -2))
 
 
 def gaussian_components(

@@ -127,3 +127,64 @@ def test_a_stream_started_early_finds_its_onset(library):
     z_true = (t[half - 1] - delay) / trial.duration
     z = belief.phase()
     assert abs(z.value - z_true) <= max(3 * z.std, 0.03)
+
+
+def test_a_prediction_over_the_timing_belief_keeps_the_five_point_rules_answer(library):
+    """Predictions integrate each component's timing on 3 x 3 Gauss-Hermite nodes (all
+    components at once) instead of 5 x 5 one by one: the robot mean stays within 0.1 % of
+    the prior's spread of the 5 x 5 rule's, the bands within 5 % of their largest std."""
+    from phasefilter._linalg import mixture_robot_mean
+    from phasefilter.inference.mixture import PREDICTION_FLOOR
+    from phasefilter.model.phase_map import PhaseMap, gaussian_components
+
+    online = pf.OnlineFilter(library, "mixture")
+    est = online.estimator
+    t, y = _samples(seed=3, step=2, n=45)
+    t_query = np.linspace(0.0, 3.0, 40)
+    checked = 0
+    for j, (tj, yj) in enumerate(zip(t, y, strict=True)):
+        online.update(tj, yj)
+        if j not in (8, 25, 44):
+            continue
+        state = online.state
+        for k, name in enumerate(library.names):
+            idx, w = est._members(state, k, PREDICTION_FLOOR)
+            if idx.size < 2:
+                continue
+            parts = [
+                gaussian_components(
+                    state.t,
+                    state.mean[c, :2],
+                    state.cov[c, :2, :2],
+                    state.mean[c, 2:],
+                    state.cov[c, 2:, 2:],
+                    state.cov[c, :2, 2:],
+                    est.duration[k],
+                )
+                for c in idx
+            ]
+            pm = PhaseMap(
+                np.concatenate([p.offsets for p, _, _ in parts]),
+                np.concatenate([p.rates for p, _, _ in parts]),
+                np.concatenate([wi * p.weights for wi, (p, _, _) in zip(w, parts, strict=True)]),
+                est.duration[k],
+            )
+            means = np.concatenate([m for _, m, _ in parts])
+            model = library[name]
+            blocks = model.robot_mean_given_human(means)
+            five = mixture_robot_mean(
+                pm.weights,
+                est.basis(pm.component_phases(t_query)),
+                blocks.reshape(means.shape[0], model.n_robot, model.n_basis),
+            )
+            spread = np.sqrt(np.diagonal(model.cov)).max()
+            np.testing.assert_allclose(est.robot_mean(state, k, t_query), five, atol=1e-3 * spread)
+            index = np.repeat(np.arange(idx.size), 25)
+            covs = np.stack([c for _, _, c in parts])
+            reference = model.mixture_from_human(pm, means, covs, index, state.n_observed)
+            ours = est.weight_posterior(state, k)
+            std5 = model.predict(t_query, posterior=reference).robot.std
+            std3 = model.predict(t_query, posterior=ours).robot.std
+            np.testing.assert_allclose(std3, std5, atol=0.05 * std5.max())
+            checked += 1
+    assert checked >= 3

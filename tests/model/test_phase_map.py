@@ -1,0 +1,50 @@
+"""Gauss-Hermite timing nodes and the conditioning on them, one Gaussian or a stack."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from phasefilter.model.phase_map import (
+    condition_on_nodes,
+    gauss_hermite_points,
+    gauss_hermite_weights,
+)
+
+
+def _joint_gaussians(rng, n_stack, n_w=6):
+    """``n_stack`` random joint Gaussians over (z, log zdot, w), split into their blocks."""
+    a = rng.normal(size=(n_stack, 2 + n_w, 2 + n_w))
+    cov = a @ np.swapaxes(a, -1, -2) + 0.1 * np.eye(2 + n_w)
+    mean = rng.normal(size=(n_stack, 2 + n_w))
+    return mean[:, :2], cov[:, :2, :2], mean[:, 2:], cov[:, 2:, 2:], cov[:, :2, 2:]
+
+
+@pytest.mark.parametrize("order", [2, 3, 5])
+def test_the_nodes_reproduce_the_gaussians_first_two_moments(order):
+    mean_s, cov_s, *_ = _joint_gaussians(np.random.default_rng(order), 1)
+    nodes = gauss_hermite_points(mean_s[0], cov_s[0], order)
+    w = gauss_hermite_weights(order)
+    assert nodes.shape == (order**2, 2) and w.sum() == pytest.approx(1.0, abs=1e-14)
+    np.testing.assert_allclose(w @ nodes, mean_s[0], atol=1e-12)
+    dev = nodes - mean_s[0]
+    np.testing.assert_allclose((w[:, None] * dev).T @ dev, cov_s[0], atol=1e-12)
+
+
+def test_a_stack_of_gaussians_gives_each_ones_nodes_and_conditionals():
+    mean_s, cov_s, mean_w, cov_w, cross = _joint_gaussians(np.random.default_rng(1), 4)
+    cov_s[2] = np.diag([0.0, 0.3])  # a known phase: singular, as at a known onset
+    cross[2, 0] = 0.0
+    nodes = gauss_hermite_points(mean_s, cov_s, 3)
+    means, covs = condition_on_nodes(mean_w, cov_w, mean_s, cov_s, cross, nodes)
+    assert nodes.shape == (4, 9, 2) and means.shape == (4, 9, 6) and covs.shape == (4, 6, 6)
+    for c in range(4):
+        one = gauss_hermite_points(mean_s[c], cov_s[c], 3)
+        np.testing.assert_allclose(nodes[c], one, atol=1e-12)
+        m, s = condition_on_nodes(mean_w[c], cov_w[c], mean_s[c], cov_s[c], cross[c], one)
+        np.testing.assert_allclose(means[c], m, atol=1e-12)
+        np.testing.assert_allclose(covs[c], s, atol=1e-12)
+        # the conditional of a joint Gaussian, written out
+        gain = cross[c].T @ np.linalg.pinv(cov_s[c])
+        np.testing.assert_allclose(m, mean_w[c] + (one - mean_s[c]) @ gain.T, atol=1e-10)
+        np.testing.assert_allclose(s, cov_w[c] - gain @ cross[c], atol=1e-10)
