@@ -66,7 +66,11 @@ def fresh_process_ms(cache_dir: str) -> tuple[float, float, float]:
         import phasefilter as pf
         imported = time.perf_counter() - start
         from phasefilter.sim.synthetic import make_toy_dataset
-        library = pf.TaskLibrary.fit(make_toy_dataset(np.random.default_rng(0)), obs_noise=0.005)
+        # noise_time=0: choosing it streams demonstrations through the grid, which would
+        # load (or compile) the kernel inside the fit, before the construction is timed
+        library = pf.TaskLibrary.fit(
+            make_toy_dataset(np.random.default_rng(0)), obs_noise=0.005, noise_time=0.0
+        )
         start = time.perf_counter()
         online = pf.OnlineFilter(library)
         built = time.perf_counter() - start
