@@ -102,6 +102,18 @@ def test_nuisi_quick_recognises_above_chance(tmp_path):
     assert (tmp_path / "nuisi.md").exists() and (tmp_path / "nuisi_recognition.png").exists()
 
 
+def test_nuisi_mixture_quick_gives_every_cell_of_every_variant(tmp_path):
+    module = load("nuisi_mixture")
+    if not module.nuisi.DEFAULT_DATA.exists():
+        pytest.skip(f"NuiSI data not at {module.nuisi.DEFAULT_DATA}")
+    rows = table_rows(module.main(["--quick", "--out", str(tmp_path)]))
+    assert [r[0] for r in rows] == [module.VARIANTS[i][0] for i in module.QUICK] + [
+        "prior @ true timing"
+    ]
+    assert all(len(r) == 1 + 2 and all(first_number(c) > 0 for c in r[1:]) for r in rows)
+    assert (tmp_path / "nuisi_mixture.md").exists()
+
+
 def test_nuisi_variant_never_writes_over_the_default_table(tmp_path):
     module = load("nuisi")
     if not module.DEFAULT_DATA.exists():
