@@ -1,4 +1,4 @@
-"""Timing: 3 tasks x 25 alphas + the final prediction, given the first second of samples.
+"""Timing: 3 tasks x 35 alphas (the default) + the final prediction, after one second.
 
 Batch: one ``TaskLibrary.recognize`` on all 50 samples plus the prediction of the robot
 trajectory (150 steps). Recursive: the same from an ``OnlineFilter`` that has taken the 50
