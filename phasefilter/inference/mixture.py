@@ -400,8 +400,9 @@ class MixtureBank:
         """Phase map, human-weight means per map component, covariances and their index.
 
         ``average``: each member's ``PREDICTION_ORDER``-squared Gauss-Hermite timing nodes
-        with its weights conditioned on each (all members at once); otherwise the heaviest
-        member at its mean timing, with its marginal weights.
+        with its weights conditioned on each (all members at once; a lone member keeps the
+        5 x 5 map of :meth:`PhaseMap.from_gaussian`, exact timing moments included);
+        otherwise the heaviest member at its mean timing, with its marginal weights.
         """
         idx, w = self._members(state, k, PREDICTION_FLOOR if average else 0.0)
         duration = self.duration[k]
