@@ -1,5 +1,7 @@
 """Compiled per-sample update of a bank of Gaussians (numba), with the numpy reference.
 
+(And the normalised Gaussian bases themselves, :func:`normalised_gaussians`.)
+
 Both filter banks update B Gaussians over ``n`` states with one sample of ``m <= n_human``
 observed components whose observation rows have the same structure:
 
@@ -69,14 +71,80 @@ def reference_update(
     return batched_kalman_update(mean, cov, H, residual, r_diag, out, HC)
 
 
-@functools.cache
-def _compiled() -> Any:
-    """The numba kernel, or None when numba is missing or switched off."""
+def _numba() -> Any:
+    """The numba module, or None when it is missing or switched off."""
     if os.environ.get("PHASEFILTER_KERNELS", "numba") == "numpy":
         return None
     try:
         import numba
     except ImportError:
+        return None
+    return numba
+
+
+def reference_basis(z: FloatArray, centres: FloatArray, width: float) -> FloatArray:
+    """The numpy form of :func:`normalised_gaussians` (a stable softmax)."""
+    logits = -((z[:, None] - centres) ** 2) / (2.0 * width)
+    logits -= logits.max(axis=-1, keepdims=True)
+    b = np.exp(logits)
+    return b / b.sum(axis=-1, keepdims=True)
+
+
+@functools.cache
+def _compiled_basis() -> Any:
+    """The numba form of :func:`normalised_gaussians`, or None."""
+    numba = _numba()
+    if numba is None:
+        return None
+
+    @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+    def kernel(z, centres, width, out):
+        N = centres.shape[0]
+        scale = 1.0 / (2.0 * width)
+        for i in range(z.shape[0]):
+            top = -np.inf
+            for j in range(N):
+                d = z[i] - centres[j]
+                out[i, j] = -(d * d) * scale
+                top = max(top, out[i, j])
+            total = 0.0
+            for j in range(N):
+                out[i, j] = np.exp(out[i, j] - top)
+                total += out[i, j]
+            for j in range(N):
+                out[i, j] /= total
+        return out
+
+    return kernel
+
+
+def normalised_gaussians(z: FloatArray, centres: FloatArray, width: float) -> FloatArray:
+    """``exp(-(z - c_j)^2 / 2h) / sum_k exp(-(z - c_k)^2 / 2h)``, shape (n, N).
+
+    One pass per phase instead of numpy's several over (n, N) temporaries: predictions over
+    a timing belief evaluate the bases at every component and query time (about 50 000
+    phases for a 150-step prediction of the Gaussian-sum estimator).
+
+    Parameters
+    ----------
+    z : array, shape (n,)
+        Phases (finite).
+    centres : array, shape (N,)
+    width : float
+        The variance ``h`` (> 0).
+    """
+    kernel = _compiled_basis()
+    if kernel is None:
+        return reference_basis(z, centres, width)
+    out = np.empty((z.shape[0], centres.shape[0]))
+    return kernel(np.ascontiguousarray(z, np.float64), centres, float(width), out)
+
+
+@functools.cache
+def _compiled() -> Any:
+    """The numba kernel, or None when numba is missing or switched off."""
+    numba = _numba()
+    if numba is None:
         return None
 
     @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
@@ -179,7 +247,8 @@ def _compiled() -> Any:
 
 
 def warm_up() -> None:
-    """Load (or compile) the kernel now, so that the first sample does not pay for it."""
+    """Load (or compile) the kernels now, so that the first sample does not pay for it."""
+    normalised_gaussians(np.zeros(1), np.zeros(2), 1.0)
     kernel = _compiled()
     if kernel is not None:
         mean, cov = np.zeros((1, 2)), np.eye(2)[None]

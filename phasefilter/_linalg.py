@@ -6,6 +6,8 @@ Everything here is checked in the tests against the plain reference in ``gaussia
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -264,20 +266,28 @@ def batched_kalman_update(
     return mean_out, cov_out, loglik
 
 
-def mixture_robot_mean(weights: FloatArray, psi: FloatArray, blocks: FloatArray) -> FloatArray:
-    """``sum_c weights_c psi_c(t) blocks_c^T``: a mixture's robot mean, shape (n_t, n_robot).
+def mixture_robot_mean(
+    weights: FloatArray,
+    basis: Callable[[FloatArray], FloatArray],
+    phases: FloatArray,
+    blocks: FloatArray,
+) -> FloatArray:
+    """``sum_c weights_c psi(z_c(t)) blocks_c^T``: a mixture's robot mean, shape (n_t, n_robot).
 
     Parameters
     ----------
     weights : array, shape (C,)
-    psi : array, shape (C, n_t, N)
-        Each component's bases at the query times.
+    basis : callable, ``basis(z) -> psi`` of shape ``z.shape + (N,)``
+    phases : array, shape (C, n_t)
+        Each component's phase at the query times (``PhaseMap.component_phases``).
     blocks : array, shape (C, n_robot, N)
         Each component's robot weight means.
 
-    One matrix product over the (component, basis) pairs.
+    One matrix product over the (component, basis) pairs; the bases are evaluated time-major,
+    (n_t, C, N), so that the product's left side needs no transposed copy.
     """
-    C, n_t, N = psi.shape
-    weighted = psi * weights[:, None, None]
-    lhs = weighted.transpose(1, 0, 2).reshape(n_t, C * N)
+    C, n_t = phases.shape
+    psi = basis(phases.T)  # (n_t, C, N)
+    N = psi.shape[-1]
+    lhs = (psi * weights[None, :, None]).reshape(n_t, C * N)
     return lhs @ blocks.transpose(0, 2, 1).reshape(C * N, -1)

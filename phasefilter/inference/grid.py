@@ -699,9 +699,8 @@ class GridBank:
         model = self.models[k]
         pm, row = self._prediction_map(state, k, average)
         mean_r = model.robot_mean_given_human(state.mean[row])
-        psi = self.basis(pm.component_phases(t))  # (C, n_t, N)
         blocks = mean_r.reshape(len(pm.weights), model.n_robot, model.n_basis)
-        return mixture_robot_mean(pm.weights, psi, blocks)
+        return mixture_robot_mean(pm.weights, self.basis, pm.component_phases(t), blocks)
 
     def moments(self, state: GridFilterState) -> tuple[FloatArray, FloatArray]:
         """Per task the moment-matched Gaussian over ``(alpha, w_H)`` of its hypotheses.

@@ -444,9 +444,8 @@ class KalmanBank:
         """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
         model = self.models[k]
         pm, means_h, _ = self._components(state, k, average)
-        psi = self.basis(pm.component_phases(t))  # (C, n_t, N)
         blocks = model.robot_mean_given_human(means_h).reshape(-1, model.n_robot, model.n_basis)
-        return mixture_robot_mean(pm.weights, psi, blocks)
+        return mixture_robot_mean(pm.weights, self.basis, pm.component_phases(t), blocks)
 
     def moments(self, state: KalmanBankState) -> tuple[FloatArray, FloatArray]:
         """The state itself: ``[z, log zdot, w_H]`` per task."""

@@ -452,9 +452,8 @@ class MixtureBank:
         """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
         model = self.models[k]
         pm, means_h, _, _ = self._components(state, k, average)
-        psi = self.basis(pm.component_phases(t))
         blocks = model.robot_mean_given_human(means_h).reshape(-1, model.n_robot, model.n_basis)
-        return mixture_robot_mean(pm.weights, psi, blocks)
+        return mixture_robot_mean(pm.weights, self.basis, pm.component_phases(t), blocks)
 
     def moments(self, state: MixtureState) -> tuple[FloatArray, FloatArray]:
         """Per task the moment-matched Gaussian over ``[z, log zdot, w_H]``."""

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from phasefilter._kernels import normalised_gaussians
 from phasefilter._validation import check_choice, check_int, check_scalar
 
 OUTSIDE_MODES = ("clamp", "extend")
@@ -88,7 +89,8 @@ class GaussianBasis:
             Rows sum to one.
         """
         zc, _ = self._prepare(z)
-        return self._softmax(zc)[0]
+        flat = normalised_gaussians(zc.reshape(-1), self.centres, self.width)
+        return flat.reshape(zc.shape + (self.n_basis,))
 
     def value_and_derivative(self, z: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Bases and their phase derivative ``dpsi_i/dz`` (SPEC section 2).

@@ -398,9 +398,11 @@ def test_the_latent_grids_prediction_map_stays_small_and_faithful(library):
     t_query = np.linspace(0.0, float(t[-1]), 60)
     model = library[task]
     blocks = model.robot_mean_given_human(state.mean[labels])
-    psi = est.basis(full.component_phases(t_query))
     exact = mixture_robot_mean(
-        full.weights, psi, blocks.reshape(labels.size, model.n_robot, model.n_basis)
+        full.weights,
+        est.basis,
+        full.component_phases(t_query),
+        blocks.reshape(labels.size, model.n_robot, model.n_basis),
     )
     spread = np.sqrt(np.diagonal(model.cov)).max()
     np.testing.assert_allclose(est.robot_mean(state, k, t_query), exact, atol=0.01 * spread)

@@ -100,3 +100,20 @@ def test_filters_with_and_without_the_kernel_agree(library, toy_data, method, mo
     np.testing.assert_allclose(fast.log_probabilities, slow.log_probabilities, atol=1e-9)
     np.testing.assert_allclose(fast.filtered_mean, slow.filtered_mean, atol=1e-9)
     np.testing.assert_allclose(fast.filtered_cov, slow.filtered_cov, atol=1e-10)
+
+
+@pytest.mark.parametrize(("n_basis", "width"), [(20, None), (5, 0.3), (40, 1e-4)])
+def test_the_compiled_bases_equal_the_softmax(n_basis, width):
+    """The compiled bases are the numpy softmax's to rounding, at phases inside, outside and
+    far outside [0, 1] (``outside="extend"``: no clamping), rows summing to one."""
+    assert _kernels._compiled_basis() is not None
+    rng = np.random.default_rng(n_basis)
+    z = np.concatenate([rng.uniform(-0.5, 1.5, 500), [-1e3, 0.0, 1.0, 1e3, 0.5]])
+    basis = pf.GaussianBasis(n_basis, width, outside="extend")
+    ours = _kernels.normalised_gaussians(z, basis.centres, basis.width)
+    reference = _kernels.reference_basis(z, basis.centres, basis.width)
+    np.testing.assert_allclose(ours, reference, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(ours.sum(axis=1), 1.0, atol=1e-12)
+    # the basis object uses it, for any shape of phases
+    grid = z[:500].reshape(20, 25)
+    np.testing.assert_allclose(basis(grid), reference[:500].reshape(20, 25, n_basis), atol=1e-15)

@@ -174,7 +174,8 @@ def test_a_prediction_over_the_timing_belief_keeps_the_five_point_rules_answer(l
             blocks = model.robot_mean_given_human(means)
             five = mixture_robot_mean(
                 pm.weights,
-                est.basis(pm.component_phases(t_query)),
+                est.basis,
+                pm.component_phases(t_query),
                 blocks.reshape(means.shape[0], model.n_robot, model.n_basis),
             )
             spread = np.sqrt(np.diagonal(model.cov)).max()

@@ -48,3 +48,19 @@ def test_a_stack_of_gaussians_gives_each_ones_nodes_and_conditionals():
         gain = cross[c].T @ np.linalg.pinv(cov_s[c])
         np.testing.assert_allclose(m, mean_w[c] + (one - mean_s[c]) @ gain.T, atol=1e-10)
         np.testing.assert_allclose(s, cov_w[c] - gain @ cross[c], atol=1e-10)
+
+
+def test_the_mixture_robot_mean_is_the_weighted_sum_of_the_components_means():
+    from phasefilter import GaussianBasis
+    from phasefilter._linalg import mixture_robot_mean
+
+    rng = np.random.default_rng(5)
+    basis = GaussianBasis(8)
+    C, n_t, n_robot = 6, 11, 3
+    phases = rng.uniform(-0.2, 1.2, (C, n_t))
+    weights = rng.dirichlet(np.ones(C))
+    blocks = rng.normal(size=(C, n_robot, 8))
+    expected = sum(weights[c] * basis(phases[c]) @ blocks[c].T for c in range(C))
+    np.testing.assert_allclose(
+        mixture_robot_mean(weights, basis, phases, blocks), expected, atol=1e-12
+    )
