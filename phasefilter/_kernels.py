@@ -137,7 +137,9 @@ def normalised_gaussians(z: FloatArray, centres: FloatArray, width: float) -> Fl
     if kernel is None:
         return reference_basis(z, centres, width)
     out = np.empty((z.shape[0], centres.shape[0]))
-    return kernel(np.ascontiguousarray(z, np.float64), centres, float(width), out)
+    # one compiled signature: C-contiguous, writable (the basis' centres are read-only)
+    z, centres = (np.require(x, np.float64, ["C", "W"]) for x in (z, centres))
+    return kernel(z, centres, float(width), out)
 
 
 @functools.cache
