@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter._kernels import normalised_gaussians
+from phasefilter._kernels import normalised_gaussians, reference_basis
 from phasefilter._validation import check_choice, check_int, check_scalar
 
 OUTSIDE_MODES = ("clamp", "extend")
@@ -69,11 +69,8 @@ class GaussianBasis:
 
     def _softmax(self, z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         diff = z[..., None] - self.centres
-        logits = -(diff**2) / (2.0 * self.width)
-        logits -= logits.max(axis=-1, keepdims=True)
-        b = np.exp(logits)
-        psi = b / b.sum(axis=-1, keepdims=True)
-        return psi, diff
+        psi = reference_basis(z.reshape(-1), self.centres, self.width)
+        return psi.reshape(diff.shape), diff
 
     def __call__(self, z: ArrayLike) -> NDArray[np.float64]:
         """Evaluate the bases.
