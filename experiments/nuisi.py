@@ -60,7 +60,10 @@ PARTNER_WRIST = slice(9, 12)  # within the partner's 12 columns
 PARTNER_JOINTS = slice(3, 12)  # shoulder, elbow, wrist within the partner's 12 columns
 FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 STEP = 3  # every 3rd frame is observed
-AUTHORS_METHODS = estimator_names()  # the online filter's default first
+#: (column, method, options) of the authors' protocol: the online filter's default first
+AUTHORS_METHODS = tuple((m, m, {}) for m in estimator_names()) + (
+    ("kalman, temper=True", "kalman", {"temper": True}),
+)
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,7 @@ VARIANTS = (
     Variant("defaults: grid MAP alpha"),
     Variant("defaults: grid averaged over alpha", average=True),
     Variant("defaults: Kalman", method="kalman"),
+    Variant("Kalman, tempered timing (temper=True)", method="kalman", options={"temper": True}),
     Variant("defaults + detected onset: grid averaged", average=True, onset=True),
     Variant("defaults + detected onset: Kalman", method="kalman", onset=True),
     Variant(
@@ -261,16 +265,17 @@ def protocol_authors(
             scaled = {n: library[n].noise_var * noise_scale for n in names}
             library = pf.TaskLibrary({n: replace(library[n], noise_var=scaled[n]) for n in names})
         tests = np.flatnonzero(~train)[:limit]
-        for method in AUTHORS_METHODS:
-            options = {} if reach is None or method == "kalman" else {"reach": reach}
+        for column, method, options in AUTHORS_METHODS:
+            if reach is not None and method != "kalman":
+                options = {**options, "reach": reach}
             jobs = [(library, demos[i], names[labels[i]], method, options) for i in tests]
             for task, errs, prior_errs, correct in parallel_map(
-                _authors_one, jobs, n_jobs, f"authors {role[:6]} {method}"
+                _authors_one, jobs, n_jobs, f"authors {role[:6]} {column}"
             ):
                 entry = out.setdefault((role, task), {"prior": []})
-                entry.setdefault(method, []).extend(errs)
-                entry.setdefault(f"{method} correct", []).extend(correct)
-                if method == AUTHORS_METHODS[0]:
+                entry.setdefault(column, []).extend(errs)
+                entry.setdefault(f"{column} correct", []).extend(correct)
+                if column == AUTHORS_METHODS[0][0]:
                     entry["prior"] += prior_errs
     return out
 
@@ -413,13 +418,13 @@ def main(argv: list[str] | None = None) -> str:
     for (role, task), e in sorted(authors.items()):
         pr = np.array(e["prior"])
         cells = [role, task, pr.size]
-        for method in AUTHORS_METHODS:
-            f = np.array(e[method])
-            cells += [f"{f.mean():.1f} ± {f.std():.1f}", f"{np.mean(e[method + ' correct']):.2f}"]
+        for column, _, _ in AUTHORS_METHODS:
+            f = np.array(e[column])
+            cells += [f"{f.mean():.1f} ± {f.std():.1f}", f"{np.mean(e[column + ' correct']):.2f}"]
         auth_rows.append(cells + [f"{pr.mean():.1f} ± {pr.std():.1f}"])
     header = ["roles", "action", "windows"]
-    for method in AUTHORS_METHODS:
-        header += [f"{method} [cm^2]", f"{method}: recognised"]
+    for column, _, _ in AUTHORS_METHODS:
+        header += [f"{column} [cm^2]", f"{column}: recognised"]
     sections.append(
         "## Protocol 2: the dataset authors' (first 80 % of each action train)\n\n"
         "Observed: one agent's shoulder, elbow and wrist, every frame; predicted: the partner's "

@@ -6,11 +6,13 @@ the partner's same joints predicted 5-9 frames ahead; error in cm^2, mean over a
 a cell), library defaults, streamed through the grid and through variants of
 ``method="mixture"`` that take its ingredients away one by one: the drifting motion model,
 the rate spread of each component's alpha cell (``spread``), the phase spread at its onset
-(``onset_std``), the late-onset hypotheses, and finally everything (its grid limit).
+(``onset_std``), the late-onset hypotheses, and finally everything (its grid limit); and
+two that change it: the plain (untempered) timing update of each component, and a steady
+model with some rate noise.
 
 Data: ``../shared/data/nuisi_v2/nuisi_v2.npz`` by default (``--data``; see
 :mod:`experiments.nuisi`). Run: ``python -m experiments.nuisi_mixture [--quick] [--n-jobs 2]``
-(16 min on 2 cores). ``--quick``: agent 1 observed, one test recording of each of two
+(20 min on 2 cores). ``--quick``: agent 1 observed, one test recording of each of two
 actions, two variants, written to ``experiments/results/quick``.
 """
 
@@ -30,6 +32,8 @@ VARIANTS = (
     ("grid, onset_step=0 (the paper's)", "grid", {"onset_step": 0.0}),
     ("grid (default, latent onset)", "grid", {}),
     ("mixture (default)", "mixture", {}),
+    ("mixture, components' timing not tempered (temper=False)", "mixture", {"temper": False}),
+    ("mixture, steady model with a quarter of the rate noise", "mixture", {"steady": 0.25}),
     ("mixture, constant speed only", "mixture", {"motion": "constant"}),
     ("mixture, drifting rate only", "mixture", {"motion": "drift"}),
     ("mixture, no rate spread", "mixture", {"spread": False}),

@@ -12,7 +12,11 @@ keep their prior conditional given ``w_H`` and are recovered exactly on demand.
   ``F = [[1, exp(r) dt], [0, 1]]`` and the process noise (:func:`process_noise`)
   ``q [[e^{2r} dt^3 / 3, e^r dt^2 / 2], [e^r dt^2 / 2, dt]]`` on ``(z, r)``.
 - Update: ``y_d = psi(z)^T w_d + v_d`` for each observed human DoF d, linearised at the
-  predicted mean with the analytic basis derivative (SPEC section 2).
+  predicted mean with the analytic basis derivative (SPEC section 2). With ``temper=True``
+  and correlated residuals (the model's ``noise_time``) each update's evidence about
+  ``(z, r)`` is tempered by the sample's timing weight, the weights keeping their exact
+  conditional (:func:`phasefilter.model.correlation.temper_timing`); the likelihood, hence
+  the task evidence, is the full one. Off by default (:data:`DEFAULT_TEMPER`).
 - Range: the phase is not clipped, so ``z(tau) = z + zdot (tau - t)`` stays a consistent
   timeline; outside [0, 1] the bases hold the start / end pose and their derivative is
   zero, so observations move z only while it is inside.
@@ -42,6 +46,7 @@ from phasefilter._validation import check_choice, check_scalar
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
 from phasefilter.model.basis import GaussianBasis
+from phasefilter.model.correlation import temper_timing, timing_weight
 from phasefilter.model.phase_map import PhaseMap, gaussian_components
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
@@ -54,6 +59,14 @@ DEFAULT_ONSET_STD = 0.02
 #: it uncertain, not absurd (an hour's gap once gave alpha 1.6e43 +- 3e86).
 RATE_VARIANCE_CAP = 4.0
 N_PHASE_STATES = 2
+#: Temper each update's timing evidence (``temper=``; off by default). Measured on NuiSI (the
+#: dataset authors' protocol, 8 action/role cells): the tempered filter's error fell on 6
+#: cells (agent 1 rocket fist bump 715 -> 126 cm^2) but one Gaussian that may not follow the
+#: residuals cannot catch up with a late start either: on the parachute fist bumps its
+#: recognition fell from 0.70 / 0.96 to 0.21 / 0.74 and its error rose 2.3-2.9x, and on our
+#: protocol its recognition at 50-90 % observed fell from 1.00 to 0.82-0.91. The mixture,
+#: whose onset and speed hypotheses do the catching up, tempers by default.
+DEFAULT_TEMPER = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,6 +84,9 @@ class KalmanBankState:
     n_observed : int
     n_outliers : int
         Samples the outlier gate kept out (:mod:`phasefilter.inference.robust`).
+    t_seen : float
+        Time of the latest sample that updated the filters (``-inf``: none yet); the timing
+        weight of the next one follows from it (:mod:`phasefilter.model.correlation`).
     """
 
     mean: FloatArray
@@ -79,6 +95,7 @@ class KalmanBankState:
     t: float = 0.0
     n_observed: int = 0
     n_outliers: int = 0
+    t_seen: float = -np.inf
 
     def __repr__(self) -> str:
         return _repr.state(self, "n_tasks")
@@ -270,6 +287,9 @@ class KalmanBank:
     gate : float, optional
         Tail probability of the outlier gate (:mod:`phasefilter.inference.robust`); 0 or
         None: no gate. A gated sample leaves the state as it was (but for time).
+    temper : bool
+        Temper each update's timing evidence for correlated residuals (the models'
+        ``noise_time``; no effect where it is 0). Default :data:`DEFAULT_TEMPER`.
 
     The log rate's variance never grows past :data:`RATE_VARIANCE_CAP` times its prior's: a
     long gap in the stream (an hour without samples) leaves the speed uncertain, not absurd.
@@ -283,7 +303,13 @@ class KalmanBank:
 
     name: ClassVar[str] = "kalman"
     state_names: ClassVar[tuple[str, ...]] = ("phase", "log_rate")
-    option_names: ClassVar[tuple[str, ...]] = ("onset_std", "rate_noise", "rate_std", "gate")
+    option_names: ClassVar[tuple[str, ...]] = (
+        "onset_std",
+        "rate_noise",
+        "rate_std",
+        "gate",
+        "temper",
+    )
 
     def __init__(
         self,
@@ -292,9 +318,13 @@ class KalmanBank:
         rate_noise: float | str | None = None,
         rate_std: float | None = None,
         gate: float | None = DEFAULT_GATE,
+        temper: bool = DEFAULT_TEMPER,
     ) -> None:
         self.models = tuple(models)
         self.gate = check_gate(gate)
+        self.temper = bool(temper)
+        #: Each task's residual correlation time (its model's ``noise_time``, s).
+        self.noise_time = np.array([m.noise_time for m in self.models])
         warm_up()  # load the compiled kernel now, not on the first sample
         self.basis = self.models[0].basis
         self.onset_std = check_scalar(onset_std, "onset_std", minimum=0.0)
@@ -343,7 +373,7 @@ class KalmanBank:
             return state
         cap = RATE_VARIANCE_CAP * self._rate_prior[:, 1]
         mean, cov = time_update(state.mean, state.cov, self.rate_noise, cap, dt)
-        return KalmanBankState(mean, cov, state.loglik, t, state.n_observed, state.n_outliers)
+        return dataclasses.replace(state, mean=mean, cov=cov, t=t)
 
     def linearised_transition(
         self, state: KalmanBankState, t: float
@@ -390,13 +420,16 @@ class KalmanBank:
         )
         if screen(self.gate, d2, state.loglik, np.arange(self.n_tasks), dofs.size)[0]:
             return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
-        return KalmanBankState(
-            mean,
-            cov,
-            state.loglik + increment,
-            t,
-            state.n_observed + int(observed.sum()),
-            state.n_outliers,
+        if self.temper and self.noise_time.any():
+            w = timing_weight(t - state.t_seen, self.noise_time)
+            temper_timing(state.mean, state.cov, mean, cov, w, N_PHASE_STATES)
+        return dataclasses.replace(
+            state,
+            mean=mean,
+            cov=cov,
+            loglik=state.loglik + increment,
+            n_observed=state.n_observed + int(observed.sum()),
+            t_seen=t,
         )
 
     # ---------------------------------------------------------------- beliefs

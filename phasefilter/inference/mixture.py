@@ -16,7 +16,9 @@ w_H]`` (:mod:`phasefilter.inference.kalman`), seeded at
 Each sample updates every component (the Kalman bank's compiled step), and a component's
 log weight gains its predictive log-likelihood: the weights are the posterior over the
 hypotheses, a task's evidence the sum of its components' (a bank of multiple-model
-filters, as Stone Soup's Gaussian-mixture trackers). Robustness: a sample no heavy
+filters, as Stone Soup's Gaussian-mixture trackers). With correlated residuals (the models'
+``noise_time``) a component's timing update and its weight within its task are tempered
+(:mod:`phasefilter.model.correlation`); the task evidence is not. Robustness: a sample no heavy
 component of any task explains is gated (:mod:`phasefilter.inference.robust`); a heavy
 component that cannot explain a sample keeps its state (its weight pays the likelihood), so
 it never diverges;
@@ -53,7 +55,7 @@ from phasefilter.inference.kalman import (
 )
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gate_threshold, screen
-from phasefilter.model.correlation import timing_weight
+from phasefilter.model.correlation import temper_timing, timing_weight
 from phasefilter.model.phase_map import (
     PhaseMap,
     condition_on_nodes,
@@ -72,12 +74,13 @@ DEFAULT_N_ALPHA = 9
 DEFAULT_ONSETS = (0.0, 0.3)
 DEFAULT_PRUNE = 25.0  # nats below the task's best component
 #: With ``motion="both"``, the steady model's rate noise as a fraction of the drifting
-#: model's: 0, exactly constant speed. A quarter (0.25) was tried: on the synthetic
-#: calibration cases (constant / warped / onset / streaming) phase coverage rose from 0.900 /
-#: 0.856 / 0.878 / 0.878 to 0.933 / 0.922 / 0.889 / 0.900, but on real skeletons (NuiSI,
-#: the authors' protocol) the prediction error rose on 5 of 8 action/role cells, up to 2.4x
-#: (agent 1 handshake 222 -> 531 cm^2): with a drifting rate in every component the mixture
-#: loses the phase on 30 Hz skeleton data as the Kalman filter does. Real data decides.
+#: model's: 0, exactly constant speed. A quarter (0.25) was tried twice. Before the
+#: components' timing updates were tempered it lost the phase on real skeletons (NuiSI, the
+#: authors' protocol: error up to 2.4x on 5 of 8 cells). With the tempering it is even there
+#: (the 8 cells sum to 767 against 763 cm^2). On the synthetic calibration cases (constant /
+#: warped / onset / streaming / beyond the demos) its phase coverage is 0.933 / 0.922 / 0.889
+#: / 0.900 / 0.878 against 0.922 / 0.867 / 0.900 / 0.878 / 0.911, honest in as many cases,
+#: but its mean phase error is larger in every case (constant speed 0.0088 against 0.0066).
 DEFAULT_STEADY = 0.0
 RATE_PRUNE_STDS = 6.0
 #: Components lighter than this (relative to the task's best) are left out of predictions.
@@ -173,6 +176,9 @@ class MixtureBank:
         Tail probability of the outlier gate; 0 or None: none.
     prune : float
         Drop components this many nats below their task's best (inf: never).
+    temper : bool
+        Temper each component's timing update for correlated residuals, as the Kalman
+        filter's (the models' ``noise_time``; the component weights are tempered either way).
     """
 
     name: ClassVar[str] = "mixture"
@@ -190,6 +196,7 @@ class MixtureBank:
         "steady",
         "reach",
         "spacing",
+        "temper",
     )
 
     def __init__(
@@ -207,8 +214,10 @@ class MixtureBank:
         steady: float = DEFAULT_STEADY,
         reach: float = DEFAULT_REACH,
         spacing: str = "quantile",
+        temper: bool = True,
     ) -> None:
         self.models = tuple(models)
+        self.temper = bool(temper)
         warm_up()
         self.basis = self.models[0].basis
         self.gate = check_gate(gate)
@@ -308,13 +317,15 @@ class MixtureBank:
         outlier, ask, d2 = screen(self.gate, all_d2, state.within, state.task, dofs.size)
         if outlier:
             return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
-        stay = ask[d2 > gate_threshold(dofs.size, self.gate)] if self.gate else ask
-        # a heavy component the sample is an outlier for keeps its state (its weight pays)
-        mean[stay], cov[stay] = state.mean[stay], state.cov[stay]
         timing = state.timing_weight
         if timing is not None:
             w = timing_weight(t - state.t_seen, self.noise_time)[state.task]
             timing = timing + w * increment
+            if self.temper:
+                temper_timing(state.mean, state.cov, mean, cov, w, N_PHASE_STATES)
+        stay = ask[d2 > gate_threshold(dofs.size, self.gate)] if self.gate else ask
+        # a heavy component the sample is an outlier for keeps its state (its weight pays)
+        mean[stay], cov[stay] = state.mean[stay], state.cov[stay]
         new = dataclasses.replace(
             state,
             mean=mean,

@@ -25,6 +25,13 @@ timing evidence at 10, 30 or 100 Hz; when ``dt >> tau`` it is 1 (``tau = 0`` kee
 untempered posterior exactly). ``t_{j-1}`` is the previous sample with any observed
 component; a repeated time carries nothing.
 
+Inside one Gaussian (the Kalman filter, a mixture component) the timing is a continuous
+hypothesis and gets the same power: :func:`temper_timing` raises a sample's likelihood of
+the phase and log rate (the weights integrated out) to ``w_j`` and keeps the weights' exact
+conditional given them. Without it a component's rate followed a skeleton's correlated
+residuals (NuiSI, the dataset authors' protocol: the Kalman filter's error 72-715 cm^2 per
+cell, the mixture's 81-173).
+
 ``tau`` is learnt from the demonstrations' own timing (:func:`heldout_noise_time`): each
 demonstration in turn is held out and streamed at its recorded times into the alpha grid of
 a model fitted on the others, and ``tau`` maximises the held-out log score of its true
@@ -53,6 +60,9 @@ MAX_FOLDS = 10
 #: Samples of each held-out demonstration streamed (evenly spaced when it has more within
 #: the last scored fraction); the timing weights follow the thinned stream's intervals.
 MAX_STREAM = 96
+#: :func:`temper_timing` leaves a timing covariance alone whose determinant is below this
+#: fraction of its diagonal's product (a point hypothesis or a degenerate direction).
+SINGULAR = 1e-9
 #: Fractions of each held-out demonstration at which its timing is scored.
 SCORE_FRACTIONS = (0.25, 0.5, 0.75)
 
@@ -140,3 +150,57 @@ def heldout_noise_time(
             n_checks += 1
     best = int(np.flatnonzero(score >= score.max() - SCORE_TOLERANCE)[0])
     return float(times[best]), score, inside / max(n_checks, 1)
+
+
+def temper_timing(
+    prior_mean: FloatArray,
+    prior_cov: FloatArray,
+    mean: FloatArray,
+    cov: FloatArray,
+    weight: FloatArray,
+    n_timing: int = 2,
+) -> None:
+    """Temper the timing evidence of a Gaussian update, in place: ``p(s) p(y | s)^w`` for s.
+
+    A Gaussian over ``x = [s, v]`` (timing states ``s``, the first ``n_timing``; the rest
+    ``v``, the weights) went from ``prior`` to ``mean, cov`` by conditioning on one sample.
+    The result has the timing marginal of the prior times the sample's likelihood of the
+    timing raised to ``w`` (the weights integrated out), and keeps the exact conditional of
+    ``v`` given ``s``: in natural parameters of the timing marginal the update's information
+    is scaled by ``w``, and the joint is rebuilt from the updated conditional
+
+        P_s = ((1 - w) P0_s^-1 + w P1_s^-1)^-1,  m_s = P_s ((1 - w) P0_s^-1 m0_s + w P1_s^-1 m1_s)
+        mean += G (m_s - m1_s),  cov += G (P_s - P1_s) G^T,  G = P1[:, :s] P1_s^-1
+
+    (exact for a linear Gaussian model, hence for the linearised update of a component). The
+    grid tempers its hypotheses' weights the same way and keeps each weight Gaussian exact;
+    a component's timing is a continuous hypothesis. ``w = 1`` is the plain update; a
+    component whose timing covariance is singular (a point hypothesis, the grid's limit) is
+    left as it is.
+
+    Parameters
+    ----------
+    prior_mean, mean : arrays, shape (B, n)
+    prior_cov, cov : arrays, shape (B, n, n)
+        ``mean`` and ``cov`` are overwritten.
+    weight : array, shape (B,)
+        Timing weights in (0, 1] (:func:`timing_weight`).
+    n_timing : int
+    """
+    s = slice(0, n_timing)
+    P0, P1 = prior_cov[:, s, s], cov[:, s, s]
+    do = weight < 1.0
+    for P in (P0, P1):  # a correlation within 1e-9 of +-1 counts as singular
+        do &= np.linalg.det(P) > SINGULAR * np.einsum("bii->bi", P).prod(axis=1)
+    if not do.any():
+        return
+    idx = np.flatnonzero(do)
+    w = weight[idx][:, None, None]
+    L0, L1 = np.linalg.inv(P0[idx]), np.linalg.inv(P1[idx])
+    m0, m1 = prior_mean[idx, s, None], mean[idx, s, None]
+    L = (1.0 - w) * L0 + w * L1
+    P = np.linalg.inv(L)
+    m = P @ ((1.0 - w) * (L0 @ m0) + w * (L1 @ m1))
+    G = cov[idx, :, s] @ L1
+    mean[idx] += (G @ (m - m1))[..., 0]
+    cov[idx] += G @ (P - P1[idx]) @ G.transpose(0, 2, 1)

@@ -1,8 +1,8 @@
 """Reported stds are promises: coverage of the true phase over seeded trials.
 
 The +-2 std coverage should lie in [0.90, 0.99]. The Kalman filter on the streaming case
-(0.833) and the mixture on warped, late-onset and streaming trials (0.856 / 0.889 / 0.878)
-miss it, as strict xfails, and so does the Kalman filter on late-onset trials (0.878): a
+(0.833) and the mixture on warped and streaming trials (0.867 / 0.878) miss it, as strict
+xfails, and so does the Kalman filter on late-onset trials (0.878): a
 likelihood too sharp for the model's mismatch to new trials. On people 1.25-1.6x slower or
 faster than every demonstration only the mixture is honest (0.911); the grid (0.856; 0.322
 on the paper's quantile nodes, 17-28 % apart out there) and the Kalman filter (0.700) are
@@ -30,8 +30,8 @@ CASES = [
     pytest.param("kalman", "onset", marks=pytest.mark.xfail(strict=True, reason="0.878")),
     pytest.param("kalman", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.833")),
     ("mixture", "constant"),
-    pytest.param("mixture", "warped", marks=pytest.mark.xfail(strict=True, reason="0.856")),
-    pytest.param("mixture", "onset", marks=pytest.mark.xfail(strict=True, reason="0.889")),
+    pytest.param("mixture", "warped", marks=pytest.mark.xfail(strict=True, reason="0.867")),
+    ("mixture", "onset"),
     pytest.param("mixture", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.878")),
     # people 1.25-1.6x slower / faster than every demonstration
     ("mixture", "beyond"),
@@ -95,6 +95,7 @@ def test_grid_errors_stay_small(coverage):
 
 
 def test_a_steady_model_with_some_rate_noise_makes_the_mixture_honest_on_warped_trials(library):
-    """``steady=0.25`` (not the default: it costs on real skeletons; see mixture.py)."""
+    """``steady=0.25`` (not the default: larger errors in every case, and 0.878 on people
+    beyond the demos; see mixture.py)."""
     result = measure_coverage(library, "mixture", "warped", n_trials=30, seed=1, steady=0.25)
     assert HONEST[0] <= result.phase_coverage <= HONEST[1]

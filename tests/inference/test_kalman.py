@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from filterpy.kalman import ExtendedKalmanFilter
@@ -5,6 +7,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 import phasefilter as pf
 from phasefilter.inference import KalmanBank, KalmanBankState, estimator_names
 from phasefilter.inference.kalman import observation_model, process_noise, transition
+from phasefilter.model.correlation import temper_timing, timing_weight
 from phasefilter.sim.human import random_time_warp
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import delay_onset, toy_trial
@@ -73,10 +76,15 @@ class LogRateEKF(ExtendedKalmanFilter):
         self.x = transition(self.x.T, self.dt)[0].T
 
 
-def test_update_equals_filterpy_extended_kalman_filter(library):
-    """Same prior, process model and measurements: our batched EKF == filterpy's EKF."""
-    model = library["plate_handover"]
-    bank = KalmanBank((model,), onset_std=0.05)
+@pytest.mark.parametrize("noise_time", [0.0, 0.3])
+def test_update_equals_filterpy_extended_kalman_filter(library, noise_time):
+    """Same prior, process model and measurements: our batched EKF == filterpy's EKF.
+
+    With correlated residuals (``noise_time`` > 0) filterpy's update is followed by the
+    tempering of its timing marginal (:func:`temper_timing`, tested on its own).
+    """
+    model = replace(library["plate_handover"], noise_time=noise_time)
+    bank = KalmanBank((model,), onset_std=0.05, temper=True)
     state = bank.init()
     n_state = state.mean.shape[1]
     ekf = LogRateEKF(dim_x=n_state, dim_z=3)
@@ -105,7 +113,14 @@ def test_update_equals_filterpy_extended_kalman_filter(library):
         def jac(x, observed=observed):
             return observation_model(bank.basis, x.T, observed)[1][0]
 
+        prior_x, prior_P = ekf.x.copy(), ekf.P.copy()
         ekf.update(y[observed][:, None], jac, hx, R=np.diag(bank.noise_var[0, observed]))
+        w = timing_weight(dt if j > 5 else np.inf, np.array([noise_time]))
+        x, P = ekf.x.T.copy(), ekf.P[None].copy()
+        temper_timing(prior_x.T, prior_P[None], x, P, w)
+        if noise_time and j > 5:
+            assert w[0] < 0.2 and np.abs(x - ekf.x.T).max() > 1e-6  # tempering acts
+        ekf.x, ekf.P = x.T, P[0]
         np.testing.assert_allclose(state.mean[0], ekf.x[:, 0], atol=1e-8)
         np.testing.assert_allclose(state.cov[0], ekf.P, atol=1e-10)
 

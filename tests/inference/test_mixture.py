@@ -68,10 +68,14 @@ def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library, rea
         assert ours.phase_map.map_alpha == pytest.approx(theirs.phase_map.map_alpha, rel=1e-12)
 
 
-def test_one_component_is_the_kalman_filter(library):
-    models = tuple(library[n] for n in library.names)
-    mix = MixtureBank(models, n_alpha=1, onsets=(0.0,), motion="drift", gate=0.0, prune=np.inf)
-    kf = KalmanBank(models, gate=0.0)
+@pytest.mark.parametrize("temper", [False, True])
+def test_one_component_is_the_kalman_filter(library, temper):
+    """Also with the timing updates tempered (residuals correlated over 0.3 s)."""
+    models = tuple(replace(library[n], noise_time=0.3) for n in library.names)
+    mix = MixtureBank(
+        models, n_alpha=1, onsets=(0.0,), motion="drift", gate=0.0, prune=np.inf, temper=temper
+    )
+    kf = KalmanBank(models, gate=0.0, temper=temper)
     a, b = mix.init(), kf.init()
     np.testing.assert_array_equal(a.mean, b.mean)
     np.testing.assert_array_equal(a.cov, b.cov)
@@ -189,3 +193,27 @@ def test_a_prediction_over_the_timing_belief_keeps_the_five_point_rules_answer(l
             np.testing.assert_allclose(std3, std5, atol=0.05 * std5.max())
             checked += 1
     assert checked >= 3
+
+
+def test_tempered_components_are_more_honest_on_correlated_residuals():
+    """Residuals correlated over 0.4 s: tempering each component's timing update (not only
+    its weight) keeps more true phases inside +-2 std, at 25 / 50 / 75 % of new trials."""
+    from tests.model.test_correlation import ar_demo
+
+    rng = np.random.default_rng(3)
+    model = pf.InteractionProMP.fit([ar_demo(rng, 0.4) for _ in range(12)], n_basis=10)
+    assert model.noise_time > 0.0
+    library = pf.TaskLibrary({"reach": model})
+    inside = {True: [], False: []}
+    for s in range(20):
+        trial = ar_demo(np.random.default_rng(100 + s), 0.4)
+        checks = {2 * (trial.n_steps * q // 8) for q in (2, 4, 6)}  # even: streamed samples
+        for temper, hits in inside.items():
+            online = pf.OnlineFilter(library, "mixture", temper=temper)
+            for j in range(0, trial.n_steps, 2):
+                belief = online.update(trial.t[j], trial.human[j])
+                if j in checks:
+                    z = belief.phase()
+                    hits.append(abs(z.value - trial.t[j] / trial.duration) <= 2 * z.std)
+    assert np.mean(inside[True]) >= np.mean(inside[False]) + 0.05
+    assert np.mean(inside[True]) >= 0.8

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import phasefilter as pf
-from phasefilter.model.correlation import timing_weight, timing_weights
+from phasefilter.model.correlation import temper_timing, timing_weight, timing_weights
 
 
 def ar_demo(rng, tau, amp=0.02, rate=50.0):
@@ -42,6 +42,59 @@ def test_timing_weights_follow_the_formula_and_adapt_to_the_rate():
         ts = np.arange(0.0, 10.0, 1.0 / rate)
         per_second = (timing_weights(ts, np.ones((ts.size, 1), bool), 1.0).sum() - 1) / 10.0
         assert per_second == pytest.approx(0.5, rel=0.02)
+
+
+def tempered_by_hand(m0, P0, H, R, y, w, ns):
+    """prior(s) * p(y | s)^w with the weights v integrated out, and v | s, y exact."""
+    s, v = slice(0, ns), slice(ns, None)
+    inv = np.linalg.inv
+    B0 = P0[v, s] @ inv(P0[s, s])  # E[v | s] = m0_v + B0 (s - m0_s) under the prior
+    D = H[:, s] + H[:, v] @ B0  # p(y | s) = N(D s + c, S_s)
+    c = H[:, v] @ (m0[v] - B0 @ m0[s])
+    S_s = H[:, v] @ (P0[v, v] - B0 @ P0[s, v]) @ H[:, v].T + R
+    prec = inv(P0[s, s]) + w * D.T @ inv(S_s) @ D
+    Ps = inv(prec)
+    ms = Ps @ (inv(P0[s, s]) @ m0[s] + w * D.T @ inv(S_s) @ (y - c))
+    # the plain posterior's conditional of v given s
+    S = H @ P0 @ H.T + R
+    K = P0 @ H.T @ inv(S)
+    m1, P1 = m0 + K @ (y - H @ m0), P0 - K @ S @ K.T
+    B1 = P1[v, s] @ inv(P1[s, s])
+    mv = m1[v] + B1 @ (ms - m1[s])
+    cov = np.block([[Ps, Ps @ B1.T], [B1 @ Ps, P1[v, v] - B1 @ P1[s, v] + B1 @ Ps @ B1.T]])
+    return (m1, P1), (np.concatenate([ms, mv]), cov)
+
+
+def test_tempered_timing_update_is_the_power_likelihood_of_the_timing_marginal():
+    rng = np.random.default_rng(3)
+    n, m, ns = 7, 3, 2
+    prior_mean, prior_cov, updated, expected, weights = [], [], [], [], [1.0, 0.3, 0.02]
+    for w in weights:
+        A = rng.standard_normal((n, n))
+        P0, m0 = A @ A.T / n + 0.1 * np.eye(n), rng.standard_normal(n)
+        H, R = rng.standard_normal((m, n)), np.diag(rng.uniform(0.1, 0.5, m))
+        plain, tempered = tempered_by_hand(m0, P0, H, R, rng.standard_normal(m), w, ns)
+        prior_mean.append(m0)
+        prior_cov.append(P0)
+        updated.append(plain)
+        expected.append(tempered)
+    mean = np.array([u[0] for u in updated])
+    cov = np.array([u[1] for u in updated])
+    temper_timing(np.array(prior_mean), np.array(prior_cov), mean, cov, np.array(weights), ns)
+    for b, (m_exp, P_exp) in enumerate(expected):
+        np.testing.assert_allclose(mean[b], m_exp, atol=1e-10)
+        np.testing.assert_allclose(cov[b], P_exp, atol=1e-10)
+    np.testing.assert_allclose(mean[0], updated[0][0], atol=1e-12)  # w = 1: the plain update
+    # less timing evidence: the timing marginal is wider than the plain update's
+    assert np.all(np.linalg.eigvalsh(cov[2, :ns, :ns] - updated[2][1][:ns, :ns]) > 0)
+    # a point hypothesis (zero timing covariance, the grid's limit) is left alone
+    P0 = np.array(prior_cov[1])
+    P0[:ns, :] = P0[:, :ns] = 0.0
+    m1, P1 = mean[1].copy(), P0.copy()
+    before = (m1.copy(), P1.copy())
+    temper_timing(np.array([prior_mean[1]]), P0[None], m1[None], P1[None], np.array([0.3]), ns)
+    np.testing.assert_array_equal(m1, before[0])
+    np.testing.assert_array_equal(P1, before[1])
 
 
 def test_held_out_demos_choose_a_correlation_time_that_makes_their_timing_honest():

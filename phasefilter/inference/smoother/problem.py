@@ -129,12 +129,16 @@ def make_problem(
     rate_noise: float | None = None,
     rate_std: float | None = None,
     gate: float | None = DEFAULT_GATE,
+    temper: bool = True,
 ) -> TaskProblem:
     """The graph data of one task; the phase prior, ``q`` and the gate are the Kalman filter's.
 
     But for the onset: ``onset_std`` defaults to :data:`SMOOTHER_ONSET_STD`, not the
-    filter's 0.02.
+    filter's 0.02. ``temper`` is the forward filter's option only: the graph keeps every
+    sample's full likelihood (its timing is one joint optimum, not a recursion that
+    follows the residuals sample by sample).
     """
+    del temper
     onset_std = SMOOTHER_ONSET_STD if onset_std is None else onset_std
     options = {"rate_noise": rate_noise} if rate_noise is not None else {}
     bank = KalmanBank((model,), onset_std=onset_std, rate_std=rate_std, **options)
