@@ -12,7 +12,7 @@ model with some rate noise.
 
 Data: ``../shared/data/nuisi_v2/nuisi_v2.npz`` by default (``--data``; see
 :mod:`experiments.nuisi`). Run: ``python -m experiments.nuisi_mixture [--quick] [--n-jobs 2]``
-(20 min on 2 cores). ``--quick``: agent 1 observed, one test recording of each of two
+(23 min on 2 cores). ``--quick``: agent 1 observed, one test recording of each of two
 actions, two variants, written to ``experiments/results/quick``.
 """
 

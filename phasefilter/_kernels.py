@@ -248,9 +248,72 @@ def _compiled() -> Any:
     return kernel
 
 
+@functools.cache
+def _compiled_temper() -> Any:
+    """The numba form of :func:`phasefilter.model.correlation.temper_timing`, or None.
+
+    For a 2-D timing: closed-form 2 x 2 inverses, and the rank-2 correction written once per
+    pair (i, j) and mirrored, so the covariance stays exactly symmetric.
+    """
+    numba = _numba()
+    if numba is None:
+        return None
+
+    @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+    def kernel(prior_mean, prior_cov, mean, cov, weight, singular):
+        B, n = mean.shape
+        G = np.empty((n, 2))
+        GD = np.empty((n, 2))
+        for b in range(B):
+            w = weight[b]
+            if not w < 1.0:
+                continue
+            a0, b0, c0 = prior_cov[b, 0, 0], prior_cov[b, 0, 1], prior_cov[b, 1, 1]
+            a1, b1, c1 = cov[b, 0, 0], cov[b, 0, 1], cov[b, 1, 1]
+            det0, det1 = a0 * c0 - b0 * b0, a1 * c1 - b1 * b1
+            if not (det0 > singular * a0 * c0 and det1 > singular * a1 * c1):
+                continue
+            # information of the timing marginal before (0) and after (1) the plain update
+            i0a, i0b, i0c = c0 / det0, -b0 / det0, a0 / det0
+            i1a, i1b, i1c = c1 / det1, -b1 / det1, a1 / det1
+            la = (1.0 - w) * i0a + w * i1a
+            lb = (1.0 - w) * i0b + w * i1b
+            lc = (1.0 - w) * i0c + w * i1c
+            m00, m01 = prior_mean[b, 0], prior_mean[b, 1]
+            m10, m11 = mean[b, 0], mean[b, 1]
+            e0 = (1.0 - w) * (i0a * m00 + i0b * m01) + w * (i1a * m10 + i1b * m11)
+            e1 = (1.0 - w) * (i0b * m00 + i0c * m01) + w * (i1b * m10 + i1c * m11)
+            det = la * lc - lb * lb
+            pa, pb, pc = lc / det, -lb / det, la / det
+            d0 = pa * e0 + pb * e1 - m10
+            d1 = pb * e0 + pc * e1 - m11
+            da, db, dc = pa - a1, pb - b1, pc - c1
+            C = cov[b]
+            for i in range(n):
+                g0 = C[i, 0] * i1a + C[i, 1] * i1b
+                g1 = C[i, 0] * i1b + C[i, 1] * i1c
+                G[i, 0], G[i, 1] = g0, g1
+                GD[i, 0] = g0 * da + g1 * db
+                GD[i, 1] = g0 * db + g1 * dc
+            for i in range(n):
+                mean[b, i] += G[i, 0] * d0 + G[i, 1] * d1
+                for j in range(i, n):
+                    v = GD[i, 0] * G[j, 0] + GD[i, 1] * G[j, 1]
+                    C[i, j] += v
+                    if j != i:
+                        C[j, i] += v
+        return True
+
+    return kernel
+
+
 def warm_up() -> None:
     """Load (or compile) the kernels now, so that the first sample does not pay for it."""
     normalised_gaussians(np.zeros(1), np.zeros(2), 1.0)
+    temper = _compiled_temper()
+    if temper is not None:
+        prior = np.eye(3)[None]
+        temper(np.zeros((1, 3)), prior, np.zeros((1, 3)), 0.5 * prior, np.array([0.5]), 1e-9)
     kernel = _compiled()
     if kernel is not None:
         mean, cov = np.zeros((1, 2)), np.eye(2)[None]

@@ -95,6 +95,13 @@ def check_int(x: Any, name: str, minimum: int | None = None) -> int:
     return value
 
 
+def check_bool(x: Any, name: str) -> bool:
+    """Return ``x`` if it is True or False (numpy's too): a string such as "no" is refused."""
+    if not isinstance(x, (bool, np.bool_)):
+        raise TypeError(f"Expected {name} as True or False, got {_describe(x)}")
+    return bool(x)
+
+
 def check_choice(x: Any, name: str, choices: tuple[str, ...]) -> str:
     """Return ``x`` if it is one of ``choices``."""
     if x not in choices:

@@ -455,6 +455,18 @@ CASES = [
     ),
     ("smooth-not-session", lambda lib, d: pf.smooth(lib, _obs(d)), TypeError, "Session"),
     ("fixed-lag-lag", lambda lib, d: pf.FixedLagSmoother(lib, lag=0), ValueError, "lag > 0"),
+    (
+        "mixture-temper-string",
+        lambda lib, d: pf.OnlineFilter(lib, "mixture", temper="no"),
+        TypeError,
+        "temper as True or False",
+    ),
+    (
+        "kalman-temper-number",
+        lambda lib, d: pf.OnlineFilter(lib, "kalman", temper=0.5),
+        TypeError,
+        "temper as True or False",
+    ),
 ]
 
 

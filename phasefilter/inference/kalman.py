@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 from phasefilter import _repr
 from phasefilter._kernels import structured_rows, structured_update, warm_up
 from phasefilter._linalg import mixture_robot_mean
-from phasefilter._validation import check_choice, check_scalar
+from phasefilter._validation import check_bool, check_choice, check_scalar
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
 from phasefilter.model.basis import GaussianBasis
@@ -60,7 +60,7 @@ DEFAULT_ONSET_STD = 0.02
 RATE_VARIANCE_CAP = 4.0
 N_PHASE_STATES = 2
 #: Temper each update's timing evidence (``temper=``; off by default). Measured on NuiSI (the
-#: dataset authors' protocol, 8 action/role cells): the tempered filter's error fell on 6
+#: dataset authors' protocol, 8 action/role cells): the tempered filter's error fell on 5
 #: cells (agent 1 rocket fist bump 715 -> 126 cm^2) but one Gaussian that may not follow the
 #: residuals cannot catch up with a late start either: on the parachute fist bumps its
 #: recognition fell from 0.70 / 0.96 to 0.21 / 0.74 and its error rose 2.3-2.9x, and on our
@@ -322,7 +322,7 @@ class KalmanBank:
     ) -> None:
         self.models = tuple(models)
         self.gate = check_gate(gate)
-        self.temper = bool(temper)
+        self.temper = check_bool(temper, "temper")
         #: Each task's residual correlation time (its model's ``noise_time``, s).
         self.noise_time = np.array([m.noise_time for m in self.models])
         warm_up()  # load the compiled kernel now, not on the first sample

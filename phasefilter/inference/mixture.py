@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 from phasefilter import _repr
 from phasefilter._kernels import structured_update, warm_up
 from phasefilter._linalg import mixture_robot_mean
-from phasefilter._validation import check_choice, check_int, check_scalar
+from phasefilter._validation import check_bool, check_choice, check_int, check_scalar
 from phasefilter.inference.alpha_grid import DEFAULT_REACH, DEFAULT_WIDEN, alpha_grids
 from phasefilter.inference.kalman import (
     DEFAULT_ONSET_STD,
@@ -217,7 +217,7 @@ class MixtureBank:
         temper: bool = True,
     ) -> None:
         self.models = tuple(models)
-        self.temper = bool(temper)
+        self.temper = check_bool(temper, "temper")
         warm_up()
         self.basis = self.models[0].basis
         self.gate = check_gate(gate)

@@ -47,6 +47,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from phasefilter._kernels import _compiled_temper
+
 FloatArray = NDArray[np.float64]
 
 #: Correlation times searched by :func:`heldout_noise_time` (s); 0 = independent samples.
@@ -187,6 +189,27 @@ def temper_timing(
         Timing weights in (0, 1] (:func:`timing_weight`).
     n_timing : int
     """
+    kernel = _compiled_temper() if n_timing == 2 else None
+    arrays = (prior_mean, prior_cov, mean, cov, weight)
+    if (
+        kernel is not None
+        and all(a.dtype == np.float64 and a.flags.c_contiguous for a in arrays)
+        and all(a.flags.writeable for a in (mean, cov))
+    ):
+        kernel(*arrays, SINGULAR)
+        return
+    reference_temper_timing(*arrays, n_timing)
+
+
+def reference_temper_timing(
+    prior_mean: FloatArray,
+    prior_cov: FloatArray,
+    mean: FloatArray,
+    cov: FloatArray,
+    weight: FloatArray,
+    n_timing: int = 2,
+) -> None:
+    """The numpy form of :func:`temper_timing` (any ``n_timing``; the compiled one: 2)."""
     s = slice(0, n_timing)
     P0, P1 = prior_cov[:, s, s], cov[:, s, s]
     do = weight < 1.0
@@ -203,4 +226,5 @@ def temper_timing(
     m = P @ ((1.0 - w) * (L0 @ m0) + w * (L1 @ m1))
     G = cov[idx, :, s] @ L1
     mean[idx] += (G @ (m - m1))[..., 0]
-    cov[idx] += G @ (P - P1[idx]) @ G.transpose(0, 2, 1)
+    grow = G @ (P - P1[idx]) @ G.transpose(0, 2, 1)
+    cov[idx] += 0.5 * (grow + grow.transpose(0, 2, 1))  # exactly symmetric

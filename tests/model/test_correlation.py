@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 import phasefilter as pf
-from phasefilter.model.correlation import temper_timing, timing_weight, timing_weights
+from phasefilter.model.correlation import (
+    reference_temper_timing,
+    temper_timing,
+    timing_weight,
+    timing_weights,
+)
 
 
 def ar_demo(rng, tau, amp=0.02, rate=50.0):
@@ -95,6 +100,34 @@ def test_tempered_timing_update_is_the_power_likelihood_of_the_timing_marginal()
     temper_timing(np.array([prior_mean[1]]), P0[None], m1[None], P1[None], np.array([0.3]), ns)
     np.testing.assert_array_equal(m1, before[0])
     np.testing.assert_array_equal(P1, before[1])
+
+
+def test_compiled_tempering_equals_the_numpy_reference():
+    """Random updates of 40 Gaussians (some with w = 1, some a point timing): same to 1e-12."""
+    rng = np.random.default_rng(8)
+    B, n = 40, 9
+    A = rng.standard_normal((B, n, n))
+    prior_cov = A @ A.transpose(0, 2, 1) / n + 0.05 * np.eye(n)
+    prior_cov[3, :2, :] = prior_cov[3, :, :2] = 0.0  # a point hypothesis
+    prior_mean = rng.standard_normal((B, n))
+    H = rng.standard_normal((B, 3, n))
+    S = H @ prior_cov @ H.transpose(0, 2, 1) + 0.2 * np.eye(3)
+    K = prior_cov @ H.transpose(0, 2, 1) @ np.linalg.inv(S)
+    resid = rng.standard_normal((B, 3, 1))
+    mean = prior_mean + (K @ resid)[..., 0]
+    cov = prior_cov - K @ S @ K.transpose(0, 2, 1)
+    cov = 0.5 * (cov + cov.transpose(0, 2, 1))
+    weight = rng.uniform(0.01, 1.0, B)
+    weight[::7] = 1.0
+    ours, ref = (mean.copy(), cov.copy()), (mean.copy(), cov.copy())
+    temper_timing(prior_mean, prior_cov, *ours, weight)
+    reference_temper_timing(prior_mean, prior_cov, *ref, weight)
+    np.testing.assert_allclose(ours[0], ref[0], atol=1e-12, rtol=0)
+    np.testing.assert_allclose(ours[1], ref[1], atol=1e-12, rtol=0)
+    np.testing.assert_array_equal(ours[1], ours[1].transpose(0, 2, 1))
+    assert np.abs(ours[1] - cov).max() > 1e-3  # it acted
+    np.testing.assert_array_equal(ours[1][::7], cov[::7])  # w = 1: untouched
+    np.testing.assert_array_equal(ours[1][3], cov[3])
 
 
 def test_held_out_demos_choose_a_correlation_time_that_makes_their_timing_honest():
