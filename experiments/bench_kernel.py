@@ -33,6 +33,7 @@ TARGETS_MS = {  # the performance issue's targets (ms)
     "grid update": 0.35,
     "grid update p99": 0.6,
     "kalman update per task": 0.1,
+    "update, 3 tasks": 1.0,  # the robust-filter issue's budget for the default update
     "robot mean": 0.05,
     "full predict": 0.3,
     "batch recognize m=50": 5.0,
@@ -131,6 +132,10 @@ def main(argv: list[str] | None = None) -> str:
     per_task = np.median(kalman) * 1e3 / len(library)
     row(f"kalman update per task (median of {kalman.size})", per_task, "kalman update per task")
     row("kalman update p99 (3 tasks)", np.percentile(kalman, 99) * 1e3)
+    for label, options in (("", {}), (", temper=False", {"temper": False})):
+        mixture = update_times(library, "mixture", trials, noise, **options)
+        row(f"mixture update{label} (median, 3 tasks)", np.median(mixture) * 1e3, "update, 3 tasks")
+        row(f"mixture update{label} p99", np.percentile(mixture, 99) * 1e3)
     for method in estimator_names():
         online = pf.OnlineFilter(library, method)
         for j in range(m):
