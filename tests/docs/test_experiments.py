@@ -185,8 +185,10 @@ def test_bench_kernel_quick_prints_every_target():
     rows = table_rows(timings)
     assert "bank kernel: numba" in text
     targets = [r for r in rows if r[2].startswith("≤")]
-    # the grid (default and onset-free) twice each, 4 prediction targets per estimator
-    assert len(targets) == 8 + 4 * len(estimator_names())
+    # the grid (default and onset-free) twice each, the mixture update with and without
+    # tempered components, 4 prediction targets per estimator
+    assert len(targets) == 10 + 4 * len(estimator_names())
+    assert sum(r[0].startswith("mixture update") for r in targets) == 2
     assert all(r[2].endswith(("met", "missed")) for r in targets)
     assert all(float(r[1]) > 0 for r in rows)
     assert [r[0] for r in table_rows(scaling)] == ["K", "K", "A", "A"]
