@@ -25,8 +25,9 @@ timing evidence at 10, 30 or 100 Hz; when ``dt >> tau`` it is 1 (``tau = 0`` kee
 untempered posterior exactly). ``t_{j-1}`` is the previous sample with any observed
 component; a repeated time carries nothing.
 
-Inside one Gaussian (the Kalman filter, a mixture component) the timing is a continuous
-hypothesis and gets the same power: :func:`temper_timing` raises a sample's likelihood of
+Inside one Gaussian (a mixture component by default, the Kalman filter with
+``temper=True``) the timing is a continuous hypothesis and gets the same power:
+:func:`temper_timing` raises a sample's likelihood of
 the phase and log rate (the weights integrated out) to ``w_j`` and keeps the weights' exact
 conditional given them. Without it a component's rate followed a skeleton's correlated
 residuals (NuiSI, the dataset authors' protocol: the Kalman filter's error 72-715 cm^2 per
