@@ -371,8 +371,17 @@ class GridBank:
         if t >= next_onset:
             n_before = hyp.size
             nodes = (self._nodes, self._nodes_log_prior) if self._coarse else (None, None)
+            # a refined slot rejoins below: a new slot must not take its id
+            first_slot = max([int(hyp.slot.max()), *(seed.slot for seed in refined)]) + 1
             hyp, source, next_onset = spawn_rows(
-                hyp, next_onset, t, self.onset_prior, self._rates, self.log_prior, *nodes
+                hyp,
+                next_onset,
+                t,
+                self.onset_prior,
+                self._rates,
+                self.log_prior,
+                *nodes,
+                first_slot=first_slot,
             )
             kept = np.arange(state.loglik.size) if rows is None else rows
             if slots is not None:

@@ -196,6 +196,7 @@ def spawn_rows(
     log_prior: FloatArray,
     nodes: IntArray | None = None,
     nodes_log_prior: FloatArray | None = None,
+    first_slot: int | None = None,
 ) -> tuple[GridHypotheses, IntArray, float]:
     """The slots whose onsets the clock passed up to ``t``, split off the waiting hypotheses.
 
@@ -213,6 +214,9 @@ def spawn_rows(
         :mod:`phasefilter.inference.slot_refinement`.
     nodes_log_prior : array, shape (n_tasks, n_nodes), optional
         Their prior log masses (each node's share of the grid; required with ``nodes``).
+    first_slot : int, optional
+        The id of the first new slot (default: one past ``hyp``'s largest). Slots held
+        elsewhere (a coarse slot being refined) must not share an id with a new one.
 
     Returns
     -------
@@ -245,7 +249,9 @@ def spawn_rows(
     steps_before = np.tile(np.repeat(first + np.arange(n_o), A), n_w)
     log_onset = hyp.log_mass[source] + steps_before * log_stay + log_h
     log_mass = log_onset + nodes_log_prior[task, position]
-    slot = hyp.slot.max() + 1 + np.repeat(np.arange(n_w * n_o), A)
+    if first_slot is None:
+        first_slot = int(hyp.slot.max()) + 1
+    slot = first_slot + np.repeat(np.arange(n_w * n_o), A)
     new = GridHypotheses(task, node, onset, rates[task, node], log_mass, slot)
     reduced = hyp.log_mass.copy()
     reduced[waiting] += n_passed * log_stay

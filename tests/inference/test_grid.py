@@ -469,3 +469,29 @@ def test_latent_onset_tracks_a_person_slower_than_every_demo(library):
     assert abs(z.value - demo.t[stop - 1] / demo.duration) <= 3.0 * z.std
     slower = [w for w in caught if "slower than every demonstration" in str(w.message)]
     assert len(slower) == 1
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_onset_slot_ids_stay_unique_for_a_slow_person(library, seed):
+    """A slot id names one task's slot at one onset. A person 1.5x slower than every demo
+    keeps late onset slots alive, so a coarse slot may be refined in the same update that
+    spawns new ones: the new slots once took the refined slot's id (2 of these 4 streams),
+    the next refinement then dropped another task's rows with it, and the belief raised."""
+    from phasefilter.inference import GridBank
+    from phasefilter.sim.observe import MOCAP_NOISE
+    from phasefilter.sim.synthetic import toy_trial
+
+    task = "plate_handover"
+    rng = np.random.default_rng(seed)
+    trial = toy_trial(task, rng, duration=1.5 * max(library[task].info["durations"]))
+    t, y = trial.t[::2], trial.human[::2] + rng.normal(0.0, MOCAP_NOISE, (trial.t[::2].size, 3))
+    grid = GridBank(tuple(library[n] for n in library.names))
+    state = grid.init()
+    for tj, yj in zip(t, y, strict=True):
+        state = grid.update(state, tj, yj)
+        hyp = state.hypotheses
+        for s in np.unique(hyp.slot):
+            rows = hyp.slot == s
+            assert np.unique(hyp.task[rows]).size == 1 and np.unique(hyp.onset[rows]).size == 1
+        assert np.bincount(hyp.task, minlength=grid.n_tasks).min() > 0
+    assert np.isfinite(grid.log_evidence(state)).all()
