@@ -27,6 +27,12 @@ METHODS = tuple((m, m, {}) for m in estimator_names()) + (
 )
 
 
+#: Trials per case. With 30 (90 checks) a coverage of 0.90 has a 95 % interval of
+#: 0.82-0.95: the Kalman filter's warped coverage was 0.922 on seed 1's 30 trials and 0.848
+#: on 90 trials of another seed. 90 trials (270 checks): 0.86-0.93.
+TRIALS = 90
+
+
 def run(args: tuple) -> tuple[str, object]:
     library, (label, method, options), case, n_trials, seed = args
     return label, measure_coverage(library, method, case, n_trials=n_trials, seed=seed, **options)
@@ -35,7 +41,7 @@ def run(args: tuple) -> tuple[str, object]:
 def main(argv: list[str] | None = None) -> str:
     """Run, write ``calibration.md``; return the table."""
     p = parser(__doc__)
-    p.add_argument("--trials", type=int, default=30, help="trials per case")
+    p.add_argument("--trials", type=int, default=TRIALS, help="trials per case")
     p.add_argument(
         "--defaults",
         action="store_true",
@@ -53,6 +59,7 @@ def main(argv: list[str] | None = None) -> str:
             label,
             r.phase_z.size,
             f"{r.phase_coverage:.3f}",
+            "{:.2f}-{:.2f}".format(*r.phase_coverage_interval),
             f"{r.alpha_coverage:.3f}" if r.case in ("constant", "beyond") else "–",
             f"{r.phase_nees:.2f}" if r.phase_nees < 100 else "> 100",
             f"{r.phase_error.mean():.4f}",
@@ -65,6 +72,7 @@ def main(argv: list[str] | None = None) -> str:
             "method",
             "checks",
             "phase ±2σ coverage",
+            "its 95 % interval",
             "alpha ±2σ coverage",
             "NEES",
             "mean |phase error|",
@@ -77,7 +85,8 @@ def main(argv: list[str] | None = None) -> str:
         args.out,
         "calibration_defaults" if args.defaults else "calibration",
         "Calibration of the online filters",
-        f"Command: `{cmd}`; {n} seeded trials per case, 3 checks each.\n\n{table}",
+        f"Command: `{cmd}`; {n} seeded trials per case, 3 checks each; "
+        f"the interval is Wilson's, the checks taken as independent.\n\n{table}",
     )
     return table
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import binomtest
 
 from experiments.harness.sessions import STREAM_DELAY, STREAM_DROPOUT, STREAM_EVERY, STREAM_WARP
 from phasefilter._validation import check_choice, check_int
@@ -56,6 +57,19 @@ class Coverage:
     def phase_coverage(self) -> float:
         """Fraction of checks with the true phase inside +-2 std."""
         return float(np.mean(np.abs(self.phase_z) <= 2.0))
+
+    @property
+    def phase_coverage_interval(self) -> tuple[float, float]:
+        """95 % Wilson interval of the phase coverage (the checks as Bernoulli trials).
+
+        The checks of one trial are correlated, so this is the narrowest the interval can
+        honestly be: 90 checks at 0.90 give 0.82-0.95.
+        """
+        if not self.phase_z.size:
+            return 0.0, 1.0
+        inside = int(np.sum(np.abs(self.phase_z) <= 2.0))
+        ci = binomtest(inside, self.phase_z.size).proportion_ci(0.95, method="wilson")
+        return float(ci.low), float(ci.high)
 
     @property
     def alpha_coverage(self) -> float:

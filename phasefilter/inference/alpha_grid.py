@@ -292,8 +292,9 @@ def grid_posteriors(
 
 #: Mass groups of the continuous alpha posterior used for predictions (cut at node changes
 #: too). Against the full refined map (100-800 components) on the toy tasks the predicted
-#: mean moved by at most 0.06 % of its std and the std by at most 0.7 %
-#: (tests/test_tasks.py), at 5-25x less cost.
+#: mean moved by at most 0.06 % of its std and the std by at most 0.7 % (1.2 % with the
+#: wider timing of the coverage-chosen correlation times; tests/model/test_library.py), at
+#: 5-25x less cost.
 PREDICTION_COMPONENTS = 16
 
 
@@ -384,7 +385,8 @@ def warn_if_at_grid_edge(task: str, posterior: AlphaPosterior, stacklevel: int =
 
 
 #: How far beyond the slowest / fastest demonstration (as a fraction of its alpha) a person
-#: must be, by more than twice the estimate's std, before the speed warning fires.
+#: must be, with :data:`BEYOND_PROBABILITY` of the estimate's mass, before the speed warning
+#: fires.
 SPEED_MARGIN = 0.2
 
 
@@ -405,18 +407,31 @@ def demonstrated_speeds(
     return float(alphas.min() / (1.0 + margin)), float(alphas.max() * (1.0 + margin))
 
 
+#: The speed warning fires when the alpha estimate puts this much of its mass beyond the
+#: demonstrated speeds (one-sided). It was 2 stds (0.977) until the correlation times were
+#: chosen for honest held-out timing: the mixture's alpha for a person 1.5x faster than
+#: every demonstration (a 1.2 s reach, 30 samples) then got no further than 1.94 stds past
+#: the edge, while one at the demonstrations' median speed came no closer than 0.85 stds.
+BEYOND_PROBABILITY = 0.95
+#: Its normal quantile (``scipy.special.ndtri(0.95)``; tested), kept as a number so that
+#: importing the package does not load scipy.
+BEYOND_Z = 1.6448536269514722
+
+
 def warn_if_beyond_speeds(
     task: str, alpha: Any, low: float, high: float, stacklevel: int = 3
 ) -> bool:
     """Warn (UserWarning) when an alpha estimate lies beyond the demonstrated speeds.
 
-    ``alpha`` (an :class:`~phasefilter.inference.task_posterior.Estimate`) more than twice
-    its std below ``low`` or above ``high`` (:func:`demonstrated_speeds`) means the person is
-    slower (or faster) than every demonstration, and the timing is extrapolated. Every
-    estimator checks it (the grid also has its edge warning). Returns whether it warned.
+    ``alpha`` (an :class:`~phasefilter.inference.task_posterior.Estimate`) with at least
+    :data:`BEYOND_PROBABILITY` of its (Gaussian) mass below ``low`` or above ``high``
+    (:func:`demonstrated_speeds`) means the person is slower (or faster) than every
+    demonstration, and the timing is extrapolated. Every estimator checks it (the grid also
+    has its edge warning). Returns whether it warned.
     """
     value, std = float(alpha.value), float(alpha.std)
-    beyond_low, beyond_high = value + 2.0 * std < low, value - 2.0 * std > high
+    z = BEYOND_Z * std
+    beyond_low, beyond_high = value + z < low, value - z > high
     for beyond, how, edge in ((beyond_low, "slower", low), (beyond_high, "faster", high)):
         if beyond:
             warnings.warn(

@@ -78,9 +78,12 @@ DEFAULT_PRUNE = 25.0  # nats below the task's best component
 #: components' timing updates were tempered it lost the phase on real skeletons (NuiSI, the
 #: authors' protocol: error up to 2.4x on 5 of 8 cells). With the tempering it is even there
 #: (the 8 cells sum to 767 against 763 cm^2). On the synthetic calibration cases (constant /
-#: warped / onset / streaming / beyond the demos) its phase coverage is 0.933 / 0.922 / 0.889
-#: / 0.900 / 0.878 against 0.922 / 0.867 / 0.900 / 0.878 / 0.911, honest in as many cases,
-#: but its mean phase error is larger in every case (constant speed 0.0088 against 0.0066).
+#: warped / onset / streaming / beyond the demos; 30 trials each, with the score-chosen
+#: correlation times of then) its phase coverage was 0.933 / 0.922 / 0.889 / 0.900 / 0.878
+#: against 0.922 / 0.867 / 0.900 / 0.878 / 0.911, honest in as many cases, but its mean
+#: phase error was larger in every case (constant speed 0.0088 against 0.0066). With the
+#: coverage-chosen correlation times the default is honest on all five (0.941-0.985 on 90
+#: trials each); ``steady`` was not measured again.
 DEFAULT_STEADY = 0.0
 RATE_PRUNE_STDS = 6.0
 #: Components lighter than this (relative to the task's best) are left out of predictions.

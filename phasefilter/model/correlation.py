@@ -35,10 +35,16 @@ cell, the mixture's 81-173).
 
 ``tau`` is learnt from the demonstrations' own timing (:func:`heldout_noise_time`): each
 demonstration in turn is held out and streamed at its recorded times into the alpha grid of
-a model fitted on the others, and ``tau`` maximises the held-out log score of its true
-phase at 25 / 50 / 75 % of its samples, a proper rule whose optimum is a posterior as wide
-as its error (calibrated), not the sharpest one (of the correlation times scored within
-2 nats of the best, the smallest).
+a model fitted on the others, and its true phase at 25 / 50 / 75 % of its samples is
+checked against the estimate. ``tau`` is the smallest correlation time whose held-out
+phases lie within +-2 stds at least :data:`COVERAGE_TARGET` (95 %) of the time: the
+promise a reported std makes, kept on data the model has not seen. The held-out log score,
+a proper rule, was the choice before (of the correlation times within 2 nats of its best,
+the smallest); on the toy tasks it chose 0-0.01 s, whose held-out coverage was 0.87-0.90,
+and on 90 new trials per synthetic case the mixture's phase coverage was 0.86-0.93; with
+the coverage rule (0.024-0.042 s) it is 0.91-0.97 (``experiments.calibration``). Where no
+candidate reaches the target (the alpha prior itself misses some held-out demonstrations,
+as on NuiSI's arm input), the score rule decides.
 """
 
 from __future__ import annotations
@@ -58,6 +64,9 @@ TIME_GRID = np.concatenate([[0.0], np.geomspace(0.01, 10.0, 25)])
 #: correlation time is preferred: the score flattens towards the prior's as ``tau`` grows
 #: (on NuiSI it rose by 1-3 nats from 1 s to 10 s, against hundreds from 0 to 0.1 s).
 SCORE_TOLERANCE = 2.0
+#: Share of held-out checks whose true phase must lie within +-2 stds: the smallest
+#: correlation time reaching it is chosen (:func:`heldout_noise_time`).
+COVERAGE_TARGET = 0.95
 #: Demonstrations held out in turn (evenly spaced when there are more).
 MAX_FOLDS = 10
 #: Samples of each held-out demonstration streamed (evenly spaced when it has more within
@@ -132,9 +141,9 @@ def heldout_noise_time(
     Returns
     -------
     tau : float
-        The smallest candidate whose summed log score is within :data:`SCORE_TOLERANCE` of
-        the best (the sharpest timing that the held-out demonstrations cannot tell apart
-        from the best scored one).
+        The smallest candidate whose held-out coverage reaches :data:`COVERAGE_TARGET`;
+        if none does, the smallest whose summed log score is within
+        :data:`SCORE_TOLERANCE` of the best.
     score : array, shape (n_times,)
         Summed Gaussian log density of the true phases.
     coverage : array, shape (n_times,)
@@ -151,8 +160,12 @@ def heldout_noise_time(
             score += -0.5 * err**2 - np.log(std)
             inside += np.abs(err) <= 2.0
             n_checks += 1
+    coverage = inside / max(n_checks, 1)
+    honest = np.flatnonzero(coverage >= COVERAGE_TARGET - 1e-12)
+    if honest.size:
+        return float(times[honest[0]]), score, coverage
     best = int(np.flatnonzero(score >= score.max() - SCORE_TOLERANCE)[0])
-    return float(times[best]), score, inside / max(n_checks, 1)
+    return float(times[best]), score, coverage
 
 
 def temper_timing(

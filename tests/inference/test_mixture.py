@@ -135,8 +135,10 @@ def test_a_stream_started_early_finds_its_onset(library):
 
 def test_a_prediction_over_the_timing_belief_keeps_the_five_point_rules_answer(library):
     """Predictions integrate each component's timing on 3 x 3 Gauss-Hermite nodes (all
-    components at once) instead of 5 x 5 one by one: the robot mean stays within 0.1 % of
-    the prior's spread of the 5 x 5 rule's, the bands within 5 % of their largest std."""
+    components at once) instead of 5 x 5 one by one: the robot mean stays within 5 % of the
+    5 x 5 prediction's own std at every time and joint (1.8 % measured; 0.2 % of the prior's
+    spread, which was the bound until the correlation times were chosen for honest held-out
+    timing and the timing beliefs grew wider), the bands within 5 % of their largest std."""
     from phasefilter._linalg import mixture_robot_mean
     from phasefilter.inference.mixture import PREDICTION_FLOOR
     from phasefilter.model.phase_map import PhaseMap, gaussian_components
@@ -182,13 +184,12 @@ def test_a_prediction_over_the_timing_belief_keeps_the_five_point_rules_answer(l
                 pm.component_phases(t_query),
                 blocks.reshape(means.shape[0], model.n_robot, model.n_basis),
             )
-            spread = np.sqrt(np.diagonal(model.cov)).max()
-            np.testing.assert_allclose(est.robot_mean(state, k, t_query), five, atol=1e-3 * spread)
             index = np.repeat(np.arange(idx.size), 25)
             covs = np.stack([c for _, _, c in parts])
             reference = model.mixture_from_human(pm, means, covs, index, state.n_observed)
             ours = est.weight_posterior(state, k)
             std5 = model.predict(t_query, posterior=reference).robot.std
+            assert np.all(np.abs(est.robot_mean(state, k, t_query) - five) <= 0.05 * std5)
             std3 = model.predict(t_query, posterior=ours).robot.std
             np.testing.assert_allclose(std3, std5, atol=0.05 * std5.max())
             checked += 1

@@ -397,3 +397,24 @@ def test_every_estimator_warns_once_about_speeds_beyond_the_demos(library, metho
         assert len(speed) == (how is not None), (duration, [str(w.message) for w in caught])
         if how:
             assert f"{how} than every demonstration" in str(speed[0].message)
+
+
+def test_the_speed_warning_fires_at_95_percent_of_the_mass_beyond_the_edge():
+    """One-sided: the alpha estimate's Gaussian puts >= 95 % of its mass past an edge."""
+    from scipy.special import ndtri
+
+    from phasefilter.inference.alpha_grid import BEYOND_PROBABILITY, BEYOND_Z, warn_if_beyond_speeds
+    from phasefilter.inference.task_posterior import Estimate
+
+    assert abs(BEYOND_Z - float(ndtri(BEYOND_PROBABILITY))) < 1e-15
+    low, high, std = 0.6, 2.0, 0.1
+    with pytest.warns(UserWarning, match="faster than every demonstration"):
+        assert warn_if_beyond_speeds("t", Estimate(high + 1.7 * std, std), low, high)
+    with pytest.warns(UserWarning, match="slower than every demonstration"):
+        assert warn_if_beyond_speeds("t", Estimate(low - 1.7 * std, std), low, high)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert not warn_if_beyond_speeds("t", Estimate(high + 1.6 * std, std), low, high)
+        assert not warn_if_beyond_speeds("t", Estimate(low - 1.6 * std, std), low, high)

@@ -9,6 +9,9 @@ import pytest
 
 import phasefilter as pf
 from phasefilter.model.correlation import (
+    COVERAGE_TARGET,
+    SCORE_TOLERANCE,
+    heldout_noise_time,
     reference_temper_timing,
     temper_timing,
     timing_weight,
@@ -131,13 +134,16 @@ def test_compiled_tempering_equals_the_numpy_reference():
 
 
 def test_held_out_demos_choose_a_correlation_time_that_makes_their_timing_honest():
-    """AR(1) residuals: tau > 0 and held-out coverage >= 0.9; white ones: tau = 0."""
+    """AR(1) residuals: tau > 0 and held-out coverage >= 0.95; white ones: a smaller tau.
+
+    (White residuals choose 0 when their 30 held-out checks at ``tau = 0`` miss at most one;
+    with this seed they miss two, and 0.018 s is the smallest that misses one.)"""
     rng = np.random.default_rng(3)
     correlated = [ar_demo(rng, 0.4) for _ in range(12)]
     model = pf.InteractionProMP.fit(correlated, n_basis=10)
     info = model.info
     assert model.noise_time > 0.0
-    assert info["heldout_timing_coverage"] >= 0.9
+    assert info["heldout_timing_coverage"] >= COVERAGE_TARGET
     assert info["heldout_timing_coverage_independent"] <= 0.7
     # new trials of the same kind, every 2nd sample of the first half: never less honest
     covered = {0.0: [], model.noise_time: []}
@@ -153,7 +159,36 @@ def test_held_out_demos_choose_a_correlation_time_that_makes_their_timing_honest
     assert np.mean(covered[model.noise_time]) >= np.mean(covered[0.0])
     rng = np.random.default_rng(3)
     white = pf.InteractionProMP.fit([ar_demo(rng, 0.0) for _ in range(12)], n_basis=10)
-    assert white.noise_time == 0.0
+    assert white.noise_time < 0.5 * model.noise_time
+    assert white.info["heldout_timing_coverage"] >= COVERAGE_TARGET
+
+
+def test_the_correlation_time_is_the_smallest_whose_held_out_timing_keeps_its_promise():
+    """Built held-out estimates: the checks' errors shrink in stds as ``tau`` grows; the
+    choice is the first candidate with 95 % inside +-2 stds, or the score rule's when none
+    gets there. Most errors are small and 10 % are 3 stds out at ``tau = 0``: the log
+    score is best there, the promise needs a 1.5x wider timing."""
+    times = np.array([0.0, 0.1, 0.2, 0.4, 0.8])
+    rng = np.random.default_rng(4)
+    z = 0.5 * rng.standard_normal(60)
+    z[:6] = 3.0 * np.sign(rng.standard_normal(6))
+
+    def timing_of(scale):
+        def of(m, fraction, candidates):
+            i = m * 3 + int(round(4 * fraction)) - 1
+            std = 0.01 * scale(candidates)
+            return np.full(candidates.size, 0.5) + z[i] * 0.01, std, 0.5
+
+        return of
+
+    tau, score, coverage = heldout_noise_time(20, timing_of(lambda c: 1.0 + 2.0 * c), times)
+    assert coverage[0] == pytest.approx(np.mean(np.abs(z) <= 2.0))
+    assert tau == 0.4 and coverage[3] >= COVERAGE_TARGET > coverage[2]
+    assert np.argmax(score) < 3  # the score alone would have kept it sharper
+    # widening never reaches 95 % (a few checks stay out whatever): the score rule decides
+    tau, score, coverage = heldout_noise_time(20, timing_of(lambda c: 1.0 + 0.2 * c), times)
+    assert coverage.max() < COVERAGE_TARGET
+    assert tau == times[np.flatnonzero(score >= score.max() - SCORE_TOLERANCE)[0]]
 
 
 def test_noise_time_is_validated_kept_in_files_and_never_changes_recognition(library, tmp_path):
