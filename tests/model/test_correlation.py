@@ -144,6 +144,7 @@ def test_held_out_demos_choose_a_correlation_time_that_makes_their_timing_honest
     info = model.info
     assert model.noise_time > 0.0
     assert info["heldout_timing_coverage"] >= COVERAGE_TARGET
+    assert info["heldout_timing_rule"] == "coverage"
     assert info["heldout_timing_coverage_independent"] <= 0.7
     # new trials of the same kind, every 2nd sample of the first half: never less honest
     covered = {0.0: [], model.noise_time: []}
