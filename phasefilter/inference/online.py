@@ -50,6 +50,12 @@ FloatArray = NDArray[np.float64]
 GATE_WARN_AFTER = 10
 #: Every estimator has its speed checked every this many samples.
 SPEED_CHECK_EVERY = 10
+#: ... once the most probable task has at least this probability. While the person rests
+#: before the movement, every task explains the samples as a very slow movement: on a
+#: clock started 1.2 s early the mixture warned "slower than every demonstration"
+#: (alpha 0.32 +- 0.09, truth 0.73) and the Kalman filter warned about a task that was not
+#: the person's, and the warning, spent, could not fire later.
+SPEED_CHECK_PROBABILITY = 0.9
 
 
 @dataclass(frozen=True, slots=True)
@@ -287,7 +293,8 @@ class OnlineFilter:
         if not self._speed_warned and self._n_samples % SPEED_CHECK_EVERY == 0:
             k = belief.index()
             name = belief.names[k]
-            self._speed_warned = warn_if_beyond_speeds(
+            recognised = belief.probabilities[name] >= SPEED_CHECK_PROBABILITY
+            self._speed_warned = recognised and warn_if_beyond_speeds(
                 name, belief.alpha[name], *self._speeds[k], stacklevel=3
             )
         if self.record:

@@ -418,3 +418,27 @@ def test_the_speed_warning_fires_at_95_percent_of_the_mass_beyond_the_edge():
         warnings.simplefilter("error")
         assert not warn_if_beyond_speeds("t", Estimate(high + 1.6 * std, std), low, high)
         assert not warn_if_beyond_speeds("t", Estimate(low - 1.6 * std, std), low, high)
+
+
+@pytest.mark.parametrize("method", ["grid", "mixture"])
+def test_a_person_resting_before_an_ordinary_movement_gets_no_speed_warning(library, method):
+    """A clock started 1.2 s early: at rest every task looks like a very slow movement, so
+    the speed is checked only once a task is recognised (the mixture warned "slower than
+    every demonstration" at rest before, and the spent warning could not fire later)."""
+    import warnings
+
+    name = "screw_handover"
+    rng = np.random.default_rng(42)
+    trial = toy_trial(name, rng, duration=float(np.median(library[name].info["durations"])))
+    dt = float(trial.t[1] - trial.t[0])
+    rest = np.arange(0.0, 1.2, dt)
+    t = np.concatenate([rest, 1.2 + trial.t])[::3]
+    y = np.concatenate([np.repeat(trial.human[:1], rest.size, axis=0), trial.human])[::3]
+    y = y + rng.normal(0.0, MOCAP_NOISE, y.shape)
+    online = pf.OnlineFilter(library, method)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for tj, yj in zip(t, y, strict=True):
+            belief = online.update(tj, yj)
+    assert belief.task == name
+    assert not [w for w in caught if "beyond the demonstrated speeds" in str(w.message)]
