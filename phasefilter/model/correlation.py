@@ -119,6 +119,11 @@ def timing_weights(t: FloatArray, observed: NDArray[np.bool_], tau: float) -> Fl
     return out
 
 
+def keeps_promise(coverage: FloatArray) -> NDArray[np.bool_]:
+    """Whether each held-out coverage reaches :data:`COVERAGE_TARGET` (float tolerance)."""
+    return np.asarray(coverage) >= COVERAGE_TARGET - 1e-12
+
+
 def heldout_noise_time(
     n_demos: int,
     timing_of: Callable[[int, float, FloatArray], tuple[FloatArray, FloatArray, float]],
@@ -161,7 +166,7 @@ def heldout_noise_time(
             inside += np.abs(err) <= 2.0
             n_checks += 1
     coverage = inside / max(n_checks, 1)
-    honest = np.flatnonzero(coverage >= COVERAGE_TARGET - 1e-12)
+    honest = np.flatnonzero(keeps_promise(coverage))
     if honest.size:
         return float(times[honest[0]]), score, coverage
     best = int(np.flatnonzero(score >= score.max() - SCORE_TOLERANCE)[0])

@@ -280,9 +280,7 @@ def _auto_noise_time(
         "heldout_timing_coverages": coverage.tolist(),
         # which rule chose tau: the held-out coverage target, or the log score where no
         # candidate reached it (correlation.heldout_noise_time)
-        "heldout_timing_rule": (
-            "coverage" if coverage.max() >= correlation.COVERAGE_TARGET - 1e-12 else "score"
-        ),
+        "heldout_timing_rule": "coverage" if correlation.keeps_promise(coverage).any() else "score",
     }
     return tau, report
 
