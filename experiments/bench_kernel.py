@@ -34,6 +34,8 @@ TARGETS_MS = {  # the performance issue's targets (ms)
     "grid update p99": 0.6,
     "kalman update per task": 0.1,
     "update, 3 tasks": 1.0,  # the robust-filter issue's budget for the default update
+    "robot command": 0.2,  # the robust-filter issue: the next command over the timing belief
+    "robot mean, issue 22": 2.0,  # the robust-filter issue: 150 steps over the timing belief
     "robot mean": 0.05,
     "full predict": 0.3,
     "batch recognize m=50": 5.0,
@@ -55,6 +57,43 @@ def update_times(library: pf.TaskLibrary, method: str, trials: list, noise: list
             online.update(trial.t[j], y)
             out.append(time.perf_counter() - start)
     return np.array(out)
+
+
+def command_times(library: pf.TaskLibrary, method: str, trial, noise, start: int) -> np.ndarray:
+    """Seconds of the next robot command (one step ahead, over the timing belief), each
+    taken right after an update, as a control loop asks it (nothing cached for the belief)."""
+    import time
+
+    online = pf.OnlineFilter(library, method)
+    out = []
+    for j in range(N_SAMPLES):
+        online.update(trial.t[j], trial.human[j] + noise[j])
+        if j >= start:
+            t_next = np.array([trial.t[j] + 0.02])
+            begin = time.perf_counter()
+            online.predict_robot_mean(t_next)
+            out.append(time.perf_counter() - begin)
+    return np.array(out)
+
+
+def record_kib_per_sample(library: pf.TaskLibrary, method: str, trial, noise) -> float:
+    """Memory (KiB) a ``record=True`` filter holds per sample, traced by ``tracemalloc``.
+
+    The same stream through a filter with and without ``record``; the difference of the
+    memory each holds after the last sample (their states are the same), per sample.
+    """
+    import tracemalloc
+
+    held = []
+    for record in (True, False):
+        tracemalloc.start()
+        online = pf.OnlineFilter(library, method, record=record)
+        for j in range(N_SAMPLES):
+            online.update(trial.t[j], trial.human[j] + noise[j])
+        held.append(tracemalloc.get_traced_memory()[0])
+        tracemalloc.stop()
+        del online
+    return (held[0] - held[1]) / N_SAMPLES / 1024.0
 
 
 def fresh_process_ms(cache_dir: str) -> tuple[float, float, float]:
@@ -145,10 +184,32 @@ def main(argv: list[str] | None = None) -> str:
                 time_call(lambda o=online, a=average: o.predict_robot_mean(t_query, average=a), 200)
             )
             row(f"{method}: robot mean, 150 steps, {label}", mean_ms * 1e3, "robot mean")
+            if average:
+                row(
+                    f"{method}: robot mean, 150 steps, {label} (robust-filter issue)",
+                    mean_ms * 1e3,
+                    "robot mean, issue 22",
+                )
             full_ms = np.median(
                 time_call(lambda o=online, a=average: o.predict(t_query, average=a), 50)
             )
             row(f"{method}: full predict, 150 steps, {label}", full_ms * 1e3, "full predict")
+    memory = []
+    for method in estimator_names():
+        command = np.concatenate(
+            [
+                command_times(library, method, tr, eps, 10)
+                for tr, eps in zip(trials, noise, strict=True)
+            ]
+        )
+        row(
+            f"{method}: next robot command (1 step over the timing belief, after each update)",
+            np.median(command) * 1e3,
+            "robot command",
+        )
+        memory.append(
+            [method, f"{record_kib_per_sample(library, method, trials[0], noise[0]):.2f}"]
+        )
     recognize = time_call(lambda: library.recognize(trial.t[:m], trial.human[:m]), 30)
     row(
         f"batch recognize, 3 x {A_DEFAULT}, m = 50",
@@ -187,7 +248,11 @@ def main(argv: list[str] | None = None) -> str:
         ["varied", "K", "A", "N", "K·A", "grid update [ms]", "per hypothesis [µs]"], scaling
     )
     scale_head = "Grid update against the problem size (onset-free, onset_step=0):"
-    text = f"{head}\n\n{table}\n\n{scale_head}\n\n{scale_table}"
+    memory_table = markdown_table(["method", "KiB per sample (target ≤ 4)"], memory)
+    memory_head = (
+        "Memory a `record=True` filter keeps per sample (tracemalloc, less `record=False`):"
+    )
+    text = f"{head}\n\n{table}\n\n{memory_head}\n\n{memory_table}\n\n{scale_head}\n\n{scale_table}"
     print(text)
     return text
 
