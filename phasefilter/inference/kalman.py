@@ -448,9 +448,9 @@ class KalmanBank:
         )
 
     def _components(
-        self, state: KalmanBankState, k: int, average: bool
-    ) -> tuple[PhaseMap, FloatArray, FloatArray]:
-        """Phase map and the human-weight means (n_components, n_h) and covariance."""
+        self, state: KalmanBankState, k: int, average: bool, covariance: bool = True
+    ) -> tuple[PhaseMap, FloatArray, FloatArray | None]:
+        """Phase map, the human-weight means (n_components, n_h) and covariance (or None)."""
         mean, cov = state.mean[k], state.cov[k]
         # w_H given the phase state at each Gauss-Hermite node (exact Gaussian conditioning)
         return gaussian_components(
@@ -458,7 +458,7 @@ class KalmanBank:
             mean[:2],
             cov[:2, :2],
             mean[2:],
-            cov[2:, 2:],
+            cov[2:, 2:] if covariance else None,
             cov[:2, 2:],
             self.duration[k],
             average,
@@ -476,7 +476,7 @@ class KalmanBank:
     ) -> FloatArray:
         """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
         model = self.models[k]
-        pm, means_h, _ = self._components(state, k, average)
+        pm, means_h, _ = self._components(state, k, average, covariance=False)
         blocks = model.robot_mean_given_human(means_h).reshape(-1, model.n_robot, model.n_basis)
         return mixture_robot_mean(pm.weights, self.basis, pm.component_phases(t), blocks)
 

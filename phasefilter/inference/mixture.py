@@ -409,9 +409,11 @@ class MixtureBank:
         return PhaseMap(nodes[:, 0] - rates * state.t, rates, weights, duration)
 
     def _components(
-        self, state: MixtureState, k: int, average: bool
-    ) -> tuple[PhaseMap, FloatArray, FloatArray, NDArray[np.intp] | None]:
+        self, state: MixtureState, k: int, average: bool, covariance: bool = True
+    ) -> tuple[PhaseMap, FloatArray, FloatArray | None, NDArray[np.intp] | None]:
         """Phase map, human-weight means per map component, covariances and their index.
+
+        ``covariance=False``: no covariances (None), for a robot mean.
 
         ``average``: each member's ``PREDICTION_ORDER``-squared Gauss-Hermite timing nodes
         with its weights conditioned on each (all members at once; a lone member keeps the
@@ -427,17 +429,17 @@ class MixtureBank:
                 state.mean[c, :2],
                 state.cov[c, :2, :2],
                 state.mean[c, 2:],
-                state.cov[c, 2:, 2:],
+                state.cov[c, 2:, 2:] if covariance else None,
                 state.cov[c, :2, 2:],
                 duration,
                 average,
             )
-            return pm, means_h, cov_h[None], None
+            return pm, means_h, None if cov_h is None else cov_h[None], None
         timing_mean, timing_cov = state.mean[idx, :2], state.cov[idx, :2, :2]
         nodes = gauss_hermite_points(timing_mean, timing_cov, PREDICTION_ORDER)  # (C, n, 2)
         means_h, covs = condition_on_nodes(
             state.mean[idx, 2:],
-            state.cov[idx, 2:, 2:],
+            state.cov[idx, 2:, 2:] if covariance else None,
             timing_mean,
             timing_cov,
             state.cov[idx, :2, 2:],
@@ -465,7 +467,7 @@ class MixtureBank:
     ) -> FloatArray:
         """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
         model = self.models[k]
-        pm, means_h, _, _ = self._components(state, k, average)
+        pm, means_h, _, _ = self._components(state, k, average, covariance=False)
         blocks = model.robot_mean_given_human(means_h).reshape(-1, model.n_robot, model.n_basis)
         return mixture_robot_mean(pm.weights, self.basis, pm.component_phases(t), blocks)
 

@@ -429,9 +429,16 @@ def gauss_hermite_points(mean: FloatArray, cov: FloatArray, order: int = 5) -> F
     """
     vals, vecs = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
     factor = vecs * np.sqrt(np.maximum(vals, 0.0))[..., None, :]
+    return mean[..., None, :] + _gauss_hermite_grid(order) @ np.swapaxes(factor, -1, -2)
+
+
+@functools.cache
+def _gauss_hermite_grid(order: int) -> FloatArray:
+    """The ``order`` x ``order`` standard nodes in row-major order, shape (order**2, 2)."""
     x = _GH_NODES if order == 5 else hermegauss(order)[0]
     grid = np.stack(np.meshgrid(x, x, indexing="ij"), axis=-1).reshape(-1, 2)
-    return mean[..., None, :] + grid @ np.swapaxes(factor, -1, -2)
+    grid.flags.writeable = False
+    return grid
 
 
 def gauss_hermite_weights(order: int = 5) -> FloatArray:
@@ -441,19 +448,45 @@ def gauss_hermite_weights(order: int = 5) -> FloatArray:
     return w / w.sum()
 
 
+#: Relative cutoff of :func:`pinv_symmetric` (numpy's ``pinv`` default).
+PINV_RCOND = 1e-15
+
+
+def pinv_symmetric(cov: FloatArray) -> FloatArray:
+    """Pseudo-inverse of symmetric positive semi-definite matrices, shape (..., d, d).
+
+    ``numpy.linalg.pinv(cov, hermitian=True)`` (eigenvalues below ``PINV_RCOND`` of the
+    largest dropped); for 2 x 2 matrices (a timing ``(z, log zdot)``) in closed form, which
+    a prediction over a stack of timing Gaussians calls per component: the adjugate over the
+    determinant, and ``cov / trace^2`` for a matrix of rank one (a known phase or rate).
+    """
+    if cov.shape[-2:] != (2, 2):
+        return np.linalg.pinv(cov, hermitian=True)
+    a, b, c = cov[..., 0, 0], 0.5 * (cov[..., 0, 1] + cov[..., 1, 0]), cov[..., 1, 1]
+    trace, det = a + c, a * c - b * b
+    # the smaller eigenvalue over the larger is about det / trace^2 when it is tiny
+    regular = det > PINV_RCOND * trace * trace
+    adjugate = np.stack([np.stack([c, -b], -1), np.stack([-b, a], -1)], -2)
+    safe_det = np.where(regular, det, 1.0)[..., None, None]
+    safe_trace = np.where(trace > 0.0, trace, 1.0)[..., None, None]
+    rank_one = np.where((trace > 0.0)[..., None, None], cov / safe_trace**2, 0.0)
+    return np.where(regular[..., None, None], adjugate / safe_det, rank_one)
+
+
 def condition_on_nodes(
     mean_w: FloatArray,
-    cov_w: FloatArray,
+    cov_w: FloatArray | None,
     mean_s: FloatArray,
     cov_s: FloatArray,
     cross: FloatArray,
     nodes: FloatArray,
-) -> tuple[FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray | None]:
     """Gaussian ``w`` given a jointly Gaussian timing ``s`` fixed at each node (exact).
 
     Parameters
     ----------
-    mean_w, cov_w : arrays, shapes (n_w,) and (n_w, n_w)
+    mean_w, cov_w : arrays, shapes (n_w,) and (n_w, n_w); ``cov_w`` None: means only (a
+        robot mean needs no covariance, and forming it is most of the work)
     mean_s, cov_s : arrays, shapes (d,) and (d, d); a singular ``cov_s`` is allowed
     cross : array, shape (d, n_w)
         ``Cov(s, w)``.
@@ -465,11 +498,13 @@ def condition_on_nodes(
     Returns
     -------
     means : array, shape (n_nodes, n_w)
-    cov : array, shape (n_w, n_w)
+    cov : array, shape (n_w, n_w), or None without ``cov_w``
         The conditional covariance (the same at every node), symmetrised.
     """
-    gain = np.swapaxes(cross, -1, -2) @ np.linalg.pinv(cov_s, hermitian=True)
+    gain = np.swapaxes(cross, -1, -2) @ pinv_symmetric(cov_s)
     means = mean_w[..., None, :] + (nodes - mean_s[..., None, :]) @ np.swapaxes(gain, -1, -2)
+    if cov_w is None:
+        return means, None
     cov = cov_w - gain @ cross
     return means, 0.5 * (cov + np.swapaxes(cov, -1, -2))
 
@@ -479,11 +514,11 @@ def gaussian_components(
     mean_s: FloatArray,
     cov_s: FloatArray,
     mean_w: FloatArray,
-    cov_w: FloatArray,
+    cov_w: FloatArray | None,
     cross: FloatArray,
     duration: float,
     average: bool = True,
-) -> tuple[PhaseMap, FloatArray, FloatArray]:
+) -> tuple[PhaseMap, FloatArray, FloatArray | None]:
     """A Gaussian timing ``(z, log zdot)`` at ``t_ref`` with weights jointly Gaussian with it.
 
     Parameters
@@ -491,7 +526,7 @@ def gaussian_components(
     t_ref : float
         Seconds since onset.
     mean_s, cov_s : arrays, shapes (2,) and (2, 2)
-    mean_w, cov_w : arrays, shapes (n_w,) and (n_w, n_w)
+    mean_w, cov_w : arrays, shapes (n_w,) and (n_w, n_w); ``cov_w`` None: means only
     cross : array, shape (2, n_w)
         ``Cov(timing, w)``.
     duration : float
@@ -505,7 +540,7 @@ def gaussian_components(
     -------
     phase_map : PhaseMap
     means : array, shape (n_components, n_w)
-    cov : array, shape (n_w, n_w)
+    cov : array, shape (n_w, n_w), or None without ``cov_w``
     """
     if not average:
         rate = np.exp(mean_s[1])

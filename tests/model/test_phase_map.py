@@ -9,6 +9,7 @@ from phasefilter.model.phase_map import (
     condition_on_nodes,
     gauss_hermite_points,
     gauss_hermite_weights,
+    pinv_symmetric,
 )
 
 
@@ -48,6 +49,24 @@ def test_a_stack_of_gaussians_gives_each_ones_nodes_and_conditionals():
         gain = cross[c].T @ np.linalg.pinv(cov_s[c])
         np.testing.assert_allclose(m, mean_w[c] + (one - mean_s[c]) @ gain.T, atol=1e-10)
         np.testing.assert_allclose(s, cov_w[c] - gain @ cross[c], atol=1e-10)
+
+
+def test_the_closed_form_pseudo_inverse_of_timing_covariances_equals_numpys():
+    rng = np.random.default_rng(7)
+    a = rng.normal(size=(200, 2, 3))
+    cov = a @ np.swapaxes(a, -1, -2)
+    cov[:, 0, 0] *= rng.uniform(1e-6, 1e6, 200)  # phase and log-rate variances far apart
+    v = rng.normal(size=(50, 2))
+    rank_one = np.einsum("bi,bj->bij", v, v)  # a known phase or rate
+    cases = [cov, rank_one, np.diag([0.0, 0.3])[None], np.zeros((2, 2, 2))]
+    for c in cases:
+        ref = np.linalg.pinv(c, hermitian=True)
+        scale = np.maximum(np.abs(ref).max(axis=(-2, -1), keepdims=True), 1e-300)
+        assert np.max(np.abs(pinv_symmetric(c) - ref) / scale) < 1e-12
+    # other sizes go to numpy, stacked or not
+    m = rng.normal(size=(3, 3))
+    np.testing.assert_allclose(pinv_symmetric(m @ m.T), np.linalg.pinv(m @ m.T), atol=1e-10)
+    assert pinv_symmetric(cov[0]).shape == (2, 2)
 
 
 def test_the_mixture_robot_mean_is_the_weighted_sum_of_the_components_means():
