@@ -633,6 +633,9 @@ class GridBank:
                 onset, labels = float(hyp.onset[r[0]]), r
             pm, node = PhaseMap.from_grid(self.alphas[k, nodes], values + lpd[nodes], duration)
             parts.append((pm, labels[node], onset, mass))
+        # by row: a slot's components come by row and by rate, so the compression of the
+        # prediction map finds them in its order and need not sort them
+        parts.sort(key=lambda part: int(part[1][0]))
         log_w = log_normalize(np.array([p[3] for p in parts]))
         # a slot stands for the onsets of its lattice cell: spread evenly over it (the
         # std of the phase then holds the lattice's resolution, alpha (t - t_0) / D_nom);

@@ -309,7 +309,7 @@ class PhaseMap:
         else:
             # by label, then rate: labels interleaved in rate (a grid's onset slots) would
             # cut a group at nearly every component (352 of 1341 left, against 32 now)
-            order = np.lexsort((key, np.asarray(labels)))
+            order = _label_order(key, np.asarray(labels))
         w = self.weights[order]
         centre = np.cumsum(w) - 0.5 * w  # cumulative mass at each component's middle
         bins = np.minimum((centre * max_components).astype(np.intp), max_components - 1)
@@ -317,15 +317,14 @@ class PhaseMap:
             label = np.asarray(labels)[order]
             cut = np.concatenate([[False], (np.diff(bins) != 0) | (label[1:] != label[:-1])])
             bins = np.cumsum(cut)
-        _, group = np.unique(bins, return_inverse=True)
+        # the bins are sorted: number them in order (np.unique's inverse, without its sort)
+        group = np.concatenate([[0], np.cumsum(np.diff(bins) != 0)])
         mass = np.bincount(group, w)
 
         def merge(values: FloatArray) -> FloatArray:
             return np.bincount(group, w * values[order]) / mass
 
-        by_weight = np.lexsort((-w, group))  # groups in order, heaviest member first
-        first = np.concatenate([[True], np.diff(group[by_weight]) != 0])
-        heaviest = order[by_weight[first]]
+        heaviest = order[_first_heaviest(w, group, mass.size)]
         merged = PhaseMap(
             merge(self.offsets),
             merge(self.rates),
@@ -418,6 +417,32 @@ class PhaseMap:
         mean, std = self.alpha()
         kind = "gaussian" if self.gaussian is not None else f"{self.n_components} components"
         return f"PhaseMap({kind}, alpha={mean:.4g} ± {std:.4g}, D_nom={self.duration:.4g} s)"
+
+
+def _label_order(key: FloatArray, labels: NDArray[np.intp]) -> NDArray[np.intp]:
+    """``np.lexsort((key, labels))``, without the sort when the input is in that order.
+
+    A grid's refined map comes out by hypothesis and by rate within each (up to the
+    mirrored points past a piled edge), and the sort of its thousands of components was
+    most of a prediction's cost; the check is linear, and the result is the same.
+    """
+    step = np.diff(labels)
+    if (step > 0).all() or ((step >= 0).all() and (np.diff(key)[step == 0] >= 0).all()):
+        return np.arange(key.size)
+    return np.lexsort((key, labels))
+
+
+def _first_heaviest(w: FloatArray, group: NDArray[np.intp], n_groups: int) -> NDArray[np.intp]:
+    """Per group the position of its heaviest member, the first of equals, in linear time.
+
+    ``group`` is sorted, 0 .. ``n_groups - 1``; the result is the first per group of
+    ``np.lexsort((-w, group))``.
+    """
+    starts = np.flatnonzero(np.concatenate([[True], np.diff(group) != 0]))
+    top = np.maximum.reduceat(w, starts)
+    candidates = np.flatnonzero(w == top[group])
+    first = np.concatenate([[True], np.diff(group[candidates]) != 0])
+    return candidates[first]
 
 
 def gauss_hermite_points(mean: FloatArray, cov: FloatArray, order: int = 5) -> FloatArray:

@@ -83,3 +83,21 @@ def test_the_mixture_robot_mean_is_the_weighted_sum_of_the_components_means():
     np.testing.assert_allclose(
         mixture_robot_mean(weights, basis, phases, blocks), expected, atol=1e-12
     )
+
+
+def test_the_compressions_linear_orderings_equal_the_sorts_they_replace():
+    from phasefilter.model.phase_map import _first_heaviest, _label_order
+
+    rng = np.random.default_rng(3)
+    for presorted in (True, False):
+        labels = np.sort(rng.integers(0, 12, 400)) if presorted else rng.integers(0, 12, 400)
+        key = rng.integers(0, 30, 400).astype(float)  # ties, as the onset shifts' copies
+        if presorted:
+            key = key[np.lexsort((key, labels))]
+        np.testing.assert_array_equal(_label_order(key, labels), np.lexsort((key, labels)))
+        group = np.sort(rng.integers(0, 40, 400))
+        group = np.unique(group, return_inverse=True)[1]
+        w = rng.integers(0, 5, 400).astype(float)  # ties: the first of equals wins
+        by_weight = np.lexsort((-w, group))
+        first = np.concatenate([[True], np.diff(group[by_weight]) != 0])
+        np.testing.assert_array_equal(_first_heaviest(w, group, group.max() + 1), by_weight[first])
