@@ -75,7 +75,7 @@ from phasefilter.inference.slot_refinement import (
     slots_to_refine,
 )
 from phasefilter.model.correlation import timing_weight
-from phasefilter.model.phase_map import PhaseMap, log_normalize
+from phasefilter.model.phase_map import PhaseMap, grid_components, log_normalize
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
 
@@ -631,12 +631,12 @@ class GridBank:
                 values = within[r]
                 mass = _logsumexp(values + hyp.log_mass[r])
                 onset, labels = float(hyp.onset[r[0]]), r
-            pm, node = PhaseMap.from_grid(self.alphas[k, nodes], values + lpd[nodes], duration)
-            parts.append((pm, labels[node], onset, mass))
+            alpha, weights, node = grid_components(self.alphas[k, nodes], values + lpd[nodes])
+            parts.append((alpha / duration, weights, labels[node], onset, mass))
         # by row: a slot's components come by row and by rate, so the compression of the
         # prediction map finds them in its order and need not sort them
-        parts.sort(key=lambda part: int(part[1][0]))
-        log_w = log_normalize(np.array([p[3] for p in parts]))
+        parts.sort(key=lambda part: int(part[2][0]))
+        log_w = log_normalize(np.array([p[4] for p in parts]))
         # a slot stands for the onsets of its lattice cell: spread evenly over it (the
         # std of the phase then holds the lattice's resolution, alpha (t - t_0) / D_nom);
         # not the clock's own onset, an atom of the prior (spread, the grid's constant-speed
@@ -647,20 +647,17 @@ class GridBank:
             atom = onset == 0.0 and hyp.node[labels[0]] >= 0
             return onset + (0.0 * shift if atom else shift)
 
-        rates = np.concatenate([np.repeat(p[0].rates, shift.size) for p in parts])
+        rates = np.concatenate([np.repeat(p[0], shift.size) for p in parts])
         offsets = np.concatenate(
-            [
-                -np.repeat(p[0].rates, shift.size) * np.tile(cell(p[2], p[1]), p[0].rates.size)
-                for p in parts
-            ]
+            [-np.repeat(p[0], shift.size) * np.tile(cell(p[3], p[2]), p[0].size) for p in parts]
         )
         weights = np.concatenate(
             [
-                np.repeat(p[0].weights * np.exp(w) / shift.size, shift.size)
+                np.repeat(p[1] * np.exp(w) / shift.size, shift.size)
                 for p, w in zip(parts, log_w, strict=True)
             ]
         )
-        labels = np.concatenate([np.repeat(p[1], shift.size) for p in parts])
+        labels = np.concatenate([np.repeat(p[2], shift.size) for p in parts])
         keep = weights > 0
         weights = weights[keep] / weights[keep].sum()
         return PhaseMap(offsets[keep] + 0.0, rates[keep], weights, duration), labels[keep]

@@ -215,43 +215,8 @@ class PhaseMap:
         node : array of int, shape (n_components,)
             The grid node nearest to each component (whose weight posterior it uses).
         """
-        alphas = np.asarray(alphas, dtype=np.float64)
-        # nodes clamped to the same value (the grid's floor on alpha) count once
-        alphas, first = np.unique(alphas, return_index=True)
-        log_density = np.asarray(log_density, dtype=np.float64)[first]
-        points, widths, node, cell, left, right = _refinement(alphas.tobytes(), n_sub)
-        if alphas.size > 1:
-            # Each cell takes the parabola centred on its higher node, so both cells beside
-            # the best node use the parabola through it and its neighbours (a local Laplace
-            # fit); far out in the tail, where the log density falls by thousands per cell,
-            # no parabola may rise above its cell's nodes.
-            use_left = log_density[cell] >= log_density[cell + 1]
-            fine = np.where(use_left, left @ log_density, right @ log_density)
-            cell_top = np.maximum(log_density[cell], log_density[cell + 1])
-            far = cell_top < log_density.max() - 30.0
-            fine = np.where(far, np.minimum(fine, cell_top), fine)
-            # a posterior piled on an edge node says nothing of what lies beyond it: the
-            # edge cell's profile mirrored past the edge, so the reported std is never zero
-            # (the mean moves little; a flat cell there moved it by half a cell and cost the
-            # grid 10 % on NuiSI's waving, whose people are faster than the grid)
-            best = int(np.argmax(log_density))
-            piled = np.exp(log_normalize(log_density))[best] > EDGE_PILE
-            if best in (0, alphas.size - 1) and piled:
-                inner = cell == (0 if best == 0 else alphas.size - 2)
-                beyond = 2.0 * alphas[best] - points[inner]
-                if beyond.min() > 0:
-                    points = np.concatenate([points, beyond])
-                    widths = np.concatenate([widths, widths[inner]])
-                    node = np.concatenate([node, np.full(beyond.size, best)])
-                    fine = np.concatenate([fine, fine[inner]])
-        else:
-            fine = log_density.copy()
-        log_w = log_normalize(fine + np.log(widths))
-        keep = log_w >= np.log(PRUNE_WEIGHT)
-        weights = np.exp(log_w[keep])
-        rates = points[keep] / duration
-        mapped = cls(np.zeros(rates.size), rates, weights / weights.sum(), duration)
-        return mapped, first[node[keep]]
+        alpha, weights, node = grid_components(alphas, log_density, n_sub)
+        return cls(np.zeros(alpha.size), alpha / duration, weights, duration), node
 
     @classmethod
     def from_gaussian(
@@ -324,7 +289,7 @@ class PhaseMap:
         def merge(values: FloatArray) -> FloatArray:
             return np.bincount(group, w * values[order]) / mass
 
-        heaviest = order[_first_heaviest(w, group, mass.size)]
+        heaviest = order[_first_heaviest(w, group)]
         merged = PhaseMap(
             merge(self.offsets),
             merge(self.rates),
@@ -419,6 +384,57 @@ class PhaseMap:
         return f"PhaseMap({kind}, alpha={mean:.4g} ± {std:.4g}, D_nom={self.duration:.4g} s)"
 
 
+def grid_components(
+    alphas: ArrayLike, log_density: ArrayLike, n_sub: int = DEFAULT_SUBDIVISIONS
+) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
+    """The components of :meth:`PhaseMap.from_grid`, as arrays (no map is built).
+
+    Returns
+    -------
+    alpha : array, shape (n_components,)
+        The sub-points' scalings.
+    weights : array, shape (n_components,)
+        Their probabilities, summing to one.
+    node : array of int, shape (n_components,)
+        Each one's nearest grid node (an index into ``alphas``).
+    """
+    alphas = np.asarray(alphas, dtype=np.float64)
+    # nodes clamped to the same value (the grid's floor on alpha) count once
+    alphas, first = np.unique(alphas, return_index=True)
+    log_density = np.asarray(log_density, dtype=np.float64)[first]
+    points, widths, node, cell, left, right = _refinement(alphas.tobytes(), n_sub)
+    if alphas.size > 1:
+        # Each cell takes the parabola centred on its higher node, so both cells beside
+        # the best node use the parabola through it and its neighbours (a local Laplace
+        # fit); far out in the tail, where the log density falls by thousands per cell,
+        # no parabola may rise above its cell's nodes.
+        use_left = log_density[cell] >= log_density[cell + 1]
+        fine = np.where(use_left, left @ log_density, right @ log_density)
+        cell_top = np.maximum(log_density[cell], log_density[cell + 1])
+        far = cell_top < log_density.max() - 30.0
+        fine = np.where(far, np.minimum(fine, cell_top), fine)
+        # a posterior piled on an edge node says nothing of what lies beyond it: the
+        # edge cell's profile mirrored past the edge, so the reported std is never zero
+        # (the mean moves little; a flat cell there moved it by half a cell and cost the
+        # grid 10 % on NuiSI's waving, whose people are faster than the grid)
+        best = int(np.argmax(log_density))
+        piled = np.exp(log_normalize(log_density))[best] > EDGE_PILE
+        if best in (0, alphas.size - 1) and piled:
+            inner = cell == (0 if best == 0 else alphas.size - 2)
+            beyond = 2.0 * alphas[best] - points[inner]
+            if beyond.min() > 0:
+                points = np.concatenate([points, beyond])
+                widths = np.concatenate([widths, widths[inner]])
+                node = np.concatenate([node, np.full(beyond.size, best)])
+                fine = np.concatenate([fine, fine[inner]])
+    else:
+        fine = log_density.copy()
+    log_w = log_normalize(fine + np.log(widths))
+    keep = log_w >= np.log(PRUNE_WEIGHT)
+    weights = np.exp(log_w[keep])
+    return points[keep], weights / weights.sum(), first[node[keep]]
+
+
 def _label_order(key: FloatArray, labels: NDArray[np.intp]) -> NDArray[np.intp]:
     """``np.lexsort((key, labels))``, without the sort when the input is in that order.
 
@@ -432,10 +448,10 @@ def _label_order(key: FloatArray, labels: NDArray[np.intp]) -> NDArray[np.intp]:
     return np.lexsort((key, labels))
 
 
-def _first_heaviest(w: FloatArray, group: NDArray[np.intp], n_groups: int) -> NDArray[np.intp]:
+def _first_heaviest(w: FloatArray, group: NDArray[np.intp]) -> NDArray[np.intp]:
     """Per group the position of its heaviest member, the first of equals, in linear time.
 
-    ``group`` is sorted, 0 .. ``n_groups - 1``; the result is the first per group of
+    ``group`` is sorted; the result is the first per group of
     ``np.lexsort((-w, group))``.
     """
     starts = np.flatnonzero(np.concatenate([[True], np.diff(group) != 0]))

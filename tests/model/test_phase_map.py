@@ -100,4 +100,4 @@ def test_the_compressions_linear_orderings_equal_the_sorts_they_replace():
         w = rng.integers(0, 5, 400).astype(float)  # ties: the first of equals wins
         by_weight = np.lexsort((-w, group))
         first = np.concatenate([[True], np.diff(group[by_weight]) != 0])
-        np.testing.assert_array_equal(_first_heaviest(w, group, group.max() + 1), by_weight[first])
+        np.testing.assert_array_equal(_first_heaviest(w, group), by_weight[first])
