@@ -256,6 +256,7 @@ class GridBank:
     ) -> None:
         self.models = tuple(models)
         self._maps: dict[int, tuple[GridFilterState, Any]] = {}  # see _full_map
+        self._task_rows: tuple[GridHypotheses, list[NDArray[np.intp]]] | None = None
         self.gate = check_gate(gate)
         self.onset_prior = OnsetPrior(onset_step, onset_mean, aligned, prune)
         warm_up()  # load the compiled kernel now, not on the first sample
@@ -506,8 +507,8 @@ class GridBank:
             state = self.predict(state, t)  # the heaviest hypotheses judged it an outlier
             return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
         if timing_before is not None:
-            noise_time = self._noise_time[hyp.task]
-            timing_before = timing_before + timing_weight(t - state.t_seen, noise_time) * increment
+            weight = timing_weight(t - state.t_seen, self._noise_time)[hyp.task]  # per task
+            timing_before = timing_before + weight * increment
         slots = plan.replay
         if slots is not None:
             slots = slots.logged(t, y, t - state.t_seen)
@@ -527,7 +528,13 @@ class GridBank:
 
     # ---------------------------------------------------------------- beliefs
     def _rows(self, state: GridFilterState, k: int) -> NDArray[np.intp]:
-        return np.flatnonzero(state.hypotheses.task == k)
+        """Task ``k``'s rows; found once per :class:`GridHypotheses` (states share one)."""
+        hyp = state.hypotheses
+        memo = self._task_rows
+        if memo is None or memo[0] is not hyp:
+            memo = (hyp, [np.flatnonzero(hyp.task == j) for j in range(self.n_tasks)])
+            self._task_rows = memo
+        return memo[1][k]
 
     def log_evidence(self, state: GridFilterState) -> FloatArray:
         """``log sum_h p(y | h) p(h)`` of every task (h over its onsets and alphas)."""
