@@ -45,7 +45,7 @@ MAX_REFINE = 3
 #: A coarse slot whose best hypothesis comes this close (nats) to its task's best, and
 #: outweighs the task's waiting hypothesis, is refined. A coarse slot can miss the peak of
 #: a sharp alpha likelihood by a few nats (its nodes are about 6 fine cells apart), so this
-#: is wider than that, and narrower than the onsets' pruning (15 nats).
+#: is wider than that, and narrower than the onsets' pruning (10 nats).
 REFINE_NATS = 8.0
 
 
