@@ -4,14 +4,14 @@ The +-2 std coverage should lie in [0.90, 0.99]. The library's correlation times
 so that the demonstrations' own held-out timing is inside +-2 stds 95 % of the time
 (:mod:`phasefilter.model.correlation`). With them the mixture is honest on every case:
 constant speed, warped, late onset, streaming and people 1.25-1.6x slower or faster than
-every demonstration (0.933-0.978 here). The grid at constant speed reaches 0.922 and on
-late onsets just 0.900 (0.889 with its onset slots pruned at 15 nats instead of 10; on the
-calibration experiment's 90 trials still 0.889); its model has one speed per movement, so
-it is not honest on warped and streaming trials (0.500 / 0.600), nor, just, on people
-beyond the demos (0.889): strict xfails, since it is the default estimator. The Kalman filter, which does not temper by
-default, is a strict xfail on late onsets (0.878), streaming (0.833) and beyond the demos
-(0.700). The xfails are strict so that a fix shows up here, and a separate floor catches
-regressions (before the estimator seam: 0.42 and 0.71).
+every demonstration (0.933-0.978 here). The grid at constant speed reaches 0.922 and on late
+onsets just 0.900 (0.889 with its onset slots pruned at 15 nats instead of 10; on the
+calibration experiment's 90 trials still 0.889); its model has one speed per movement, so it
+is not honest on warped and streaming trials (0.500 / 0.600), nor, just, on people beyond
+the demos (0.889): strict xfails, since it is the default estimator. The Kalman filter,
+which does not temper by default, is a strict xfail on late onsets (0.878), streaming
+(0.833) and beyond the demos (0.700). The xfails are strict so that a fix shows up here, and
+a separate floor catches regressions (before the estimator seam: 0.42 and 0.71).
 """
 
 import numpy as np
