@@ -181,16 +181,23 @@ def test_soak_quick(tmp_path):
 
 def test_bench_kernel_quick_prints_every_target():
     text = load("bench_kernel").main(["--quick"])
-    timings, scaling = text.split("Grid update against the problem size")
+    timings, rest = text.split("Memory a `record=True` filter keeps per sample")
+    memory, scaling = rest.split("Grid update against the problem size")
     rows = table_rows(timings)
     assert "bank kernel: numba" in text
     targets = [r for r in rows if r[2].startswith("≤")]
     # the grid (default and onset-free) twice each, the mixture update with and without
-    # tempered components, 4 prediction targets per estimator
-    assert len(targets) == 10 + 4 * len(estimator_names())
+    # tempered components; per estimator 4 prediction targets, the robust-filter issue's
+    # 150-step robot mean and its next robot command
+    assert len(targets) == 10 + 6 * len(estimator_names())
     assert sum(r[0].startswith("mixture update") for r in targets) == 2
+    assert sum("next robot command" in r[0] for r in targets) == len(estimator_names())
     assert all(r[2].endswith(("met", "missed")) for r in targets)
     assert all(float(r[1]) > 0 for r in rows)
+    kib = {r[0]: float(r[1]) for r in table_rows(memory)}
+    assert set(kib) == set(estimator_names())
+    # a history row is [t, y, 5 numbers per task]: about 0.15 KiB, far below the 4 KiB budget
+    assert all(0.0 < v < 4.0 for v in kib.values())
     assert [r[0] for r in table_rows(scaling)] == ["K", "K", "A", "A"]
 
 
