@@ -40,7 +40,10 @@ IntArray = NDArray[np.intp]
 SLOT_NODES = 7
 #: Most slots refined by one sample (the heaviest first; the others wait for the next): at
 #: a movement's start every task's recent onsets qualify at once, and replaying them all in
-#: one sample took up to 50 ms.
+#: one sample took up to 50 ms. 1 was tried: the update's p99 on the bench trials fell from
+#: 18.6 to 11-13 ms, but the calibration's late-onset coverage from 0.889 / 0.885 to 0.833
+#: / 0.807 (seeds 1 / 11, 90 trials; phase error 0.0107 -> 0.0137 / 0.0108 -> 0.0148): a
+#: slot left coarse for a few samples more misses the alpha the data want.
 MAX_REFINE = 3
 #: A coarse slot whose best hypothesis comes this close (nats) to its task's best, and
 #: outweighs the task's waiting hypothesis, is refined. A coarse slot can miss the peak of
