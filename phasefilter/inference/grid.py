@@ -323,7 +323,8 @@ class GridBank:
             return state if t == state.t else dataclasses.replace(state, t=t)
         parts = [(state.mean, state.cov, state.loglik, state.timing)]
         parts[0] = tuple(None if x is None else x[plan.rows] for x in parts[0])
-        parts += [self._replayed(seed, state.replay) for seed in plan.refined]
+        if plan.refined:
+            parts.append(self._replayed(plan.refined, state.replay))
         timing = None if state.timing is None else np.concatenate([p[3] for p in parts])
         return dataclasses.replace(
             state,
@@ -367,7 +368,8 @@ class GridBank:
                 keep = np.flatnonzero(~np.isin(hyp.slot, wanted))
                 rows = keep if rows is None else rows[keep]
                 hyp = hyp.take(keep)
-                refined = [slots.seeds[s] for s in wanted]
+                # by first sample, as the replay stacks them
+                refined = sorted((slots.seeds[s] for s in wanted), key=lambda x: x.first)
                 slots = slots.without(wanted)
         if t >= next_onset:
             n_before = hyp.size
@@ -431,17 +433,11 @@ class GridBank:
         )
 
     def _replayed(
-        self, seed: Seed, slots: SlotReplay
+        self, seeds: list[Seed], slots: SlotReplay
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
-        """The full slot of ``seed`` after the samples ``slots`` logged."""
-        k = seed.task
+        """The full slots of ``seeds`` (stacked) after the samples ``slots`` logged."""
         return replay(
-            seed,
-            slots.samples,
-            self.basis,
-            self._rates[k],
-            self._noise[k],
-            float(self._noise_time[k]),
+            seeds, slots.samples, self.basis, self._rates, self._noise, self._noise_time
         )
 
     def update(
@@ -468,7 +464,7 @@ class GridBank:
         B, n = hyp.size, state.mean.shape[1]
         n_main = B - self.n_alpha * len(plan.refined)
         # one output buffer: the main rows are gathered from the state as the update reads
-        # them, each refined slot is replayed and then takes this sample into its segment
+        # them, the refined slots are replayed and then take this sample in their segment
         mean, cov = np.empty((B, n)), np.empty((B, n, n))
         increment, d2 = np.empty(B), np.empty(B)
         noise, elapsed = self._noise[hyp.task], t - hyp.onset
@@ -477,10 +473,9 @@ class GridBank:
             loglik = [state.loglik[plan.rows]]
             timing = [None if state.timing is None else state.timing[plan.rows]]
         segments = [(slice(0, n_main), state.mean, state.cov, plan.rows)]
-        for i, seed in enumerate(plan.refined):
-            m0, c0, ll0, tm0 = self._replayed(seed, state.replay)
-            start = n_main + i * self.n_alpha
-            segments.append((slice(start, start + self.n_alpha), m0, c0, None))
+        if plan.refined:
+            m0, c0, ll0, tm0 = self._replayed(plan.refined, state.replay)
+            segments.append((slice(n_main, B), m0, c0, None))
             loglik.append(ll0)
             timing.append(tm0)
         for seg, m0, c0, source in segments:

@@ -21,7 +21,7 @@ approximation: its alpha posterior is sampled at fewer nodes.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -173,50 +173,75 @@ class SlotReplay:
 
 
 def replay(
-    seed: Seed,
+    seeds: Sequence[Seed],
     samples: tuple[tuple[int, float, FloatArray, float], ...],
     basis: Callable[[FloatArray], FloatArray],
     rates: FloatArray,
     noise_var: FloatArray,
-    noise_time: float,
+    noise_time: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
-    """The slot ``seed`` began at every node of ``rates``, after the samples since its onset.
+    """The slots of ``seeds`` begun at every alpha node, after the samples since their onsets.
+
+    All slots in one pass, one compiled update per sample for all of them (up to
+    ``MAX_REFINE`` slots replay at a movement's start, each through every sample since its
+    onset; one by one, the Python around the update cost as much again). The rows are
+    stacked in the order of ``seeds``, which must be sorted by ``first``: a slot joins the
+    stack at its first sample, its rows starting from its seed, so a sample updates the
+    leading rows. Every row's arithmetic is that of its slot replayed alone.
 
     Parameters
     ----------
-    seed : Seed
-    samples : the :attr:`SlotReplay.samples` (those before ``seed.first`` are skipped)
+    seeds : sequence of Seed, sorted by ``first``
+    samples : the :attr:`SlotReplay.samples`
     basis : callable, ``basis(z) -> psi`` of shape (B, N)
-    rates : array, shape (n_alpha,)
-        The task's phase rates (1/s).
-    noise_var : array, shape (n_human,)
-        The task's observation noise variances.
-    noise_time : float
-        The task's residual correlation time (s).
+    rates : array, shape (n_tasks, n_alpha)
+        Every task's phase rates (1/s).
+    noise_var : array, shape (n_tasks, n_human)
+    noise_time : array, shape (n_tasks,)
+        Residual correlation times (s).
 
     Returns
     -------
-    mean (n_alpha, n), cov (n_alpha, n, n), loglik (n_alpha,), timing (n_alpha,) or None
+    mean (S n_alpha, n), cov (S n_alpha, n, n), loglik (S n_alpha,), timing or None
     """
-    A = rates.size
-    mean, cov = seed.mean[None, :], seed.cov[None, :, :]
-    source: IntArray | None = np.zeros(A, np.intp)  # every node starts from the seed
-    loglik = np.full(A, seed.loglik)
-    timing = None if seed.timing is None else np.full(A, seed.timing)
-    noise = np.broadcast_to(noise_var, (A, noise_var.size))
-    taken = [s for s in samples if s[0] >= seed.first]
-    if taken:  # every sample's basis rows at once, (n_taken, A, N)
-        psi = basis(rates[None, :] * (np.array([s[1] for s in taken]) - seed.onset)[:, None])
-    for j, (_, t, y, dt) in enumerate(taken):
-        mean, cov, increment = grid_step(
-            basis, rates, mean, cov, noise, t - seed.onset, y, None, source, None, psi[j]
-        )
+    firsts = [seed.first for seed in seeds]
+    if firsts != sorted(firsts):
+        raise ValueError(f"Expected seeds sorted by their first sample, got {firsts}")
+    A, S = rates.shape[1], len(seeds)
+    task = np.repeat([seed.task for seed in seeds], A)
+    onset = np.repeat([seed.onset for seed in seeds], A)
+    row_rates = rates[task, np.tile(np.arange(A), S)]
+    noise, tau = noise_var[task], noise_time[task]
+    seed_mean = np.stack([seed.mean for seed in seeds])
+    seed_cov = np.stack([seed.cov for seed in seeds])
+    loglik = np.repeat([seed.loglik for seed in seeds], A).astype(np.float64)
+    timing = None
+    if seeds[0].timing is not None:
+        timing = np.repeat([seed.timing for seed in seeds], A).astype(np.float64)
+    mean, cov = seed_mean[:0], seed_cov[:0]  # the joined slots' rows (none yet)
+    joined = 0  # slots joined
+    for index, t, y, dt in samples:
+        n_slots = int(np.searchsorted(firsts, index, side="right"))
+        if n_slots == 0:
+            continue
+        rows = n_slots * A
         source = None
-        loglik = loglik + increment
+        if n_slots > joined:  # new slots' rows continue their seeds (gathered by the update)
+            fresh = np.repeat(np.arange(joined, n_slots), A) - joined + mean.shape[0]
+            source = np.concatenate([np.arange(mean.shape[0]), fresh])
+            mean = np.concatenate([mean, seed_mean[joined:n_slots]])
+            cov = np.concatenate([cov, seed_cov[joined:n_slots]])
+            joined = n_slots
+        lead = slice(0, rows)
+        mean, cov, increment = grid_step(
+            basis, row_rates[lead], mean, cov, noise[lead], t - onset[lead], y, None, source
+        )
+        loglik[lead] = loglik[lead] + increment
         if timing is not None:
-            timing = timing + timing_weight(dt, noise_time) * increment
-    if source is not None:  # no sample since the onset
-        mean, cov = np.repeat(mean, A, axis=0), np.repeat(cov, A, axis=0)
+            timing[lead] = timing[lead] + timing_weight(dt, tau[lead]) * increment
+    if joined < S:  # slots without a sample since their onset: their seeds at every node
+        mean = np.concatenate([mean, np.repeat(seed_mean[joined:], A, axis=0)])
+        cov = np.concatenate([cov, np.repeat(seed_cov[joined:], A, axis=0)])
     return mean, cov, loglik, timing
 
 

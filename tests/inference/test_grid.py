@@ -408,6 +408,29 @@ def test_the_latent_grids_prediction_map_stays_small_and_faithful(library):
     np.testing.assert_allclose(est.robot_mean(state, k, t_query), exact, atol=0.01 * spread)
 
 
+def test_slots_replayed_together_equal_each_replayed_alone(library):
+    """The stacked replay (one update per sample for all the slots refined at once) does per
+    row what a slot's replay alone does: seeds of three tasks, spawned at different samples."""
+    from phasefilter.inference import GridBank
+    from phasefilter.inference.slot_refinement import replay
+
+    t, y, _, _ = _rest_then_trial("plate_handover", 1.0, seed=3, step=2)
+    bank = GridBank(tuple(library[n] for n in library.names), onset_step=0.1, prune=np.inf)
+    state = bank.init()
+    for tj, yj in zip(t[t < 0.9], y[t < 0.9], strict=True):
+        state = bank.update(state, tj, yj)
+    log = state.replay
+    seeds = sorted(log.seeds.values(), key=lambda s: s.first)
+    assert len({s.task for s in seeds}) == 3 and len({s.first for s in seeds}) > 3
+    args = (log.samples, bank.basis, bank._rates, bank._noise, bank._noise_time)
+    together = replay(seeds, *args)
+    alone = [replay([s], *args) for s in seeds]
+    for got, parts in zip(together, zip(*alone, strict=True), strict=True):
+        np.testing.assert_allclose(got, np.concatenate(parts), rtol=1e-13, atol=1e-13)
+    with pytest.raises(ValueError, match="sorted by their first sample"):
+        replay(seeds[::-1], *args)
+
+
 def test_a_long_rest_keeps_a_bounded_replay_log(library):
     """A minute at rest at 50 Hz: the coarse slots' seeds and the samples kept for their
     replay stay bounded (old onsets are ruled out or evicted)."""
