@@ -436,9 +436,7 @@ class GridBank:
         self, seeds: list[Seed], slots: SlotReplay
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
         """The full slots of ``seeds`` (stacked) after the samples ``slots`` logged."""
-        return replay(
-            seeds, slots.samples, self.basis, self._rates, self._noise, self._noise_time
-        )
+        return replay(seeds, slots.samples, self.basis, self._rates, self._noise, self._noise_time)
 
     def update(
         self,
