@@ -184,10 +184,12 @@ def replay(
 
     All slots in one pass, one compiled update per sample for all of them (up to
     ``MAX_REFINE`` slots replay at a movement's start, each through every sample since its
-    onset; one by one, the Python around the update cost as much again). The rows are
-    stacked in the order of ``seeds``, which must be sorted by ``first``: a slot joins the
-    stack at its first sample, its rows starting from its seed, so a sample updates the
-    leading rows. Every row's arithmetic is that of its slot replayed alone.
+    onset). The rows are stacked in the order of ``seeds``, which must be sorted by
+    ``first``: a slot joins the stack at its first sample, its rows starting from its seed,
+    so a sample updates the leading rows. Every row's arithmetic is that of its slot
+    replayed alone. Measured against the slots one by one, the update's p99 on the bench
+    trials did not move beyond noise (18.9 / 19.7 against 17.0 / 20.9 ms): the compiled
+    update, not the Python around it, is the cost of a replay.
 
     Parameters
     ----------

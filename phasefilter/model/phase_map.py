@@ -389,6 +389,11 @@ def grid_components(
 ) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
     """The components of :meth:`PhaseMap.from_grid`, as arrays (no map is built).
 
+    Parameters
+    ----------
+    alphas, log_density, n_sub
+        As :meth:`PhaseMap.from_grid`.
+
     Returns
     -------
     alpha : array, shape (n_components,)
@@ -439,8 +444,9 @@ def _label_order(key: FloatArray, labels: NDArray[np.intp]) -> NDArray[np.intp]:
     """``np.lexsort((key, labels))``, without the sort when the input is in that order.
 
     A grid's refined map comes out by hypothesis and by rate within each (up to the
-    mirrored points past a piled edge), and the sort of its thousands of components was
-    most of a prediction's cost; the check is linear, and the result is the same.
+    mirrored points past a piled edge); at a movement's start it holds thousands of
+    components, whose sort took 0.4 of the compression's 2.2 ms. The check is linear, and
+    the result is the same.
     """
     step = np.diff(labels)
     if (step > 0).all() or ((step >= 0).all() and (np.diff(key)[step == 0] >= 0).all()):
