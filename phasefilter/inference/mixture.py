@@ -75,8 +75,8 @@ DEFAULT_ONSETS = (0.0, 0.3)
 #: Components this many nats below their task's best are dropped (a share below 5e-5
 #: each; predictions leave out those below 1e-4 anyway). At 10 instead of 25 the five
 #: calibration cases (90 trials, seeds 1 and 11) gave the same coverage, NEES and errors to
-#: the printed digits, and the update on the bench trials (3 tasks) fell from 0.83-0.94 to
-#: 0.64-0.72 ms median (19 components instead of 28).
+#: the printed digits, as did both NuiSI protocols, and the update on the bench trials (3
+#: tasks) fell from 0.83-0.94 to 0.64-0.72 ms median (19 components instead of 28).
 DEFAULT_PRUNE = 10.0
 #: With ``motion="both"``, the steady model's rate noise as a fraction of the drifting
 #: model's: 0, exactly constant speed. A quarter (0.25) was tried twice. Before the

@@ -49,10 +49,10 @@ DEFAULT_MEAN = 1.0
 DEFAULT_ALIGNED = 0.5
 #: Slots whose best hypothesis is this far (nats) below their task's best are dropped: a
 #: posterior share below 5e-5 each. At 10 instead of 15 the calibration's grid cases (90
-#: trials each, seeds 1 and 11) kept their phase coverage within 0.004 and their error within
-#: 0.002, ``experiments.latent_onset``'s streams their coverage, z and onset errors exactly,
-#: and the update (bench trials, 3 tasks) fell from 1.43 to 1.17 ms median; at 7 one
-#: late-onset check of seed 11 went wrong (NEES 1.59 -> 2.59).
+#: trials each, seeds 1 and 11) kept their phase coverage within 0.004 and their error
+#: within 0.002, ``experiments.latent_onset``'s streams and both NuiSI protocols their
+#: numbers exactly, and the update (bench trials, 3 tasks) fell from 1.43 to 1.17 ms median;
+#: at 7 one late-onset check of seed 11 went wrong (NEES 1.59 -> 2.59).
 DEFAULT_PRUNE = 10.0
 #: Most onset slots a task keeps (the heaviest); the waiting hypothesis is not counted.
 #: Tried 4 (``experiments.latent_onset``): the update at rest fell from 6.8 to 4.7 ms
