@@ -213,7 +213,7 @@ def replay(
     task = np.repeat([seed.task for seed in seeds], A)
     onset = np.repeat([seed.onset for seed in seeds], A)
     row_rates = rates[task, np.tile(np.arange(A), S)]
-    noise, tau = noise_var[task], noise_time[task]
+    noise = noise_var[task]
     seed_mean = np.stack([seed.mean for seed in seeds])
     seed_cov = np.stack([seed.cov for seed in seeds])
     loglik = np.repeat([seed.loglik for seed in seeds], A).astype(np.float64)
@@ -240,7 +240,8 @@ def replay(
         )
         loglik[lead] = loglik[lead] + increment
         if timing is not None:
-            timing[lead] = timing[lead] + timing_weight(dt, tau[lead]) * increment
+            weight = timing_weight(dt, noise_time)[task[lead]]  # per task, as the grid's
+            timing[lead] = timing[lead] + weight * increment
     if joined < S:  # slots without a sample since their onset: their seeds at every node
         mean = np.concatenate([mean, np.repeat(seed_mean[joined:], A, axis=0)])
         cov = np.concatenate([cov, np.repeat(seed_cov[joined:], A, axis=0)])

@@ -449,7 +449,7 @@ def _label_order(key: FloatArray, labels: NDArray[np.intp]) -> NDArray[np.intp]:
     the result is the same.
     """
     step = np.diff(labels)
-    if (step > 0).all() or ((step >= 0).all() and (np.diff(key)[step == 0] >= 0).all()):
+    if (step >= 0).all() and (np.diff(key)[step == 0] >= 0).all():
         return np.arange(key.size)
     return np.lexsort((key, labels))
 
