@@ -98,21 +98,33 @@ def _compiled_basis() -> Any:
         return None
 
     @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-    def kernel(z, centres, width, out):
+    def kernel(z, centres, step, width, out):
+        # Equally spaced centres: from the nearest centre j*, the ratio of neighbouring
+        # bases changes by the constant factor exp(-step^2 / h), so a row takes two exps
+        # (one per side of j*) instead of N; every value is <= the one at j* (= 1).
         N = centres.shape[0]
-        scale = 1.0 / (2.0 * width)
+        shrink = np.exp(-(step * step) / width)
         for i in range(z.shape[0]):
-            top = -np.inf
+            j0 = int(np.floor((z[i] - centres[0]) / step + 0.5))
+            j0 = min(max(j0, 0), N - 1)
+            d = z[i] - centres[j0]
+            out[i, j0] = 1.0
+            total = 1.0
+            value, ratio = 1.0, np.exp((d * step - 0.5 * step * step) / width)
+            for j in range(j0 + 1, N):
+                value *= ratio
+                ratio *= shrink
+                out[i, j] = value
+                total += value
+            value, ratio = 1.0, np.exp(-(d * step + 0.5 * step * step) / width)
+            for j in range(j0 - 1, -1, -1):
+                value *= ratio
+                ratio *= shrink
+                out[i, j] = value
+                total += value
+            scale = 1.0 / total
             for j in range(N):
-                d = z[i] - centres[j]
-                out[i, j] = -(d * d) * scale
-                top = max(top, out[i, j])
-            total = 0.0
-            for j in range(N):
-                out[i, j] = np.exp(out[i, j] - top)
-                total += out[i, j]
-            for j in range(N):
-                out[i, j] /= total
+                out[i, j] *= scale
         return out
 
     return kernel
@@ -121,25 +133,31 @@ def _compiled_basis() -> Any:
 def normalised_gaussians(z: FloatArray, centres: FloatArray, width: float) -> FloatArray:
     """``exp(-(z - c_j)^2 / 2h) / sum_k exp(-(z - c_k)^2 / 2h)``, shape (n, N).
 
-    One pass per phase instead of numpy's several over (n, N) temporaries: predictions over
-    a timing belief evaluate the bases at every component and query time (about 50 000
-    phases for a 150-step prediction of the Gaussian-sum estimator).
+    One pass per phase instead of numpy's several over (n, N) temporaries, and two
+    exponentials per phase instead of N (the centres are equally spaced, so neighbouring
+    bases differ by a factor that changes geometrically): predictions over a timing belief
+    evaluate the bases at every component and query time (about 30 000 phases for a
+    150-step prediction of the Gaussian-sum estimator).
 
     Parameters
     ----------
     z : array, shape (n,)
         Phases (finite).
     centres : array, shape (N,)
+        Equally spaced (otherwise the numpy softmax is used).
     width : float
         The variance ``h`` (> 0).
     """
     kernel = _compiled_basis()
-    if kernel is None:
+    spacing = np.diff(centres)
+    step = float(spacing[0]) if spacing.size else 1.0
+    even = spacing.size and step > 0 and np.allclose(spacing, step, rtol=1e-12, atol=0.0)
+    if kernel is None or not even:
         return reference_basis(z, centres, width)
     out = np.empty((z.shape[0], centres.shape[0]))
     # one compiled signature: C-contiguous, writable (the basis' centres are read-only)
     z, centres = (np.require(x, np.float64, ["C", "W"]) for x in (z, centres))
-    return kernel(z, centres, float(width), out)
+    return kernel(z, centres, step, float(width), out)
 
 
 @functools.cache

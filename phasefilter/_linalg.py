@@ -284,10 +284,11 @@ def mixture_robot_mean(
         Each component's robot weight means.
 
     One matrix product over the (component, basis) pairs; the bases are evaluated time-major,
-    (n_t, C, N), so that the product's left side needs no transposed copy.
+    (n_t, C, N), so that the product's left side needs no transposed copy, and the weights
+    scale the (small) blocks, not the (n_t, C, N) bases.
     """
     C, n_t = phases.shape
     psi = basis(phases.T)  # (n_t, C, N)
     N = psi.shape[-1]
-    lhs = (psi * weights[None, :, None]).reshape(n_t, C * N)
-    return lhs @ blocks.transpose(0, 2, 1).reshape(C * N, -1)
+    right = (blocks * weights[:, None, None]).transpose(0, 2, 1).reshape(C * N, -1)
+    return psi.reshape(n_t, C * N) @ right

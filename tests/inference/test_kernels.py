@@ -117,3 +117,12 @@ def test_the_compiled_bases_equal_the_softmax(n_basis, width):
     # the basis object uses it, for any shape of phases
     grid = z[:500].reshape(20, 25)
     np.testing.assert_allclose(basis(grid), reference[:500].reshape(20, 25, n_basis), atol=1e-15)
+
+
+def test_the_compiled_bases_leave_unevenly_spaced_centres_to_the_softmax():
+    """The compiled bases step from centre to centre by a constant factor, which holds for
+    equally spaced centres only; others get the numpy softmax."""
+    z = np.linspace(-0.2, 1.2, 57)
+    centres = np.array([0.0, 0.1, 0.15, 0.5, 0.9, 1.0])
+    ours = _kernels.normalised_gaussians(z, centres, 0.01)
+    np.testing.assert_allclose(ours, _kernels.reference_basis(z, centres, 0.01), rtol=1e-12)
