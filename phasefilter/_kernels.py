@@ -151,7 +151,7 @@ def normalised_gaussians(z: FloatArray, centres: FloatArray, width: float) -> Fl
     kernel = _compiled_basis()
     spacing = np.diff(centres)
     step = float(spacing[0]) if spacing.size else 1.0
-    even = spacing.size and step > 0 and np.allclose(spacing, step, rtol=1e-12, atol=0.0)
+    even = spacing.size and step > 0 and float(np.abs(spacing - step).max()) <= 1e-12 * step
     if kernel is None or not even:
         return reference_basis(z, centres, width)
     out = np.empty((z.shape[0], centres.shape[0]))

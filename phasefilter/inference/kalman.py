@@ -448,9 +448,9 @@ class KalmanBank:
         )
 
     def _components(
-        self, state: KalmanBankState, k: int, average: bool, covariance: bool = True
-    ) -> tuple[PhaseMap, FloatArray, FloatArray | None]:
-        """Phase map, the human-weight means (n_components, n_h) and covariance (or None)."""
+        self, state: KalmanBankState, k: int, average: bool
+    ) -> tuple[PhaseMap, FloatArray, FloatArray]:
+        """Phase map, the human-weight means (n_components, n_h) and covariance."""
         mean, cov = state.mean[k], state.cov[k]
         # w_H given the phase state at each Gauss-Hermite node (exact Gaussian conditioning)
         return gaussian_components(
@@ -458,7 +458,7 @@ class KalmanBank:
             mean[:2],
             cov[:2, :2],
             mean[2:],
-            cov[2:, 2:] if covariance else None,
+            cov[2:, 2:],
             cov[:2, 2:],
             self.duration[k],
             average,
@@ -476,8 +476,21 @@ class KalmanBank:
     ) -> FloatArray:
         """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
         model = self.models[k]
-        pm, means_h, _ = self._components(state, k, average, covariance=False)
-        blocks = model.robot_mean_given_human(means_h).reshape(-1, model.n_robot, model.n_basis)
+        mean, cov = state.mean[k], state.cov[k]
+        # the robot weights are linear in the human ones (mu_R + B (w_H - mu_H)), hence
+        # jointly Gaussian with the timing, Cov(timing, w_R) = Cov(timing, w_H) B^T:
+        # conditioned on the nodes directly (2 rows through B, not one per node)
+        pm, means_r, _ = gaussian_components(
+            state.t,
+            mean[:2],
+            cov[:2, :2],
+            model.robot_mean_given_human(mean[2:]),
+            None,
+            cov[:2, 2:] @ model.robot_gain.T,
+            self.duration[k],
+            average,
+        )
+        blocks = means_r.reshape(-1, model.n_robot, model.n_basis)
         return mixture_robot_mean(pm.weights, self.basis, pm.component_phases(t), blocks)
 
     def moments(self, state: KalmanBankState) -> tuple[FloatArray, FloatArray]:

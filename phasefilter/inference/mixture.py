@@ -414,11 +414,19 @@ class MixtureBank:
         return PhaseMap(nodes[:, 0] - rates * state.t, rates, weights, duration)
 
     def _components(
-        self, state: MixtureState, k: int, average: bool, covariance: bool = True
+        self,
+        state: MixtureState,
+        k: int,
+        average: bool,
+        robot: bool = False,
     ) -> tuple[PhaseMap, FloatArray, FloatArray | None, NDArray[np.intp] | None]:
-        """Phase map, human-weight means per map component, covariances and their index.
+        """Phase map, weight means per map component, covariances and their index.
 
-        ``covariance=False``: no covariances (None), for a robot mean.
+        ``robot``: the means of the robot weights, not the human ones, and no covariances
+        (None), for a robot mean. The robot weights are linear in the human weights
+        (``mu_R + B (w_H - mu_H)``), hence jointly Gaussian with the timing as well, with
+        ``Cov(timing, w_R) = Cov(timing, w_H) B^T``: conditioning them on the timing nodes
+        directly takes two rows per component through ``B`` instead of one per node.
 
         ``average``: each member's ``PREDICTION_ORDER``-squared Gauss-Hermite timing nodes
         with its weights conditioned on each (all members at once; a lone member keeps the
@@ -427,27 +435,35 @@ class MixtureBank:
         """
         idx, w = self._members(state, k, PREDICTION_FLOOR if average else 0.0)
         duration = self.duration[k]
+        mean_w, cross = state.mean[idx, 2:], state.cov[idx, :2, 2:]
+        if robot:
+            model = self.models[k]
+            mean_w = model.robot_mean_given_human(mean_w)
+            # one matrix product (a stacked one loops over the components)
+            cross = (cross.reshape(-1, cross.shape[-1]) @ model.robot_gain.T).reshape(
+                idx.size, 2, -1
+            )
         if not average or idx.size == 1:
-            c = int(idx[np.argmax(w)])
-            pm, means_h, cov_h = gaussian_components(
+            c = int(np.argmax(w))
+            pm, means, cov = gaussian_components(
                 state.t,
-                state.mean[c, :2],
-                state.cov[c, :2, :2],
-                state.mean[c, 2:],
-                state.cov[c, 2:, 2:] if covariance else None,
-                state.cov[c, :2, 2:],
+                state.mean[idx[c], :2],
+                state.cov[idx[c], :2, :2],
+                mean_w[c],
+                None if robot else state.cov[idx[c], 2:, 2:],
+                cross[c],
                 duration,
                 average,
             )
-            return pm, means_h, None if cov_h is None else cov_h[None], None
+            return pm, means, None if cov is None else cov[None], None
         timing_mean, timing_cov = state.mean[idx, :2], state.cov[idx, :2, :2]
         nodes = gauss_hermite_points(timing_mean, timing_cov, PREDICTION_ORDER)  # (C, n, 2)
-        means_h, covs = condition_on_nodes(
-            state.mean[idx, 2:],
-            state.cov[idx, 2:, 2:] if covariance else None,
+        means, covs = condition_on_nodes(
+            mean_w,
+            None if robot else state.cov[idx, 2:, 2:],
             timing_mean,
             timing_cov,
-            state.cov[idx, :2, 2:],
+            cross,
             nodes,
         )
         rates = np.exp(nodes[..., 1])
@@ -458,7 +474,7 @@ class MixtureBank:
             duration,
         )
         index = np.repeat(np.arange(idx.size), _PREDICTION_W.size)
-        return pm, means_h.reshape(-1, means_h.shape[-1]), covs, index
+        return pm, means.reshape(-1, means.shape[-1]), covs, index
 
     def weight_posterior(
         self, state: MixtureState, k: int, average: bool = True
@@ -472,8 +488,8 @@ class MixtureBank:
     ) -> FloatArray:
         """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
         model = self.models[k]
-        pm, means_h, _, _ = self._components(state, k, average, covariance=False)
-        blocks = model.robot_mean_given_human(means_h).reshape(-1, model.n_robot, model.n_basis)
+        pm, means_r, _, _ = self._components(state, k, average, robot=True)
+        blocks = means_r.reshape(-1, model.n_robot, model.n_basis)
         return mixture_robot_mean(pm.weights, self.basis, pm.component_phases(t), blocks)
 
     def moments(self, state: MixtureState) -> tuple[FloatArray, FloatArray]:

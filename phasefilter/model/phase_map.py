@@ -238,12 +238,7 @@ class PhaseMap:
         PhaseMap
             25 Gauss-Hermite components; phase moments from the exact Gaussian.
         """
-        timing = GaussianTiming(float(t_ref), _frozen(mean), _frozen(cov))
-        nodes = gauss_hermite_points(timing.mean, timing.cov)
-        rates = np.exp(nodes[:, 1])
-        offsets = nodes[:, 0] - rates * timing.t_ref
-        weights = np.outer(_GH_WEIGHTS, _GH_WEIGHTS).reshape(-1)
-        return cls(offsets, rates, weights, duration, timing)
+        return _gaussian_map(t_ref, mean, cov, duration)[0]
 
     def compressed(
         self, max_components: int, labels: ArrayLike | None = None
@@ -384,6 +379,18 @@ class PhaseMap:
         return f"PhaseMap({kind}, alpha={mean:.4g} ± {std:.4g}, D_nom={self.duration:.4g} s)"
 
 
+def _gaussian_map(
+    t_ref: float, mean: ArrayLike, cov: ArrayLike, duration: float
+) -> tuple[PhaseMap, FloatArray]:
+    """:meth:`PhaseMap.from_gaussian` and its nodes ``(z, log zdot)``, shape (25, 2)."""
+    timing = GaussianTiming(float(t_ref), _frozen(mean), _frozen(cov))
+    nodes = gauss_hermite_points(timing.mean, timing.cov)
+    rates = np.exp(nodes[:, 1])
+    offsets = nodes[:, 0] - rates * timing.t_ref
+    weights = np.outer(_GH_WEIGHTS, _GH_WEIGHTS).reshape(-1)
+    return PhaseMap(offsets, rates, weights, duration, timing), nodes
+
+
 def grid_components(
     alphas: ArrayLike, log_density: ArrayLike, n_sub: int = DEFAULT_SUBDIVISIONS
 ) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
@@ -509,6 +516,12 @@ def pinv_symmetric(cov: FloatArray) -> FloatArray:
     """
     if cov.shape[-2:] != (2, 2):
         return np.linalg.pinv(cov, hermitian=True)
+    if cov.ndim == 2:  # one matrix (a Kalman filter's timing): in floats
+        a, b, c = float(cov[0, 0]), 0.5 * float(cov[0, 1] + cov[1, 0]), float(cov[1, 1])
+        trace, det = a + c, a * c - b * b
+        if det > PINV_RCOND * trace * trace:
+            return np.array([[c, -b], [-b, a]]) / det
+        return cov / trace**2 if trace > 0.0 else np.zeros((2, 2))
     a, b, c = cov[..., 0, 0], 0.5 * (cov[..., 0, 1] + cov[..., 1, 0]), cov[..., 1, 1]
     trace, det = a + c, a * c - b * b
     # the smaller eigenvalue over the larger is about det / trace^2 when it is tiny
@@ -548,11 +561,12 @@ def condition_on_nodes(
     cov : array, shape (n_w, n_w), or None without ``cov_w``
         The conditional covariance (the same at every node), symmetrised.
     """
-    gain = np.swapaxes(cross, -1, -2) @ pinv_symmetric(cov_s)
-    means = mean_w[..., None, :] + (nodes - mean_s[..., None, :]) @ np.swapaxes(gain, -1, -2)
+    # the gain's transpose, pinv(cov_s) Cov(s, w): contiguous, for the products below
+    gain_t = pinv_symmetric(cov_s) @ cross
+    means = mean_w[..., None, :] + (nodes - mean_s[..., None, :]) @ gain_t
     if cov_w is None:
         return means, None
-    cov = cov_w - gain @ cross
+    cov = cov_w - np.swapaxes(cross, -1, -2) @ gain_t
     return means, 0.5 * (cov + np.swapaxes(cov, -1, -2))
 
 
@@ -593,8 +607,7 @@ def gaussian_components(
         rate = np.exp(mean_s[1])
         pm = PhaseMap(np.array([mean_s[0] - rate * t_ref]), np.array([rate]), np.ones(1), duration)
         return pm, mean_w[None, :], cov_w
-    pm = PhaseMap.from_gaussian(t_ref, mean_s, cov_s, duration)
-    nodes = gauss_hermite_points(mean_s, cov_s)
+    pm, nodes = _gaussian_map(t_ref, mean_s, cov_s, duration)
     means, cov = condition_on_nodes(mean_w, cov_w, mean_s, cov_s, cross, nodes)
     return pm, means, cov
 

@@ -63,6 +63,9 @@ def test_the_closed_form_pseudo_inverse_of_timing_covariances_equals_numpys():
         ref = np.linalg.pinv(c, hermitian=True)
         scale = np.maximum(np.abs(ref).max(axis=(-2, -1), keepdims=True), 1e-300)
         assert np.max(np.abs(pinv_symmetric(c) - ref) / scale) < 1e-12
+        # one matrix at a time (computed in floats) equals the stacked form
+        for one, stacked in zip(c, pinv_symmetric(c), strict=True):
+            np.testing.assert_allclose(pinv_symmetric(one), stacked, rtol=1e-14, atol=0.0)
     # other sizes go to numpy, stacked or not
     m = rng.normal(size=(3, 3))
     np.testing.assert_allclose(pinv_symmetric(m @ m.T), np.linalg.pinv(m @ m.T), atol=1e-10)
