@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from phasefilter import _repr
 from phasefilter._kernels import warm_up
 from phasefilter._linalg import mixture_robot_mean
+from phasefilter._map_kernels import compiled_grid_map, warm_up_maps, writable
 from phasefilter._validation import check_choice, check_int
 from phasefilter.inference.alpha_grid import (
     DEFAULT_N_ALPHA,
@@ -75,7 +76,14 @@ from phasefilter.inference.slot_refinement import (
     slots_to_refine,
 )
 from phasefilter.model.correlation import timing_weight
-from phasefilter.model.phase_map import PhaseMap, grid_components, log_normalize
+from phasefilter.model.phase_map import (
+    DEFAULT_SUBDIVISIONS,
+    EDGE_PILE,
+    PRUNE_WEIGHT,
+    PhaseMap,
+    grid_components,
+    log_normalize,
+)
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
 
@@ -259,7 +267,8 @@ class GridBank:
         self._task_rows: tuple[GridHypotheses, list[NDArray[np.intp]]] | None = None
         self.gate = check_gate(gate)
         self.onset_prior = OnsetPrior(onset_step, onset_mean, aligned, prune)
-        warm_up()  # load the compiled kernel now, not on the first sample
+        warm_up()  # load the compiled kernels now, not on the first sample or command
+        warm_up_maps()
         self.rule = check_choice(rule, "rule", RULES)
         self.basis = self.models[0].basis
         grids = alpha_grids(self.models, n_alpha, widen, reach, spacing)
@@ -613,6 +622,34 @@ class GridBank:
         return value
 
     def _build_map(self, state: GridFilterState, k: int) -> tuple[PhaseMap, NDArray[np.intp]]:
+        kernel = compiled_grid_map()
+        if kernel is None:
+            return self._reference_map(state, k)
+        hyp = state.hypotheses
+        offsets, rates, weights, labels = kernel(
+            writable(self._rows(state, k), np.intp),
+            writable(hyp.slot, np.intp),
+            writable(hyp.node, np.intp),
+            writable(state.within),
+            writable(hyp.log_mass),
+            writable(hyp.onset),
+            writable(self.alphas[k]),
+            writable(self.log_prior_density[k]),
+            float(state.t),
+            writable(self._onset_shift()),
+            float(self.durations[k]),
+            DEFAULT_SUBDIVISIONS,
+            EDGE_PILE,
+            float(np.log(PRUNE_WEIGHT)),
+        )
+        return PhaseMap(offsets, rates, weights, float(self.durations[k])), labels
+
+    def _onset_shift(self) -> FloatArray:
+        """A slot stands for the onsets of its lattice cell: the shifts spread over it (s)."""
+        return self.onset_prior.step * ONSET_CELL if self.onset_prior.latent else np.zeros(1)
+
+    def _reference_map(self, state: GridFilterState, k: int) -> tuple[PhaseMap, NDArray[np.intp]]:
+        """:meth:`_build_map` in numpy (without numba; the compiled one's reference)."""
         hyp, rows = state.hypotheses, self._rows(state, k)
         within = state.within
         duration = float(self.durations[k])
@@ -641,7 +678,7 @@ class GridBank:
         # std of the phase then holds the lattice's resolution, alpha (t - t_0) / D_nom);
         # not the clock's own onset, an atom of the prior (spread, the grid's constant-speed
         # coverage went from 0.911 to 1.000: stds too wide)
-        shift = self.onset_prior.step * ONSET_CELL if self.onset_prior.latent else np.zeros(1)
+        shift = self._onset_shift()
 
         def cell(onset: float, labels: NDArray[np.intp]) -> FloatArray:
             atom = onset == 0.0 and hyp.node[labels[0]] >= 0

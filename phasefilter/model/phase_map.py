@@ -36,6 +36,7 @@ from numpy.polynomial.hermite_e import hermegauss
 from numpy.typing import ArrayLike, NDArray
 
 from phasefilter import _repr
+from phasefilter._map_kernels import compiled_compression, compiled_label_order, writable
 from phasefilter._validation import check_float_array, check_scalar
 
 FloatArray = NDArray[np.float64]
@@ -270,6 +271,22 @@ class PhaseMap:
             # by label, then rate: labels interleaved in rate (a grid's onset slots) would
             # cut a group at nearly every component (352 of 1341 left, against 32 now)
             order = _label_order(key, np.asarray(labels))
+        kernel = compiled_compression()
+        if kernel is not None:
+            empty = np.empty(0)
+            mass, offset, rate, alpha, heaviest = kernel(
+                writable(order, np.intp),
+                writable(self.weights),
+                writable(self.offsets),
+                writable(self.rates),
+                empty if self.alphas is None else writable(self.alphas),
+                np.empty(0, np.intp) if labels is None else writable(labels, np.intp),
+                int(max_components),
+            )
+            merged = self._merged(
+                offset / mass, rate / mass, mass, None if self.alphas is None else alpha / mass
+            )
+            return merged, heaviest
         w = self.weights[order]
         centre = np.cumsum(w) - 0.5 * w  # cumulative mass at each component's middle
         bins = np.minimum((centre * max_components).astype(np.intp), max_components - 1)
@@ -285,15 +302,31 @@ class PhaseMap:
             return np.bincount(group, w * values[order]) / mass
 
         heaviest = order[_first_heaviest(w, group)]
-        merged = PhaseMap(
-            merge(self.offsets),
-            merge(self.rates),
-            mass / mass.sum(),
-            self.duration,
-            None,
-            None if self.alphas is None else merge(self.alphas),
-        )
-        return merged, heaviest
+        alphas = None if self.alphas is None else merge(self.alphas)
+        return self._merged(merge(self.offsets), merge(self.rates), mass, alphas), heaviest
+
+    def _merged(
+        self, offsets: FloatArray, rates: FloatArray, mass: FloatArray, alphas: FloatArray | None
+    ) -> PhaseMap:
+        """The map of groups of this one's components (their mass, mean offset and rate).
+
+        Not validated again: means of this map's finite values with positive weights are
+        finite, and their rates non-negative (a robot command builds one per sample).
+        """
+        merged = object.__new__(PhaseMap)
+        fields = {
+            "offsets": offsets,
+            "rates": rates,
+            "weights": mass / mass.sum(),
+            "duration": self.duration,
+            "gaussian": None,
+            "alphas": alphas,
+        }
+        for name, value in fields.items():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+            object.__setattr__(merged, name, value)
+        return merged
 
     # ----------------------------------------------------------------- queries
     @property
@@ -349,6 +382,8 @@ class PhaseMap:
                 z = np.clip(z, 0.0, 1.0)
             mean = self.weights @ z
             var = self.weights @ (z - mean) ** 2
+            if clip:  # weights summing to 1 + 1e-16 must not move the mean past an end
+                mean = np.clip(mean, 0.0, 1.0)
         std = np.sqrt(np.maximum(var, 0.0))
         return mean.reshape(t_arr.shape), std.reshape(t_arr.shape)
 
@@ -455,10 +490,13 @@ def _label_order(key: FloatArray, labels: NDArray[np.intp]) -> NDArray[np.intp]:
     components, whose sort took 0.4 of the compression's 2.2 ms. The check is linear, and
     the result is the same.
     """
-    step = np.diff(labels)
-    if (step >= 0).all() and (np.diff(key)[step == 0] >= 0).all():
-        return np.arange(key.size)
-    return np.lexsort((key, labels))
+    check = compiled_label_order()
+    if check is not None:
+        ordered = check(writable(key), writable(labels, np.intp))
+    else:
+        step = np.diff(labels)
+        ordered = (step >= 0).all() and (np.diff(key)[step == 0] >= 0).all()
+    return np.arange(key.size) if ordered else np.lexsort((key, labels))
 
 
 def _first_heaviest(w: FloatArray, group: NDArray[np.intp]) -> NDArray[np.intp]:

@@ -1,0 +1,255 @@
+"""The numba kernels of :mod:`phasefilter._map_kernels` (imported only when numba is used).
+
+Module-level functions, so that numba's on-disk cache holds them and the calls between them
+(a closure's jitted helpers are compiled again in every process).
+"""
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def compression(order, weights, offsets, rates, alphas, labels, max_components):
+    n = order.shape[0]
+    with_labels = labels.shape[0] > 0
+    with_alphas = alphas.shape[0] > 0
+    mass = np.zeros(n)
+    offset = np.zeros(n)
+    rate = np.zeros(n)
+    alpha = np.zeros(n)
+    heaviest = np.empty(n, dtype=np.intp)
+    top = np.empty(n)
+    total = 0.0
+    g = -1
+    last_bin = -1
+    last_label = 0
+    for i in range(n):
+        c = order[i]
+        w = weights[c]
+        centre = total + w - 0.5 * w  # numpy: cumsum(w) - 0.5 w
+        total += w
+        b = min(int(centre * max_components), max_components - 1)
+        new = i == 0 or b != last_bin or (with_labels and labels[c] != last_label)
+        if new:
+            g += 1
+            heaviest[g] = c
+            top[g] = w
+        elif w > top[g]:
+            heaviest[g] = c
+            top[g] = w
+        last_bin = b
+        if with_labels:
+            last_label = labels[c]
+        mass[g] += w
+        offset[g] += w * offsets[c]
+        rate[g] += w * rates[c]
+        if with_alphas:
+            alpha[g] += w * alphas[c]
+    g += 1
+    return mass[:g], offset[:g], rate[:g], alpha[:g], heaviest[:g]
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def label_ordered(key, labels):
+    for i in range(1, key.shape[0]):
+        if labels[i] < labels[i - 1] or (labels[i] == labels[i - 1] and key[i] < key[i - 1]):
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def log_sum_exp(values):
+    top = -np.inf
+    for v in values:
+        top = max(top, v)
+    if not np.isfinite(top):
+        return top
+    total = 0.0
+    for v in values:
+        total += np.exp(v - top)
+    return top + np.log(total)
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def refine(alphas, density, n_sub, edge_pile, log_prune):
+    """One slot: sub-point alphas, log weights (normalised) and nearest node, pruned."""
+    n = alphas.shape[0]
+    if n == 1:
+        return alphas.copy(), np.zeros(1), np.zeros(1, dtype=np.intp)
+    n_fine = (n - 1) * n_sub
+    points = np.empty(n_fine + n_sub)
+    log_w = np.empty(n_fine + n_sub)
+    near = np.empty(n_fine + n_sub, dtype=np.intp)
+    cells = np.empty(n_fine, dtype=np.intp)
+    top = density.max()
+    best = int(np.argmax(density))
+    last = max(n - 3, 0)
+    p = 0
+    k = min(3, n)
+    idx = np.empty(3, dtype=np.intp)
+    for c in range(n - 1):
+        gap = alphas[c + 1] - alphas[c]
+        log_width = np.log(gap / n_sub)
+        lower, upper = density[c], density[c + 1]
+        cell_top = max(lower, upper)
+        # the cell's parabola: through its higher node and that node's neighbours (the
+        # nodes first .. first + 2; a line for 2 nodes), in Lagrange form
+        first = min(max(c - 1, 0), last) if lower >= upper else min(max(c, 0), last)
+        for j in range(k):
+            idx[j] = min(max(first + j, 0), n - 1)
+        for j in range(n_sub):
+            frac = (j + 0.5) / n_sub
+            point = alphas[c] + frac * gap
+            fine = 0.0
+            for i in range(k):
+                weight = 1.0
+                for m in range(k):
+                    if m != i:
+                        weight *= (point - alphas[idx[m]]) / (alphas[idx[i]] - alphas[idx[m]])
+                fine += weight * density[idx[i]]
+            if cell_top < top - 30.0:
+                fine = min(fine, cell_top)
+            points[p] = point
+            log_w[p] = fine + log_width
+            near[p] = c + 1 if frac >= 0.5 else c
+            cells[p] = c
+            p += 1
+    # a posterior piled on an edge node: the edge cell mirrored past the edge
+    if best == 0 or best == n - 1:
+        mass_top = np.exp(density[best] - log_sum_exp(density))
+        edge_cell = 0 if best == 0 else n - 2
+        lowest = np.inf
+        for q in range(n_fine):
+            if cells[q] == edge_cell:
+                lowest = min(lowest, 2.0 * alphas[best] - points[q])
+        if mass_top > edge_pile and lowest > 0:
+            for q in range(n_fine):
+                if cells[q] == edge_cell:
+                    points[p] = 2.0 * alphas[best] - points[q]
+                    log_w[p] = log_w[q]
+                    near[p] = best
+                    p += 1
+    total = log_sum_exp(log_w[:p])
+    keep = 0
+    for q in range(p):
+        value = log_w[q] - total
+        if value >= log_prune:
+            points[keep] = points[q]
+            log_w[keep] = value
+            near[keep] = near[q]
+            keep += 1
+    return points[:keep], log_w[:keep], near[:keep]
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def grid_map(
+    task_rows,
+    slot_of,
+    node_of,
+    within_of,
+    log_mass_of,
+    onset_of,
+    alphas,
+    log_prior,
+    t,
+    shift,
+    duration,
+    n_sub,
+    edge_pile,
+    log_prune,
+):
+    # the task's rows by slot, and by node within a slot (a waiting row, node -1, first)
+    key = np.empty(task_rows.shape[0], dtype=np.int64)
+    for i in range(task_rows.shape[0]):
+        r = task_rows[i]
+        key[i] = slot_of[r] * (alphas.shape[0] + 1) + node_of[r] + 1
+    rows = task_rows[np.argsort(key, kind="mergesort")]
+    node = node_of[rows]
+    within = within_of[rows]
+    log_mass = log_mass_of[rows]
+    onset = onset_of[rows]
+    n_rows = rows.shape[0]
+    starts = [0]
+    for i in range(1, n_rows):
+        if slot_of[rows[i]] != slot_of[rows[i - 1]]:
+            starts.append(i)
+    starts.append(n_rows)
+    n_slots = len(starts) - 1
+    n_alpha = alphas.shape[0]
+    n_shift = shift.shape[0]
+    part_alpha = []
+    part_weight = []
+    part_label = []
+    first_label = np.empty(n_slots, dtype=np.intp)
+    slot_mass = np.empty(n_slots)
+    slot_onset = np.empty(n_slots)
+    slot_atom = np.zeros(n_slots, dtype=np.bool_)
+    for s in range(n_slots):
+        a, b = starts[s], starts[s + 1]
+        if node[a] < 0:  # waiting: every alpha, from now on
+            m = n_alpha
+            nodes = np.arange(n_alpha)
+            values = np.full(n_alpha, within[a])
+            labels = np.full(n_alpha, rows[a])
+            slot_mass[s] = within[a] + log_mass[a]
+            slot_onset[s] = t
+        else:
+            m = b - a
+            nodes = node[a:b].copy()
+            values = within[a:b].copy()
+            labels = rows[a:b].copy()
+            slot_mass[s] = log_sum_exp(values + log_mass[a:b])
+            slot_onset[s] = onset[a]
+            slot_atom[s] = onset[a] == 0.0
+        # nodes clamped to the same alpha (the grid's floor) count once: the first
+        u_alpha = np.empty(m)
+        u_density = np.empty(m)
+        u_first = np.empty(m, dtype=np.intp)
+        n_u = 0
+        for i in range(m):
+            value = alphas[nodes[i]]
+            if n_u == 0 or value != u_alpha[n_u - 1]:
+                u_alpha[n_u] = value
+                u_density[n_u] = values[i] + log_prior[nodes[i]]
+                u_first[n_u] = i
+                n_u += 1
+        points, log_w, near = refine(u_alpha[:n_u], u_density[:n_u], n_sub, edge_pile, log_prune)
+        weights = np.exp(log_w)
+        weights /= weights.sum()
+        part_alpha.append(points)
+        part_weight.append(weights)
+        lab = np.empty(points.shape[0], dtype=np.intp)
+        for q in range(points.shape[0]):
+            lab[q] = labels[u_first[near[q]]]
+        part_label.append(lab)
+        first_label[s] = lab[0]
+    # the slots by their first row; each slot's weight normalised over the task
+    order = np.argsort(first_label, kind="mergesort")
+    top = slot_mass.max()
+    shifted = slot_mass - (top if np.isfinite(top) else 0.0)
+    log_norm = shifted - np.log(np.exp(shifted).sum())
+    size = 0
+    for s in range(n_slots):
+        size += part_alpha[s].shape[0] * n_shift
+    offsets = np.empty(size)
+    rates = np.empty(size)
+    out_w = np.empty(size)
+    out_label = np.empty(size, dtype=np.intp)
+    q = 0
+    total = 0.0
+    for s in order:
+        scale = np.exp(log_norm[s])
+        for c in range(part_alpha[s].shape[0]):
+            rate = part_alpha[s][c] / duration
+            weight = part_weight[s][c] * scale / n_shift
+            if weight <= 0.0:  # underflowed: not a component
+                continue
+            for i in range(n_shift):
+                cell = slot_onset[s] + (0.0 * shift[i] if slot_atom[s] else shift[i])
+                offsets[q] = -rate * cell + 0.0
+                rates[q] = rate
+                out_w[q] = weight
+                out_label[q] = part_label[s][c]
+                total += weight
+                q += 1
+    return offsets[:q], rates[:q], out_w[:q] / total, out_label[:q]
