@@ -82,6 +82,17 @@ def _numba() -> Any:
     return numba
 
 
+def writable(x: Any, dtype: Any = np.float64) -> NDArray[Any]:
+    """``x`` as a C-contiguous, writable array: one compiled signature per kernel.
+
+    A read-only array (a frozen state or map holds them) would compile another; it is
+    copied, and so is anything else that is not already such an array.
+    """
+    if type(x) is np.ndarray and x.dtype == dtype and x.flags.c_contiguous and x.flags.writeable:
+        return x
+    return np.require(x, dtype, ["C", "W"])
+
+
 def reference_basis(z: FloatArray, centres: FloatArray, width: float) -> FloatArray:
     """The numpy form of :func:`normalised_gaussians` (a stable softmax)."""
     logits = -((z[:, None] - centres) ** 2) / (2.0 * width)
@@ -130,7 +141,9 @@ def _compiled_basis() -> Any:
     return kernel
 
 
-def normalised_gaussians(z: FloatArray, centres: FloatArray, width: float) -> FloatArray:
+def normalised_gaussians(
+    z: FloatArray, centres: FloatArray, width: float, step: float | None = None
+) -> FloatArray:
     """``exp(-(z - c_j)^2 / 2h) / sum_k exp(-(z - c_k)^2 / 2h)``, shape (n, N).
 
     One pass per phase instead of numpy's several over (n, N) temporaries, and two
@@ -147,17 +160,21 @@ def normalised_gaussians(z: FloatArray, centres: FloatArray, width: float) -> Fl
         Equally spaced (otherwise the numpy softmax is used).
     width : float
         The variance ``h`` (> 0).
+    step : float, optional
+        The centres' spacing, from a caller that knows them equally spaced (a
+        :class:`GaussianBasis`); otherwise it is checked here.
     """
     kernel = _compiled_basis()
-    spacing = np.diff(centres)
-    step = float(spacing[0]) if spacing.size else 1.0
-    even = spacing.size and step > 0 and float(np.abs(spacing - step).max()) <= 1e-12 * step
-    if kernel is None or not even:
+    if step is None:
+        spacing = np.diff(centres)
+        step = float(spacing[0]) if spacing.size else 0.0
+        if step <= 0 or float(np.abs(spacing - step).max()) > 1e-12 * step:
+            step = None
+    if kernel is None or step is None:
         return reference_basis(z, centres, width)
     out = np.empty((z.shape[0], centres.shape[0]))
     # one compiled signature: C-contiguous, writable (the basis' centres are read-only)
-    z, centres = (np.require(x, np.float64, ["C", "W"]) for x in (z, centres))
-    return kernel(z, centres, step, float(width), out)
+    return kernel(writable(z), writable(centres), step, float(width), out)
 
 
 @functools.cache
@@ -414,26 +431,15 @@ def structured_update(
         out = (np.empty((B, n)), np.empty((B, n, n)))
     loglik = np.empty(B)
 
-    def arg(x: Any, dtype: Any = np.float64) -> Any:
-        # one compiled signature: C-contiguous and writable (a read-only array copies)
-        if (
-            type(x) is np.ndarray
-            and x.dtype == dtype
-            and x.flags.c_contiguous
-            and x.flags.writeable
-        ):
-            return x
-        return np.require(x, dtype, ["C", "W"])
-
     ok = kernel(
-        arg(mean),
-        arg(cov),
-        arg(source, np.int64),
-        arg(lead),
-        arg(psi),
-        arg(offsets, np.int64),
-        arg(residual),
-        arg(np.broadcast_to(r_diag, residual.shape)),
+        writable(mean),
+        writable(cov),
+        writable(source, np.int64),
+        writable(lead),
+        writable(psi),
+        writable(offsets, np.int64),
+        writable(residual),
+        writable(np.broadcast_to(r_diag, residual.shape)),
         out[0],
         out[1],
         loglik,

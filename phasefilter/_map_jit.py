@@ -87,6 +87,7 @@ def refine(alphas, density, n_sub, edge_pile, log_prune):
     p = 0
     k = min(3, n)
     idx = np.empty(3, dtype=np.intp)
+    scaled = np.empty(3)
     for c in range(n - 1):
         gap = alphas[c + 1] - alphas[c]
         log_width = np.log(gap / n_sub)
@@ -97,16 +98,22 @@ def refine(alphas, density, n_sub, edge_pile, log_prune):
         first = min(max(c - 1, 0), last) if lower >= upper else min(max(c, 0), last)
         for j in range(k):
             idx[j] = min(max(first + j, 0), n - 1)
+        for i in range(k):  # the Lagrange weights' denominators, with the node values
+            denominator = 1.0
+            for m in range(k):
+                if m != i:
+                    denominator *= alphas[idx[i]] - alphas[idx[m]]
+            scaled[i] = density[idx[i]] / denominator
         for j in range(n_sub):
             frac = (j + 0.5) / n_sub
             point = alphas[c] + frac * gap
             fine = 0.0
             for i in range(k):
-                weight = 1.0
+                weight = scaled[i]
                 for m in range(k):
                     if m != i:
-                        weight *= (point - alphas[idx[m]]) / (alphas[idx[i]] - alphas[idx[m]])
-                fine += weight * density[idx[i]]
+                        weight *= point - alphas[idx[m]]
+                fine += weight
             if cell_top < top - 30.0:
                 fine = min(fine, cell_top)
             points[p] = point

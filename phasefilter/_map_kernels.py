@@ -25,21 +25,6 @@ from phasefilter._kernels import _numba
 FloatArray = NDArray[np.float64]
 
 
-def writable(x: Any, dtype: Any = np.float64) -> NDArray[Any]:
-    """``x`` as a C-contiguous, writable array: one compiled signature per kernel.
-
-    A read-only array, as a frozen map holds, would compile another.
-    """
-    if (
-        isinstance(x, np.ndarray)
-        and x.dtype == dtype
-        and x.flags.c_contiguous
-        and x.flags.writeable
-    ):
-        return x
-    return np.array(x, dtype=dtype, order="C")
-
-
 @functools.cache
 def _jit() -> Any:
     """The compiled module (:mod:`phasefilter._map_jit`), or None without numba."""

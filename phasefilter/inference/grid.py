@@ -35,9 +35,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from phasefilter import _repr
-from phasefilter._kernels import warm_up
+from phasefilter._kernels import warm_up, writable
 from phasefilter._linalg import mixture_robot_mean
-from phasefilter._map_kernels import compiled_grid_map, warm_up_maps, writable
+from phasefilter._map_kernels import compiled_grid_map, warm_up_maps
 from phasefilter._validation import check_choice, check_int
 from phasefilter.inference.alpha_grid import (
     DEFAULT_N_ALPHA,

@@ -40,6 +40,7 @@ class GaussianBasis:
     width: float | None = None
     outside: str = "clamp"
     _centres: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _step: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n = check_int(self.n_basis, "n_basis", minimum=2)
@@ -54,6 +55,7 @@ class GaussianBasis:
         centres = np.linspace(0.0, 1.0, n)
         centres.setflags(write=False)
         object.__setattr__(self, "_centres", centres)
+        object.__setattr__(self, "_step", float(centres[1] - centres[0]))
 
     @property
     def centres(self) -> NDArray[np.float64]:
@@ -86,7 +88,7 @@ class GaussianBasis:
             Rows sum to one.
         """
         zc, _ = self._prepare(z)
-        flat = normalised_gaussians(zc.reshape(-1), self.centres, self.width)
+        flat = normalised_gaussians(zc.reshape(-1), self.centres, self.width, self._step)
         return flat.reshape(zc.shape + (self.n_basis,))
 
     def value_and_derivative(self, z: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

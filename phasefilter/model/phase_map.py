@@ -36,7 +36,8 @@ from numpy.polynomial.hermite_e import hermegauss
 from numpy.typing import ArrayLike, NDArray
 
 from phasefilter import _repr
-from phasefilter._map_kernels import compiled_compression, compiled_label_order, writable
+from phasefilter._kernels import writable
+from phasefilter._map_kernels import compiled_compression, compiled_label_order
 from phasefilter._validation import check_float_array, check_scalar
 
 FloatArray = NDArray[np.float64]
