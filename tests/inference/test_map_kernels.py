@@ -168,3 +168,26 @@ def test_the_map_kernels_compile_one_signature_each(library):
         est.phase_map(state, 1).compressed(PREDICTION_COMPONENTS)
     for kernel in (_map_jit.grid_map, _map_jit.compression, _map_jit.label_ordered):
         assert len(kernel.signatures) == 1, kernel.signatures
+
+
+def test_without_numba_the_grid_predicts_the_same(library, monkeypatch):
+    """With the map kernels switched off (numba missing, or ``PHASEFILTER_KERNELS=numpy``)
+    the grid's beliefs and robot commands are the compiled ones, to rounding."""
+    est, states = _states(library, {}, seed=9)
+    t_query = np.linspace(0.0, 4.0, 25)
+
+    def read():
+        out = []
+        for state in states[::5]:
+            for k in range(est.n_tasks):
+                est._maps.clear()
+                pm = est.phase_map(state, k)
+                out.append(np.concatenate([pm.phase(t_query)[0], pm.phase(t_query)[1]]))
+                out.append(est.robot_mean(state, k, t_query).ravel())
+        return out
+
+    fast = read()
+    monkeypatch.setattr(_map_kernels, "_jit", lambda: None)
+    assert _map_kernels.compiled_grid_map() is None
+    for a, b in zip(fast, read(), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
