@@ -477,18 +477,10 @@ class KalmanBank:
         """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
         model = self.models[k]
         mean, cov = state.mean[k], state.cov[k]
-        # the robot weights are linear in the human ones (mu_R + B (w_H - mu_H)), hence
-        # jointly Gaussian with the timing, Cov(timing, w_R) = Cov(timing, w_H) B^T:
-        # conditioned on the nodes directly (2 rows through B, not one per node)
+        # the robot weights conditioned on the timing nodes directly
+        mean_r, cross_r = model.robot_given_human_and_cross(mean[2:], cov[:2, 2:])
         pm, means_r, _ = gaussian_components(
-            state.t,
-            mean[:2],
-            cov[:2, :2],
-            model.robot_mean_given_human(mean[2:]),
-            None,
-            cov[:2, 2:] @ model.robot_gain.T,
-            self.duration[k],
-            average,
+            state.t, mean[:2], cov[:2, :2], mean_r, None, cross_r, self.duration[k], average
         )
         blocks = means_r.reshape(-1, model.n_robot, model.n_basis)
         return mixture_robot_mean(pm.weights, self.basis, pm.component_phases(t), blocks)

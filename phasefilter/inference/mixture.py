@@ -423,10 +423,8 @@ class MixtureBank:
         """Phase map, weight means per map component, covariances and their index.
 
         ``robot``: the means of the robot weights, not the human ones, and no covariances
-        (None), for a robot mean. The robot weights are linear in the human weights
-        (``mu_R + B (w_H - mu_H)``), hence jointly Gaussian with the timing as well, with
-        ``Cov(timing, w_R) = Cov(timing, w_H) B^T``: conditioning them on the timing nodes
-        directly takes two rows per component through ``B`` instead of one per node.
+        (None), for a robot mean (conditioned on the nodes directly:
+        :meth:`InteractionProMP.robot_given_human_and_cross`).
 
         ``average``: each member's ``PREDICTION_ORDER``-squared Gauss-Hermite timing nodes
         with its weights conditioned on each (all members at once; a lone member keeps the
@@ -437,12 +435,7 @@ class MixtureBank:
         duration = self.duration[k]
         mean_w, cross = state.mean[idx, 2:], state.cov[idx, :2, 2:]
         if robot:
-            model = self.models[k]
-            mean_w = model.robot_mean_given_human(mean_w)
-            # one matrix product (a stacked one loops over the components)
-            cross = (cross.reshape(-1, cross.shape[-1]) @ model.robot_gain.T).reshape(
-                idx.size, 2, -1
-            )
+            mean_w, cross = self.models[k].robot_given_human_and_cross(mean_w, cross)
         if not average or idx.size == 1:
             c = int(np.argmax(w))
             pm, means, cov = gaussian_components(

@@ -311,6 +311,30 @@ class InteractionProMP:
         n_h = self.n_human_weights
         return self.mean[n_h:] + (mean_h - self.mean[:n_h]) @ self.robot_gain.T
 
+    def robot_given_human_and_cross(
+        self, mean_h: FloatArray, cross_h: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Robot weight means, and their covariance with another variable, from the human's.
+
+        The robot weights are linear in the human ones (:meth:`robot_mean_given_human`), so
+        for any ``s`` jointly Gaussian with ``w_H``, ``Cov(s, w_R) = Cov(s, w_H) B^T``: a
+        prediction conditions the robot weights on its timing nodes directly.
+
+        Parameters
+        ----------
+        mean_h : array, shape (..., n_human * n_basis)
+        cross_h : array, shape (..., d, n_human * n_basis)
+            ``Cov(s, w_H)``.
+
+        Returns
+        -------
+        mean_r : array, shape (..., n_robot * n_basis)
+        cross_r : array, shape (..., d, n_robot * n_basis)
+        """
+        # one matrix product (a stacked one loops over the leading axes)
+        flat = cross_h.reshape(-1, cross_h.shape[-1]) @ self.robot_gain.T
+        return self.robot_mean_given_human(mean_h), flat.reshape(*cross_h.shape[:-1], -1)
+
     def from_human_posterior(
         self,
         mean_h: FloatArray,
