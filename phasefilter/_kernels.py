@@ -116,8 +116,9 @@ def _compiled_basis() -> Any:
         N = centres.shape[0]
         shrink = np.exp(-(step * step) / width)
         for i in range(z.shape[0]):
-            j0 = int(np.floor((z[i] - centres[0]) / step + 0.5))
-            j0 = min(max(j0, 0), N - 1)
+            # the nearest centre, clamped before the cast (a far phase must not overflow it)
+            nearest = min(max((z[i] - centres[0]) / step + 0.5, 0.0), N - 0.5)
+            j0 = min(int(np.floor(nearest)), N - 1)
             d = z[i] - centres[j0]
             out[i, j0] = 1.0
             total = 1.0

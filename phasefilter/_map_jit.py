@@ -10,6 +10,7 @@ import numpy as np
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def compression(order, weights, offsets, rates, alphas, labels, max_components):
+    """See :func:`phasefilter._map_kernels.compiled_compression`."""
     n = order.shape[0]
     with_labels = labels.shape[0] > 0
     with_alphas = alphas.shape[0] > 0
@@ -51,6 +52,7 @@ def compression(order, weights, offsets, rates, alphas, labels, max_components):
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def label_ordered(key, labels):
+    """See :func:`phasefilter._map_kernels.compiled_label_order`."""
     for i in range(1, key.shape[0]):
         if labels[i] < labels[i - 1] or (labels[i] == labels[i - 1] and key[i] < key[i - 1]):
             return False
@@ -59,6 +61,7 @@ def label_ordered(key, labels):
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def log_sum_exp(values):
+    """``log sum exp(values)``, shifted by the largest (-inf or inf as it is)."""
     top = -np.inf
     for v in values:
         top = max(top, v)
@@ -165,6 +168,7 @@ def grid_map(
     edge_pile,
     log_prune,
 ):
+    """See :func:`phasefilter._map_kernels.compiled_grid_map`."""
     # the task's rows by slot, and by node within a slot (a waiting row, node -1, first)
     key = np.empty(task_rows.shape[0], dtype=np.int64)
     for i in range(task_rows.shape[0]):

@@ -38,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from phasefilter import _repr
 from phasefilter._kernels import writable
 from phasefilter._map_kernels import compiled_compression, compiled_label_order
-from phasefilter._validation import check_float_array, check_scalar
+from phasefilter._validation import check_float_array, check_int, check_scalar
 
 FloatArray = NDArray[np.float64]
 
@@ -263,6 +263,14 @@ class PhaseMap:
         representative : array of int, shape (n_new,)
             Per new component the heaviest old component of its group.
         """
+        max_components = check_int(max_components, "max_components", minimum=1)
+        if labels is not None:
+            labels = np.asarray(labels)
+            if labels.shape != (self.n_components,) or labels.dtype.kind not in "iu":
+                raise ValueError(
+                    f"Expected labels as {self.n_components} integers (one per component), "
+                    f"got shape {labels.shape} of {labels.dtype}"
+                )
         if self.n_components <= max_components:
             return self, np.arange(self.n_components)
         key = self.rates if self.alphas is None else self.alphas

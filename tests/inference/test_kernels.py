@@ -119,6 +119,13 @@ def test_the_compiled_bases_equal_the_softmax(n_basis, width):
     np.testing.assert_allclose(basis(grid), reference[:500].reshape(20, 25, n_basis), atol=1e-15)
 
 
+def test_the_compiled_bases_of_a_phase_beyond_any_range_are_the_end_basis():
+    """Where the softmax overflows (NaN), the compiled bases are the nearest end's alone."""
+    basis = pf.GaussianBasis(20, outside="extend")
+    psi = _kernels.normalised_gaussians(np.array([-1e300, 1e300]), basis.centres, basis.width)
+    np.testing.assert_array_equal(psi, np.eye(20)[[0, -1]])
+
+
 def test_the_compiled_bases_leave_unevenly_spaced_centres_to_the_softmax():
     """The compiled bases step from centre to centre by a constant factor, which holds for
     equally spaced centres only; others get the numpy softmax."""

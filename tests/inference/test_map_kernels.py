@@ -191,3 +191,19 @@ def test_without_numba_the_grid_predicts_the_same(library, monkeypatch):
     assert _map_kernels.compiled_grid_map() is None
     for a, b in zip(fast, read(), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("max_components", "labels", "error", "match"),
+    [
+        (0, None, ValueError, "max_components >= 1"),
+        (2.5, None, TypeError, "max_components as an integer"),
+        (4, np.zeros(7, np.intp), ValueError, "labels as 40 integers"),
+        (4, np.zeros(40), ValueError, "labels as 40 integers"),
+    ],
+)
+def test_a_compression_refuses_bad_arguments(max_components, labels, error, match):
+    """Labels of another length would index past the map in the compiled compression."""
+    pm = pf.PhaseMap(np.zeros(40), np.linspace(0.2, 0.5, 40), np.full(40, 1 / 40), 3.0)
+    with pytest.raises(error, match=match):
+        pm.compressed(max_components, labels)
