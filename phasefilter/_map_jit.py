@@ -264,3 +264,49 @@ def grid_map(
                 total += weight
                 q += 1
     return offsets[:q], rates[:q], out_w[:q] / total, out_label[:q]
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def grid_prediction_map(
+    task_rows,
+    slot_of,
+    node_of,
+    within_of,
+    log_mass_of,
+    onset_of,
+    alphas,
+    log_prior,
+    t,
+    shift,
+    duration,
+    n_sub,
+    edge_pile,
+    log_prune,
+    max_components,
+):
+    """See :func:`phasefilter._map_kernels.compiled_grid_prediction_map`."""
+    offsets, rates, weights, labels = grid_map(
+        task_rows,
+        slot_of,
+        node_of,
+        within_of,
+        log_mass_of,
+        onset_of,
+        alphas,
+        log_prior,
+        t,
+        shift,
+        duration,
+        n_sub,
+        edge_pile,
+        log_prune,
+    )
+    if offsets.shape[0] <= max_components:
+        return offsets, rates, weights, labels, True
+    if not label_ordered(rates, labels):
+        return offsets, rates, weights, labels, False
+    order = np.arange(offsets.shape[0])
+    mass, offset, rate, _, heaviest = compression(
+        order, weights, offsets, rates, np.empty(0), labels, max_components
+    )
+    return offset / mass, rate / mass, mass / mass.sum(), labels[heaviest], True

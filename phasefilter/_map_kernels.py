@@ -74,13 +74,26 @@ def compiled_grid_map() -> Any:
     return None if jit is None else jit.grid_map
 
 
+def compiled_grid_prediction_map() -> Any:
+    """The grid's prediction map in one compiled call (a robot command's), or None.
+
+    ``kernel(*args, max_components)`` with the arguments of :func:`compiled_grid_map`:
+    that map compressed as :meth:`PhaseMap.compressed` does it (groups never across a row),
+    ``offsets, rates, weights, rows, ok`` with each group's heaviest member's row; ``ok``
+    False when the map is not in the order the compression reads (it is then the
+    uncompressed map, for the caller to sort).
+    """
+    jit = _jit()
+    return None if jit is None else jit.grid_prediction_map
+
+
 def warm_up_maps() -> None:
     """Load (or compile) the map kernels now, so that the first robot command does not."""
     grid_map = compiled_grid_map()
     if grid_map is None:
         return
     one = np.zeros(1, np.intp)
-    grid_map(
+    args = (
         one,  # rows
         one,  # slot
         one,  # node
@@ -96,5 +109,7 @@ def warm_up_maps() -> None:
         0.5,
         -27.0,
     )
+    grid_map(*args)
+    compiled_grid_prediction_map()(*args, 1)
     compiled_compression()(one, np.ones(1), np.zeros(1), np.ones(1), np.empty(0), one, 1)
     compiled_label_order()(np.zeros(1), one)

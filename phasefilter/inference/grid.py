@@ -37,7 +37,11 @@ from numpy.typing import NDArray
 from phasefilter import _repr
 from phasefilter._kernels import warm_up, writable
 from phasefilter._linalg import mixture_robot_mean
-from phasefilter._map_kernels import compiled_grid_map, warm_up_maps
+from phasefilter._map_kernels import (
+    compiled_grid_map,
+    compiled_grid_prediction_map,
+    warm_up_maps,
+)
 from phasefilter._validation import check_choice, check_int
 from phasefilter.inference.alpha_grid import (
     DEFAULT_N_ALPHA,
@@ -83,6 +87,7 @@ from phasefilter.model.phase_map import (
     PhaseMap,
     grid_components,
     log_normalize,
+    unchecked_map,
 )
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
@@ -625,8 +630,13 @@ class GridBank:
         kernel = compiled_grid_map()
         if kernel is None:
             return self._reference_map(state, k)
+        offsets, rates, weights, labels = kernel(*self._map_args(state, k))
+        return PhaseMap(offsets, rates, weights, float(self.durations[k])), labels
+
+    def _map_args(self, state: GridFilterState, k: int) -> tuple:
+        """The compiled map kernels' arguments for task ``k`` (:func:`compiled_grid_map`)."""
         hyp = state.hypotheses
-        offsets, rates, weights, labels = kernel(
+        return (
             writable(self._rows(state, k), np.intp),
             writable(hyp.slot, np.intp),
             writable(hyp.node, np.intp),
@@ -642,7 +652,6 @@ class GridBank:
             EDGE_PILE,
             float(np.log(PRUNE_WEIGHT)),
         )
-        return PhaseMap(offsets, rates, weights, float(self.durations[k])), labels
 
     def _onset_shift(self) -> FloatArray:
         """A slot stands for the onsets of its lattice cell: the shifts spread over it (s)."""
@@ -709,6 +718,16 @@ class GridBank:
         (the paper's plug-in; a waiting one at its prior's most probable alpha, from now).
         """
         if average:
+            memo = self._maps.get(k)
+            fused = compiled_grid_prediction_map()
+            if fused is not None and (memo is None or memo[0] is not state):
+                # a robot command right after a sample: the compressed map in one call,
+                # the same arithmetic as the full map's compression below
+                offsets, rates, weights, rows, ok = fused(
+                    *self._map_args(state, k), PREDICTION_COMPONENTS
+                )
+                if ok:
+                    return unchecked_map(offsets, rates, weights, float(self.durations[k])), rows
             full, labels = self._full_map(state, k)
             pm, representative = full.compressed(PREDICTION_COMPONENTS, labels)
             return pm, labels[representative]

@@ -317,25 +317,8 @@ class PhaseMap:
     def _merged(
         self, offsets: FloatArray, rates: FloatArray, mass: FloatArray, alphas: FloatArray | None
     ) -> PhaseMap:
-        """The map of groups of this one's components (their mass, mean offset and rate).
-
-        Not validated again: means of this map's finite values with positive weights are
-        finite, and their rates non-negative (a robot command builds one per sample).
-        """
-        merged = object.__new__(PhaseMap)
-        fields = {
-            "offsets": offsets,
-            "rates": rates,
-            "weights": mass / mass.sum(),
-            "duration": self.duration,
-            "gaussian": None,
-            "alphas": alphas,
-        }
-        for name, value in fields.items():
-            if isinstance(value, np.ndarray):
-                value.setflags(write=False)
-            object.__setattr__(merged, name, value)
-        return merged
+        """The map of groups of this one's components (their mass, mean offset and rate)."""
+        return unchecked_map(offsets, rates, mass / mass.sum(), self.duration, alphas)
 
     # ----------------------------------------------------------------- queries
     @property
@@ -421,6 +404,35 @@ class PhaseMap:
         mean, std = self.alpha()
         kind = "gaussian" if self.gaussian is not None else f"{self.n_components} components"
         return f"PhaseMap({kind}, alpha={mean:.4g} ± {std:.4g}, D_nom={self.duration:.4g} s)"
+
+
+def unchecked_map(
+    offsets: FloatArray,
+    rates: FloatArray,
+    weights: FloatArray,
+    duration: float | None,
+    alphas: FloatArray | None = None,
+) -> PhaseMap:
+    """A :class:`PhaseMap` of arrays the package made itself, not validated again.
+
+    For maps derived from a validated one or from a finite filter state (means with positive
+    weights of finite values, non-negative rates), which a robot command builds after every
+    sample; the arrays are frozen, not copied.
+    """
+    out = object.__new__(PhaseMap)
+    fields = {
+        "offsets": offsets,
+        "rates": rates,
+        "weights": weights,
+        "duration": duration,
+        "gaussian": None,
+        "alphas": alphas,
+    }
+    for name, value in fields.items():
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+        object.__setattr__(out, name, value)
+    return out
 
 
 def _gaussian_map(

@@ -166,7 +166,13 @@ def test_the_map_kernels_compile_one_signature_each(library):
     for state in states[::4]:
         est.robot_mean(state, 0, np.array([float(state.t) + 0.02]))
         est.phase_map(state, 1).compressed(PREDICTION_COMPONENTS)
-    for kernel in (_map_jit.grid_map, _map_jit.compression, _map_jit.label_ordered):
+    kernels = (
+        _map_jit.grid_map,
+        _map_jit.grid_prediction_map,
+        _map_jit.compression,
+        _map_jit.label_ordered,
+    )
+    for kernel in kernels:
         assert len(kernel.signatures) == 1, kernel.signatures
 
 
@@ -207,3 +213,24 @@ def test_a_compression_refuses_bad_arguments(max_components, labels, error, matc
     pm = pf.PhaseMap(np.zeros(40), np.linspace(0.2, 0.5, 40), np.full(40, 1 / 40), 3.0)
     with pytest.raises(error, match=match):
         pm.compressed(max_components, labels)
+
+
+def test_a_robot_commands_fused_map_is_the_full_maps_compression(library):
+    """Right after a sample a command compresses the map in the same compiled call that
+    builds it; once the belief has built the full map, the command compresses that one.
+    Both give the same components: rows, offsets and rates bitwise, weights to 1e-14."""
+    est, states = _states(library, {}, seed=12)
+    checked = 0
+    for state in states[::2]:
+        for k in range(est.n_tasks):
+            est._maps.clear()
+            fused, rows = est._prediction_map(state, k, True)
+            est._full_map(state, k)  # the belief's map, now memoised
+            memo, rows_memo = est._prediction_map(state, k, True)
+            np.testing.assert_array_equal(rows, rows_memo)
+            for a, b in ((fused.offsets, memo.offsets), (fused.rates, memo.rates)):
+                np.testing.assert_array_equal(a, b)
+            # normalised by a sequential sum there, numpy's pairwise one here
+            np.testing.assert_allclose(fused.weights, memo.weights, rtol=1e-14, atol=0.0)
+            checked += fused.n_components < est._full_map(state, k)[0].n_components
+    assert checked > 0  # the compression itself was compared, not only small maps
