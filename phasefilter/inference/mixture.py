@@ -63,6 +63,7 @@ from phasefilter.model.phase_map import (
     gauss_hermite_weights,
     gaussian_components,
     log_normalize,
+    unchecked_map,
 )
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
@@ -460,11 +461,12 @@ class MixtureBank:
             nodes,
         )
         rates = np.exp(nodes[..., 1])
-        pm = PhaseMap(
+        # of the (finite) state's own nodes: not validated again
+        pm = unchecked_map(
             (nodes[..., 0] - rates * state.t).ravel(),
             rates.ravel(),
             (w[:, None] * _PREDICTION_W[None, :]).ravel(),
-            duration,
+            float(duration),
         )
         index = np.repeat(np.arange(idx.size), _PREDICTION_W.size)
         return pm, means.reshape(-1, means.shape[-1]), covs, index
