@@ -74,6 +74,24 @@ def log_sum_exp(values):
 
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def stable_order(key):
+    """``np.argsort(key, kind="stable")``, by insertion.
+
+    Linear on the nearly sorted keys here (rows come by slot and node), and seconds quicker
+    to compile than numba's sorts.
+    """
+    order = np.arange(key.shape[0])
+    for i in range(1, key.shape[0]):
+        current = order[i]
+        j = i - 1
+        while j >= 0 and key[order[j]] > key[current]:
+            order[j + 1] = order[j]
+            j -= 1
+        order[j + 1] = current
+    return order
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def refine(alphas, density, n_sub, edge_pile, log_prune):
     """One slot: sub-point alphas, log weights (normalised) and nearest node, pruned."""
     n = alphas.shape[0]
@@ -84,8 +102,11 @@ def refine(alphas, density, n_sub, edge_pile, log_prune):
     log_w = np.empty(n_fine + n_sub)
     near = np.empty(n_fine + n_sub, dtype=np.intp)
     cells = np.empty(n_fine, dtype=np.intp)
-    top = density.max()
-    best = int(np.argmax(density))
+    best = 0  # the first largest (np.argmax), in a loop: quicker to compile
+    for i in range(1, n):
+        if density[i] > density[best]:
+            best = i
+    top = density[best]
     last = max(n - 3, 0)
     p = 0
     k = min(3, n)
@@ -174,74 +195,74 @@ def grid_map(
     for i in range(task_rows.shape[0]):
         r = task_rows[i]
         key[i] = slot_of[r] * (alphas.shape[0] + 1) + node_of[r] + 1
-    rows = task_rows[np.argsort(key, kind="mergesort")]
+    rows = task_rows[stable_order(key)]
     node = node_of[rows]
     within = within_of[rows]
     log_mass = log_mass_of[rows]
     onset = onset_of[rows]
     n_rows = rows.shape[0]
-    starts = [0]
-    for i in range(1, n_rows):
-        if slot_of[rows[i]] != slot_of[rows[i - 1]]:
-            starts.append(i)
-    starts.append(n_rows)
-    n_slots = len(starts) - 1
+    starts = np.empty(n_rows + 1, dtype=np.intp)
+    n_slots = 0
+    for i in range(n_rows):
+        if i == 0 or slot_of[rows[i]] != slot_of[rows[i - 1]]:
+            starts[n_slots] = i
+            n_slots += 1
+    starts[n_slots] = n_rows
     n_alpha = alphas.shape[0]
     n_shift = shift.shape[0]
-    part_alpha = []
-    part_weight = []
-    part_label = []
+    # each slot's components in a row of fixed-size buffers (no lists: numba compiles
+    # those slowly); a slot has at most n_sub points per cell and one mirrored cell
+    width = max(n_alpha * n_sub, 1)
+    part_alpha = np.empty((n_slots, width))
+    part_weight = np.empty((n_slots, width))
+    part_label = np.empty((n_slots, width), dtype=np.intp)
+    part_size = np.zeros(n_slots, dtype=np.intp)
     first_label = np.empty(n_slots, dtype=np.intp)
     slot_mass = np.empty(n_slots)
     slot_onset = np.empty(n_slots)
     slot_atom = np.zeros(n_slots, dtype=np.bool_)
+    u_alpha = np.empty(n_alpha)
+    u_density = np.empty(n_alpha)
+    u_first = np.empty(n_alpha, dtype=np.intp)
     for s in range(n_slots):
         a, b = starts[s], starts[s + 1]
-        if node[a] < 0:  # waiting: every alpha, from now on
-            m = n_alpha
-            nodes = np.arange(n_alpha)
-            values = np.full(n_alpha, within[a])
-            labels = np.full(n_alpha, rows[a])
+        waiting = node[a] < 0  # every alpha, from now on
+        m = n_alpha if waiting else b - a
+        if waiting:
             slot_mass[s] = within[a] + log_mass[a]
             slot_onset[s] = t
         else:
-            m = b - a
-            nodes = node[a:b].copy()
-            values = within[a:b].copy()
-            labels = rows[a:b].copy()
-            slot_mass[s] = log_sum_exp(values + log_mass[a:b])
+            slot_mass[s] = log_sum_exp(within[a:b] + log_mass[a:b])
             slot_onset[s] = onset[a]
             slot_atom[s] = onset[a] == 0.0
         # nodes clamped to the same alpha (the grid's floor) count once: the first
-        u_alpha = np.empty(m)
-        u_density = np.empty(m)
-        u_first = np.empty(m, dtype=np.intp)
         n_u = 0
         for i in range(m):
-            value = alphas[nodes[i]]
+            j = i if waiting else node[a + i]
+            value = alphas[j]
             if n_u == 0 or value != u_alpha[n_u - 1]:
                 u_alpha[n_u] = value
-                u_density[n_u] = values[i] + log_prior[nodes[i]]
+                u_density[n_u] = (within[a] if waiting else within[a + i]) + log_prior[j]
                 u_first[n_u] = i
                 n_u += 1
         points, log_w, near = refine(u_alpha[:n_u], u_density[:n_u], n_sub, edge_pile, log_prune)
         weights = np.exp(log_w)
         weights /= weights.sum()
-        part_alpha.append(points)
-        part_weight.append(weights)
-        lab = np.empty(points.shape[0], dtype=np.intp)
-        for q in range(points.shape[0]):
-            lab[q] = labels[u_first[near[q]]]
-        part_label.append(lab)
-        first_label[s] = lab[0]
+        size = points.shape[0]
+        part_size[s] = size
+        for q in range(size):
+            part_alpha[s, q] = points[q]
+            part_weight[s, q] = weights[q]
+            part_label[s, q] = rows[a] if waiting else rows[a + u_first[near[q]]]
+        first_label[s] = part_label[s, 0]
     # the slots by their first row; each slot's weight normalised over the task
-    order = np.argsort(first_label, kind="mergesort")
+    order = stable_order(first_label)
     top = slot_mass.max()
     shifted = slot_mass - (top if np.isfinite(top) else 0.0)
     log_norm = shifted - np.log(np.exp(shifted).sum())
     size = 0
     for s in range(n_slots):
-        size += part_alpha[s].shape[0] * n_shift
+        size += part_size[s] * n_shift
     offsets = np.empty(size)
     rates = np.empty(size)
     out_w = np.empty(size)
@@ -250,9 +271,9 @@ def grid_map(
     total = 0.0
     for s in order:
         scale = np.exp(log_norm[s])
-        for c in range(part_alpha[s].shape[0]):
-            rate = part_alpha[s][c] / duration
-            weight = part_weight[s][c] * scale / n_shift
+        for c in range(part_size[s]):
+            rate = part_alpha[s, c] / duration
+            weight = part_weight[s, c] * scale / n_shift
             if weight <= 0.0:  # underflowed: not a component
                 continue
             for i in range(n_shift):
@@ -260,7 +281,7 @@ def grid_map(
                 offsets[q] = -rate * cell + 0.0
                 rates[q] = rate
                 out_w[q] = weight
-                out_label[q] = part_label[s][c]
+                out_label[q] = part_label[s, c]
                 total += weight
                 q += 1
     return offsets[:q], rates[:q], out_w[:q] / total, out_label[:q]

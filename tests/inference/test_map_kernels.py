@@ -234,3 +234,12 @@ def test_a_robot_commands_fused_map_is_the_full_maps_compression(library):
             np.testing.assert_allclose(fused.weights, memo.weights, rtol=1e-14, atol=0.0)
             checked += fused.n_components < est._full_map(state, k)[0].n_components
     assert checked > 0  # the compression itself was compared, not only small maps
+
+
+def test_the_kernels_insertion_order_is_numpys_stable_argsort():
+    from phasefilter import _map_jit
+
+    rng = np.random.default_rng(1)
+    for key in (rng.integers(0, 5, 40), np.sort(rng.integers(0, 9, 60)), np.arange(7)[::-1]):
+        key = key.astype(np.int64)
+        np.testing.assert_array_equal(_map_jit.stable_order(key), np.argsort(key, kind="stable"))
