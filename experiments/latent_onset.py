@@ -1,11 +1,17 @@
-"""The grid with the onset at t = 0 against the grid with a latent onset (``onset_step``).
+"""The estimators with the onset at t = 0 against their latent onsets (``onset_step``).
+
+The grid, the paper's with the onset at t = 0 and the default with a latent onset; the
+mixture with the fixed onset delays it had before (0 and 0.3 s) and its default latent onset
+(:mod:`phasefilter.inference.mixture_onsets`); the Kalman filter, which has none.
 
 Toy tasks (the seeded toy data set), streams of every 2nd sample (25 Hz) with motion-capture
 noise: the clock at the onset, and the clock started 0.2-3 s early with the person at rest
 (:func:`phasefilter.sim.synthetic.delay_onset`). The phase of the true task is checked at
 30 / 60 / 90 % of the movement: how often the truth lies within two reported stds, the
 median of |error| / std, the recognition, the onset error (latent onset only, in samples, at
-90 %) and the time of one update (3 tasks).
+90 %) and the time of one update (3 tasks). An early clock's phase is also checked at 80 % of
+the rest (truth 0), and the streams are counted on which the estimator warned that the person
+moves slower or faster than every demonstration (none does here).
 
 Run: ``python -m experiments.latent_onset [--quick]``.
 """
@@ -19,16 +25,27 @@ import numpy as np
 
 import phasefilter as pf
 from experiments._common import markdown_table, parser, toy_library, write_result
-from phasefilter.inference.onsets import DEFAULT_STEP
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import delay_onset, toy_trial
 
 CHECKS = (0.3, 0.6, 0.9)
 STEP = 2  # every 2nd sample of 50 Hz
+#: An early clock's phase is also checked this far into the rest (truth: 0).
+REST_CHECK = 0.8
 
 
-def run(library: pf.TaskLibrary, seed: int, at_rest: bool, onset_step: float) -> dict:
-    """One stream through one grid; the checks' numbers."""
+#: (label, method, options) of each estimator variant.
+VARIANTS = (
+    ("grid, onset_step=0", "grid", {"onset_step": 0.0}),
+    ("grid (default)", "grid", {}),
+    ("mixture, onsets=(0, 0.3)", "mixture", {"onsets": (0.0, 0.3)}),
+    ("mixture (default)", "mixture", {}),
+    ("kalman (default)", "kalman", {}),
+)
+
+
+def run(library: pf.TaskLibrary, seed: int, at_rest: bool, method: str, options: dict) -> dict:
+    """One stream through one estimator; the checks' numbers."""
     rng = np.random.default_rng(100 + seed)
     delay = float(rng.uniform(0.2, 3.0)) if at_rest else 0.0
     task = library.names[seed % len(library.names)]
@@ -39,10 +56,11 @@ def run(library: pf.TaskLibrary, seed: int, at_rest: bool, onset_step: float) ->
     y = seen.human[::STEP] + rng.normal(0.0, MOCAP_NOISE, seen.human[::STEP].shape)
     phase = np.clip((t - shift) / trial.duration, 0.0, 1.0)
     marks = {int(np.searchsorted(t, shift + f * trial.duration)) - 1 for f in CHECKS}
-    online = pf.OnlineFilter(library, "grid", onset_step=onset_step)
-    z, correct, times = [], [], []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the onset-free grid warns about slow people
+    rest = int(np.searchsorted(t, REST_CHECK * shift)) - 1 if at_rest else -1
+    online = pf.OnlineFilter(library, method, **options)
+    z, correct, times, z_rest = [], [], [], np.nan
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")  # onset-free estimators warn about slow people
         for j in range(max(marks) + 1):
             start = time.perf_counter()
             belief = online.update(float(t[j]), y[j])
@@ -51,13 +69,27 @@ def run(library: pf.TaskLibrary, seed: int, at_rest: bool, onset_step: float) ->
                 e = belief.phase(task=task)
                 z.append(abs(e.value - phase[j]) / max(e.std, 1e-12))
                 correct.append(belief.task == task)
+            if j == rest:
+                e = belief.phase(task=task)
+                z_rest = abs(e.value) / max(e.std, 1e-12)
+    speed_warned = any("demonstrat" in str(w.message) for w in caught)
     onset_error = np.nan
-    if onset_step > 0:
+    if (
+        getattr(online.estimator, "onset_prior", None) is not None
+        and online.estimator.onset_prior.latent
+    ):
         onsets, prob = online.estimator.onset_posterior(online.state, library.names.index(task))
         finite = np.isfinite(onsets)
         estimate = prob[finite] @ onsets[finite] / prob[finite].sum()
         onset_error = abs(estimate - shift) / float(t[1] - t[0])
-    return {"z": z, "correct": correct, "times": times, "onset_error": onset_error}
+    return {
+        "z": z,
+        "correct": correct,
+        "times": times,
+        "onset_error": onset_error,
+        "z_rest": z_rest,
+        "warned": speed_warned,
+    }
 
 
 def main(argv: list[str] | None = None) -> str:
@@ -69,31 +101,37 @@ def main(argv: list[str] | None = None) -> str:
     n = 3 if args.quick else args.streams
     rows = []
     for at_rest in (False, True):
-        for onset_step in (0.0, DEFAULT_STEP):
-            runs = [run(library, args.seed + s, at_rest, onset_step) for s in range(n)]
+        for label, method, options in VARIANTS:
+            runs = [run(library, args.seed + s, at_rest, method, options) for s in range(n)]
             z = np.concatenate([r["z"] for r in runs])
             times = 1e3 * np.concatenate([r["times"] for r in runs])
             errors = [r["onset_error"] for r in runs]
             rows.append(
                 [
                     "0.2-3 s early" if at_rest else "at the onset",
-                    f"onset_step={onset_step:g}",
+                    label,
                     n,
                     f"{np.mean(z <= 2.0):.2f}",
                     f"{np.median(z):.2f}",
                     f"{np.mean(np.concatenate([r['correct'] for r in runs])):.2f}",
-                    "–" if onset_step == 0 else f"{np.median(errors):.1f} / {np.max(errors):.1f}",
+                    f"{np.mean([r['z_rest'] <= 2.0 for r in runs]):.2f}" if at_rest else "–",
+                    sum(r["warned"] for r in runs),
+                    "–"
+                    if np.isnan(errors).all()
+                    else f"{np.median(errors):.1f} / {np.max(errors):.1f}",
                     f"{np.median(times):.2f} / {np.percentile(times, 90):.2f}",
                 ]
             )
     table = markdown_table(
         [
             "clock",
-            "grid",
+            "estimator",
             "streams",
             "phase within 2 std",
             "median abs error / std",
             "task recognised",
+            "at rest: phase 0 within 2 std",
+            "streams warned slower / faster than the demos",
             "onset error [samples] median / max",
             "update [ms] median / p90",
         ],
@@ -103,7 +141,7 @@ def main(argv: list[str] | None = None) -> str:
     write_result(
         args.out,
         "latent_onset",
-        "The grid's latent onset",
+        "The latent onset of each estimator",
         f"Command: `{cmd}`; phase checked at 30 / 60 / 90 % of each movement.\n\n{table}",
     )
     return table

@@ -6,9 +6,10 @@ w_H]`` (:mod:`phasefilter.inference.kalman`), seeded at
 - the nodes of the task's alpha grid (:func:`phasefilter.alpha_grid`), ``log zdot =
   log(alpha / D_nom)``, each with the prior mass of its node and, by default, the rate
   variance of its cell (so the components cover the speeds between nodes);
-- onset delays ``t_0`` (``onsets``, seconds after the stream's first sample): the phase
-  starts at ``z = -alpha t_0 / D_nom``; while it is negative the bases hold the start pose,
-  which is what a person waiting to start looks like, so the data choose the onset;
+- the onset: latent (:mod:`phasefilter.inference.mixture_onsets`, the grid's change point: a
+  waiting component per task hands a slot to each onset the clock passes), or fixed delays
+  ``t_0`` (``onsets``, s): the phase starts at ``z = -alpha t_0 / D_nom`` and the bases hold
+  the start pose while it is negative;
 - two motion models (``motion="both"``): a steady speed (by default exactly constant, the
   grid's; ``steady=`` gives it a fraction of the drifting rate noise) and a drifting rate
   (the Kalman filter's rate noise, for speed changes within a movement).
@@ -21,25 +22,26 @@ filters, as Stone Soup's Gaussian-mixture trackers). With correlated residuals (
 (:mod:`phasefilter.model.correlation`); the task evidence is not. Robustness: a sample no heavy
 component of any task explains is gated (:mod:`phasefilter.inference.robust`); a heavy
 component that cannot explain a sample keeps its state (its weight pays the likelihood), so
-it never diverges;
-components whose weight falls ``prune`` nats below their task's best, or whose rate leaves
-the prior's +-6 std, are dropped (never the best of a task), so the count only shrinks.
+it never diverges; components whose weight falls ``prune`` nats below their task's best, or
+whose rate leaves the prior's +-6 std, are dropped (never the best of a task).
 
 Limits the tests check: zero rate noise, no rate spread, one onset, no pruning: the
 recursive alpha grid's hypotheses, likelihoods and weights exactly; one component (one
 alpha node at the prior's mean with the prior's rate variance): the Kalman filter exactly.
+
+Why this module is long: one estimator with its many documented options (seeds, onsets,
+motion models, pruning), its update, and every belief and prediction the protocol asks
+of it; the state and the onset slots live in their own modules.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter import _repr
 from phasefilter._kernels import structured_update, warm_up
 from phasefilter._linalg import mixture_robot_mean
 from phasefilter._validation import check_bool, check_choice, check_int, check_scalar
@@ -53,8 +55,20 @@ from phasefilter.inference.kalman import (
     observation_rows,
     time_update,
 )
+from phasefilter.inference.mixture_onsets import (
+    DEFAULT_STEP,
+    SLOT_NODES,
+    implied_onsets,
+    seed_components,
+    slot_cap,
+    spawn,
+    waiting_components,
+)
+from phasefilter.inference.mixture_state import MixtureState
+from phasefilter.inference.onsets import DEFAULT_ALIGNED, DEFAULT_MEAN, OnsetPrior
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gate_threshold, screen
+from phasefilter.inference.slot_refinement import coarse_nodes
 from phasefilter.model.correlation import temper_timing, timing_weight
 from phasefilter.model.phase_map import (
     PhaseMap,
@@ -72,6 +86,7 @@ FloatArray = NDArray[np.float64]
 
 MOTIONS = ("both", "constant", "drift")
 DEFAULT_N_ALPHA = 9
+#: The former default fixed onset delays (s); the default is now the latent onset.
 DEFAULT_ONSETS = (0.0, 0.3)
 #: Components this many nats below their task's best are dropped (a share below 5e-5
 #: each; predictions leave out those below 1e-4 anyway). At 10 instead of 25 the five
@@ -103,51 +118,6 @@ PREDICTION_ORDER = 3
 _PREDICTION_W = gauss_hermite_weights(PREDICTION_ORDER)
 
 
-@dataclass(frozen=True, slots=True)
-class MixtureState:
-    """Every component of every task, stacked.
-
-    Attributes
-    ----------
-    mean : array, shape (n_components, 2 + n_human * n_basis)
-    cov : array, shape (n_components, 2 + n_human * n_basis, 2 + n_human * n_basis)
-    log_weight : array, shape (n_components,)
-        Log prior mass of the hypothesis plus its predictive log-likelihoods so far.
-    task : array of int, shape (n_components,)
-    rate_noise : array, shape (n_components,)
-        The component's motion model (0: constant speed).
-    t : float
-    n_observed : int
-    n_outliers : int
-    timing_weight : array, shape (n_components,), optional
-        Log prior mass plus the tempered evidence ``sum_j w_j log p(y_j | y_<j, c)``: the
-        components' weights within their task when the residuals are correlated
-        (:mod:`phasefilter.model.correlation`); None: ``log_weight``. The task's evidence
-        is always ``log_weight``'s.
-    t_seen : float
-        Time of the latest sample with an observed component (``-inf``: none yet).
-    """
-
-    mean: FloatArray
-    cov: FloatArray
-    log_weight: FloatArray
-    task: NDArray[np.intp]
-    rate_noise: FloatArray
-    t: float = 0.0
-    n_observed: int = 0
-    n_outliers: int = 0
-    timing_weight: FloatArray | None = None
-    t_seen: float = -np.inf
-
-    @property
-    def within(self) -> FloatArray:
-        """The log weights that rank the components within their task."""
-        return self.log_weight if self.timing_weight is None else self.timing_weight
-
-    def __repr__(self) -> str:
-        return _repr.state(self, "n_components")
-
-
 @register
 class MixtureBank:
     """Gaussian sum over speed, onset and motion hypotheses: ``method="mixture"``.
@@ -167,8 +137,16 @@ class MixtureBank:
         the quantiles (its calibration and NuiSI rows were measured with them; its
         components move off their seeds with the rate noise and are spread over their
         cells); the grid's default is ``"log"``.
-    onsets : sequence of float
-        Onset delays after the stream's first sample (s), each equally likely a priori.
+    onsets : sequence of float, optional
+        Fixed onset delays after the stream's first sample (s), each equally likely a
+        priori, instead of the latent onset. None (default): the latent onset.
+    onset_step, onset_mean, aligned : float
+        The latent onset's prior (:class:`phasefilter.inference.onsets.OnsetPrior`): lattice
+        step (s; 0: the clock starts at the onset), mean delay of a late onset (s) and the
+        probability of the onset at ``t = 0``. Not with ``onsets``.
+    slot_nodes : int
+        Alpha nodes of a slot spawned at a late onset (evenly spread over the grid, each
+        with the rate variance of its wider cell); the clock's own onset has every node.
     motion : {"both", "constant", "drift"}
         Constant speed, a drifting rate, or both (a steady and a drifting model, each half
         the prior mass).
@@ -206,6 +184,10 @@ class MixtureBank:
         "reach",
         "spacing",
         "temper",
+        "onset_step",
+        "onset_mean",
+        "aligned",
+        "slot_nodes",
     )
 
     def __init__(
@@ -213,7 +195,7 @@ class MixtureBank:
         models: tuple[InteractionProMP, ...],
         n_alpha: int = DEFAULT_N_ALPHA,
         widen: float = DEFAULT_WIDEN,
-        onsets: tuple[float, ...] = DEFAULT_ONSETS,
+        onsets: tuple[float, ...] | None = None,
         motion: str = "both",
         rate_noise: float | str | None = None,
         onset_std: float = DEFAULT_ONSET_STD,
@@ -224,6 +206,10 @@ class MixtureBank:
         reach: float = DEFAULT_REACH,
         spacing: str = "quantile",
         temper: bool = True,
+        slot_nodes: int = SLOT_NODES,
+        onset_step: float | None = None,
+        onset_mean: float = DEFAULT_MEAN,
+        aligned: float = DEFAULT_ALIGNED,
     ) -> None:
         self.models = tuple(models)
         self.temper = check_bool(temper, "temper")
@@ -233,9 +219,14 @@ class MixtureBank:
         self.prune = np.inf if prune == np.inf else check_scalar(prune, "prune", minimum=0.0)
         self.motion = check_choice(motion, "motion", MOTIONS)
         onset_std = check_scalar(onset_std, "onset_std", minimum=0.0)
-        onsets = np.atleast_1d(np.asarray(onsets, dtype=np.float64))
+        if onsets is not None and onset_step is not None:
+            raise ValueError("Expected onsets (fixed delays) or onset_step (latent), not both")
+        step = 0.0 if onsets is not None else DEFAULT_STEP if onset_step is None else onset_step
+        self.onset_prior = OnsetPrior(step, onset_mean, aligned)
+        onsets = np.atleast_1d(np.asarray((0.0,) if onsets is None else onsets, dtype=np.float64))
         if onsets.ndim != 1 or not onsets.size or not np.isfinite(onsets).all() or onsets.min() < 0:
             raise ValueError(f"Expected onsets as delays >= 0 (s), got {onsets.tolist()}")
+        self.onset_std = onset_std
         n_alpha = check_int(n_alpha, "n_alpha", minimum=1)
         mean_h, cov_h, self.noise_var_task, self.duration = stack_human_priors(self.models)
         n_state = N_PHASE_STATES + mean_h.shape[1]
@@ -246,42 +237,43 @@ class MixtureBank:
         steady = check_scalar(steady, "steady", minimum=0.0)
         # a model's rate noise as a fraction of the drifting q (None: the drifting q itself)
         qs = {"both": (steady, None), "constant": (0.0,), "drift": (None,)}[self.motion]
-        rows = []
         grids = alpha_grids(self.models, n_alpha, widen, reach, spacing)
-        for k, (model, grid) in enumerate(zip(self.models, grids, strict=True)):
-            log_alpha = np.log(grid.alphas)
-            gaps = np.diff(log_alpha) if log_alpha.size > 1 else np.zeros(0)
-            cell = np.zeros(log_alpha.size)
-            if spread and gaps.size:
-                cell = np.concatenate([[gaps[0]], 0.5 * (gaps[1:] + gaps[:-1]), [gaps[-1]]])
-            for i, alpha in enumerate(grid.alphas):
-                if log_alpha.size > 1:
-                    rate, rate_var = float(np.log(alpha / model.duration)), cell[i] ** 2 / 12.0
-                else:  # one speed hypothesis: the Kalman filter's whole rate prior
-                    rate, rate_var = self._rate_prior[k]
-                for delay in onsets:
-                    for q in qs:
-                        rows.append(
-                            (
-                                k,
-                                -np.exp(rate) * delay,
-                                rate,
-                                rate_var,
-                                drift_q[k] if q is None else q * drift_q[k],
-                                grid.log_prior[i] - np.log(onsets.size * len(qs)),
-                            )
-                        )
-        task, z0, r0, var_r, q, logw = (np.array(col) for col in zip(*rows, strict=True))
-        self._task = task.astype(np.intp)
+        # a model's rate noise (1/s) per motion model and task
+        noise = np.array([[d if q is None else q * d for q in qs] for d in drift_q])
+        seeds = seed_components(grids, self.duration, self._rate_prior, noise, spread)
+        #: What a latent onset's new slot holds: ``slot_nodes`` of the alpha nodes.
+        nodes = coarse_nodes(n_alpha, check_int(slot_nodes, "slot_nodes", minimum=2))
+        self._seeds = seed_components(grids, self.duration, self._rate_prior, noise, spread, nodes)
+        # the fixed onsets (latent: the clock's own), each delay a copy of the seeds
+        n = onsets.size
+        task, r0, var_r, q = (np.tile(a, n) for a in dataclasses.astuple(seeds)[:4])
+        z0 = -np.exp(r0) * np.repeat(onsets, seeds.task.size)
+        logw = np.tile(seeds.log_prior, n) - np.log(n)
+        onset = None
+        if self.onset_prior.latent:  # the clock's own onset (``aligned``), the waiting ones
+            wait = waiting_components(self._rate_prior, self.onset_prior.aligned)
+            task, r0, var_r, q = (
+                np.concatenate([a, b])
+                for a, b in zip((task, r0, var_r, q), dataclasses.astuple(wait)[:4], strict=True)
+            )
+            z0 = np.concatenate([z0, np.zeros(self.n_tasks)])
+            logw = np.concatenate([logw + np.log(self.onset_prior.aligned), wait.log_prior])
+            onset = np.where(np.arange(task.size) < seeds.task.size, 0.0, np.inf)
+        self._task = task
         mean = np.zeros((task.size, n_state))
         mean[:, 0], mean[:, 1], mean[:, N_PHASE_STATES:] = z0, r0, mean_h[self._task]
         cov = np.zeros((task.size, n_state, n_state))
         cov[:, 0, 0], cov[:, 1, 1] = onset_std**2, var_r
+        if onset is not None:
+            cov[np.isinf(onset), 0, 0] = 0.0  # a waiting component's phase is exactly 0
         cov[:, N_PHASE_STATES:, N_PHASE_STATES:] = cov_h[self._task]
         #: Each component's residual correlation time (its task's ``noise_time``, s).
         self.noise_time = np.array([m.noise_time for m in self.models])
         timing = logw.copy() if self.noise_time.any() else None
-        self._init = MixtureState(mean, cov, logw, self._task, q, 0.0, 0, 0, timing)
+        next_onset = self.onset_prior.step if onset is not None else np.inf
+        self._init = MixtureState(
+            mean, cov, logw, self._task, q, 0.0, 0, 0, timing, -np.inf, onset, next_onset
+        )
 
     @property
     def n_tasks(self) -> int:
@@ -300,13 +292,25 @@ class MixtureBank:
         return self._init
 
     def predict(self, state: MixtureState, t: float) -> MixtureState:
-        """Every component's EKF time update to ``t`` (its own motion model)."""
+        """Every component's EKF time update to ``t`` (its own motion model).
+
+        Waiting components stay at rest; onsets the clock passed get their slots.
+        """
         dt = t - state.t
         if dt == 0.0:
             return state
         cap = RATE_VARIANCE_CAP * self._rate_prior[state.task, 1]
         mean, cov = time_update(state.mean, state.cov, state.rate_noise, cap, dt)
-        return dataclasses.replace(state, mean=mean, cov=cov, t=t)
+        waiting = state.waiting
+        if waiting is not None and waiting.any():
+            mean[waiting], cov[waiting] = state.mean[waiting], state.cov[waiting]
+        state = dataclasses.replace(state, mean=mean, cov=cov, t=t)
+        new = (
+            None
+            if waiting is None
+            else spawn(state, t, self.onset_prior, self._seeds, self.onset_std)
+        )
+        return state if new is None else state.with_slots(new)
 
     def update(self, state: MixtureState, t: float, y: FloatArray) -> MixtureState:
         """Predict to ``t``, gate, update every component, reweight, prune."""
@@ -363,18 +367,11 @@ class MixtureBank:
             members = np.flatnonzero(state.task == k)
             if members.size and not keep[members].any():
                 keep[members[np.argmax(within[members])]] = True
+        if state.onset is not None:
+            slot_cap(state.task, state.onset, within, keep)
         if keep.all():
             return state
-        timing = state.timing_weight
-        return dataclasses.replace(
-            state,
-            mean=state.mean[keep],
-            cov=state.cov[keep],
-            log_weight=state.log_weight[keep],
-            task=state.task[keep],
-            rate_noise=state.rate_noise[keep],
-            timing_weight=None if timing is None else timing[keep],
-        )
+        return state.take(keep)
 
     # ---------------------------------------------------------------- beliefs
     def log_evidence(self, state: MixtureState) -> FloatArray:
@@ -396,6 +393,16 @@ class MixtureBank:
         keep = w >= floor * w.max()
         idx, w = idx[keep], w[keep]
         return idx, w / w.sum()
+
+    def onset_posterior(self, state: MixtureState, k: int) -> tuple[FloatArray, FloatArray]:
+        """Task ``k``'s onsets (s, increasing; ``inf``: waiting) and their probabilities.
+
+        A component's onset is :func:`implied_onsets`', its weight that within the task.
+        """
+        idx, w = self._members(state, k)
+        onset = implied_onsets(state, idx)
+        onsets, index = np.unique(onset, return_inverse=True)
+        return onsets, np.bincount(index, w, minlength=onsets.size)
 
     def phase_map(self, state: MixtureState, k: int) -> PhaseMap:
         """The mixture of the components' Gaussian timings (one component: its Gaussian).

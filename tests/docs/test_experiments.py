@@ -211,8 +211,11 @@ def test_bench_serve_quick_loses_nothing_and_reports_the_latency_target():
 
 
 def test_latent_onset(tmp_path):
-    rows = table_rows(load("latent_onset").main(["--quick", "--out", str(tmp_path)]))
-    assert len(rows) == 4 and (tmp_path / "latent_onset.md").exists()
+    module = load("latent_onset")
+    rows = table_rows(module.main(["--quick", "--out", str(tmp_path)]))
+    assert len(rows) == 2 * len(module.VARIANTS) and (tmp_path / "latent_onset.md").exists()
     early = {row[1]: row for row in rows if row[0] == "0.2-3 s early"}
     # a clock started early: the latent onset keeps the truth within its stds far more often
-    assert float(early["onset_step=0.1"][3]) > float(early["onset_step=0"][3])
+    assert float(early["grid (default)"][3]) > float(early["grid, onset_step=0"][3])
+    # and the mixture's reads the rest as rest: phase 0 within its stds, no speed warning
+    assert float(early["mixture (default)"][6]) == 1.0 and early["mixture (default)"][7] == "0"

@@ -9,6 +9,7 @@ import pytest
 
 import phasefilter as pf
 from phasefilter.inference import GridBank, KalmanBank, MixtureBank
+from phasefilter.inference.mixture_onsets import MAX_SLOTS
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import toy_trial
 
@@ -97,22 +98,28 @@ def test_one_component_is_the_kalman_filter(library, temper):
             )
 
 
-def test_components_only_shrink_and_a_wrong_task_never_leaves_the_plausible_region(library):
+def test_components_stay_bounded_and_a_wrong_task_never_leaves_the_plausible_region(library):
+    """Slots are spawned while a task waits (at most ``MAX_SLOTS`` a task); once the
+    movement is under way no task waits, and the count only shrinks."""
     online = pf.OnlineFilter(library, "mixture")
-    count = online.state.task.size
+    bound = online.state.task.size + MAX_SLOTS * online.estimator._seeds.task.size
+    count = np.inf
     rate_prior = online.estimator._rate_prior
     t, y = _samples(seed=2, step=2, n=60)
     for tj, yj in zip(t, y, strict=True):
         belief = online.update(tj, yj)
         state = online.state
-        assert state.task.size <= count
-        count = state.task.size
+        assert state.task.size <= bound
+        if not state.waiting.any():
+            assert state.task.size <= count
+            count = state.task.size
         assert np.isfinite(state.mean).all() and np.isfinite(state.log_weight).all()
         centre, var = rate_prior[state.task, 0], rate_prior[state.task, 1]
         assert (np.abs(state.mean[:, 1] - centre) <= 6.0 * np.sqrt(4.0 * var) + 1e-12).all()
         assert sum(belief.probabilities.values()) == pytest.approx(1.0, abs=1e-12)
     assert belief.task == "plate_handover"
     assert set(np.unique(online.state.task)) == {0, 1, 2}  # every task keeps its best
+    assert np.isfinite(count)  # the waiting components were dropped as the person moved
 
 
 def test_a_stream_started_early_finds_its_onset(library):
@@ -131,6 +138,71 @@ def test_a_stream_started_early_finds_its_onset(library):
     z_true = (t[half - 1] - delay) / trial.duration
     z = belief.phase()
     assert abs(z.value - z_true) <= max(3 * z.std, 0.03)
+
+
+def test_a_late_onset_takes_mass_from_the_waiting_component_and_none_is_lost(library):
+    """Before any sample, every task's prior mass sums to one as the clock passes lattice
+    points (the waiting component hands each slot its share), and the waiting component
+    stays at phase 0 with its task's rate prior."""
+    est = MixtureBank(tuple(library[n] for n in library.names))
+    step = est.onset_prior.step
+    state = est.predict(est.init(), 2.5 * step)
+    assert np.unique(state.onset[np.isfinite(state.onset)]).tolist() == pytest.approx(
+        [0.0, step, 2 * step]
+    )
+    for k in range(est.n_tasks):
+        w = state.log_weight[state.task == k]
+        assert np.logaddexp.reduce(w) == pytest.approx(0.0, abs=1e-12)
+    waiting = state.waiting
+    assert waiting.sum() == est.n_tasks
+    np.testing.assert_array_equal(state.mean[waiting, 0], 0.0)
+    np.testing.assert_allclose(state.mean[waiting, 1], est._rate_prior[:, 0])
+    # a slot's phase moved on from its onset at its own rate
+    late = state.onset == step
+    rate = np.exp(state.mean[late, 1])
+    np.testing.assert_allclose(state.mean[late, 0], rate * 1.5 * step, rtol=1e-12)
+
+
+def test_a_clock_started_long_before_the_movement_is_read_as_rest(library):
+    """The clock runs 1.2 s at rest before the movement (the fixed onsets covered 0.3 s):
+    at rest the phase stays within 2 std of 0 and nobody is called slower than every
+    demonstration; in the movement the phase is tracked within 2 std."""
+    import warnings
+
+    rng = np.random.default_rng(8)
+    trial = toy_trial("screw_handover", rng)
+    delay = 1.2
+    rest_t = np.arange(0.0, delay, 0.04)
+    t = np.concatenate([rest_t, delay + trial.t[::2]])
+    rest = np.repeat(trial.human[:1], rest_t.size, axis=0)
+    y = np.concatenate([rest, trial.human[::2]]) + rng.normal(0, MOCAP_NOISE, (t.size, 3))
+    online = pf.OnlineFilter(library, "mixture")
+    checks = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the speed warning would raise
+        for tj, yj in zip(t[: -trial.t[::2].size // 4], y, strict=False):
+            belief = online.update(tj, yj)
+            z = belief.phase(task="screw_handover")
+            z_true = max(tj - delay, 0.0) / trial.duration
+            checks.append(abs(z.value - z_true) <= 2 * z.std + 1e-3)
+    assert belief.task == "screw_handover"
+    assert np.mean(checks) >= 0.9
+    assert not online.state.waiting.any()  # the movement is under way for every task
+    onsets, prob = online.estimator.onset_posterior(online.state, belief.index())
+    assert prob.sum() == pytest.approx(1.0) and np.isfinite(onsets).all()
+    assert abs(prob @ onsets - delay) <= 2 * 0.04  # within two samples
+
+
+def test_fixed_onsets_and_a_latent_onset_step_are_refused_together(library):
+    models = tuple(library[n] for n in library.names)
+    with pytest.raises(ValueError, match="onsets .* or onset_step"):
+        MixtureBank(models, onsets=(0.0, 0.3), onset_step=0.2)
+    with pytest.raises(ValueError, match="slot_nodes"):
+        MixtureBank(models, slot_nodes=1)
+    # onset_step=0: the clock starts at the onset, as one fixed onset at 0
+    a, b = MixtureBank(models, onset_step=0.0), MixtureBank(models, onsets=(0.0,))
+    assert a.init().onset is None and b.init().onset is None
+    np.testing.assert_array_equal(a.init().mean, b.init().mean)
 
 
 def test_a_prediction_over_the_timing_belief_keeps_the_five_point_rules_answer(library):
