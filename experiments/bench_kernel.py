@@ -7,7 +7,8 @@ with the compile cache empty (cold) and filled (warm); a scaling table of the on
 grid update (``onset_step=0``: K x A hypotheses) against K, A and N.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python experiments/bench_kernel.py`` (and without the
-variable). ``--quick``: fewer trials and a smaller scaling table (a smoke test).
+variable). ``--quick``: fewer trials, a smaller scaling table and no cold-cache process
+(a smoke test).
 """
 
 from __future__ import annotations
@@ -96,8 +97,11 @@ def record_kib_per_sample(library: pf.TaskLibrary, method: str, trial, noise) ->
     return (held[0] - held[1]) / N_SAMPLES / 1024.0
 
 
-def fresh_process_ms(cache_dir: str) -> tuple[float, float, float]:
-    """Import, filter construction and first update (ms) in a new interpreter."""
+def fresh_process_ms(cache_dir: str | None) -> tuple[float, float, float]:
+    """Import, filter construction and first update (ms) in a new interpreter.
+
+    ``cache_dir``: numba's compile cache for it (None: the installation's own).
+    """
     code = textwrap.dedent(
         """
         import time
@@ -119,7 +123,7 @@ def fresh_process_ms(cache_dir: str) -> tuple[float, float, float]:
         print(imported * 1e3, built * 1e3, (time.perf_counter() - start) * 1e3)
         """
     )
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    env = dict(os.environ) if cache_dir is None else dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
     out = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
     )
@@ -216,14 +220,18 @@ def main(argv: list[str] | None = None) -> str:
         np.median(recognize) * 1e3,
         "batch recognize m=50",
     )
-    with tempfile.TemporaryDirectory() as cache:
-        cold = fresh_process_ms(cache)
-        runs = np.array([fresh_process_ms(cache) for _ in range(2 if args.quick else 5)])
-    warm = np.median(runs, axis=0)
+    if args.quick:  # one fresh process on the installation's cache, warm by now
+        cold, warm = None, np.array(fresh_process_ms(None))
+    else:
+        with tempfile.TemporaryDirectory() as cache:
+            cold = fresh_process_ms(cache)
+            warm = np.median([fresh_process_ms(cache) for _ in range(5)], axis=0)
     row("import phasefilter (fresh process, median)", warm[0], "import")
-    row("OnlineFilter construction, compile cache empty (compiles the kernel)", cold[1])
+    if cold is not None:
+        row("OnlineFilter construction, compile cache empty (compiles the kernel)", cold[1])
     row("OnlineFilter construction, compile cache warm (loads it)", warm[1])
-    row("first update after a cold start", cold[2])
+    if cold is not None:
+        row("first update after a cold start", cold[2])
     row("first update, compile cache warm", warm[2], "first update, warm cache")
     kernel = "numba" if _kernels.kernel_available() else "numpy (numba missing or switched off)"
     problem = f"K=3, A={A_DEFAULT}, P=3, Q=7, N=20"

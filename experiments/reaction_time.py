@@ -251,8 +251,9 @@ def main(argv: list[str] | None = None) -> str:
     sweep = [(q, s) for q in P_THRESHOLDS for s in STD_THRESHOLDS]
     if args.quick:
         sweep = [(0.5, 0.2), DEFAULT, (0.995, 0.05)]
+    scales = SPEED_SCALES[:1] if args.quick else SPEED_SCALES  # quick: full speed only
     jobs = []
-    for scale in SPEED_SCALES:
+    for scale in scales:
         for j, name in enumerate(library.names):
             for k in range(n_trials if scale == 1.0 else n_sweep):
                 thresholds = sweep if k < n_sweep else [DEFAULT]
@@ -265,7 +266,7 @@ def main(argv: list[str] | None = None) -> str:
     args.out.mkdir(parents=True, exist_ok=True)
     plot_times(full_speed, library.names, args.out / "reaction_time.png")
     sweeps = []
-    for scale in SPEED_SCALES:
+    for scale in scales:
         swept = [r for r in results if r["scale"] == scale and len(r["thresholds"]) == len(sweep)]
         points, sweep_table = tradeoff(swept)
         baselines = {

@@ -12,7 +12,7 @@ trial (smallest eigenvalue reported); the process's resident memory at the start
 end; the update latency, median of the first and of the last 10 % of the samples (drift),
 and its 99th percentile.
 
-Run: ``python -m experiments.soak [--samples 100000] [--quick]`` (``--quick``: 1500
+Run: ``python -m experiments.soak [--samples 100000] [--quick]`` (``--quick``: 600
 samples per method, written to ``results/quick``).
 """
 
@@ -113,12 +113,16 @@ def soak(library: pf.TaskLibrary, method: str, n_samples: int, seed: int, stream
     }
 
 
+#: Samples per method and stream of ``--quick`` (a smoke test: about four trials).
+QUICK_SAMPLES = 600
+
+
 def main(argv: list[str] | None = None) -> str:
     """Run every method, write ``soak.md``; return the table."""
     p = parser(__doc__)
     p.add_argument("--samples", type=int, default=100_000, help="samples per method")
     args = p.parse_args(argv)
-    n = 1500 if args.quick else args.samples
+    n = QUICK_SAMPLES if args.quick else args.samples
     library = toy_library()
     rows = []
     for stream, label in ((trial_stream, "trials"), (one_session_stream, "one session")):

@@ -69,7 +69,7 @@ class Belief(TaskPosterior):
         method: str,
         phase_maps: dict[str, PhaseMap] | Callable[[], dict[str, PhaseMap]],
         models: tuple[InteractionProMP, ...] | None = None,
-        weights: Callable[[int, bool], WeightPosterior] | None = None,
+        weights: Callable[[int, bool, bool], WeightPosterior] | None = None,
         n_outliers: int = 0,
     ) -> None:
         log_probabilities = np.array(log_probabilities, dtype=np.float64)
@@ -119,7 +119,9 @@ class Belief(TaskPosterior):
             estimator.name,
             lambda: {name: estimator.phase_map(state, k) for k, name in enumerate(names)},
             estimator.models,
-            lambda k, average: estimator.weight_posterior(state, k, average),
+            lambda k, average, components=True: estimator.weight_posterior(
+                state, k, average, components
+            ),
             state.n_outliers,
         )
 
@@ -155,13 +157,17 @@ class Belief(TaskPosterior):
             raise ValueError("Expected a Belief with its task models (from a filter)")
         return self._models[k]
 
-    def _weight_posterior(self, k: int, average: bool) -> WeightPosterior:
+    def _weight_posterior(self, k: int, average: bool, components: bool = True) -> WeightPosterior:
         if self._weights is None:
             raise ValueError(
                 "Expected a Belief read from a filter for weights and predictions; this one "
                 "was copied or unpickled and keeps only its task and timing"
             )
-        return self._weights(k, average)
+        return self._weights(k, average, components)
+
+    def _weight_moments(self, k: int, average: bool) -> WeightPosterior:
+        """The estimator's moment-matched weights (no per-component covariances)."""
+        return self._weight_posterior(k, average, False)
 
     def __repr__(self) -> str:
         best = self.task

@@ -744,7 +744,7 @@ class GridBank:
         return pm, np.array([h])
 
     def weight_posterior(
-        self, state: GridFilterState, k: int, average: bool = True
+        self, state: GridFilterState, k: int, average: bool = True, components: bool = True
     ) -> WeightPosterior:
         """Mixture over the continuous timing posterior, or the MAP hypothesis' Gaussian."""
         model = self.models[k]
@@ -754,7 +754,7 @@ class GridBank:
             return model.from_human_posterior(state.mean[h], state.cov[h], pm, state.n_observed)
         rows, cov_index = np.unique(row, return_inverse=True)
         return model.mixture_from_human(
-            pm, state.mean[row], state.cov[rows], cov_index, state.n_observed
+            pm, state.mean[row], state.cov[rows], cov_index, state.n_observed, components
         )
 
     def robot_mean(

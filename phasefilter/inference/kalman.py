@@ -465,11 +465,13 @@ class KalmanBank:
         )
 
     def weight_posterior(
-        self, state: KalmanBankState, k: int, average: bool = True
+        self, state: KalmanBankState, k: int, average: bool = True, components: bool = True
     ) -> WeightPosterior:
         """Mixture over the phase state's Gauss-Hermite nodes, or the marginal at its mean."""
         pm, means_h, cov_h = self._components(state, k, average)
-        return self.models[k].mixture_from_human(pm, means_h, cov_h[None], None, state.n_observed)
+        return self.models[k].mixture_from_human(
+            pm, means_h, cov_h[None], None, state.n_observed, components
+        )
 
     def robot_mean(
         self, state: KalmanBankState, k: int, t: FloatArray, average: bool = True

@@ -479,11 +479,13 @@ class MixtureBank:
         return pm, means.reshape(-1, means.shape[-1]), covs, index
 
     def weight_posterior(
-        self, state: MixtureState, k: int, average: bool = True
+        self, state: MixtureState, k: int, average: bool = True, components: bool = True
     ) -> WeightPosterior:
         """The mixture over the components (their timing nodes), or the best one's."""
         pm, means_h, covs, index = self._components(state, k, average)
-        return self.models[k].mixture_from_human(pm, means_h, covs, index, state.n_observed)
+        return self.models[k].mixture_from_human(
+            pm, means_h, covs, index, state.n_observed, components
+        )
 
     def robot_mean(
         self, state: MixtureState, k: int, t: FloatArray, average: bool = True

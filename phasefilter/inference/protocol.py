@@ -89,11 +89,15 @@ class Estimator(Protocol):
         """
         ...
 
-    def weight_posterior(self, state: Any, k: int, average: bool = True) -> WeightPosterior:
+    def weight_posterior(
+        self, state: Any, k: int, average: bool = True, components: bool = True
+    ) -> WeightPosterior:
         """Full weight posterior of task ``k`` (robot blocks recovered exactly).
 
         ``average=True``: with the whole timing belief (a mixture over the phase map's
         components); ``False``: at the most probable timing only (the paper's plug-in).
+        ``components=False``: only its moment-matched Gaussian, without per-component
+        moments (what a final pose needs; cheaper).
         """
         ...
 

@@ -87,6 +87,10 @@ class TaskPosterior:
     def _weight_posterior(self, k: int, average: bool) -> WeightPosterior:
         raise NotImplementedError
 
+    def _weight_moments(self, k: int, average: bool) -> WeightPosterior:
+        """The weights' overall mean and covariance (a subclass may skip the components)."""
+        return self._weight_posterior(k, average)
+
     def _predict(self, k: int, t: FloatArray, average: bool, **kwargs: Any) -> Any:
         return self._model(k).predict(t, self._weight_posterior(k, average), **kwargs)
 
@@ -215,4 +219,4 @@ class TaskPosterior:
         as in :meth:`phasefilter.InteractionProMP.predict_phase`.
         """
         k = self.index(task)
-        return self._model(k).final_pose(self._weight_posterior(k, bool(average)), **kwargs)
+        return self._model(k).final_pose(self._weight_moments(k, bool(average)), **kwargs)

@@ -25,6 +25,19 @@ def _frozen(arr: ArrayLike) -> FloatArray:
     return out
 
 
+def group_index(n_components: int, n_groups: int, cov_index: ArrayLike | None) -> NDArray[np.intp]:
+    """Each component's covariance group, shape (n_components,).
+
+    ``cov_index`` itself, or by default the component's own group (one per component) or
+    the only one.
+    """
+    if cov_index is not None:
+        return np.asarray(cov_index, dtype=np.intp)
+    if n_groups == n_components:
+        return np.arange(n_components)
+    return np.zeros(n_components, np.intp)
+
+
 @dataclass(frozen=True, slots=True)
 class WeightPosterior:
     """Gaussian (or Gaussian mixture) over the stacked weights ``wbar``, with its timing.
@@ -110,9 +123,7 @@ class WeightPosterior:
     ) -> WeightPosterior:
         """A posterior from per-component moments; ``mean`` and ``cov`` are moment-matched."""
         w = phase_map.weights
-        index = np.zeros(w.size, np.intp) if cov_index is None else np.asarray(cov_index)
-        if cov_index is None and len(component_covs) == w.size:
-            index = np.arange(w.size)
+        index = group_index(w.size, len(component_covs), cov_index)
         mean = w @ component_means
         dev = component_means - mean
         group_w = np.bincount(index, weights=w, minlength=len(component_covs))

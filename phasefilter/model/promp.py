@@ -36,6 +36,7 @@ from phasefilter.model.posterior import (
     TrajectoryDistribution,
     WeightPosterior,
     _frozen,
+    group_index,
     trajectory_from_weights,
 )
 
@@ -378,6 +379,7 @@ class InteractionProMP:
         covs_h: FloatArray,
         cov_index: NDArray[np.intp] | None = None,
         n_observed: int = 0,
+        components: bool = True,
     ) -> WeightPosterior:
         """A mixture weight posterior from per-component human-block moments.
 
@@ -389,8 +391,22 @@ class InteractionProMP:
         cov_index : array of int, shape (n_components,), optional
             See :class:`WeightPosterior`.
         n_observed : int
+        components : bool
+            False: only the moment-matched Gaussian (``mean``, ``cov``), without a full
+            covariance per group. The full covariance is affine in the human block's, so
+            the groups' average needs only one: for 24 groups of 200 weights this is what
+            a final pose costs instead of 24 full covariances.
         """
         means = np.concatenate([means_h, self.robot_mean_given_human(means_h)], axis=1)
+        if not components:
+            w = phase_map.weights
+            index = group_index(w.size, len(covs_h), cov_index)
+            group_w = np.bincount(index, weights=w, minlength=len(covs_h))
+            mean = w @ means
+            dev = means - mean
+            _, cov = self._full_moments(mean[: means_h.shape[1]], np.tensordot(group_w, covs_h, 1))
+            cov = cov + (dev.T * w) @ dev
+            return WeightPosterior(mean, 0.5 * (cov + cov.T), phase_map, n_observed)
         return WeightPosterior.mixture(
             phase_map, means, self._full_covs(np.asarray(covs_h)), cov_index, n_observed
         )

@@ -153,7 +153,8 @@ def test_sweep_on_a_dask_cluster_equals_the_local_run(tmp_path):
     import joblib
 
     module = load("calibration")  # importable by name from the repository root, as on a cluster
-    local = module.main(["--quick", "--n-jobs", "1", "--out", str(tmp_path / "local")])
+    # one trial per case (the quick run's three are test_calibration's): the route, not the sweep
+    local = module.main(["--trials", "1", "--n-jobs", "1", "--out", str(tmp_path / "local")])
     with (
         distributed.LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
@@ -162,19 +163,20 @@ def test_sweep_on_a_dask_cluster_equals_the_local_run(tmp_path):
         joblib.parallel_config(backend="dask"),
     ):
         client.run(sys.path.insert, 0, str(ROOT))  # the workers import experiments.calibration
-        remote = module.main(["--quick", "--n-jobs", "-1", "--out", str(tmp_path / "dask")])
+        remote = module.main(["--trials", "1", "--n-jobs", "-1", "--out", str(tmp_path / "dask")])
     assert remote == local
     assert len(table_rows(remote)) == len(CASES) * len(module.METHODS)
 
 
 def test_soak_quick(tmp_path):
-    table = load("soak").main(["--quick", "--out", str(tmp_path)])
+    module = load("soak")
+    table = module.main(["--quick", "--out", str(tmp_path)])
     rows = table_rows(table)
     assert [r[:2] for r in rows] == [
         [stream, method] for stream in ("trials", "one session") for method in estimator_names()
     ]
     for r in rows:
-        assert int(r[2]) == 1500 and int(r[4]) == 0  # every belief finite
+        assert int(r[2]) == module.QUICK_SAMPLES and int(r[4]) == 0  # every belief finite
         assert float(r[5]) > -1e-9  # covariances PSD
     assert (tmp_path / "soak.md").exists()
 

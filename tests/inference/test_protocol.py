@@ -83,6 +83,12 @@ def test_estimator_keeps_the_protocol(library, toy_data, method):
             assert isinstance(post, WeightPosterior)
             robot = models[k].predict(t_query, post, min_weight=0.0).robot.mean
             np.testing.assert_allclose(est.robot_mean(state, k, t_query, average), robot, atol=1e-9)
+            # without components: the same overall moments, formed from one full covariance
+            moments = est.weight_posterior(state, k, average, components=False)
+            assert moments.component_means is None
+            np.testing.assert_allclose(moments.mean, post.mean, rtol=0, atol=1e-12)
+            scale = np.abs(post.cov).max()
+            np.testing.assert_allclose(moments.cov, post.cov, rtol=0, atol=1e-10 * scale)
     # time passes without a sample: the evidence does not move; an all-NaN sample neither
     later = est.predict(state, float(t[-1]) + 0.1)
     np.testing.assert_array_equal(est.log_evidence(later), est.log_evidence(state))
@@ -105,8 +111,13 @@ def _check_posterior(post, library, t_query):
     default = post.predict(t_query, average=True)
     np.testing.assert_array_equal(dist.mean, default.mean)  # average=True is the default
     assert dist.mean.shape == (t_query.size, library[post.task].n_dofs)
-    final = post.final_pose()
+    final = post.final_pose(full_cov=True)
     assert final.mean.shape == (1, library[post.task].n_dofs)
+    # from the moments alone: what the full weight posterior gives
+    model = library[post.task]
+    full = model.final_pose(post.weight_posterior(), full_cov=True)
+    np.testing.assert_allclose(final.mean, full.mean, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(final.cov, full.cov, rtol=0, atol=1e-10 * np.abs(full.cov).max())
     with pytest.raises(ValueError, match="Unknown task"):
         post.predict(t_query, "nope")
 

@@ -154,14 +154,14 @@ class FixedLagSmoother:
         self._generation += 1
         generation = self._generation
 
-        def weights(k: int, average: bool) -> Any:
+        def weights(k: int, average: bool, components: bool = True) -> Any:
             if generation != self._generation:
                 raise ValueError(
                     "Expected the latest fixed-lag belief for weights and predictions (the "
                     "smoother revises its weights at every update); read smoother.belief"
                 )
             if latest[k] is None:  # no longer smoothed: the forward filter's
-                return forward._weight_posterior(k, average)
+                return forward._weight_posterior(k, average, components)
             return self._latest_task(k, t, latest[k]).weight_posterior(-1, average)
 
         self._belief = Belief(
