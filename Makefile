@@ -34,12 +34,17 @@ live: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
+# The suite on every core (at most 4 workers; pytest-xdist), one BLAS thread per worker so
+# the workers do not fight over the cores.
+PARALLEL := -n auto --maxprocesses 4 --dist worksteal
+ONE_BLAS := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+
 test: lint
-	$(AGG) $(PY) -m pytest
+	$(AGG) $(ONE_BLAS) $(PY) -m pytest $(PARALLEL)
 
 # The suite without the slow experiment, demo and notebook smoke tests (for quick iterations).
 test-fast: $(STAMP)
-	$(AGG) $(PY) -m pytest -m "not slow"
+	$(AGG) $(ONE_BLAS) $(PY) -m pytest $(PARALLEL) -m "not slow"
 
 bench: $(STAMP)
 	$(AGG) $(PY) -m experiments.bench_recognize

@@ -32,6 +32,11 @@ VARIANTS = (
     ("grid, onset_step=0 (the paper's)", "grid", {"onset_step": 0.0}),
     ("grid (default, latent onset)", "grid", {}),
     ("mixture (default)", "mixture", {}),
+    (
+        "mixture, fixed onsets 0 and 0.3 s (the default before the latent onset)",
+        "mixture",
+        {"onsets": (0.0, 0.3)},
+    ),
     ("mixture, components' timing not tempered (temper=False)", "mixture", {"temper": False}),
     ("mixture, steady model with a quarter of the rate noise", "mixture", {"steady": 0.25}),
     ("mixture, constant speed only", "mixture", {"motion": "constant"}),
