@@ -60,13 +60,14 @@ def _add_grid(parser: argparse.ArgumentParser) -> None:
 
 
 def _add_onset_step(parser: argparse.ArgumentParser) -> None:
-    """The grid's latent onset (an online filter's option)."""
+    """The latent onset of the grid and the mixture (an online filter's option)."""
     parser.add_argument(
         "--onset-step",
         type=float,
         default=None,
-        help="grid: onset lattice step (s) for a stream that may start at rest (default 0.1); "
-        "0: the clock starts at the movement's onset (the paper's grid)",
+        help="grid and mixture: onset lattice step (s) for a stream that may start at rest "
+        "(default: grid 0.1, mixture 0.3); 0: the clock starts at the movement's onset (the "
+        "paper's grid)",
     )
 
 

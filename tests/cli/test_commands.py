@@ -132,7 +132,7 @@ def test_simulate_train_filter(tmp_path, capsys):
     assert len(messages[BELIEF_TOPIC]) == len(messages[ROBOT_TOPIC]) == len(rows) - 1
 
 
-def test_filter_takes_the_grids_onset_step(tmp_path, capsys):
+def test_filter_takes_the_onset_step_of_the_grid_and_the_mixture(tmp_path, capsys):
     """``--onset-step 0`` is the paper's grid (clock at the onset); the default is latent."""
     data = tmp_path / "sim.csv"
     assert main(["simulate", "-o", str(data), "--seed", "2"]) == 0
@@ -158,6 +158,16 @@ def test_filter_takes_the_grids_onset_step(tmp_path, capsys):
     rows = [(tmp_path / f"{n}.csv").read_text().splitlines()[-1] for n in ("latent", "paper")]
     assert rows[0] != rows[1]  # the early clock tells them apart
     assert main([*args, "-o", str(tmp_path / "bad"), "--onset-step", "-1"]) == 2
+    # the mixture takes it too (its latent onset's lattice); the Kalman filter has none
+    mixture = [*args, "--method", "mixture", "--onset-step", "0.2", "-o", str(tmp_path / "m")]
+    assert main(mixture) == 0
+    last = np.array((tmp_path / "m.csv").read_text().splitlines()[-1].split(","), dtype=float)
+    online = pf.OnlineFilter(library, "mixture", onset_step=0.2)
+    for tj, yj in zip(t, y, strict=True):
+        online.update(tj, yj)
+    np.testing.assert_allclose(last[-7:], online.predict_robot_mean([t[-1]])[0], atol=1e-6)
+    kalman = [*args, "--method", "kalman", "--onset-step", "0.2", "-o", str(tmp_path / "k")]
+    assert main(kalman) == 2
     assert "onset_step" in capsys.readouterr().err
 
 
