@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 from collections.abc import Callable
 from typing import Any
 
@@ -119,9 +121,7 @@ class Belief(TaskPosterior):
             estimator.name,
             lambda: {name: estimator.phase_map(state, k) for k, name in enumerate(names)},
             estimator.models,
-            lambda k, average, components=True: estimator.weight_posterior(
-                state, k, average, components
-            ),
+            _weights_of(estimator, state),
             state.n_outliers,
         )
 
@@ -178,3 +178,23 @@ class Belief(TaskPosterior):
             f"(p={p:.3g}), phase={self.phase()!r}, alpha={self.alpha[best]!r}, "
             f"method={self.method!r})"
         )
+
+
+@functools.cache
+def _takes_components(kind: type) -> bool:
+    """Whether an estimator class's ``weight_posterior`` has the ``components`` argument.
+
+    An estimator registered before it existed (a user's own) gets the full posterior.
+    """
+    return "components" in inspect.signature(kind.weight_posterior).parameters
+
+
+def _weights_of(estimator: Estimator, state: Any) -> Callable[..., WeightPosterior]:
+    """``(k, average, components=True) -> WeightPosterior`` read off ``state``."""
+
+    def weights(k: int, average: bool, components: bool = True) -> WeightPosterior:
+        if components or not _takes_components(type(estimator)):
+            return estimator.weight_posterior(state, k, average)
+        return estimator.weight_posterior(state, k, average, components=False)
+
+    return weights

@@ -182,3 +182,27 @@ def test_one_default_everywhere():
         assert issubclass(cls, TaskPosterior)
         for name in ("predict", "weight_posterior", "final_pose"):
             assert getattr(cls, name) is getattr(TaskPosterior, name), (cls, name)
+
+
+def test_an_estimator_without_the_components_argument_still_gives_a_final_pose(library, toy_data):
+    """A user's estimator written before ``weight_posterior`` took ``components`` keeps
+    working: the belief asks it for the full posterior."""
+    from phasefilter.inference import GridBank
+    from phasefilter.inference.belief import Belief
+
+    class Older(GridBank):
+        def weight_posterior(self, state, k, average=True):
+            assert isinstance(average, bool)
+            return GridBank.weight_posterior(self, state, k, average)
+
+    models = tuple(library[n] for n in library.names)
+    t, y = _stream(toy_data)
+    beliefs = []
+    for est in (Older(models), GridBank(models)):
+        state = est.init()
+        for tj, yj in zip(t, y, strict=True):
+            state = est.update(state, tj, yj)
+        beliefs.append(Belief.from_state(est, state, library.names, np.zeros(len(models)), 9))
+    old, new = (b.final_pose(full_cov=True) for b in beliefs)
+    np.testing.assert_allclose(old.mean, new.mean, atol=1e-10)
+    np.testing.assert_allclose(old.cov, new.cov, atol=1e-10 * np.abs(new.cov).max())
