@@ -404,8 +404,7 @@ class InteractionProMP:
             group_w = np.bincount(index, weights=w, minlength=len(covs_h))
             mean = w @ means
             dev = means - mean
-            _, cov = self._full_moments(mean[: means_h.shape[1]], np.tensordot(group_w, covs_h, 1))
-            cov = cov + (dev.T * w) @ dev
+            cov = self._full_covs(np.tensordot(group_w, covs_h, 1)[None])[0] + (dev.T * w) @ dev
             return WeightPosterior(mean, 0.5 * (cov + cov.T), phase_map, n_observed)
         return WeightPosterior.mixture(
             phase_map, means, self._full_covs(np.asarray(covs_h)), cov_index, n_observed
