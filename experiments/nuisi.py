@@ -78,7 +78,9 @@ class Variant:
     onset: bool = False  # time from the detected onset (phasefilter.model.onset), train and test
     #: with ``onset``: the test stream keeps its own clock (the filter's latent onset finds it)
     raw_test: bool = False
-    online: bool = False  # the grid as an OnlineFilter (sample by sample) instead of recognize
+    #: the grid as an OnlineFilter (sample by sample) instead of recognize (the Kalman filter
+    #: and the mixture always run online)
+    online: bool = False
 
 
 FIRST_ROUND = {"obs_noise": 0.0, "noise_time": 0.0}
@@ -90,6 +92,7 @@ VARIANTS = (
     Variant("defaults: grid averaged over alpha", average=True),
     Variant("defaults: Kalman", method="kalman"),
     Variant("Kalman, tempered timing (temper=True)", method="kalman", options={"temper": True}),
+    Variant("defaults: mixture (online)", method="mixture"),
     Variant("defaults + detected onset: grid averaged", average=True, onset=True),
     Variant("defaults + detected onset: Kalman", method="kalman", onset=True),
     Variant(
@@ -99,6 +102,12 @@ VARIANTS = (
         raw_test=True,
         online=True,
         options={"onset_step": 0.1},
+    ),
+    Variant(
+        "trained from the detected onset, raw test clock, latent onset: mixture",
+        method="mixture",
+        onset=True,
+        raw_test=True,
     ),
     Variant("aligned: grid averaged over alpha", {"phase": "aligned"}, average=True),
     Variant("aligned: Kalman", {"phase": "aligned"}, "kalman"),

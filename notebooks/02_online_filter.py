@@ -4,7 +4,9 @@
 # A robot's control loop receives one motion-capture sample at a time. `OnlineFilter`
 # takes each sample in well under a couple of milliseconds and returns a frozen `Belief`:
 # which task, how sure, how fast and how far along. Here we stream a trial whose speed
-# changes within the movement through both methods and compare them.
+# changes within the movement through every registered estimator and compare them: the
+# default `"mixture"` (a Gaussian sum over speed and onset hypotheses), the paper's grid of
+# alpha hypotheses and the joint Kalman filter, which the mixture contains as limits.
 
 # %%
 import matplotlib.pyplot as plt
@@ -38,7 +40,7 @@ for method, online in filters.items():
 # %% [markdown]
 # ## Phase over time against the truth
 # The grid method assumes one constant speed per movement; the Kalman filter's phase rate
-# follows the change.
+# follows the change, and so do the mixture's components with a drifting rate.
 
 # %%
 fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)

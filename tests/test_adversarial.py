@@ -403,7 +403,7 @@ def test_milliseconds_at_the_command_line_warn(files, capsys, toy_data):
 
 def test_a_person_faster_than_the_grid_warns_once_with_a_nonzero_std(library, toy_data):
     trial = toy_data["plate_handover"][0]
-    online = pf.OnlineFilter(library)
+    online = pf.OnlineFilter(library, "grid")
     # 1.3x faster than the grid's last point, every sample (at 1.5x and every 2nd sample
     # the movement takes 0.6 s and the gate keeps half of it out)
     grids = pf.inference.alpha_grid.alpha_grids([library[n] for n in library.names])

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from phasefilter._validation import check_scalar
+from phasefilter.inference.protocol import DEFAULT_METHOD
 from phasefilter.model.library import TaskLibrary
 from phasefilter.sim.observe import MOCAP_NOISE
 
@@ -23,7 +24,7 @@ def _pyplot() -> Any:
 
 
 def run_sim_demo(
-    out: str | Path = "demo-output", seed: int = 0, method: str = "grid"
+    out: str | Path = "demo-output", seed: int = 0, method: str = DEFAULT_METHOD
 ) -> list[dict]:
     """The collaborative assembly in simulation, one unseen trial of each task.
 

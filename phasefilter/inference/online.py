@@ -138,13 +138,16 @@ class OnlineFilter:
     library : TaskLibrary
         Task models; they must share one basis (fit them with the same ``n_basis``).
     method : str
-        A registered estimator (:func:`phasefilter.inference.estimator_names`):
+        A registered estimator (:func:`phasefilter.inference.estimator_names`; default
+        :data:`phasefilter.inference.DEFAULT_METHOD`, ``"mixture"``). ``"mixture"``: a
+        Gaussian sum per task over speed hypotheses, a latent onset and two motion models
+        (constant speed, a drifting rate), each component the Kalman filter's Gaussian.
         ``"grid"``: the paper's alpha grid, one Gaussian per (task, alpha) updated per
-        sample; after every sample it equals the batch :meth:`TaskLibrary.recognize` on all
-        samples so far. ``"kalman"``: the joint phase-and-weights EKF per task, which
-        follows speed changes within a movement and an uncertain onset.
+        sample; with ``onset_step=0`` it equals the batch :meth:`TaskLibrary.recognize` on
+        all samples so far. ``"kalman"``: the joint phase-and-weights EKF per task, which
+        follows speed changes within a movement.
     n_alpha : int, optional
-        Grid size per task (grid method; default 35).
+        Alpha nodes per task (grid default 35, mixture 9).
     record : bool
         Keep every sample and belief; :meth:`history` returns them as arrays.
     obs_noise : float or array_like, shape (n_human,), optional
@@ -155,8 +158,9 @@ class OnlineFilter:
         so a crash leaves the stream on disk.
     **options
         The estimator's own settings: grid ``widen``, ``rule`` ("plugin" or "marginal");
-        kalman ``onset_std``, ``rate_noise``, ``rate_std``
-        (:class:`phasefilter.inference.GridBank`, :class:`phasefilter.inference.KalmanBank`).
+        kalman ``onset_std``, ``rate_noise``, ``rate_std``; mixture ``onset_step``,
+        ``temper``, ``steady`` (:class:`phasefilter.inference.GridBank`,
+        :class:`phasefilter.inference.KalmanBank`, :class:`phasefilter.inference.MixtureBank`).
         An option the estimator does not take is a ``TypeError``.
     """
 

@@ -116,7 +116,7 @@ class Estimator(Protocol):
 _REGISTRY: dict[str, Any] = {}
 
 #: The estimator of every entry point that takes a ``method`` (OnlineFilter, filter_session).
-DEFAULT_METHOD = "grid"
+DEFAULT_METHOD = "mixture"
 
 
 def register(cls: type) -> type:

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from phasefilter._validation import check_choice, check_int, check_scalar
 from phasefilter.baselines.time_aligned import TimeAlignedProMP
-from phasefilter.inference import estimator_names
+from phasefilter.inference import DEFAULT_METHOD, estimator_names
 from phasefilter.inference.online import OnlineFilter
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.library import TaskLibrary
@@ -40,7 +40,8 @@ class LoopConfig:
     Attributes
     ----------
     method : str
-        Online estimator of the phase policy (a registered name: "grid", "kalman").
+        Online estimator of the phase policy (a registered name: "grid", "kalman",
+        "mixture"; default :data:`phasefilter.inference.DEFAULT_METHOD`).
     p_threshold : float
         Start moving once the most probable task has at least this probability ...
     phase_rel_std_threshold : float
@@ -68,7 +69,7 @@ class LoopConfig:
         Width and height of rendered frames (pixels).
     """
 
-    method: str = "grid"
+    method: str = DEFAULT_METHOD
     p_threshold: float = 0.9
     phase_rel_std_threshold: float = 0.1
     min_samples: int = 5

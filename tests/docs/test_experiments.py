@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from experiments.harness.coverage import CASES
-from phasefilter.inference import estimator_names
+from phasefilter.inference import DEFAULT_METHOD, estimator_names
 
 pytestmark = pytest.mark.slow
 
@@ -207,7 +207,7 @@ def test_bench_serve_quick_loses_nothing_and_reports_the_latency_target():
     pytest.importorskip("pylsl")
     text = load("bench_serve").main(["--quick"])
     (row,) = table_rows(text)
-    assert row[0] == "grid" and int(row[1]) > 300
+    assert row[0] == DEFAULT_METHOD and int(row[1]) > 300
     assert int(row[3]) == 0 and int(row[1]) == int(row[2])  # every sample answered
     assert 0 < float(row[4]) <= float(row[5]) and row[7] in ("met", "missed")
 

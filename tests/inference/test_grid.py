@@ -387,7 +387,7 @@ def test_the_latent_grids_prediction_map_stays_small_and_faithful(library):
 
     task = "screw_handover"
     t, y, _, trial = _rest_then_trial(task, 0.6, seed=4, step=2)
-    online = pf.OnlineFilter(library)
+    online = pf.OnlineFilter(library, "grid")
     for tj, yj in zip(t[t < 1.6], y[t < 1.6], strict=True):
         online.update(tj, yj)
     est, state, k = online.estimator, online.state, library.names.index(task)

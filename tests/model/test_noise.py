@@ -112,7 +112,7 @@ def test_sensor_noise_per_call_equals_a_library_with_that_noise(library, toy_dat
     b = renoised.recognize(t, y)
     np.testing.assert_allclose(a.log_probabilities, b.log_probabilities)
     assert not np.allclose(a.log_probabilities, library.recognize(t, y).log_probabilities)
-    online = pf.OnlineFilter(library, obs_noise=0.02, onset_step=0.0)  # the batch's clock
+    online = pf.OnlineFilter(library, "grid", obs_noise=0.02, onset_step=0.0)  # batch clock
     for tj, yj in zip(t, y, strict=True):
         belief = online.update(tj, yj)
     np.testing.assert_allclose(
