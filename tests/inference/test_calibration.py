@@ -4,20 +4,22 @@ The +-2 std coverage should lie in [0.90, 0.99]. The library's correlation times
 so that the demonstrations' own held-out timing is inside +-2 stds 95 % of the time
 (:mod:`phasefilter.model.correlation`). With them the mixture is honest on every case:
 constant speed, warped, late onset, streaming and people 1.25-1.6x slower or faster than
-every demonstration (0.933-0.978 here). The grid at constant speed reaches 0.922 and on late
-onsets just 0.900 (0.889 with its onset slots pruned at 15 nats instead of 10; on the
-calibration experiment's 90 trials still 0.889); its model has one speed per movement, so it
-is not honest on warped and streaming trials (0.500 / 0.600), nor, just, on people beyond
-the demos (0.889): strict xfails, since it is the default estimator. The Kalman filter,
-which does not temper by default, is a strict xfail on late onsets (0.878), streaming
-(0.833) and beyond the demos (0.700). The xfails are strict so that a fix shows up here, and
-a separate floor catches regressions (before the estimator seam: 0.42 and 0.71).
+every demonstration (0.922-0.989 here, on 30 trials per case). The grid at constant speed
+reaches 0.922 and on late onsets just 0.900 (0.889 with its onset slots pruned at 15 nats
+instead of 10; on the calibration experiment's 90 trials still 0.889); its model has one
+speed per movement, so it is not honest on warped and streaming trials (0.500 / 0.600),
+nor, just, on people beyond the demos (0.889): strict xfails. The Kalman filter, which does
+not temper by default, is a strict xfail on late onsets (0.878), streaming (0.833) and
+beyond the demos (0.700). The xfails are strict so that a fix shows up here, and a separate
+floor catches regressions (before the estimator seam: 0.42 and 0.71). The default estimator
+(the mixture, since it is honest everywhere; the grid before) must be honest on every case.
 """
 
 import numpy as np
 import pytest
 
 from experiments.harness.coverage import measure_coverage
+from phasefilter.inference import DEFAULT_METHOD
 
 HONEST = (0.90, 0.99)
 CASES = [
@@ -58,6 +60,14 @@ def test_phase_coverage_is_honest(coverage, method, case):
     result = coverage(method, case)
     print(f"{method} {case}: coverage {result.phase_coverage:.3f}, NEES {result.phase_nees:.2f}")
     assert HONEST[0] <= result.phase_coverage <= HONEST[1]
+
+
+@pytest.mark.parametrize("case", ["constant", "warped", "onset", "streaming", "beyond"])
+def test_the_default_estimator_is_honest_on_every_case(coverage, case):
+    """A user who passes no method gets honest stds on every kind of stream."""
+    result = coverage(DEFAULT_METHOD, case)
+    assert HONEST[0] <= result.phase_coverage <= HONEST[1]
+    assert np.isfinite(result.phase_nees) and result.phase_nees < 3.0
 
 
 @pytest.mark.parametrize(
