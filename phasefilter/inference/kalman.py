@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 from phasefilter import _repr
 from phasefilter._kernels import structured_rows, structured_update, warm_up
 from phasefilter._linalg import mixture_robot_mean
+from phasefilter._timing_kernels import MAP_ORDER, timing_robot_mean, warm_up_timing
 from phasefilter._validation import check_bool, check_choice, check_scalar
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
@@ -325,7 +326,8 @@ class KalmanBank:
         self.temper = check_bool(temper, "temper")
         #: Each task's residual correlation time (its model's ``noise_time``, s).
         self.noise_time = np.array([m.noise_time for m in self.models])
-        warm_up()  # load the compiled kernel now, not on the first sample
+        warm_up()  # load the compiled kernels now, not on the first sample or command
+        warm_up_timing()
         self.basis = self.models[0].basis
         self.onset_std = check_scalar(onset_std, "onset_std", minimum=0.0)
         if isinstance(rate_noise, str):
@@ -481,6 +483,9 @@ class KalmanBank:
         mean, cov = state.mean[k], state.cov[k]
         # the robot weights conditioned on the timing nodes directly
         mean_r, cross_r = model.robot_given_human_and_cross(mean[2:], cov[:2, 2:])
+        if average:  # one compiled pass over the 5 x 5 nodes of PhaseMap.from_gaussian
+            timing = mean[None, :2], cov[None, :2, :2], mean_r[None], cross_r[None]
+            return timing_robot_mean(np.ones(1), *timing, state.t, t, self.basis, MAP_ORDER)
         pm, means_r, _ = gaussian_components(
             state.t, mean[:2], cov[:2, :2], mean_r, None, cross_r, self.duration[k], average
         )

@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 
 from phasefilter._kernels import structured_update, warm_up
 from phasefilter._linalg import mixture_robot_mean
+from phasefilter._timing_kernels import MAP_ORDER, timing_robot_mean, warm_up_timing
 from phasefilter._validation import check_bool, check_choice, check_int, check_scalar
 from phasefilter.inference.alpha_grid import DEFAULT_REACH, DEFAULT_WIDEN, alpha_grids
 from phasefilter.inference.kalman import (
@@ -214,6 +215,7 @@ class MixtureBank:
         self.models = tuple(models)
         self.temper = check_bool(temper, "temper")
         warm_up()
+        warm_up_timing()
         self.basis = self.models[0].basis
         self.gate = check_gate(gate)
         self.prune = np.inf if prune == np.inf else check_scalar(prune, "prune", minimum=0.0)
@@ -490,8 +492,20 @@ class MixtureBank:
     def robot_mean(
         self, state: MixtureState, k: int, t: FloatArray, average: bool = True
     ) -> FloatArray:
-        """Robot mean trajectory without forming covariances, shape (n_t, n_robot)."""
+        """Robot mean trajectory without forming covariances, shape (n_t, n_robot).
+
+        Over the timing belief in one compiled pass (:func:`timing_robot_mean`; the same
+        nodes as :meth:`_components`).
+        """
         model = self.models[k]
+        if average:
+            idx, w = self._members(state, k, PREDICTION_FLOOR)
+            mean_r, cross_r = model.robot_given_human_and_cross(
+                state.mean[idx, 2:], state.cov[idx, :2, 2:]
+            )
+            order = PREDICTION_ORDER if idx.size > 1 else MAP_ORDER
+            timing = state.mean[idx, :2], state.cov[idx, :2, :2]
+            return timing_robot_mean(w, *timing, mean_r, cross_r, state.t, t, self.basis, order)
         pm, means_r, _, _ = self._components(state, k, average, robot=True)
         blocks = means_r.reshape(-1, model.n_robot, model.n_basis)
         return mixture_robot_mean(pm.weights, self.basis, pm.component_phases(t), blocks)

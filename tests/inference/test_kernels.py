@@ -133,3 +133,38 @@ def test_the_compiled_bases_leave_unevenly_spaced_centres_to_the_softmax():
     centres = np.array([0.0, 0.1, 0.15, 0.5, 0.9, 1.0])
     ours = _kernels.normalised_gaussians(z, centres, 0.01)
     np.testing.assert_allclose(ours, _kernels.reference_basis(z, centres, 0.01), rtol=1e-12)
+
+
+@pytest.mark.parametrize("outside", ["clamp", "extend"])
+@pytest.mark.parametrize("order", [3, 5])
+def test_the_compiled_timing_robot_mean_equals_the_numpy_form(outside, order):
+    """One pass over components, nodes and times (a robot command) against the numpy
+    composition (Gauss-Hermite nodes, conditioned means, bases, one product), including a
+    diagonal timing covariance (its own eigenvector branch), a rank-one one (a known phase:
+    the pseudo-inverse's other branch) and phases beyond both ends."""
+    from phasefilter._timing_kernels import (
+        COMPILED_STEPS,
+        _compiled,
+        reference_timing_robot_mean,
+        timing_robot_mean,
+    )
+
+    assert _compiled() is not None
+    rng = np.random.default_rng(order + (outside == "clamp"))
+    C, N, R = 6, 8, 3
+    basis = pf.GaussianBasis(N, outside=outside)
+    A = rng.normal(size=(C, 2, 2)) * [0.05, 0.2]
+    cov = A @ np.swapaxes(A, 1, 2) + 1e-6 * np.eye(2)
+    cov[1] = np.diag([0.002, 0.03])  # diagonal
+    cov[2] = np.outer([0.0, 1.0], [0.0, 1.0]) * 0.04  # known phase, uncertain rate
+    mean = np.column_stack([rng.uniform(-0.2, 1.1, C), rng.normal(-1.0, 0.3, C)])
+    mean_r = rng.normal(size=(C, R * N))
+    cross_r = rng.normal(size=(C, 2, R * N)) * 0.01
+    weights = rng.random(C)
+    weights /= weights.sum()
+    for n_t in (1, 3, COMPILED_STEPS, COMPILED_STEPS + 1):
+        t = np.sort(rng.uniform(0.0, 6.0, n_t))
+        args = (weights, mean, cov, mean_r, cross_r, 1.5, t, basis, order)
+        got, want = timing_robot_mean(*args), reference_timing_robot_mean(*args)
+        assert got.shape == (n_t, R)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
