@@ -440,7 +440,7 @@ def main(argv: list[str] | None = None) -> str:
         "same joints at frames k+5..k+9 given frames 0..k+4, every k. Error: squared 3-D error "
         "summed over the axes, mean over the 5 frames and 3 joints, in cm^2 (mean ± std over "
         "the windows); recognised: share of windows whose most probable task is right. Online "
-        "filter (grid, the default, and Kalman), library defaults.\n\n"
+        "filter, every registered estimator, library defaults.\n\n"
         + markdown_table(header + ["prior @ true timing [cm^2]"], auth_rows)
     )
     fits = ", ".join(f"{role[:6]} {key}: {s:.1f} s" for (role, key), s in fit_times.items())
