@@ -421,7 +421,8 @@ class MixtureBank:
         nodes = gauss_hermite_points(state.mean[idx, :2], state.cov[idx, :2, :2]).reshape(-1, 2)
         rates = np.exp(nodes[:, 1])
         weights = (w[:, None] * _GH_W[None, :]).ravel()
-        return PhaseMap(nodes[:, 0] - rates * state.t, rates, weights, duration)
+        # of the (finite) state's own nodes: not validated again (a belief builds one per task)
+        return unchecked_map(nodes[:, 0] - rates * state.t, rates, weights, float(duration))
 
     def _components(
         self,
