@@ -11,8 +11,8 @@ and the robot mean at time ``t`` is ``sum_c pi_c sum_n omega_n psi(z_n(t)) w_R |
 conditioned means, the bases of every node and time, one product), most of a robot command's
 cost at every control step; :func:`timing_robot_mean` does it in one pass over components,
 nodes and times with no temporaries beyond one basis row. The numpy composition
-(:func:`reference_timing_robot_mean`) is the reference the tests hold it to, and what runs
-without numba or with ``PHASEFILTER_KERNELS=numpy``.
+(``compiled=False``) is the reference the tests hold it to, and what runs without numba or
+with ``PHASEFILTER_KERNELS=numpy``.
 """
 
 from __future__ import annotations
@@ -46,29 +46,6 @@ MAP_ORDER = 5
 COMPILED_STEPS = 16
 
 
-def reference_timing_robot_mean(
-    weights: FloatArray,
-    timing_mean: FloatArray,
-    timing_cov: FloatArray,
-    mean_r: FloatArray,
-    cross_r: FloatArray,
-    t_ref: float,
-    t: FloatArray,
-    basis: GaussianBasis,
-    order: int,
-) -> FloatArray:
-    """The numpy form of :func:`timing_robot_mean` (same arguments and result)."""
-    nodes = gauss_hermite_points(timing_mean, timing_cov, order)  # (C, n, 2)
-    means, _ = condition_on_nodes(mean_r, None, timing_mean, timing_cov, cross_r, nodes)
-    rates = np.exp(nodes[..., 1])
-    offsets = nodes[..., 0] - rates * t_ref
-    phases = offsets.reshape(-1)[:, None] + rates.reshape(-1)[:, None] * t[None, :]
-    w = (weights[:, None] * _rule(order)[1][None, :]).reshape(-1)
-    n_robot = mean_r.shape[-1] // basis.n_basis
-    blocks = means.reshape(-1, n_robot, basis.n_basis)
-    return mixture_robot_mean(w, basis, phases, blocks)
-
-
 def timing_robot_mean(
     weights: FloatArray,
     timing_mean: FloatArray,
@@ -79,6 +56,7 @@ def timing_robot_mean(
     t: FloatArray,
     basis: GaussianBasis,
     order: int,
+    compiled: bool | None = None,
 ) -> FloatArray:
     """Robot mean over C Gaussian timings, shape (n_t, n_robot).
 
@@ -103,14 +81,27 @@ def timing_robot_mean(
     basis : GaussianBasis
     order : int
         Gauss-Hermite nodes per timing axis.
+    compiled : bool, optional
+        Force the compiled pass (True; numba must be there) or the numpy form (False);
+        default: by the horizon, as above.
     """
-    kernel = _compiled()
-    if kernel is None or t.shape[0] > COMPILED_STEPS:
-        return reference_timing_robot_mean(
-            weights, timing_mean, timing_cov, mean_r, cross_r, t_ref, t, basis, order
-        )
     grid, grid_w = _rule(order)
-    out = np.zeros((t.shape[0], mean_r.shape[-1] // basis.n_basis))
+    kernel = None if compiled is False else _compiled()
+    if compiled is None and t.shape[0] > COMPILED_STEPS:
+        kernel = None
+    elif compiled and kernel is None:
+        raise RuntimeError("the compiled timing kernel needs numba (PHASEFILTER_KERNELS=numba)")
+    n_robot = mean_r.shape[-1] // basis.n_basis
+    if kernel is None:  # the numpy form: nodes, conditioned means, bases, one product
+        nodes = gauss_hermite_points(timing_mean, timing_cov, order)  # (C, n, 2)
+        means, _ = condition_on_nodes(mean_r, None, timing_mean, timing_cov, cross_r, nodes)
+        rates = np.exp(nodes[..., 1])
+        offsets = nodes[..., 0] - rates * t_ref
+        phases = offsets.reshape(-1)[:, None] + rates.reshape(-1)[:, None] * t[None, :]
+        w = (weights[:, None] * grid_w[None, :]).reshape(-1)
+        blocks = means.reshape(-1, n_robot, basis.n_basis)
+        return mixture_robot_mean(w, basis, phases, blocks)
+    out = np.zeros((t.shape[0], n_robot))
     kernel(
         writable(weights),
         writable(timing_mean),

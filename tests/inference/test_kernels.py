@@ -142,12 +142,7 @@ def test_the_compiled_timing_robot_mean_equals_the_numpy_form(outside, order):
     composition (Gauss-Hermite nodes, conditioned means, bases, one product), including a
     diagonal timing covariance (its own eigenvector branch), a rank-one one (a known phase:
     the pseudo-inverse's other branch) and phases beyond both ends."""
-    from phasefilter._timing_kernels import (
-        COMPILED_STEPS,
-        _compiled,
-        reference_timing_robot_mean,
-        timing_robot_mean,
-    )
+    from phasefilter._timing_kernels import COMPILED_STEPS, _compiled, timing_robot_mean
 
     assert _compiled() is not None
     rng = np.random.default_rng(order + (outside == "clamp"))
@@ -165,6 +160,7 @@ def test_the_compiled_timing_robot_mean_equals_the_numpy_form(outside, order):
     for n_t in (1, 3, COMPILED_STEPS, COMPILED_STEPS + 1):
         t = np.sort(rng.uniform(0.0, 6.0, n_t))
         args = (weights, mean, cov, mean_r, cross_r, 1.5, t, basis, order)
-        got, want = timing_robot_mean(*args), reference_timing_robot_mean(*args)
-        assert got.shape == (n_t, R)
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+        want = timing_robot_mean(*args, compiled=False)
+        for got in (timing_robot_mean(*args, compiled=True), timing_robot_mean(*args)):
+            assert got.shape == (n_t, R)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
