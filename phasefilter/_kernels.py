@@ -103,43 +103,12 @@ def reference_basis(z: FloatArray, centres: FloatArray, width: float) -> FloatAr
 
 @functools.cache
 def _compiled_basis() -> Any:
-    """The numba form of :func:`normalised_gaussians`, or None."""
-    numba = _numba()
-    if numba is None:
+    """The numba form of :func:`normalised_gaussians` (:mod:`phasefilter._basis_jit`), or None."""
+    if _numba() is None:
         return None
+    from phasefilter import _basis_jit
 
-    @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-    def kernel(z, centres, step, width, out):
-        # Equally spaced centres: from the nearest centre j*, the ratio of neighbouring
-        # bases changes by the constant factor exp(-step^2 / h), so a row takes two exps
-        # (one per side of j*) instead of N; every value is <= the one at j* (= 1).
-        N = centres.shape[0]
-        shrink = np.exp(-(step * step) / width)
-        for i in range(z.shape[0]):
-            # the nearest centre, clamped before the cast (a far phase must not overflow it)
-            nearest = min(max((z[i] - centres[0]) / step + 0.5, 0.0), N - 0.5)
-            j0 = min(int(np.floor(nearest)), N - 1)
-            d = z[i] - centres[j0]
-            out[i, j0] = 1.0
-            total = 1.0
-            value, ratio = 1.0, np.exp((d * step - 0.5 * step * step) / width)
-            for j in range(j0 + 1, N):
-                value *= ratio
-                ratio *= shrink
-                out[i, j] = value
-                total += value
-            value, ratio = 1.0, np.exp(-(d * step + 0.5 * step * step) / width)
-            for j in range(j0 - 1, -1, -1):
-                value *= ratio
-                ratio *= shrink
-                out[i, j] = value
-                total += value
-            scale = 1.0 / total
-            for j in range(N):
-                out[i, j] *= scale
-        return out
-
-    return kernel
+    return _basis_jit.normalised_gaussians
 
 
 def normalised_gaussians(

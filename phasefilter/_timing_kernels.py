@@ -136,117 +136,12 @@ def _centres(basis: GaussianBasis) -> FloatArray:
 
 @functools.cache
 def _compiled() -> Any:
-    """The numba kernel, or None when numba is missing or switched off."""
-    numba = _numba()
-    if numba is None:
+    """The numba kernel (:func:`phasefilter._basis_jit.timing_robot_mean`), or None."""
+    if _numba() is None:
         return None
+    from phasefilter import _basis_jit
 
-    @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-    def kernel(
-        weights,
-        timing_mean,
-        timing_cov,
-        mean_r,
-        cross_r,
-        t_ref,
-        t,
-        grid,
-        grid_w,
-        centres,
-        step,
-        width,
-        clamp,
-        rcond,
-        out,
-    ):
-        C, n_w = mean_r.shape
-        N = centres.shape[0]
-        R = n_w // N
-        shrink = np.exp(-(step * step) / width)
-        psi = np.empty(N)
-        acc = np.empty(R)
-        gain = np.empty((2, n_w))
-        cond = np.empty(n_w)
-        for c in range(C):
-            a = timing_cov[c, 0, 0]
-            b = 0.5 * (timing_cov[c, 0, 1] + timing_cov[c, 1, 0])
-            d = timing_cov[c, 1, 1]
-            # eigendecomposition of the symmetric 2 x 2 (the nodes' square-root factor);
-            # the tensor rule is symmetric, so eigenvector signs and order do not matter
-            if b == 0.0:
-                l0, l1 = a, d
-                v00, v10, v01, v11 = 1.0, 0.0, 0.0, 1.0
-            else:
-                mid, half = 0.5 * (a + d), 0.5 * (a - d)
-                rad = np.sqrt(half * half + b * b)
-                l0, l1 = mid - rad, mid + rad
-                if a >= d:  # the larger eigenvalue's vector, from its better-conditioned row
-                    x, y = l1 - d, b
-                else:
-                    x, y = b, l1 - a
-                norm = np.sqrt(x * x + y * y)
-                v01, v11 = x / norm, y / norm
-                v00, v10 = -v11, v01
-            f0, f1 = np.sqrt(max(l0, 0.0)), np.sqrt(max(l1, 0.0))
-            # the pseudo-inverse (as phase_map.pinv_symmetric) and the gain's transpose
-            trace, det = a + d, a * d - b * b
-            if det > rcond * trace * trace:
-                p00, p01, p11 = d / det, -b / det, a / det
-            elif trace > 0.0:
-                p00, p01, p11 = a / trace**2, b / trace**2, d / trace**2
-            else:
-                p00, p01, p11 = 0.0, 0.0, 0.0
-            for j in range(n_w):
-                x0, x1 = cross_r[c, 0, j], cross_r[c, 1, j]
-                gain[0, j] = p00 * x0 + p01 * x1
-                gain[1, j] = p01 * x0 + p11 * x1
-            for n in range(grid.shape[0]):
-                g0, g1 = grid[n, 0], grid[n, 1]
-                dz = g0 * v00 * f0 + g1 * v01 * f1
-                dr = g0 * v10 * f0 + g1 * v11 * f1
-                # the conditioned robot weights, basis-major (cond[j * R + r]) for the sums
-                for r in range(R):
-                    for j in range(N):
-                        src = r * N + j
-                        cond[j * R + r] = mean_r[c, src] + dz * gain[0, src] + dr * gain[1, src]
-                rate = np.exp(timing_mean[c, 1] + dr)
-                offset = (timing_mean[c, 0] + dz) - rate * t_ref
-                mass = weights[c] * grid_w[n]
-                for i in range(t.shape[0]):
-                    z = offset + rate * t[i]
-                    if clamp:
-                        z = min(max(z, 0.0), 1.0)
-                    # normalised bases from the nearest centre out (as _kernels' basis)
-                    nearest = min(max((z - centres[0]) / step + 0.5, 0.0), N - 0.5)
-                    j0 = min(int(np.floor(nearest)), N - 1)
-                    e = z - centres[j0]
-                    psi[j0] = 1.0
-                    total = 1.0
-                    value, ratio = 1.0, np.exp((e * step - 0.5 * step * step) / width)
-                    for j in range(j0 + 1, N):
-                        value *= ratio
-                        ratio *= shrink
-                        psi[j] = value
-                        total += value
-                    value, ratio = 1.0, np.exp(-(e * step + 0.5 * step * step) / width)
-                    for j in range(j0 - 1, -1, -1):
-                        value *= ratio
-                        ratio *= shrink
-                        psi[j] = value
-                        total += value
-                    # R independent sums (one long dependent chain would be latency-bound)
-                    acc[:] = 0.0
-                    for j in range(N):
-                        p = psi[j]
-                        row = j * R
-                        for r in range(R):
-                            acc[r] += p * cond[row + r]
-                    scale = mass / total
-                    for r in range(R):
-                        out[i, r] += scale * acc[r]
-        return True
-
-    return kernel
+    return _basis_jit.timing_robot_mean
 
 
 def warm_up_timing() -> None:
