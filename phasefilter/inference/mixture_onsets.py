@@ -240,6 +240,8 @@ def slot_cap(
         The components kept so far; slots beyond the cap are cleared from it.
     """
     started = keep & np.isfinite(onset)
+    if np.unique(onset[started]).size <= MAX_SLOTS:  # no task can hold more (most samples)
+        return
     for k in np.unique(task[started]):
         rows = np.flatnonzero(started & (task == k))
         onsets, inverse = np.unique(onset[rows], return_inverse=True)
