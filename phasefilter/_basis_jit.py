@@ -11,12 +11,12 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-def basis_row(z, centres, step, width, shrink, out):
+def basis_row(z, centres, step, width, shrink, root, out):
     """The unnormalised bases of one phase into ``out`` (N,); returns their sum.
 
     Equally spaced centres: from the nearest centre j*, the ratio of neighbouring bases
-    changes by the constant factor ``shrink = exp(-step^2 / h)``, so a row takes two exps
-    (one per side of j*) instead of N; every value is <= the one at j* (= 1).
+    changes by the constant factor ``shrink = exp(-step^2 / h)``, so a row takes one exp
+    instead of N (``root = sqrt(shrink)``); every value is <= the one at j* (= 1).
     """
     N = centres.shape[0]
     # the nearest centre, clamped before the cast (a far phase must not overflow it)
@@ -25,13 +25,22 @@ def basis_row(z, centres, step, width, shrink, out):
     d = z - centres[j0]
     out[j0] = 1.0
     total = 1.0
-    value, ratio = 1.0, np.exp((d * step - 0.5 * step * step) / width)
+    # the first ratios to the right and left: exp((+-d step - step^2 / 2) / h), their
+    # product is shrink, so one exp gives both (bases so narrow that exp(step^2 / 2h)
+    # overflows, or a phase far outside the centres, take two)
+    right = np.exp(d * step / width) * root
+    if root > 1e-150 and 1e-150 < right < 1e150:
+        left = shrink / right
+    else:
+        right = np.exp((d * step - 0.5 * step * step) / width)
+        left = np.exp(-(d * step + 0.5 * step * step) / width)
+    value, ratio = 1.0, right
     for j in range(j0 + 1, N):
         value *= ratio
         ratio *= shrink
         out[j] = value
         total += value
-    value, ratio = 1.0, np.exp(-(d * step + 0.5 * step * step) / width)
+    value, ratio = 1.0, left
     for j in range(j0 - 1, -1, -1):
         value *= ratio
         ratio *= shrink
@@ -44,9 +53,10 @@ def basis_row(z, centres, step, width, shrink, out):
 def normalised_gaussians(z, centres, step, width, out):
     """See :func:`phasefilter._kernels.normalised_gaussians`; ``out`` (n, N) is filled."""
     shrink = np.exp(-(step * step) / width)
+    root = np.exp(-0.5 * (step * step) / width)
     for i in range(z.shape[0]):
         row = out[i]
-        scale = 1.0 / basis_row(z[i], centres, step, width, shrink, row)
+        scale = 1.0 / basis_row(z[i], centres, step, width, shrink, root, row)
         for j in range(row.shape[0]):
             row[j] *= scale
     return out
@@ -68,6 +78,7 @@ def timing_robot_mean(
     width,
     clamp,
     rcond,
+    blocked_steps,
     out,
 ):
     """See :func:`phasefilter._timing_kernels.timing_robot_mean`."""
@@ -75,10 +86,18 @@ def timing_robot_mean(
     N = centres.shape[0]
     R = n_w // N
     shrink = np.exp(-(step * step) / width)
+    root = np.exp(-0.5 * (step * step) / width)
+    n_nodes, n_t = grid.shape[0], t.shape[0]
     psi = np.empty(N)
     acc = np.empty(R)
     gain = np.empty((2, n_w))
-    cond = np.empty(n_w)
+    cond = np.empty((N, R))
+    # long horizons: per component the bases of all its nodes and times, (n_t, n_nodes N),
+    # and one BLAS product with the conditioned weights, (n_nodes N, R); a command's few
+    # steps keep the fused sums (a product's call costs more than they do)
+    blocked = n_t > blocked_steps
+    psi_all = np.empty((n_t if blocked else 0, n_nodes * N))
+    cond_all = np.empty((n_nodes * N if blocked else 0, R))
     for c in range(C):
         a = timing_cov[c, 0, 0]
         b = 0.5 * (timing_cov[c, 0, 1] + timing_cov[c, 1, 0])
@@ -112,31 +131,39 @@ def timing_robot_mean(
             x0, x1 = cross_r[c, 0, j], cross_r[c, 1, j]
             gain[0, j] = p00 * x0 + p01 * x1
             gain[1, j] = p01 * x0 + p11 * x1
-        for n in range(grid.shape[0]):
+        for n in range(n_nodes):
             g0, g1 = grid[n, 0], grid[n, 1]
             dz = g0 * v00 * f0 + g1 * v01 * f1
             dr = g0 * v10 * f0 + g1 * v11 * f1
-            # the conditioned robot weights, basis-major (cond[j * R + r]) for the sums
+            # the conditioned robot weights, basis-major (block[j, r]) for the sums
+            block = cond_all[n * N : (n + 1) * N] if blocked else cond
             for r in range(R):
                 for j in range(N):
                     src = r * N + j
-                    cond[j * R + r] = mean_r[c, src] + dz * gain[0, src] + dr * gain[1, src]
+                    block[j, r] = mean_r[c, src] + dz * gain[0, src] + dr * gain[1, src]
             rate = np.exp(timing_mean[c, 1] + dr)
             offset = (timing_mean[c, 0] + dz) - rate * t_ref
             mass = weights[c] * grid_w[n]
-            for i in range(t.shape[0]):
+            for i in range(n_t):
                 z = offset + rate * t[i]
                 if clamp:
                     z = min(max(z, 0.0), 1.0)
-                total = basis_row(z, centres, step, width, shrink, psi)
+                if blocked:  # this node's scaled bases, for one product per component
+                    row = psi_all[i, n * N : (n + 1) * N]
+                    scale = mass / basis_row(z, centres, step, width, shrink, root, row)
+                    for j in range(N):
+                        row[j] *= scale
+                    continue
+                total = basis_row(z, centres, step, width, shrink, root, psi)
                 # R independent sums (one long dependent chain would be latency-bound)
                 acc[:] = 0.0
                 for j in range(N):
                     p = psi[j]
-                    row = j * R
                     for r in range(R):
-                        acc[r] += p * cond[row + r]
+                        acc[r] += p * block[j, r]
                 scale = mass / total
                 for r in range(R):
                     out[i, r] += scale * acc[r]
+        if blocked:
+            out += psi_all @ cond_all
     return True

@@ -38,11 +38,9 @@ FloatArray = NDArray[np.float64]
 
 #: The Gauss-Hermite order of :meth:`PhaseMap.from_gaussian` (a lone Gaussian's timing).
 MAP_ORDER = 5
-#: Horizons up to this many query times take the compiled pass; longer ones the numpy form,
-#: whose bases and one BLAS product cost less per step once its fixed cost (a dozen small
-#: numpy calls, most of a one-step command) is spread over them. Measured on a toy-task
-#: mixture state of 13 components (one BLAS thread, beside another job): 1 step 0.04
-#: against 0.38 ms, 16 steps 0.45 against 0.68 ms, 32 steps even (0.86 / 0.83 ms).
+#: Horizons up to this many query times take the compiled pass's fused sums; longer ones
+#: fill, per component, the bases of all its nodes and times and take one BLAS product
+#: with its conditioned weights (a product's call costs more than a command's few sums).
 COMPILED_STEPS = 16
 
 
@@ -60,8 +58,9 @@ def timing_robot_mean(
 ) -> FloatArray:
     """Robot mean over C Gaussian timings, shape (n_t, n_robot).
 
-    Up to :data:`COMPILED_STEPS` query times (a robot command) in the compiled pass, more in
-    the numpy form; the two agree to rounding (tested).
+    In the compiled pass when numba is there (fused sums up to :data:`COMPILED_STEPS` query
+    times, a product per component beyond), else in the numpy form; they agree to rounding
+    (tested).
 
     Parameters
     ----------
@@ -83,13 +82,11 @@ def timing_robot_mean(
         Gauss-Hermite nodes per timing axis.
     compiled : bool, optional
         Force the compiled pass (True; numba must be there) or the numpy form (False);
-        default: by the horizon, as above.
+        default: the compiled pass if numba is there.
     """
     grid, grid_w = _rule(order)
     kernel = None if compiled is False else _compiled()
-    if compiled is None and t.shape[0] > COMPILED_STEPS:
-        kernel = None
-    elif compiled and kernel is None:
+    if compiled and kernel is None:
         raise RuntimeError("the compiled timing kernel needs numba (PHASEFILTER_KERNELS=numba)")
     n_robot = mean_r.shape[-1] // basis.n_basis
     if kernel is None:  # the numpy form: nodes, conditioned means, bases, one product
@@ -117,6 +114,7 @@ def timing_robot_mean(
         float(basis.width),
         basis.outside == "clamp",
         PINV_RCOND,
+        COMPILED_STEPS,
         out,
     )
     return out

@@ -138,7 +138,8 @@ def test_the_compiled_bases_leave_unevenly_spaced_centres_to_the_softmax():
 @pytest.mark.parametrize("outside", ["clamp", "extend"])
 @pytest.mark.parametrize("order", [3, 5])
 def test_the_compiled_timing_robot_mean_equals_the_numpy_form(outside, order):
-    """One pass over components, nodes and times (a robot command) against the numpy
+    """The compiled pass (fused sums for a command, a product per component for a long
+    horizon) against the numpy
     composition (Gauss-Hermite nodes, conditioned means, bases, one product), including a
     diagonal timing covariance (its own eigenvector branch), a rank-one one (a known phase:
     the pseudo-inverse's other branch) and phases beyond both ends."""
@@ -157,7 +158,7 @@ def test_the_compiled_timing_robot_mean_equals_the_numpy_form(outside, order):
     cross_r = rng.normal(size=(C, 2, R * N)) * 0.01
     weights = rng.random(C)
     weights /= weights.sum()
-    for n_t in (1, 3, COMPILED_STEPS, COMPILED_STEPS + 1):
+    for n_t in (1, 3, COMPILED_STEPS, COMPILED_STEPS + 1, 150):
         t = np.sort(rng.uniform(0.0, 6.0, n_t))
         args = (weights, mean, cov, mean_r, cross_r, 1.5, t, basis, order)
         want = timing_robot_mean(*args, compiled=False)

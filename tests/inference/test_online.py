@@ -362,7 +362,10 @@ def test_a_belief_read_late_equals_one_read_at_once(library, toy_data, method):
         kept.append(lazy.update(demo.t[j], demo.human[j]))
     for b, (phase, alpha, mean) in zip(kept, read, strict=True):
         assert {n: b.phase(task=n) for n in b.names} == phase and b.alpha == alpha
-        np.testing.assert_array_equal(b.predict(t_query).mean, mean)
+        # to rounding: a later update leaking into the snapshot would move it by far more
+        # (the two reads run after different allocation histories, and numpy's SIMD sums
+        # may round by a few ulp differently with the arrays' alignment)
+        np.testing.assert_allclose(b.predict(t_query).mean, mean, rtol=1e-13, atol=1e-13)
     with pytest.raises(AttributeError, match="snapshot"):
         kept[0].t = 1.0
     import copy
