@@ -2,7 +2,9 @@
 
 The grid, the paper's with the onset at t = 0 and the default with a latent onset; the
 mixture with the fixed onset delays it had before (0 and 0.3 s) and its default latent onset
-(:mod:`phasefilter.inference.mixture_onsets`); the Kalman filter, which has none.
+(:mod:`phasefilter.inference.mixture_onsets`); the Kalman filter, which has none, and the
+mixture configured as the Kalman filter with a latent onset (one speed node, the drifting
+rate).
 
 Toy tasks (the seeded toy data set), streams of every 2nd sample (25 Hz) with motion-capture
 noise: the clock at the onset, and the clock started 0.2-3 s early with the person at rest
@@ -34,6 +36,10 @@ STEP = 2  # every 2nd sample of 50 Hz
 REST_CHECK = 0.8
 
 
+#: The Kalman filter with a latent onset: the mixture with one speed hypothesis (the prior's
+#: mean with its rate variance) and the drifting rate only, whose clock's own onset slot is
+#: the Kalman filter exactly.
+KALMAN_ONSET = {"n_alpha": 1, "motion": "drift"}
 #: (label, method, options) of each estimator variant.
 VARIANTS = (
     ("grid, onset_step=0", "grid", {"onset_step": 0.0}),
@@ -41,6 +47,7 @@ VARIANTS = (
     ("mixture, onsets=(0, 0.3)", "mixture", {"onsets": (0.0, 0.3)}),
     ("mixture (default)", "mixture", {}),
     ("kalman (default)", "kalman", {}),
+    ("kalman with a latent onset (mixture, n_alpha=1, motion=drift)", "mixture", KALMAN_ONSET),
 )
 
 

@@ -43,7 +43,9 @@ DEFAULT_STEP = 0.3
 MAX_SLOTS = 4
 #: Alpha nodes of a late onset's slot (of the grid's ``n_alpha``), each with the rate
 #: variance of its wider cell: the rest says nothing about the speed, and the components'
-#: rates move with the samples once the person does.
+#: rates move with the samples once the person does. More do not help: on the calibration's
+#: warped and streaming trials (30 each, seed 2) 3 / 5 / 9 nodes gave mean phase errors
+#: 0.0203 / 0.0199 / 0.0197 and 0.0216 / 0.0208 / 0.0209, coverage 0.956-0.967.
 SLOT_NODES = 3
 #: A waiting component's onset (never passed).
 WAITING = np.inf

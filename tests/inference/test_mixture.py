@@ -163,7 +163,13 @@ def test_a_late_onset_takes_mass_from_the_waiting_component_and_none_is_lost(lib
     np.testing.assert_allclose(state.mean[late, 0], rate * 1.5 * step, rtol=1e-12)
 
 
-def test_a_clock_started_long_before_the_movement_is_read_as_rest(library):
+#: The mixture's defaults, and the Kalman filter with a latent onset: one speed hypothesis
+#: (the prior's, with its rate variance) and the drifting rate only.
+LATENT_ONSET_CONFIGS = {"default": {}, "kalman, latent onset": {"n_alpha": 1, "motion": "drift"}}
+
+
+@pytest.mark.parametrize("config", sorted(LATENT_ONSET_CONFIGS))
+def test_a_clock_started_long_before_the_movement_is_read_as_rest(library, config):
     """The clock runs 1.2 s at rest before the movement (the fixed onsets covered 0.3 s):
     at rest the phase stays within 2 std of 0 and nobody is called slower than every
     demonstration; in the movement the phase is tracked within 2 std."""
@@ -176,7 +182,7 @@ def test_a_clock_started_long_before_the_movement_is_read_as_rest(library):
     t = np.concatenate([rest_t, delay + trial.t[::2]])
     rest = np.repeat(trial.human[:1], rest_t.size, axis=0)
     y = np.concatenate([rest, trial.human[::2]]) + rng.normal(0, MOCAP_NOISE, (t.size, 3))
-    online = pf.OnlineFilter(library, "mixture")
+    online = pf.OnlineFilter(library, "mixture", **LATENT_ONSET_CONFIGS[config])
     checks = []
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the speed warning would raise
