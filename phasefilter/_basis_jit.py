@@ -78,7 +78,6 @@ def timing_robot_mean(
     width,
     clamp,
     rcond,
-    blocked_steps,
     out,
 ):
     """See :func:`phasefilter._timing_kernels.timing_robot_mean`."""
@@ -88,16 +87,12 @@ def timing_robot_mean(
     shrink = np.exp(-(step * step) / width)
     root = np.exp(-0.5 * (step * step) / width)
     n_nodes, n_t = grid.shape[0], t.shape[0]
-    psi = np.empty(N)
-    acc = np.empty(R)
     gain = np.empty((2, n_w))
-    cond = np.empty((N, R))
-    # long horizons: per component the bases of all its nodes and times, (n_t, n_nodes N),
-    # and one BLAS product with the conditioned weights, (n_nodes N, R); a command's few
-    # steps keep the fused sums (a product's call costs more than they do)
-    blocked = n_t > blocked_steps
-    psi_all = np.empty((n_t if blocked else 0, n_nodes * N))
-    cond_all = np.empty((n_nodes * N if blocked else 0, R))
+    # per component the bases of all its nodes and times, (n_t, n_nodes N), and its
+    # conditioned weights, (n_nodes N, R): one BLAS product each (faster than fused sums
+    # from one step on: 0.058 against 0.060 ms for 1 step, 0.19 against 0.38 ms for 16)
+    psi = np.empty((n_t, n_nodes * N))
+    cond = np.empty((n_nodes * N, R))
     for c in range(C):
         a = timing_cov[c, 0, 0]
         b = 0.5 * (timing_cov[c, 0, 1] + timing_cov[c, 1, 0])
@@ -135,35 +130,22 @@ def timing_robot_mean(
             g0, g1 = grid[n, 0], grid[n, 1]
             dz = g0 * v00 * f0 + g1 * v01 * f1
             dr = g0 * v10 * f0 + g1 * v11 * f1
-            # the conditioned robot weights, basis-major (block[j, r]) for the sums
-            block = cond_all[n * N : (n + 1) * N] if blocked else cond
+            # the conditioned robot weights, basis-major: rows n N .. (n + 1) N - 1
+            base = n * N
             for r in range(R):
                 for j in range(N):
                     src = r * N + j
-                    block[j, r] = mean_r[c, src] + dz * gain[0, src] + dr * gain[1, src]
+                    cond[base + j, r] = mean_r[c, src] + dz * gain[0, src] + dr * gain[1, src]
             rate = np.exp(timing_mean[c, 1] + dr)
             offset = (timing_mean[c, 0] + dz) - rate * t_ref
             mass = weights[c] * grid_w[n]
-            for i in range(n_t):
+            for i in range(n_t):  # this node's normalised bases, scaled by its mass
                 z = offset + rate * t[i]
                 if clamp:
                     z = min(max(z, 0.0), 1.0)
-                if blocked:  # this node's scaled bases, for one product per component
-                    row = psi_all[i, n * N : (n + 1) * N]
-                    scale = mass / basis_row(z, centres, step, width, shrink, root, row)
-                    for j in range(N):
-                        row[j] *= scale
-                    continue
-                total = basis_row(z, centres, step, width, shrink, root, psi)
-                # R independent sums (one long dependent chain would be latency-bound)
-                acc[:] = 0.0
+                row = psi[i, base : base + N]
+                scale = mass / basis_row(z, centres, step, width, shrink, root, row)
                 for j in range(N):
-                    p = psi[j]
-                    for r in range(R):
-                        acc[r] += p * block[j, r]
-                scale = mass / total
-                for r in range(R):
-                    out[i, r] += scale * acc[r]
-        if blocked:
-            out += psi_all @ cond_all
+                    row[j] *= scale
+        out += psi @ cond
     return True

@@ -9,8 +9,9 @@ Gauss-Hermite rule, the robot weights conditioned on each node,
 and the robot mean at time ``t`` is ``sum_c pi_c sum_n omega_n psi(z_n(t)) w_R | s_n``, with
 ``z_n(t) = z_n + zdot_n (t - t_ref)``. numpy does that in a dozen small calls (nodes, gains,
 conditioned means, the bases of every node and time, one product), most of a robot command's
-cost at every control step; :func:`timing_robot_mean` does it in one pass over components,
-nodes and times with no temporaries beyond one basis row. The numpy composition
+cost at every control step; :func:`timing_robot_mean` does it in one compiled pass over the
+components: per component the nodes, gains and conditioned weights, the scaled bases of all
+its nodes and times, and one BLAS product of the two. The numpy composition
 (``compiled=False``) is the reference the tests hold it to, and what runs without numba or
 with ``PHASEFILTER_KERNELS=numpy``.
 """
@@ -38,10 +39,6 @@ FloatArray = NDArray[np.float64]
 
 #: The Gauss-Hermite order of :meth:`PhaseMap.from_gaussian` (a lone Gaussian's timing).
 MAP_ORDER = 5
-#: Horizons up to this many query times take the compiled pass's fused sums; longer ones
-#: fill, per component, the bases of all its nodes and times and take one BLAS product
-#: with its conditioned weights (a product's call costs more than a command's few sums).
-COMPILED_STEPS = 16
 
 
 def timing_robot_mean(
@@ -58,8 +55,7 @@ def timing_robot_mean(
 ) -> FloatArray:
     """Robot mean over C Gaussian timings, shape (n_t, n_robot).
 
-    In the compiled pass when numba is there (fused sums up to :data:`COMPILED_STEPS` query
-    times, a product per component beyond), else in the numpy form; they agree to rounding
+    In the compiled pass when numba is there, else in the numpy form; they agree to rounding
     (tested).
 
     Parameters
@@ -114,7 +110,6 @@ def timing_robot_mean(
         float(basis.width),
         basis.outside == "clamp",
         PINV_RCOND,
-        COMPILED_STEPS,
         out,
     )
     return out

@@ -138,12 +138,11 @@ def test_the_compiled_bases_leave_unevenly_spaced_centres_to_the_softmax():
 @pytest.mark.parametrize("outside", ["clamp", "extend"])
 @pytest.mark.parametrize("order", [3, 5])
 def test_the_compiled_timing_robot_mean_equals_the_numpy_form(outside, order):
-    """The compiled pass (fused sums for a command, a product per component for a long
-    horizon) against the numpy
+    """The compiled pass (per component its scaled bases and one product) against the numpy
     composition (Gauss-Hermite nodes, conditioned means, bases, one product), including a
     diagonal timing covariance (its own eigenvector branch), a rank-one one (a known phase:
     the pseudo-inverse's other branch) and phases beyond both ends."""
-    from phasefilter._timing_kernels import COMPILED_STEPS, _compiled, timing_robot_mean
+    from phasefilter._timing_kernels import _compiled, timing_robot_mean
 
     assert _compiled() is not None
     rng = np.random.default_rng(order + (outside == "clamp"))
@@ -158,7 +157,7 @@ def test_the_compiled_timing_robot_mean_equals_the_numpy_form(outside, order):
     cross_r = rng.normal(size=(C, 2, R * N)) * 0.01
     weights = rng.random(C)
     weights /= weights.sum()
-    for n_t in (1, 3, COMPILED_STEPS, COMPILED_STEPS + 1, 150):
+    for n_t in (1, 3, 17, 150):
         t = np.sort(rng.uniform(0.0, 6.0, n_t))
         args = (weights, mean, cov, mean_r, cross_r, 1.5, t, basis, order)
         want = timing_robot_mean(*args, compiled=False)
