@@ -257,8 +257,8 @@ def _compiled() -> Any:
 def _compiled_temper() -> Any:
     """The numba form of :func:`phasefilter.model.correlation.temper_timing`, or None.
 
-    For a 2-D timing: closed-form 2 x 2 inverses, and the rank-2 correction written once per
-    pair (i, j) and mirrored, so the covariance stays exactly symmetric.
+    For a 2-D timing: closed-form 2 x 2 inverses, and the rank-2 correction written row by
+    row in a form symmetric to the bit, so the covariance stays exactly symmetric.
     """
     numba = _numba()
     if numba is None:
@@ -267,8 +267,7 @@ def _compiled_temper() -> Any:
     @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
     def kernel(prior_mean, prior_cov, mean, cov, weight, singular):
         B, n = mean.shape
-        G = np.empty((n, 2))
-        GD = np.empty((n, 2))
+        G = np.empty((2, n))  # the gain's columns, each contiguous
         for b in range(B):
             w = weight[b]
             if not w < 1.0:
@@ -295,18 +294,18 @@ def _compiled_temper() -> Any:
             da, db, dc = pa - a1, pb - b1, pc - c1
             C = cov[b]
             for i in range(n):
-                g0 = C[i, 0] * i1a + C[i, 1] * i1b
-                g1 = C[i, 0] * i1b + C[i, 1] * i1c
-                G[i, 0], G[i, 1] = g0, g1
-                GD[i, 0] = g0 * da + g1 * db
-                GD[i, 1] = g0 * db + g1 * dc
+                G[0, i] = C[i, 0] * i1a + C[i, 1] * i1b
+                G[1, i] = C[i, 0] * i1b + C[i, 1] * i1c
+            g0, g1 = G[0], G[1]
             for i in range(n):
-                mean[b, i] += G[i, 0] * d0 + G[i, 1] * d1
-                for j in range(i, n):
-                    v = GD[i, 0] * G[j, 0] + GD[i, 1] * G[j, 1]
-                    C[i, j] += v
-                    if j != i:
-                        C[j, i] += v
+                mean[b, i] += g0[i] * d0 + g1[i] * d1
+                gi0, gi1 = g0[i], g1[i]
+                row = C[i]
+                # row by row (contiguous); each term is symmetric in (i, j) to the bit
+                # (products and sums commute exactly), so the result stays exactly symmetric
+                for j in range(n):
+                    cross = gi0 * g1[j] + gi1 * g0[j]
+                    row[j] += da * (gi0 * g0[j]) + db * cross + dc * (gi1 * g1[j])
         return True
 
     return kernel
