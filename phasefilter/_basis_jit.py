@@ -2,7 +2,8 @@
 
 Module-level functions, so that numba's on-disk cache holds them and the calls between them
 (a closure's jitted helpers are compiled again in every process): the normalised bases of
-:func:`phasefilter._kernels.normalised_gaussians` and the robot mean over Gaussian timings
+:func:`phasefilter._kernels.normalised_gaussians` (and with their phase derivative, for the
+Gaussian filters' updates), and the robot mean over Gaussian timings
 of :func:`phasefilter._timing_kernels.timing_robot_mean` share one basis row.
 """
 
@@ -60,6 +61,32 @@ def normalised_gaussians(z, centres, step, width, out):
         for j in range(row.shape[0]):
             row[j] *= scale
     return out
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def gaussians_and_derivative(z, inside, centres, step, width, psi, dpsi):
+    """Normalised bases ``psi`` (n, N) and their phase derivative ``dpsi`` (n, N), filled.
+
+    ``dpsi_j = psi_j (g_j - sum_k psi_k g_k)`` with ``g_j = -(z - c_j) / h``, which is
+    ``psi_j (c_j - cbar) / h`` with ``cbar = sum_k psi_k c_k``; zero where ``inside`` is False.
+    """
+    shrink = np.exp(-(step * step) / width)
+    root = np.exp(-0.5 * (step * step) / width)
+    N = centres.shape[0]
+    for i in range(z.shape[0]):
+        row = psi[i]
+        scale = 1.0 / basis_row(z[i], centres, step, width, shrink, root, row)
+        mean_centre = 0.0
+        for j in range(N):
+            row[j] *= scale
+            mean_centre += row[j] * centres[j]
+        out = dpsi[i]
+        if inside[i]:
+            for j in range(N):
+                out[j] = row[j] * (centres[j] - mean_centre) / width
+        else:
+            out[:] = 0.0
+    return psi
 
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)

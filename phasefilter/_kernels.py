@@ -116,8 +116,8 @@ def normalised_gaussians(
 ) -> FloatArray:
     """``exp(-(z - c_j)^2 / 2h) / sum_k exp(-(z - c_k)^2 / 2h)``, shape (n, N).
 
-    One pass per phase instead of numpy's several over (n, N) temporaries, and two
-    exponentials per phase instead of N (the centres are equally spaced, so neighbouring
+    One pass per phase instead of numpy's several over (n, N) temporaries, and one
+    exponential per phase instead of N (the centres are equally spaced, so neighbouring
     bases differ by a factor that changes geometrically): predictions over a timing belief
     evaluate the bases at every component and query time (about 30 000 phases for a
     150-step prediction of the Gaussian-sum estimator).
@@ -145,6 +145,26 @@ def normalised_gaussians(
     out = np.empty((z.shape[0], centres.shape[0]))
     # one compiled signature: C-contiguous, writable (the basis' centres are read-only)
     return kernel(writable(z), writable(centres), step, float(width), out)
+
+
+def gaussians_and_derivative(
+    z: FloatArray, inside: NDArray[np.bool_], centres: FloatArray, width: float, step: float
+) -> tuple[FloatArray, FloatArray] | None:
+    """The bases of :func:`normalised_gaussians` and their phase derivative, both (n, N).
+
+    In one compiled pass (the derivative is zero where ``inside`` is False; equally spaced
+    centres ``step`` apart); None without numba, for the caller's numpy form.
+    """
+    if _compiled_basis() is None:
+        return None
+    from phasefilter import _basis_jit
+
+    n, N = z.shape[0], centres.shape[0]
+    psi, dpsi = np.empty((n, N)), np.empty((n, N))
+    _basis_jit.gaussians_and_derivative(
+        writable(z), writable(inside, np.bool_), writable(centres), step, float(width), psi, dpsi
+    )
+    return psi, dpsi
 
 
 @functools.cache

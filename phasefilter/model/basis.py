@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter._kernels import normalised_gaussians, reference_basis
+from phasefilter._kernels import gaussians_and_derivative, normalised_gaussians, reference_basis
 from phasefilter._validation import check_choice, check_int, check_scalar
 
 OUTSIDE_MODES = ("clamp", "extend")
@@ -102,6 +102,18 @@ class GaussianBasis:
         psi, dpsi : arrays, shape S + (n_basis,)
         """
         zc, inside = self._prepare(z)
+        compiled = gaussians_and_derivative(
+            zc.reshape(-1), inside.reshape(-1), self.centres, self.width, self._step
+        )
+        if compiled is None:  # no numba: the numpy form
+            return self._numpy_value_and_derivative(zc, inside)
+        shape = zc.shape + (self.n_basis,)
+        return compiled[0].reshape(shape), compiled[1].reshape(shape)
+
+    def _numpy_value_and_derivative(
+        self, zc: NDArray[np.float64], inside: NDArray[np.bool_]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`value_and_derivative` in numpy (the compiled pass is tested against it)."""
         psi, diff = self._softmax(zc)
         g = -diff / self.width
         dpsi = psi * (g - (psi * g).sum(axis=-1, keepdims=True))

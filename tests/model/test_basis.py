@@ -57,3 +57,21 @@ def test_default_width_is_squared_spacing():
 def test_invalid_arguments(kwargs, match):
     with pytest.raises((ValueError, TypeError), match=match):
         GaussianBasis(**kwargs)
+
+
+@pytest.mark.parametrize("outside", ["clamp", "extend"])
+def test_compiled_value_and_derivative_equal_the_numpy_form(outside):
+    """The Gaussian filters' bases and derivatives in one compiled pass (numba), against the
+    numpy softmax, for phases inside, at and beyond both ends, in any array shape."""
+    from phasefilter._kernels import kernel_available
+
+    assert kernel_available()
+    basis = GaussianBasis(20, outside=outside)
+    z = np.concatenate([np.linspace(-0.4, 1.4, 61), [0.0, 1.0, -50.0, 50.0]]).reshape(5, 13)
+    psi, dpsi = basis.value_and_derivative(z)
+    zc, inside = basis._prepare(z)
+    want_psi, want_dpsi = basis._numpy_value_and_derivative(zc, inside)
+    assert psi.shape == dpsi.shape == (5, 13, 20)
+    np.testing.assert_allclose(psi, want_psi, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(dpsi, want_dpsi, rtol=0, atol=1e-11 * np.abs(want_dpsi).max())
+    assert np.abs(want_dpsi).max() > 1.0  # the derivative is not trivially zero
