@@ -334,6 +334,7 @@ def _compiled_temper() -> Any:
 def warm_up() -> None:
     """Load (or compile) the kernels now, so that the first sample does not pay for it."""
     normalised_gaussians(np.zeros(1), np.zeros(2), 1.0)
+    gaussians_and_derivative(np.zeros(1), np.ones(1, bool), np.array([0.0, 1.0]), 1.0, 1.0)
     temper = _compiled_temper()
     if temper is not None:
         prior = np.eye(3)[None]
