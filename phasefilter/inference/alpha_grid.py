@@ -359,12 +359,23 @@ PhasePosterior = AlphaPosterior
 EDGE_MASS = 0.5
 
 
-def warn_if_at_grid_edge(task: str, posterior: AlphaPosterior, stacklevel: int = 3) -> bool:
+#: Appended to a "slower" warning by an estimator whose clock starts at the onset (no latent
+#: onset): there a rest before the movement reads as a very slow movement.
+EARLY_CLOCK_HINT = (
+    "; or the clock started before the movement, which this estimator cannot tell from a slow "
+    "start: its onset is not latent (the default method='mixture', and 'grid' with its "
+    "default onset_step, read a rest before the movement as a rest)"
+)
+
+
+def warn_if_at_grid_edge(
+    task: str, posterior: AlphaPosterior, stacklevel: int = 3, slow_hint: str = ""
+) -> bool:
     """Warn (UserWarning) when the alpha posterior piles up on the grid's first or last point.
 
     Then the person is slower (or faster) than the grid covers, e.g. slower than every
-    demonstration: the phase is clipped to the grid and its std is too small. Returns
-    whether it warned.
+    demonstration: the phase is clipped to the grid and its std is too small. ``slow_hint``
+    is appended to a "slower" warning (:data:`EARLY_CLOCK_HINT`). Returns whether it warned.
     """
     if posterior.n_observed == 0 or posterior.alphas.size < 2:
         return False
@@ -376,7 +387,7 @@ def warn_if_at_grid_edge(task: str, posterior: AlphaPosterior, stacklevel: int =
                 f"(alpha = {posterior.alphas[index]:.3g} holds {prob[index]:.0%}): the person "
                 f"is {how} than the grid covers; pass reach=2 (tails beyond the demonstrations) "
                 "or a larger widen= (or n_alpha=; --reach / --widen / --n-alpha at the command "
-                "line)",
+                f"line){slow_hint if how == 'slower' else ''}",
                 UserWarning,
                 stacklevel=stacklevel,
             )
@@ -419,7 +430,7 @@ BEYOND_Z = 1.6448536269514722
 
 
 def warn_if_beyond_speeds(
-    task: str, alpha: Any, low: float, high: float, stacklevel: int = 3
+    task: str, alpha: Any, low: float, high: float, stacklevel: int = 3, slow_hint: str = ""
 ) -> bool:
     """Warn (UserWarning) when an alpha estimate lies beyond the demonstrated speeds.
 
@@ -427,7 +438,8 @@ def warn_if_beyond_speeds(
     :data:`BEYOND_PROBABILITY` of its (Gaussian) mass below ``low`` or above ``high``
     (:func:`demonstrated_speeds`) means the person is slower (or faster) than every
     demonstration, and the timing is extrapolated. Every estimator checks it (the grid also
-    has its edge warning). Returns whether it warned.
+    has its edge warning). ``slow_hint`` is appended to a "slower" warning. Returns whether
+    it warned.
     """
     value, std = float(alpha.value), float(alpha.std)
     z = BEYOND_Z * std
@@ -438,7 +450,7 @@ def warn_if_beyond_speeds(
                 f"The alpha estimate of {task!r} ({value:.3g} +- {std:.2g}) lies "
                 f"beyond the demonstrated speeds (alpha {low:.3g} to {high:.3g}): the person "
                 f"is {how} than every demonstration, so the timing is extrapolated (edge "
-                f"{edge:.3g})",
+                f"{edge:.3g}){slow_hint if how == 'slower' else ''}",
                 UserWarning,
                 stacklevel=stacklevel,
             )

@@ -30,6 +30,7 @@ from phasefilter._validation import (
     check_scalar,
 )
 from phasefilter.inference.alpha_grid import (
+    EARLY_CLOCK_HINT,
     AlphaPosterior,
     demonstrated_speeds,
     warn_if_at_grid_edge,
@@ -198,6 +199,9 @@ class OnlineFilter:
         self._alpha_posterior = getattr(self.estimator, "alpha_posterior", None)
         #: Each task's demonstrated speeds (the speed warning, every estimator).
         self._speeds = [demonstrated_speeds(m) for m in self._models]
+        # an estimator without a latent onset reads a rest before the movement as slowness
+        prior = getattr(self.estimator, "onset_prior", None)
+        self._slow_hint = "" if prior is not None and prior.latent else EARLY_CLOCK_HINT
         self.record = bool(record)
         self.reset()
 
@@ -293,13 +297,15 @@ class OnlineFilter:
         if not self._edge_warned and self._alpha_posterior is not None:
             k = belief.index()
             post = self._alpha_posterior(state, k)
-            self._edge_warned = warn_if_at_grid_edge(belief.names[k], post, stacklevel=3)
+            self._edge_warned = warn_if_at_grid_edge(
+                belief.names[k], post, stacklevel=3, slow_hint=self._slow_hint
+            )
         if not self._speed_warned and self._n_samples % SPEED_CHECK_EVERY == 0:
             k = belief.index()
             name = belief.names[k]
             recognised = belief.probabilities[name] >= SPEED_CHECK_PROBABILITY
             self._speed_warned = recognised and warn_if_beyond_speeds(
-                name, belief.alpha[name], *self._speeds[k], stacklevel=3
+                name, belief.alpha[name], *self._speeds[k], stacklevel=3, slow_hint=self._slow_hint
             )
         if self.record:
             self._records.append(self._record_row(t, y, belief))

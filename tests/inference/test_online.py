@@ -445,3 +445,41 @@ def test_a_person_resting_before_an_ordinary_movement_gets_no_speed_warning(libr
             belief = online.update(tj, yj)
     assert belief.task == name
     assert not [w for w in caught if "beyond the demonstrated speeds" in str(w.message)]
+
+
+def test_a_slow_warning_names_an_early_clock_where_the_estimator_cannot_tell(library):
+    """The Kalman filter (and the paper's grid) have no latent onset: on a clock started
+    2.5 s early they read the rest as a very slow start, and their "slower" warning says that
+    an early clock looks the same. The latent-onset estimators, warning about a person really
+    1.5x slower than every demonstration, do not blame the clock."""
+    import warnings
+
+    from phasefilter.inference.alpha_grid import EARLY_CLOCK_HINT
+
+    name = "screw_handover"
+    rng = np.random.default_rng(42)
+    trial = toy_trial(name, rng, duration=float(np.median(library[name].info["durations"])))
+    dt = float(trial.t[1] - trial.t[0])
+    rest = np.arange(0.0, 2.5, dt)
+    t = np.concatenate([rest, 2.5 + trial.t])[::2]
+    y = np.concatenate([np.repeat(trial.human[:1], rest.size, axis=0), trial.human])[::2]
+    y = y + rng.normal(0.0, MOCAP_NOISE, y.shape)
+
+    def slow_warnings(method, times, samples, **options):
+        online = pf.OnlineFilter(library, method, **options)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            for tj, yj in zip(times, samples, strict=True):
+                online.update(tj, yj)
+        return [str(w.message) for w in caught if "slower than" in str(w.message)]
+
+    for method, options in (("kalman", {}), ("grid", {"onset_step": 0.0})):
+        found = slow_warnings(method, t, y, **options)
+        assert found, method  # each reads this rest as slowness
+        assert all(m.endswith(EARLY_CLOCK_HINT) for m in found), found
+    slow = toy_trial(name, rng, duration=float(max(library[name].info["durations"])) * 1.5)
+    noisy = slow.human[::2] + rng.normal(0.0, MOCAP_NOISE, slow.human[::2].shape)
+    for method in ("mixture", "grid"):
+        found = slow_warnings(method, slow.t[::2], noisy)
+        assert found, method
+        assert not any(EARLY_CLOCK_HINT in m for m in found), found
