@@ -423,6 +423,17 @@ def test_the_speed_warning_fires_at_95_percent_of_the_mass_beyond_the_edge():
         assert not warn_if_beyond_speeds("t", Estimate(low - 1.6 * std, std), low, high)
 
 
+def early_clock_stream(library, name, rng, delay, every):
+    """A movement of the median demo duration after ``delay`` s at its start pose, every
+    ``every``-th sample, with motion-capture noise: times (n,) and samples (n, n_human)."""
+    trial = toy_trial(name, rng, duration=float(np.median(library[name].info["durations"])))
+    dt = float(trial.t[1] - trial.t[0])
+    rest = np.arange(0.0, delay, dt)
+    t = np.concatenate([rest, delay + trial.t])[::every]
+    y = np.concatenate([np.repeat(trial.human[:1], rest.size, axis=0), trial.human])[::every]
+    return t, y + rng.normal(0.0, MOCAP_NOISE, y.shape)
+
+
 @pytest.mark.parametrize("method", ["grid", "mixture"])
 def test_a_person_resting_before_an_ordinary_movement_gets_no_speed_warning(library, method):
     """A clock started 1.2 s early: at rest every task looks like a very slow movement, so
@@ -431,13 +442,7 @@ def test_a_person_resting_before_an_ordinary_movement_gets_no_speed_warning(libr
     import warnings
 
     name = "screw_handover"
-    rng = np.random.default_rng(42)
-    trial = toy_trial(name, rng, duration=float(np.median(library[name].info["durations"])))
-    dt = float(trial.t[1] - trial.t[0])
-    rest = np.arange(0.0, 1.2, dt)
-    t = np.concatenate([rest, 1.2 + trial.t])[::3]
-    y = np.concatenate([np.repeat(trial.human[:1], rest.size, axis=0), trial.human])[::3]
-    y = y + rng.normal(0.0, MOCAP_NOISE, y.shape)
+    t, y = early_clock_stream(library, name, np.random.default_rng(42), delay=1.2, every=3)
     online = pf.OnlineFilter(library, method)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -458,12 +463,7 @@ def test_a_slow_warning_names_an_early_clock_where_the_estimator_cannot_tell(lib
 
     name = "screw_handover"
     rng = np.random.default_rng(42)
-    trial = toy_trial(name, rng, duration=float(np.median(library[name].info["durations"])))
-    dt = float(trial.t[1] - trial.t[0])
-    rest = np.arange(0.0, 2.5, dt)
-    t = np.concatenate([rest, 2.5 + trial.t])[::2]
-    y = np.concatenate([np.repeat(trial.human[:1], rest.size, axis=0), trial.human])[::2]
-    y = y + rng.normal(0.0, MOCAP_NOISE, y.shape)
+    t, y = early_clock_stream(library, name, rng, delay=2.5, every=2)
 
     def slow_warnings(method, times, samples, **options):
         online = pf.OnlineFilter(library, method, **options)
