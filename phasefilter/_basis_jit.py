@@ -12,6 +12,12 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def row_ratios(step, width):
+    """:func:`basis_row`'s constants: ``shrink = exp(-step^2 / h)`` and its square root."""
+    return np.exp(-(step * step) / width), np.exp(-0.5 * (step * step) / width)
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def basis_row(z, centres, step, width, shrink, root, out):
     """The unnormalised bases of one phase into ``out`` (N,); returns their sum.
 
@@ -53,8 +59,7 @@ def basis_row(z, centres, step, width, shrink, root, out):
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def normalised_gaussians(z, centres, step, width, out):
     """See :func:`phasefilter._kernels.normalised_gaussians`; ``out`` (n, N) is filled."""
-    shrink = np.exp(-(step * step) / width)
-    root = np.exp(-0.5 * (step * step) / width)
+    shrink, root = row_ratios(step, width)
     for i in range(z.shape[0]):
         row = out[i]
         scale = 1.0 / basis_row(z[i], centres, step, width, shrink, root, row)
@@ -70,8 +75,7 @@ def gaussians_and_derivative(z, inside, centres, step, width, psi, dpsi):
     ``dpsi_j = psi_j (g_j - sum_k psi_k g_k)`` with ``g_j = -(z - c_j) / h``, which is
     ``psi_j (c_j - cbar) / h`` with ``cbar = sum_k psi_k c_k``; zero where ``inside`` is False.
     """
-    shrink = np.exp(-(step * step) / width)
-    root = np.exp(-0.5 * (step * step) / width)
+    shrink, root = row_ratios(step, width)
     N = centres.shape[0]
     for i in range(z.shape[0]):
         row = psi[i]
@@ -111,8 +115,7 @@ def timing_robot_mean(
     C, n_w = mean_r.shape
     N = centres.shape[0]
     R = n_w // N
-    shrink = np.exp(-(step * step) / width)
-    root = np.exp(-0.5 * (step * step) / width)
+    shrink, root = row_ratios(step, width)
     n_nodes, n_t = grid.shape[0], t.shape[0]
     gain = np.empty((2, n_w))
     # per component the bases of all its nodes and times, (n_t, n_nodes N), and its

@@ -155,16 +155,24 @@ def gaussians_and_derivative(
     In one compiled pass (the derivative is zero where ``inside`` is False; equally spaced
     centres ``step`` apart); None without numba, for the caller's numpy form.
     """
-    if _compiled_basis() is None:
+    kernel = _compiled_derivative()
+    if kernel is None:
+        return None
+    n, N = z.shape[0], centres.shape[0]
+    psi, dpsi = np.empty((n, N)), np.empty((n, N))
+    flags = writable(inside, np.bool_)
+    kernel(writable(z), flags, writable(centres), step, float(width), psi, dpsi)
+    return psi, dpsi
+
+
+@functools.cache
+def _compiled_derivative() -> Any:
+    """The numba form of :func:`gaussians_and_derivative` (:mod:`phasefilter._basis_jit`)."""
+    if _numba() is None:
         return None
     from phasefilter import _basis_jit
 
-    n, N = z.shape[0], centres.shape[0]
-    psi, dpsi = np.empty((n, N)), np.empty((n, N))
-    _basis_jit.gaussians_and_derivative(
-        writable(z), writable(inside, np.bool_), writable(centres), step, float(width), psi, dpsi
-    )
-    return psi, dpsi
+    return _basis_jit.gaussians_and_derivative
 
 
 @functools.cache
