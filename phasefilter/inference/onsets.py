@@ -55,10 +55,21 @@ DEFAULT_ALIGNED = 0.5
 #: at 7 one late-onset check of seed 11 went wrong (NEES 1.59 -> 2.59).
 DEFAULT_PRUNE = 10.0
 #: Most onset slots a task keeps (the heaviest); the waiting hypothesis is not counted.
-#: Tried 4 (``experiments.latent_onset``): the update at rest fell from 6.8 to 4.7 ms
-#: median, but the phase coverage on clocks started 0.2-3 s early fell from 0.88 to 0.48
-#: (the right onset was evicted before the movement told the slots apart).
-MAX_SLOTS = 8
+#: A slow start looks like rest: for a person slower than every demo every later onset fits
+#: a nat or two better than the true one until the movement shows, so the slots must span
+#: the whole slow start. With 8 (0.8 s of onsets) such a person lost the true onset and was
+#: read as a later, faster one; on toy streams 4.5 / 6 / 7 s long (demos 1.9-4.6 s) on
+#: clocks started 0.5-2 s early, every 3rd sample, 36 checks each, the phase coverage was
+#: 0.86 / 0.47 / 0.36 with 8, 0.97 / 0.92 / 0.53 with 12, 0.97 / 0.94 / 0.86 with 16 and
+#: 0.97 / 0.94 / 0.92 with 24; the calibration's late-onset case (90 trials, seed 1) 0.889
+#: with 8 and 0.974 with 16. The price (50 Hz streams at rest, then moving, 3 tasks): update
+#: median 2.0 -> 2.8 ms, p99 24 -> 45 ms (more slots to refine as the movement starts).
+#: Tried instead: 8 slots thinned by merging neighbours (the onset posterior reduced like a
+#: Gaussian mixture, each merged slot's mass handed on): coverage 0.72 on those streams.
+#: Tried 4 (``experiments.latent_onset``): the phase coverage on clocks started 0.2-3 s early
+#: fell from 0.88 to 0.48 (the right onset was evicted before the movement told the slots
+#: apart).
+MAX_SLOTS = 16
 #: Most slots spawned by one sample (after a long gap only the latest onsets are kept; the
 #: older ones predict the end pose long since, like the latest of them).
 MAX_SPAWN = MAX_SLOTS
@@ -300,7 +311,7 @@ def surviving_rows(hyp: GridHypotheses, joint: FloatArray, prune: float) -> IntA
         mass[best == task_best[slot_task]] = np.inf  # a task's best slot always stays
         # and so does the clock's own onset (its prior mass is ``aligned``, not a lattice
         # step's share): a person slower than every demo, still near rest after a second,
-        # lost it to eight later onsets and was read as one of them
+        # lost it to later onsets and was read as one of them
         aligned = np.zeros(slots.size, bool)
         aligned[inverse] = hyp.onset == 0.0
         mass[aligned & started] = np.inf

@@ -518,3 +518,41 @@ def test_onset_slot_ids_stay_unique_for_a_slow_person(library, seed):
             assert np.unique(hyp.task[rows]).size == 1 and np.unique(hyp.onset[rows]).size == 1
         assert np.bincount(hyp.task, minlength=grid.n_tasks).min() > 0
     assert np.isfinite(grid.log_evidence(state)).all()
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_slow_person_on_an_early_clock_keeps_the_true_onset(library, seed):
+    """1.6x slower than every demo, the clock started 1 s before the movement, every 3rd
+    sample: tracked within 3 stds at 30 / 60 / 90 % of the movement, with the warning.
+
+    The slow start looks like rest for a second, so every later onset fits a nat or two
+    better than the true one. With 8 onset slots a task (now 16), the true onset was evicted
+    before the movement told them apart, and the grid read a later, faster movement
+    (on one such stream: alpha 0.680 +- 0.004 for a true 0.607, the phase at its clamp with
+    a std of 1e-16 while the truth was 0.993).
+    """
+    from phasefilter.sim.synthetic import toy_trial
+
+    name = "plate_handover"
+    rng = np.random.default_rng(seed)
+    duration = 1.6 * max(library[name].info["durations"])
+    trial = toy_trial(name, rng, duration=duration)
+    rest = np.arange(50) * 0.02
+    t = np.concatenate([rest, 1.0 + trial.t])[::3]
+    y = np.concatenate([np.repeat(trial.human[:1], rest.size, 0), trial.human])[::3]
+    y = y + rng.normal(0.0, 0.005, y.shape)
+    online = pf.OnlineFilter(library, "grid")
+    checks = iter((0.3, 0.6, 0.9))
+    check, z_scores = next(checks), []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for tj, yj in zip(t, y, strict=True):
+            belief = online.update(tj, yj)
+            truth = (tj - 1.0) / duration
+            if truth >= check:
+                z = belief.phase(task=name)
+                assert z.std > 1e-3
+                z_scores.append((z.value - truth) / z.std)
+                check = next(checks, np.inf)
+    assert len(z_scores) == 3 and np.abs(z_scores).max() <= 3.0, z_scores
+    assert any("slower than every demonstration" in str(w.message) for w in caught)
