@@ -12,7 +12,9 @@ keep their prior conditional given ``w_H`` and are recovered exactly on demand.
   ``F = [[1, exp(r) dt], [0, 1]]`` and the process noise (:func:`process_noise`)
   ``q [[e^{2r} dt^3 / 3, e^r dt^2 / 2], [e^r dt^2 / 2, dt]]`` on ``(z, r)``.
 - Update: ``y_d = psi(z)^T w_d + v_d`` for each observed human DoF d, linearised at the
-  predicted mean with the analytic basis derivative (SPEC section 2). With ``temper=True``
+  predicted mean with the analytic basis derivative (SPEC section 2); iterated
+  (Gauss-Newton) where that linearisation fails at the updated mean
+  (:mod:`phasefilter.inference.iterated`). With ``temper=True``
   and correlated residuals (the model's ``noise_time``) each update's evidence about
   ``(z, r)`` is tempered by the sample's timing weight, the weights keeping their exact
   conditional (:func:`phasefilter.model.correlation.temper_timing`); the likelihood, hence
@@ -44,6 +46,7 @@ from phasefilter._kernels import structured_rows, structured_update, warm_up
 from phasefilter._linalg import mixture_robot_mean
 from phasefilter._timing_kernels import MAP_ORDER, timing_robot_mean, warm_up_timing
 from phasefilter._validation import check_bool, check_choice, check_scalar
+from phasefilter.inference.iterated import iterated_update, observation_rows  # noqa: F401
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
 from phasefilter.model.basis import GaussianBasis
@@ -224,35 +227,6 @@ def cap_rate_variance(cov: FloatArray, cap: FloatArray) -> None:
         cov[:, :, 1] *= scale[:, None]
 
 
-def observation_rows(
-    basis: GaussianBasis, mean: FloatArray, dofs: NDArray[np.intp]
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Predicted observation and the parts of its Jacobian at the state means.
-
-    Parameters
-    ----------
-    basis : GaussianBasis
-    mean : array, shape (n_tasks, 2 + n_human * n_basis)
-    dofs : array of int, shape (m,)
-        The observed human DoFs.
-
-    Returns
-    -------
-    h : array, shape (n_tasks, m)
-        ``psi(z)^T w_d`` for the m observed DoFs.
-    lead : array, shape (n_tasks, m, 2)
-        The Jacobian on ``(z, log zdot)``: ``dpsi(z)^T w_d``, then zero.
-    psi : array, shape (n_tasks, n_basis)
-        ``psi(z)``, the Jacobian on the weight block of each observed DoF.
-    """
-    n_tasks = mean.shape[0]
-    psi, dpsi = basis.value_and_derivative(mean[:, 0])  # (K, N)
-    weights = mean[:, N_PHASE_STATES:].reshape(n_tasks, -1, basis.n_basis)[:, dofs, :]
-    lead = np.zeros((n_tasks, dofs.size, N_PHASE_STATES))
-    lead[:, :, 0] = np.einsum("kn,kmn->km", dpsi, weights)
-    return np.einsum("kn,kmn->km", psi, weights), lead, psi
-
-
 def observation_model(
     basis: GaussianBasis, mean: FloatArray, observed: NDArray[np.bool_]
 ) -> tuple[FloatArray, FloatArray]:
@@ -413,7 +387,8 @@ class KalmanBank:
         if not observed.any():
             return state
         dofs = np.flatnonzero(observed)
-        h, lead, psi = observation_rows(self.basis, state.mean, dofs)
+        rows = observation_rows(self.basis, state.mean, dofs)
+        h, lead, psi = rows
         residual = y[dofs][None, :] - h
         offsets, noise = N_PHASE_STATES + dofs * self.basis.n_basis, self.noise_var[:, dofs]
         d2 = np.empty(self.n_tasks)  # filled by the update; the gate reads it
@@ -422,6 +397,10 @@ class KalmanBank:
         )
         if screen(self.gate, d2, state.loglik, np.arange(self.n_tasks), dofs.size)[0]:
             return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
+        # where one linearisation was not enough, Gauss-Newton steps (see iterated.py)
+        mean, cov = iterated_update(
+            self.basis, state.mean, state.cov, mean, cov, y, dofs, offsets, noise, rows
+        )
         if self.temper and self.noise_time.any():
             w = timing_weight(t - state.t_seen, self.noise_time)
             temper_timing(state.mean, state.cov, mean, cov, w, N_PHASE_STATES)

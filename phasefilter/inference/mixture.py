@@ -47,13 +47,13 @@ from phasefilter._linalg import mixture_robot_mean
 from phasefilter._timing_kernels import MAP_ORDER, timing_robot_mean, warm_up_timing
 from phasefilter._validation import check_bool, check_choice, check_int, check_scalar
 from phasefilter.inference.alpha_grid import DEFAULT_REACH, DEFAULT_WIDEN, alpha_grids
+from phasefilter.inference.iterated import observation_rows
 from phasefilter.inference.kalman import (
     DEFAULT_ONSET_STD,
     N_PHASE_STATES,
     RATE_VARIANCE_CAP,
     _rate_noise,
     log_rate_prior,
-    observation_rows,
     time_update,
 )
 from phasefilter.inference.mixture_onsets import (

@@ -77,12 +77,17 @@ class LogRateEKF(ExtendedKalmanFilter):
 
 
 @pytest.mark.parametrize("noise_time", [0.0, 0.3])
-def test_update_equals_filterpy_extended_kalman_filter(library, noise_time):
+def test_update_equals_filterpy_extended_kalman_filter(library, noise_time, monkeypatch):
     """Same prior, process model and measurements: our batched EKF == filterpy's EKF.
 
     With correlated residuals (``noise_time`` > 0) filterpy's update is followed by the
-    tempering of its timing marginal (:func:`temper_timing`, tested on its own).
+    tempering of its timing marginal (:func:`temper_timing`, tested on its own). The
+    iterated update where the linearisation fails is switched off here (filterpy's EKF
+    linearises once; ``tests/inference/test_iterated.py`` tests the iterations).
     """
+    from phasefilter.inference import iterated
+
+    monkeypatch.setattr(iterated, "TOLERANCE", np.inf)
     model = replace(library["plate_handover"], noise_time=noise_time)
     bank = KalmanBank((model,), onset_std=0.05, temper=True)
     state = bank.init()

@@ -1,0 +1,180 @@
+"""Iterated (Gauss-Newton) measurement updates where one linearisation is not enough.
+
+An extended Kalman update linearises ``h(s) = psi(z)^T w_d`` at the predicted mean. For a
+small step that is right to first order. For a large one (a person far faster than the
+prior, a phase far behind the samples) the updated mean can land where the linear model no
+longer describes ``h``, and the single update overshoots. On the calibration's "beyond the
+demos" trials one sample of a person 2.5x faster than the prior mean moved the Kalman
+filter's phase from 0.16 to 0.48 (truth 0.31) and its alpha from 1.9 to 16; the outlier
+gate then kept out every later sample as implausible, and the filter sat at phase 1 with a
+std of 0.003 while the truth went from 0.54 to 0.95.
+
+After each update the linearisation error at the updated mean,
+``e = h(s+) - [h(s-) + H (s+ - s-)]``, is compared with the noise. Where
+``sum_d e_d^2 / R_d`` exceeds :data:`TOLERANCE` times the observed components, the update is
+iterated (Gauss-Newton, the iterated EKF): relinearise at the iterate ``s_i``, residual
+``y - h(s_i) - H_i (s- - s_i)``, update from the prior again, at most
+:data:`MAX_ITERATIONS` times. Its fixed point is the mode of the posterior with the exact
+``h`` (tested: the gradient of the negative log posterior vanishes there). Every other
+filter keeps its one update, so wherever the linear model holds the filter is the EKF it
+was (to the bit). The predictive likelihood (the task evidence) stays the one of the
+linearisation at the prior.
+
+Iterating every update instead (3 Gauss-Newton steps, always) was measured too: "beyond the
+demos" 0.700 -> 0.800 phase coverage, but constant speed 0.933 -> 0.867 (30 trials each).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter._kernels import structured_update
+from phasefilter.model.basis import GaussianBasis
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+#: Iterate where the summed squared linearisation error exceeds this many noise variances per
+#: observed component. On the calibration protocol (90 trials a case) the Kalman filter then
+#: iterated 5 of 4347 updates on NuiSI protocol 2 and left its constant-speed, warped and
+#: late-onset rows as they were.
+TOLERANCE = 1.0
+#: Most Gauss-Newton steps (the first, plain update counted). Undamped steps can overshoot
+#: back and forth before they settle: a filter at phase 0.15 (std 0.1) given the mean
+#: movement's sample at 0.35 went 0.87 (the plain update) -> 0.11 -> 0.40 -> ... and was
+#: within 1e-12 of the mode by the 10th step, at 0.34 of it (in the mode condition's units)
+#: after the 5th.
+MAX_ITERATIONS = 10
+#: Iterating stops once no filter's phase moves by more than this.
+PHASE_STEP = 1e-9
+
+
+def observation_rows(
+    basis: GaussianBasis, mean: FloatArray, dofs: IntArray, n_lead: int = 2
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Predicted observation and the parts of its Jacobian at the state means.
+
+    Parameters
+    ----------
+    basis : GaussianBasis
+    mean : array, shape (n_filters, n_lead + n_human * n_basis)
+        States ``[z, <n_lead - 1 more timing entries>, w_H]``.
+    dofs : array of int, shape (m,)
+        The observed human DoFs.
+    n_lead : int
+        Timing entries before the weights (the phase first).
+
+    Returns
+    -------
+    h : array, shape (n_filters, m)
+        ``psi(z)^T w_d`` for the m observed DoFs.
+    lead : array, shape (n_filters, m, n_lead)
+        The Jacobian on the timing entries: ``dpsi(z)^T w_d``, then zeros.
+    psi : array, shape (n_filters, n_basis)
+        ``psi(z)``, the Jacobian on the weight block of each observed DoF.
+    """
+    n = mean.shape[0]
+    psi, dpsi = basis.value_and_derivative(mean[:, 0])  # (n, N)
+    weights = mean[:, n_lead:].reshape(n, -1, basis.n_basis)[:, dofs, :]
+    lead = np.zeros((n, dofs.size, n_lead))
+    lead[:, :, 0] = np.einsum("kn,kmn->km", dpsi, weights)
+    return np.einsum("kn,kmn->km", psi, weights), lead, psi
+
+
+def linear_prediction(
+    prior_mean: FloatArray,
+    mean: FloatArray,
+    h: FloatArray,
+    lead: FloatArray,
+    psi: FloatArray,
+    dofs: IntArray,
+    n_basis: int,
+) -> FloatArray:
+    """``h(s-) + H (s - s-)``: what the linearisation at ``prior_mean`` says ``h(mean)`` is.
+
+    Shapes as in :func:`observation_rows`; ``prior_mean`` and ``mean`` (n_filters, n).
+    """
+    n_lead = lead.shape[2]
+    step = mean - prior_mean
+    w = step[:, n_lead:].reshape(step.shape[0], -1, n_basis)[:, dofs, :]
+    return h + np.einsum("kml,kl->km", lead, step[:, :n_lead]) + np.einsum("kn,kmn->km", psi, w)
+
+
+def linearisation_error(
+    basis: GaussianBasis,
+    prior_mean: FloatArray,
+    mean: FloatArray,
+    lead: FloatArray,
+    psi: FloatArray,
+    dofs: IntArray,
+) -> FloatArray:
+    """``h(mean) - [h(prior) + H (mean - prior)]``, shape (n_filters, m).
+
+    With ``h = psi(z)^T w``: ``(psi(z+) - psi(z-))^T w+ - dpsi(z-)^T w- (z+ - z-)``, so only
+    the bases at the updated phases are new (``lead``, ``psi``: the Jacobian at the prior,
+    :func:`observation_rows`; the timing entries other than the phase do not enter ``h``).
+    """
+    n_lead = lead.shape[2]
+    weights = mean[:, n_lead:].reshape(mean.shape[0], -1, basis.n_basis)[:, dofs, :]
+    moved = basis(mean[:, 0]) - psi
+    return np.einsum("kn,kmn->km", moved, weights) - lead[:, :, 0] * (
+        mean[:, :1] - prior_mean[:, :1]
+    )
+
+
+def iterated_update(
+    basis: GaussianBasis,
+    prior_mean: FloatArray,
+    prior_cov: FloatArray,
+    mean: FloatArray,
+    cov: FloatArray,
+    y: FloatArray,
+    dofs: IntArray,
+    offsets: IntArray,
+    noise: FloatArray,
+    rows: tuple[FloatArray, FloatArray, FloatArray],
+) -> tuple[FloatArray, FloatArray]:
+    """The update ``(mean, cov)`` with the filters whose linearisation failed iterated.
+
+    Parameters
+    ----------
+    basis : GaussianBasis
+    prior_mean, prior_cov : arrays, shapes (n_filters, n) and (n_filters, n, n)
+        The predicted states the update started from.
+    mean, cov : arrays, the same shapes
+        The plain (one-linearisation) update.
+    y : array, shape (n_human,)
+        The sample; ``dofs`` its observed components.
+    dofs, offsets : arrays of int, shape (m,)
+        Observed human DoFs and their weight blocks' first state index.
+    noise : array, shape (n_filters, m)
+        Observation noise variances.
+    rows : tuple
+        :func:`observation_rows` at ``prior_mean`` (what the plain update used).
+
+    Returns
+    -------
+    mean, cov
+        The inputs themselves when no filter needed iterating; otherwise new arrays.
+    """
+    h0, lead0, psi0 = rows
+    n_lead = lead0.shape[2]
+    error = (linearisation_error(basis, prior_mean, mean, lead0, psi0, dofs) ** 2 / noise).sum(1)
+    bad = np.flatnonzero(error > TOLERANCE * dofs.size)
+    if bad.size == 0:
+        return mean, cov
+    x0, p0, r = prior_mean[bad], prior_cov[bad], noise[bad]
+    x, p_new = mean[bad], cov[bad]
+    for _ in range(MAX_ITERATIONS - 1):
+        h, lead, psi = observation_rows(basis, x, dofs, n_lead)
+        # the residual of the model linearised at x, about the prior mean
+        residual = y[dofs][None, :] - linear_prediction(x, x0, h, lead, psi, dofs, basis.n_basis)
+        x_new, p_new, _ = structured_update(x0, p0, lead, psi, offsets, residual, r)
+        moved = np.abs(x_new[:, 0] - x[:, 0]).max()
+        x = x_new
+        if moved <= PHASE_STEP:
+            break
+    mean, cov = mean.copy(), cov.copy()
+    mean[bad], cov[bad] = x, p_new
+    return mean, cov
