@@ -5,12 +5,11 @@ so that the demonstrations' own held-out timing is inside +-2 stds 95 % of the t
 (:mod:`phasefilter.model.correlation`). With them the mixture is honest on every case:
 constant speed, warped, late onset, streaming and people 1.25-1.6x slower or faster than
 every demonstration (0.922-0.989 here, on 30 trials per case). The grid at constant speed
-reaches 0.922 and on late onsets just 0.900 (0.889 with its onset slots pruned at 15 nats
-instead of 10; on the calibration experiment's 90 trials still 0.889); its model has one
-speed per movement, so it is not honest on warped and streaming trials (0.500 / 0.600),
-nor, just, on people beyond the demos (0.889): strict xfails. The Kalman filter, which does
-not temper by default, is a strict xfail on late onsets (0.878), streaming (0.833) and
-beyond the demos (0.700). The xfails are strict so that a fix shows up here, and a separate
+reaches 0.922 and on late onsets 0.978 (0.900 with 8 onset slots a task instead of 16);
+its model has one speed per movement, so it is not honest on warped and streaming trials
+(0.511 / 0.633), nor, just, on people beyond the demos (0.889): strict xfails. The Kalman
+filter, which does not temper by default, is a strict xfail on late onsets (0.878),
+streaming (0.844) and beyond the demos (0.789; 0.700 before its iterated update). The xfails are strict so that a fix shows up here, and a separate
 floor catches regressions (before the estimator seam: 0.42 and 0.71). The default estimator
 (the mixture, since it is honest everywhere; the grid before) must be honest on every case.
 """
@@ -27,10 +26,10 @@ CASES = [
     ("kalman", "warped"),
     ("grid", "constant"),
     ("grid", "onset"),
-    pytest.param("grid", "warped", marks=pytest.mark.xfail(strict=True, reason="0.500")),
-    pytest.param("grid", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.600")),
+    pytest.param("grid", "warped", marks=pytest.mark.xfail(strict=True, reason="0.511")),
+    pytest.param("grid", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.633")),
     pytest.param("kalman", "onset", marks=pytest.mark.xfail(strict=True, reason="0.878")),
-    pytest.param("kalman", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.833")),
+    pytest.param("kalman", "streaming", marks=pytest.mark.xfail(strict=True, reason="0.844")),
     ("mixture", "constant"),
     ("mixture", "warped"),
     ("mixture", "onset"),
@@ -38,7 +37,7 @@ CASES = [
     # people 1.25-1.6x slower / faster than every demonstration
     ("mixture", "beyond"),
     pytest.param("grid", "beyond", marks=pytest.mark.xfail(strict=True, reason="0.889")),
-    pytest.param("kalman", "beyond", marks=pytest.mark.xfail(strict=True, reason="0.700")),
+    pytest.param("kalman", "beyond", marks=pytest.mark.xfail(strict=True, reason="0.789")),
 ]
 
 
