@@ -9,9 +9,10 @@ reaches 0.922 and on late onsets 0.978 (0.900 with 8 onset slots a task instead 
 its model has one speed per movement, so it is not honest on warped and streaming trials
 (0.511 / 0.633), nor, just, on people beyond the demos (0.889): strict xfails. The Kalman
 filter, which does not temper by default, is a strict xfail on late onsets (0.878),
-streaming (0.844) and beyond the demos (0.789; 0.700 before its iterated update). The xfails are strict so that a fix shows up here, and a separate
-floor catches regressions (before the estimator seam: 0.42 and 0.71). The default estimator
-(the mixture, since it is honest everywhere; the grid before) must be honest on every case.
+streaming (0.844) and beyond the demos (0.789; 0.700 before its iterated update). The
+xfails are strict so that a fix shows up here, and a separate floor catches regressions
+(before the estimator seam: 0.42 and 0.71). The default estimator (the mixture, since it is
+honest everywhere; the grid before) must be honest on every case.
 """
 
 import numpy as np
