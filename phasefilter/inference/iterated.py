@@ -36,9 +36,10 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
 #: Iterate where the summed squared linearisation error exceeds this many noise variances per
-#: observed component. On the calibration protocol (90 trials a case) the Kalman filter then
-#: iterated 5 of 4347 updates on NuiSI protocol 2 and left its constant-speed, warped and
-#: late-onset rows as they were.
+#: observed component. On NuiSI protocol 2 (skeleton noise of centimetres) the Kalman filter
+#: then iterated 3 of 4347 updates; on the toy calibration at constant speed (5 mm noise) 29 %
+#: of its updates had a task iterated, mostly the wrong tasks' filters, and its rows stayed
+#: as they were (10 % with a tolerance of 100, for the same coverage).
 TOLERANCE = 1.0
 #: Most Gauss-Newton steps (the first, plain update counted). Undamped steps can overshoot
 #: back and forth before they settle: a filter at phase 0.15 (std 0.1) given the mean
