@@ -159,7 +159,7 @@ def iterated_update(
     mean, cov
         The inputs themselves when no filter needed iterating; otherwise new arrays.
     """
-    h0, lead0, psi0 = rows
+    _, lead0, psi0 = rows  # h at the prior is not needed: see linearisation_error
     n_lead = lead0.shape[2]
     error = (linearisation_error(basis, prior_mean, mean, lead0, psi0, dofs) ** 2 / noise).sum(1)
     bad = np.flatnonzero(error > TOLERANCE * dofs.size)
