@@ -179,3 +179,33 @@ def timing_robot_mean(
                     row[j] *= scale
         out += psi @ cond
     return True
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def linearisation_errors(prior_z, mean, offsets, psi0, slope0, noise, centres, step, width, clamp):
+    """See :func:`phasefilter.inference.iterated.linearisation_errors`: array (n,).
+
+    Per filter ``sum_d e_d^2 / noise_d`` with ``e_d = (psi(z+) - psi0)^T w+_d - slope0_d
+    (z+ - z-)``; ``w+_d`` is read in place from ``mean`` at ``offsets[d]``.
+    """
+    n, m, N = mean.shape[0], offsets.shape[0], centres.shape[0]
+    shrink, root = row_ratios(step, width)
+    row = np.empty(N)
+    out = np.empty(n)
+    for k in range(n):
+        z = mean[k, 0]
+        if clamp:
+            z = min(max(z, 0.0), 1.0)
+        scale = 1.0 / basis_row(z, centres, step, width, shrink, root, row)
+        for j in range(N):
+            row[j] = row[j] * scale - psi0[k, j]
+        dz = mean[k, 0] - prior_z[k]
+        total = 0.0
+        for d in range(m):
+            o = offsets[d]
+            e = -slope0[k, d] * dz
+            for j in range(N):
+                e += row[j] * mean[k, o + j]
+            total += e * e / noise[k, d]
+        out[k] = total
+    return out

@@ -86,11 +86,12 @@ def writable(x: Any, dtype: Any = np.float64) -> NDArray[Any]:
     """``x`` as a C-contiguous, writable array: one compiled signature per kernel.
 
     A read-only array (a frozen state or map holds them) would compile another; it is
-    copied, and so is anything else that is not already such an array.
+    copied, and so is anything else that is not already such an array (``np.array``: a
+    fifth of ``np.require``'s 1.6-2.8 us on the small arrays the kernels take per sample).
     """
     if type(x) is np.ndarray and x.dtype == dtype and x.flags.c_contiguous and x.flags.writeable:
         return x
-    return np.require(x, dtype, ["C", "W"])
+    return np.array(x, dtype, order="C")
 
 
 def reference_basis(z: FloatArray, centres: FloatArray, width: float) -> FloatArray:
@@ -173,6 +174,42 @@ def _compiled_derivative() -> Any:
     from phasefilter import _basis_jit
 
     return _basis_jit.gaussians_and_derivative
+
+
+def linearisation_errors(
+    prior_z: FloatArray,
+    mean: FloatArray,
+    offsets: NDArray[np.intp],
+    psi0: FloatArray,
+    slope0: FloatArray,
+    noise: FloatArray,
+    centres: FloatArray,
+    step: float,
+    width: float,
+    clamp: bool,
+) -> FloatArray | None:
+    """The compiled form of :func:`phasefilter.inference.iterated.linearisation_errors`.
+
+    Shapes: ``prior_z`` (n,), ``mean`` (n, n_state), ``offsets`` (m,), ``psi0`` (n, N),
+    ``slope0`` and ``noise`` (n, m); returns (n,), or None without numba (the caller's
+    numpy form).
+    """
+    if _numba() is None:
+        return None
+    from phasefilter import _basis_jit
+
+    return _basis_jit.linearisation_errors(
+        writable(prior_z),
+        writable(mean),
+        writable(offsets, np.intp),
+        writable(psi0),
+        writable(slope0),
+        writable(noise),
+        writable(centres),
+        float(step),
+        float(width),
+        bool(clamp),
+    )
 
 
 @functools.cache
@@ -343,6 +380,8 @@ def warm_up() -> None:
     """Load (or compile) the kernels now, so that the first sample does not pay for it."""
     normalised_gaussians(np.zeros(1), np.zeros(2), 1.0)
     gaussians_and_derivative(np.zeros(1), np.ones(1, bool), np.array([0.0, 1.0]), 1.0, 1.0)
+    row, one = np.zeros((1, 2)), np.ones((1, 1))
+    linearisation_errors(row[0, :1], row, np.zeros(1, np.intp), row, one, one, row[0], 1, 1, True)
     temper = _compiled_temper()
     if temper is not None:
         prior = np.eye(3)[None]

@@ -20,6 +20,14 @@ filter keeps its one update, so wherever the linear model holds the filter is th
 was (to the bit). The predictive likelihood (the task evidence) stays the one of the
 linearisation at the prior.
 
+Only hypotheses that carry weight are iterated: a filter whose posterior share (its log
+weight against the log-sum of all, every task's) is below :data:`MIN_SHARE` keeps its plain
+update. On the toy trials at constant speed every filter the check flagged belonged to a
+wrong task, 10 to 40 000 nats below the total, and iterating them (mostly all
+:data:`MAX_ITERATIONS` steps: a filter that cannot explain the sample has no settled mode
+near it) took the default mixture's update from 0.65 to 1.63 ms median; such a filter
+moves no output by more than its share.
+
 Iterating every update instead (3 Gauss-Newton steps, always) was measured too: "beyond the
 demos" 0.700 -> 0.800 phase coverage, but constant speed 0.933 -> 0.867 (30 trials each).
 """
@@ -29,6 +37,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from phasefilter import _kernels
 from phasefilter._kernels import structured_update
 from phasefilter.model.basis import GaussianBasis
 
@@ -49,6 +58,8 @@ TOLERANCE = 1.0
 MAX_ITERATIONS = 10
 #: Iterating stops once no filter's phase moves by more than this.
 PHASE_STEP = 1e-9
+#: Filters with a smaller posterior share keep their plain update (see the module's text).
+MIN_SHARE = 1e-4
 
 
 def observation_rows(
@@ -124,6 +135,41 @@ def linearisation_error(
     )
 
 
+def linearisation_errors(
+    basis: GaussianBasis,
+    prior_mean: FloatArray,
+    mean: FloatArray,
+    lead: FloatArray,
+    psi: FloatArray,
+    dofs: IntArray,
+    offsets: IntArray,
+    noise: FloatArray,
+) -> FloatArray:
+    """``sum_d e_d^2 / noise_d`` of :func:`linearisation_error`, shape (n_filters,).
+
+    One compiled pass per filter (:func:`phasefilter._kernels.linearisation_errors`: the
+    check runs on every update, and its numpy form's calls cost more than the sums); the
+    numpy form without numba. ``offsets``: the observed DoFs' weight blocks, ``noise``
+    (n_filters, m) their variances; the rest as :func:`linearisation_error`.
+    """
+    clamp = basis.outside == "clamp"
+    errors = _kernels.linearisation_errors(
+        prior_mean[:, 0],
+        mean,
+        offsets,
+        psi,
+        lead[:, :, 0],
+        noise,
+        basis.centres,
+        basis.centres[1] - basis.centres[0],
+        basis.width,
+        clamp,
+    )
+    if errors is None:
+        errors = (linearisation_error(basis, prior_mean, mean, lead, psi, dofs) ** 2 / noise).sum(1)
+    return errors
+
+
 def iterated_update(
     basis: GaussianBasis,
     prior_mean: FloatArray,
@@ -135,6 +181,7 @@ def iterated_update(
     offsets: IntArray,
     noise: FloatArray,
     rows: tuple[FloatArray, FloatArray, FloatArray],
+    log_weight: FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
     """The update ``(mean, cov)`` with the filters whose linearisation failed iterated.
 
@@ -153,6 +200,9 @@ def iterated_update(
         Observation noise variances.
     rows : tuple
         :func:`observation_rows` at ``prior_mean`` (what the plain update used).
+    log_weight : array, shape (n_filters,)
+        The filters' posterior log weights after this sample, over all tasks (any common
+        offset); shares below :data:`MIN_SHARE` are not iterated.
 
     Returns
     -------
@@ -161,8 +211,9 @@ def iterated_update(
     """
     _, lead0, psi0 = rows  # h at the prior is not needed: see linearisation_error
     n_lead = lead0.shape[2]
-    error = (linearisation_error(basis, prior_mean, mean, lead0, psi0, dofs) ** 2 / noise).sum(1)
-    bad = np.flatnonzero(error > TOLERANCE * dofs.size)
+    error = linearisation_errors(basis, prior_mean, mean, lead0, psi0, dofs, offsets, noise)
+    share = log_weight - np.logaddexp.reduce(log_weight)
+    bad = np.flatnonzero((error > TOLERANCE * dofs.size) & (share >= np.log(MIN_SHARE)))
     if bad.size == 0:
         return mean, cov
     x0, p0, r = prior_mean[bad], prior_cov[bad], noise[bad]

@@ -398,8 +398,9 @@ class KalmanBank:
         if screen(self.gate, d2, state.loglik, np.arange(self.n_tasks), dofs.size)[0]:
             return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
         # where one linearisation was not enough, Gauss-Newton steps (see iterated.py)
+        loglik = state.loglik + increment
         mean, cov = iterated_update(
-            self.basis, state.mean, state.cov, mean, cov, y, dofs, offsets, noise, rows
+            self.basis, state.mean, state.cov, mean, cov, y, dofs, offsets, noise, rows, loglik
         )
         if self.temper and self.noise_time.any():
             w = timing_weight(t - state.t_seen, self.noise_time)
@@ -408,7 +409,7 @@ class KalmanBank:
             state,
             mean=mean,
             cov=cov,
-            loglik=state.loglik + increment,
+            loglik=loglik,
             n_observed=state.n_observed + int(observed.sum()),
             t_seen=t,
         )

@@ -47,7 +47,7 @@ from phasefilter._linalg import mixture_robot_mean
 from phasefilter._timing_kernels import MAP_ORDER, timing_robot_mean, warm_up_timing
 from phasefilter._validation import check_bool, check_choice, check_int, check_scalar
 from phasefilter.inference.alpha_grid import DEFAULT_REACH, DEFAULT_WIDEN, alpha_grids
-from phasefilter.inference.iterated import observation_rows
+from phasefilter.inference.iterated import iterated_update, observation_rows
 from phasefilter.inference.kalman import (
     DEFAULT_ONSET_STD,
     N_PHASE_STATES,
@@ -321,7 +321,8 @@ class MixtureBank:
         if not observed.any():
             return state
         dofs = np.flatnonzero(observed)
-        h, lead, psi = observation_rows(self.basis, state.mean, dofs)
+        rows = observation_rows(self.basis, state.mean, dofs)
+        h, lead, psi = rows
         residual = y[dofs][None, :] - h
         offsets = N_PHASE_STATES + dofs * self.basis.n_basis
         noise = self.noise_var_task[state.task][:, dofs]
@@ -332,6 +333,11 @@ class MixtureBank:
         outlier, ask, d2 = screen(self.gate, all_d2, state.within, state.task, dofs.size)
         if outlier:
             return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
+        # where one linearisation was not enough, Gauss-Newton steps (see iterated.py)
+        log_weight = state.log_weight + increment
+        mean, cov = iterated_update(
+            self.basis, state.mean, state.cov, mean, cov, y, dofs, offsets, noise, rows, log_weight
+        )
         timing = state.timing_weight
         if timing is not None:
             w = timing_weight(t - state.t_seen, self.noise_time)[state.task]
@@ -345,7 +351,7 @@ class MixtureBank:
             state,
             mean=mean,
             cov=cov,
-            log_weight=state.log_weight + increment,
+            log_weight=log_weight,
             n_observed=state.n_observed + int(observed.sum()),
             timing_weight=timing,
             t_seen=t,

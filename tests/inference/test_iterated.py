@@ -1,6 +1,7 @@
 """The iterated measurement update: the posterior mode where one linearisation fails."""
 
 import numpy as np
+import pytest
 
 import phasefilter as pf
 from phasefilter._kernels import structured_update
@@ -23,13 +24,14 @@ def _one_update(bank, state, y):
     return mean, cov, (dofs, offsets, noise, rows)
 
 
-def _far_behind(library, phase_std):
-    """A filter at phase 0.15 (std ``phase_std``) and a sample of the mean movement at 0.35."""
+def _far_behind(library, phase_std, copies=1):
+    """A filter at phase 0.15 (std ``phase_std``) and a sample of the mean movement at 0.35
+    (``copies``: a bank of that many equal filters)."""
     model = library["hold_screwdriver"]
-    bank = KalmanBank((model,))
+    bank = KalmanBank((model,) * copies)
     state = bank.init()
-    state.mean[0, 0] = 0.15
-    state.cov[0, 0, 0] = phase_std**2
+    state.mean[:, 0] = 0.15
+    state.cov[:, 0, 0] = phase_std**2
     y = observation_model(bank.basis, np.r_[0.35, state.mean[0, 1:]][None], np.ones(3, bool))[0]
     return bank, state, y[0]
 
@@ -41,7 +43,7 @@ def test_the_iterated_mean_is_the_mode_of_the_exact_posterior(library):
     bank, state, y = _far_behind(library, 0.1)
     mean, cov, (dofs, offsets, noise, rows) = _one_update(bank, state, y)
     it_mean, it_cov = iterated.iterated_update(
-        bank.basis, state.mean, state.cov, mean, cov, y, dofs, offsets, noise, rows
+        bank.basis, state.mean, state.cov, mean, cov, y, dofs, offsets, noise, rows, np.zeros(1)
     )
     x0, p0, r_inv = state.mean[0], state.cov[0], 1.0 / noise[0]
 
@@ -56,15 +58,53 @@ def test_the_iterated_mean_is_the_mode_of_the_exact_posterior(library):
     assert np.allclose(it_cov[0], it_cov[0].T) and np.linalg.eigvalsh(it_cov[0]).min() > 0
 
 
+@pytest.mark.parametrize("outside", ["clamp", "extend"])
+def test_the_compiled_check_equals_the_numpy_form(outside, monkeypatch):
+    """Random states and steps (phases also outside [0, 1], two of three DoFs observed):
+    the compiled sums equal ``sum_d e_d^2 / noise_d`` of :func:`linearisation_error`."""
+    rng = np.random.default_rng(3)
+    basis = pf.GaussianBasis(20, outside=outside)
+    n, n_state = 7, N_PHASE_STATES + 3 * basis.n_basis
+    prior = rng.normal(0.0, 0.5, (n, n_state))
+    prior[:, 0] = rng.uniform(-0.3, 1.3, n)
+    mean = prior + rng.normal(0.0, 0.2, (n, n_state))
+    dofs = np.array([0, 2])
+    offsets = N_PHASE_STATES + dofs * basis.n_basis
+    _, lead, psi = iterated.observation_rows(basis, prior, dofs)
+    noise = rng.uniform(1e-4, 1e-2, (n, dofs.size))
+    compiled = iterated.linearisation_errors(basis, prior, mean, lead, psi, dofs, offsets, noise)
+    numpy_form = iterated.linearisation_error(basis, prior, mean, lead, psi, dofs) ** 2 / noise
+    assert compiled.shape == (n,) and compiled.min() >= 0 and (compiled > 1).sum() >= 3
+    np.testing.assert_allclose(compiled, numpy_form.sum(1), rtol=1e-12)
+    monkeypatch.setenv("PHASEFILTER_KERNELS", "numpy")  # no numba: the numpy form itself
+    again = iterated.linearisation_errors(basis, prior, mean, lead, psi, dofs, offsets, noise)
+    np.testing.assert_allclose(again, numpy_form.sum(1), rtol=1e-15)
+
+
 def test_a_step_the_linearisation_describes_is_the_plain_update(library):
     """A sample near the prediction: no iteration, the plain EKF's arrays returned as they are."""
     bank, state, _ = _far_behind(library, 0.01)
     y = observation_model(bank.basis, state.mean, np.ones(3, bool))[0][0] + 0.002
     mean, cov, (dofs, offsets, noise, rows) = _one_update(bank, state, y)
     it_mean, it_cov = iterated.iterated_update(
-        bank.basis, state.mean, state.cov, mean, cov, y, dofs, offsets, noise, rows
+        bank.basis, state.mean, state.cov, mean, cov, y, dofs, offsets, noise, rows, np.zeros(1)
     )
     assert it_mean is mean and it_cov is cov
+
+
+def test_a_filter_without_posterior_weight_keeps_its_plain_update(library):
+    """Two copies of the failing filter: the one with share 1 - 1e-5 is iterated, the one
+    with share 1e-5 (below ``MIN_SHARE``) keeps the plain update's state exactly."""
+    bank, state, y = _far_behind(library, 0.1, copies=2)
+    mean, cov, (dofs, offsets, noise, rows) = _one_update(bank, state, y)
+    np.testing.assert_array_equal(mean[0], mean[1])
+    log_weight = np.array([0.0, np.log(1e-5)])
+    it_mean, it_cov = iterated.iterated_update(
+        bank.basis, state.mean, state.cov, mean, cov, y, dofs, offsets, noise, rows, log_weight
+    )
+    assert abs(it_mean[0, 0] - mean[0, 0]) > 1e-2  # the heavy copy moved to its mode
+    np.testing.assert_array_equal(it_mean[1], mean[1])
+    np.testing.assert_array_equal(it_cov[1], cov[1])
 
 
 def test_the_kalman_filter_follows_people_far_faster_than_every_demo(library, monkeypatch):

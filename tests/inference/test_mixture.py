@@ -70,14 +70,10 @@ def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library, rea
 
 
 @pytest.mark.parametrize("temper", [False, True])
-def test_one_component_is_the_kalman_filter(library, temper, monkeypatch):
-    """Also with the timing updates tempered (residuals correlated over 0.3 s). The Kalman
-    filter's iterated update where its linearisation fails
-    (:mod:`phasefilter.inference.iterated`) is off here: the mixture's components linearise
-    once."""
-    from phasefilter.inference import iterated
-
-    monkeypatch.setattr(iterated, "TOLERANCE", np.inf)
+def test_one_component_is_the_kalman_filter(library, temper):
+    """Also with the timing updates tempered (residuals correlated over 0.3 s), and with the
+    iterated update where a linearisation fails (:mod:`phasefilter.inference.iterated`),
+    which both run."""
     models = tuple(replace(library[n], noise_time=0.3) for n in library.names)
     mix = MixtureBank(
         models, n_alpha=1, onsets=(0.0,), motion="drift", gate=0.0, prune=np.inf, temper=temper
