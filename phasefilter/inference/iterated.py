@@ -25,8 +25,10 @@ weight against the log-sum of all, every task's) is below :data:`MIN_SHARE` keep
 update. On the toy trials at constant speed every filter the check flagged belonged to a
 wrong task, 10 to 40 000 nats below the total, and iterating them (mostly all
 :data:`MAX_ITERATIONS` steps: a filter that cannot explain the sample has no settled mode
-near it) took the default mixture's update from 0.65 to 1.63 ms median; such a filter
-moves no output by more than its share.
+near it) took the default mixture's update from 0.65 to 1.63 ms median. Such a filter
+weighs in every output by at most its share; should later samples bring its weight back,
+its updates are iterated from then on. With the share rule, on the same trials (3080
+updates each) neither the Kalman filter nor the mixture iterated any update.
 
 Iterating every update instead (3 Gauss-Newton steps, always) was measured too: "beyond the
 demos" 0.700 -> 0.800 phase coverage, but constant speed 0.933 -> 0.867 (30 trials each).
@@ -47,8 +49,9 @@ IntArray = NDArray[np.intp]
 #: Iterate where the summed squared linearisation error exceeds this many noise variances per
 #: observed component. On NuiSI protocol 2 (skeleton noise of centimetres) the Kalman filter
 #: then iterated 3 of 4347 updates; on the toy calibration at constant speed (5 mm noise) 29 %
-#: of its updates had a task iterated, mostly the wrong tasks' filters, and its rows stayed
-#: as they were (10 % with a tolerance of 100, for the same coverage).
+#: of its updates had a task iterated before the :data:`MIN_SHARE` rule, mostly the wrong
+#: tasks' filters, and its rows stayed as they were (10 % with a tolerance of 100, for the
+#: same coverage).
 TOLERANCE = 1.0
 #: Most Gauss-Newton steps (the first, plain update counted). Undamped steps can overshoot
 #: back and forth before they settle: a filter at phase 0.15 (std 0.1) given the mean
