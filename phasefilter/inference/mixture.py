@@ -14,16 +14,18 @@ w_H]`` (:mod:`phasefilter.inference.kalman`), seeded at
   grid's; ``steady=`` gives it a fraction of the drifting rate noise) and a drifting rate
   (the Kalman filter's rate noise, for speed changes within a movement).
 
-Each sample updates every component (the Kalman bank's compiled step), and a component's
-log weight gains its predictive log-likelihood: the weights are the posterior over the
-hypotheses, a task's evidence the sum of its components' (a bank of multiple-model
-filters, as Stone Soup's Gaussian-mixture trackers). With correlated residuals (the models'
-``noise_time``) a component's timing update and its weight within its task are tempered
-(:mod:`phasefilter.model.correlation`); the task evidence is not. Robustness: a sample no heavy
-component of any task explains is gated (:mod:`phasefilter.inference.robust`); a heavy
-component that cannot explain a sample keeps its state (its weight pays the likelihood), so
-it never diverges; components whose weight falls ``prune`` nats below their task's best, or
-whose rate leaves the prior's +-6 std, are dropped (never the best of a task).
+Each sample updates every component (the Kalman bank's compiled step, iterated where its
+linearisation fails and the component carries weight,
+:mod:`phasefilter.inference.iterated`), and a component's log weight gains its predictive
+log-likelihood: the weights are the posterior over the hypotheses, a task's evidence the sum
+of its components' (a bank of multiple-model filters, as Stone Soup's Gaussian-mixture
+trackers). With correlated residuals (the models' ``noise_time``) a component's timing
+update and its weight within its task are tempered (:mod:`phasefilter.model.correlation`);
+the task evidence is not. Robustness: a sample no heavy component of any task explains is
+gated (:mod:`phasefilter.inference.robust`); a heavy component that cannot explain a sample
+keeps its state (its weight pays the likelihood), so it never diverges; components whose
+weight falls ``prune`` nats below their task's best, or whose rate leaves the prior's +-6
+std, are dropped (never the best of a task).
 
 Limits the tests check: zero rate noise, no rate spread, one onset, no pruning: the
 recursive alpha grid's hypotheses, likelihoods and weights exactly; one component (one
