@@ -8,8 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import phasefilter as pf
 from experiments.harness.coverage import CASES
 from phasefilter.inference import DEFAULT_METHOD, estimator_names
+from phasefilter.sim.observe import MOCAP_NOISE
 
 pytestmark = pytest.mark.slow
 
@@ -221,3 +223,26 @@ def test_latent_onset(tmp_path):
     assert float(early["grid (default)"][3]) > float(early["grid, onset_step=0"][3])
     # and the mixture's reads the rest as rest: phase 0 within its stds, no speed warning
     assert float(early["mixture (default)"][6]) == 1.0 and early["mixture (default)"][7] == "0"
+
+
+def test_task_confidence_candidate_without_correlation_is_the_belief(toy_data):
+    """With every ``noise_time`` 0 each weight is 1, so the candidate's tempered evidence is
+    the belief's own: the same task and probability on every frame."""
+    module = load("task_confidence")
+    library = pf.TaskLibrary.fit(toy_data, obs_noise=MOCAP_NOISE, noise_time=0.0)
+    trial = toy_data["screw_handover"][1]
+    task, rows = module.stream((library, trial, "screw_handover"))
+    assert task == "screw_handover" and rows.shape == (trial.n_steps, 4)
+    np.testing.assert_array_equal(rows[:, 0], rows[:, 2])
+    np.testing.assert_allclose(rows[:, 1], rows[:, 3], rtol=1e-9)
+    assert rows[-1, 0] == 1 and rows[:, 1].min() < 0.99  # not trivially certain throughout
+
+
+def test_task_confidence_quick_keeps_the_most_probable_task(tmp_path):
+    module = load("task_confidence")
+    if not module.nuisi.DEFAULT_DATA.exists():
+        pytest.skip(f"NuiSI data not at {module.nuisi.DEFAULT_DATA}")
+    rows = table_rows(module.main(["--quick", "--out", str(tmp_path)]).split("\n\nPer")[0])
+    assert [r[0] for r in rows] == list(module.LABELS)
+    assert rows[0][1] == rows[1][1] and rows[0][2] == rows[1][2]  # an even rate: same argmax
+    assert (tmp_path / "task_confidence.md").exists()

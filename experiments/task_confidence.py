@@ -1,0 +1,141 @@
+"""Are the default estimator's task probabilities honest on real skeletons? NuiSI protocol 2.
+
+The dataset authors' protocol of :mod:`experiments.nuisi` (per action the first 80 % of the
+recordings train, the rest test; one agent's shoulder, elbow and wrist observed every frame),
+library defaults, the online filter's belief after every frame. Reported: how often the most
+probable task is right, grouped by the probability the belief gives it (a reliability
+table: an honest p = 0.9 is right about 90 % of the time), and how many wrong answers carry
+p >= 0.99.
+
+Besides the belief itself, one candidate that is not in the library: the task evidence
+tempered like the timing evidence (:mod:`phasefilter.model.correlation`), with one
+correlation time for every task (the smallest of the tasks' ``noise_time``; per-task times
+would weigh the tasks' absolute log-likelihoods differently, and the comparison between tasks
+would be lost) and the first sample weighted like the second (at an even frame rate every
+increment then has the same weight, so the most probable task is the belief's own).
+
+Data: as :mod:`experiments.nuisi` (``--data``). Run: ``python -m experiments.task_confidence
+[--quick] [--n-jobs 2]`` (about 2 min on 2 cores). ``--quick``: agent 1, one test recording
+of each of two actions, written to ``experiments/results/quick``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+import phasefilter as pf
+from experiments import nuisi
+from experiments._common import markdown_table, parallel_map, parser, write_result
+from phasefilter.model.correlation import timing_weight
+from phasefilter.model.phase_map import log_normalize
+
+#: Probability bins of the reliability table (lower edges; the last bin ends at 1).
+BINS = (0.0, 0.5, 0.9, 0.99, 0.999)
+LABELS = ("the belief (library default)", "candidate: task evidence tempered, one tau")
+
+
+def stream(args: tuple) -> tuple[str, np.ndarray]:
+    """One test recording: per frame (right?, p) of the belief and of the candidate.
+
+    Returns the task and an array (n_frames, 4): belief right, its p, candidate right, its p.
+    """
+    library, test, task = args
+    online = pf.OnlineFilter(library)
+    tau = min(library[name].noise_time for name in library.names)
+    k_true = library.names.index(task)
+    before = online.estimator.task_scores(online.state)
+    tempered = np.zeros(len(library.names))
+    rows = []
+    for j in range(test.n_steps):
+        belief = online.update(test.t[j], test.human[j])
+        scores = online.estimator.task_scores(online.state)
+        step, before = scores - before, scores
+        if j == 0:  # weight 1 until the second sample gives the frame interval
+            tempered = step
+        else:
+            w = float(timing_weight(test.t[j] - test.t[j - 1], np.array([tau]))[0])
+            if j == 1:  # the first increment takes the second's weight
+                tempered = w * tempered
+            tempered = tempered + w * step
+        p = np.exp(belief.log_probabilities)
+        q = np.exp(log_normalize(tempered + library.log_prior))
+        rows.append((p.argmax() == k_true, p.max(), q.argmax() == k_true, q.max()))
+    return task, np.array(rows, dtype=float)
+
+
+def reliability(right: np.ndarray, p: np.ndarray) -> list[str]:
+    """Per bin of ``p``: frames and the share right (``-`` where empty)."""
+    edges = (*BINS, np.inf)
+    cells = []
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        sel = (p >= lo) & (p < hi)
+        cells.append(f"{sel.sum()}: {right[sel].mean():.3f}" if sel.any() else "-")
+    return cells
+
+
+def summary(runs: np.ndarray, c: int) -> str:
+    """``right / wrong with p >= 0.99`` (shares of the frames) of column pair ``c``."""
+    right, prob = runs[:, 2 * c] == 1, runs[:, 2 * c + 1]
+    return f"{right.mean():.2f} / {(~right & (prob >= 0.99)).mean():.3f}"
+
+
+def main(argv: list[str] | None = None) -> str:
+    """Run, write ``task_confidence.md``; return the body."""
+    p = parser(__doc__)
+    p.add_argument("--data", type=Path, default=nuisi.DEFAULT_DATA)
+    args = p.parse_args(argv)
+    roles = list(nuisi.ARM_ROLES)[:1] if args.quick else list(nuisi.ARM_ROLES)
+    start = time.perf_counter()
+    frames: dict = {}
+    for role in roles:
+        demos, labels, _, names = nuisi.load_nuisi(args.data, role, nuisi.ARM_ROLES)
+        train = np.zeros(labels.size, bool)
+        tests = []
+        for c in range(len(names)):
+            idx = np.flatnonzero(labels == c)
+            cut = int(round(0.8 * idx.size))
+            train[idx[:cut]] = True
+            if not args.quick or c < 2:
+                tests += list(idx[cut:][: 1 if args.quick else None])
+        library = nuisi.fit_library(demos, labels, names, train, {})
+        jobs = [(library, demos[i], names[labels[i]]) for i in tests]
+        for task, rows in parallel_map(stream, jobs, args.n_jobs, role):
+            frames.setdefault((role, task), []).append(rows)
+    every = np.concatenate([r for runs in frames.values() for r in runs])
+    bins = [f"p in [{lo}, {hi})" for lo, hi in zip(BINS, (*BINS[1:], 1), strict=True)]
+    header = ["task probabilities", "frames", "right", "wrong with p >= 0.99", *bins]
+    rows = []
+    for c, label in enumerate(LABELS):
+        right, prob = every[:, 2 * c] == 1, every[:, 2 * c + 1]
+        wrong_sure = int((~right & (prob >= 0.99)).sum())
+        rows.append(
+            [
+                label,
+                str(right.size),
+                f"{right.mean():.3f}",
+                f"{wrong_sure} of {int((~right).sum())}",
+            ]
+            + reliability(right, prob)
+        )
+    per_cell = [
+        [f"{role.split()[0]} {task}", *(summary(np.concatenate(parts), c) for c in (0, 1))]
+        for (role, task), parts in sorted(frames.items())
+    ]
+    cmd = "python -m experiments.task_confidence" + (" --quick" if args.quick else "")
+    body = (
+        f"Command: `{cmd}` ({time.perf_counter() - start:.0f} s on {args.n_jobs} worker(s)). "
+        "NuiSI protocol 2 (the dataset authors'), the default estimator, its belief after every "
+        "frame. Reliability: per bin of the most probable task's p, `frames: share right`.\n\n"
+        + markdown_table(header, rows)
+        + "\n\nPer observed agent and action, `right / wrong with p >= 0.99` (shares of the "
+        "frames):\n\n" + markdown_table(["cell", *LABELS], per_cell)
+    )
+    write_result(args.out, "task_confidence", "NuiSI: how honest the task probabilities are", body)
+    return body
+
+
+if __name__ == "__main__":
+    main()
