@@ -1,11 +1,11 @@
-"""Are the default estimator's task probabilities honest on real skeletons? NuiSI protocol 2.
+"""Are the estimators' task probabilities honest on real skeletons? NuiSI protocol 2.
 
 The dataset authors' protocol of :mod:`experiments.nuisi` (per action the first 80 % of the
-recordings train, the rest test; one agent's shoulder, elbow and wrist observed every frame),
-library defaults, the online filter's belief after every frame. Reported: how often the most
-probable task is right, grouped by the probability the belief gives it (a reliability
-table: an honest p = 0.9 is right about 90 % of the time), and how many wrong answers carry
-p >= 0.99.
+recordings train, the rest test; one agent's shoulder, elbow and wrist observed every
+frame), library defaults, every registered estimator's belief after every frame
+(``--quick``: the default's only). Reported: how often the most probable task is right,
+grouped by the probability the belief gives it (a reliability table: an honest p = 0.9 is
+right about 90 % of the time), and how many wrong answers carry p >= 0.99.
 
 Besides the belief itself, one candidate that is not in the library: the task evidence
 tempered like the timing evidence (:mod:`phasefilter.model.correlation`), with one
@@ -29,6 +29,7 @@ import numpy as np
 import phasefilter as pf
 from experiments import nuisi
 from experiments._common import markdown_table, parallel_map, parser, write_result
+from phasefilter.inference import DEFAULT_METHOD, estimator_names
 from phasefilter.model.correlation import timing_weight
 from phasefilter.model.phase_map import log_normalize
 
@@ -38,12 +39,13 @@ LABELS = ("the belief (library default)", "candidate: task evidence tempered, on
 
 
 def stream(args: tuple) -> tuple[str, np.ndarray]:
-    """One test recording: per frame (right?, p) of the belief and of the candidate.
+    """One test recording through one estimator: per frame (right?, p) of the belief and of
+    the candidate. ``args``: library, recording, its task, the method.
 
     Returns the task and an array (n_frames, 4): belief right, its p, candidate right, its p.
     """
-    library, test, task = args
-    online = pf.OnlineFilter(library)
+    library, test, task, method = args
+    online = pf.OnlineFilter(library, method)
     tau = min(library[name].noise_time for name in library.names)
     k_true = library.names.index(task)
     before = online.estimator.task_scores(online.state)
@@ -88,6 +90,7 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("--data", type=Path, default=nuisi.DEFAULT_DATA)
     args = p.parse_args(argv)
     roles = list(nuisi.ARM_ROLES)[:1] if args.quick else list(nuisi.ARM_ROLES)
+    methods = (DEFAULT_METHOD,) if args.quick else estimator_names()
     start = time.perf_counter()
     frames: dict = {}
     for role in roles:
@@ -101,37 +104,38 @@ def main(argv: list[str] | None = None) -> str:
             if not args.quick or c < 2:
                 tests += list(idx[cut:][: 1 if args.quick else None])
         library = nuisi.fit_library(demos, labels, names, train, {})
-        jobs = [(library, demos[i], names[labels[i]]) for i in tests]
-        for task, rows in parallel_map(stream, jobs, args.n_jobs, role):
-            frames.setdefault((role, task), []).append(rows)
-    every = np.concatenate([r for runs in frames.values() for r in runs])
+        for method in methods:
+            jobs = [(library, demos[i], names[labels[i]], method) for i in tests]
+            for task, rows in parallel_map(stream, jobs, args.n_jobs, f"{role} {method}"):
+                frames.setdefault((method, role, task), []).append(rows)
     bins = [f"p in [{lo}, {hi})" for lo, hi in zip(BINS, (*BINS[1:], 1), strict=True)]
-    header = ["task probabilities", "frames", "right", "wrong with p >= 0.99", *bins]
+    header = ["estimator", "task probabilities", "frames", "right", "wrong with p >= 0.99"]
     rows = []
-    for c, label in enumerate(LABELS):
-        right, prob = every[:, 2 * c] == 1, every[:, 2 * c + 1]
-        wrong_sure = int((~right & (prob >= 0.99)).sum())
-        rows.append(
-            [
-                label,
-                str(right.size),
-                f"{right.mean():.3f}",
-                f"{wrong_sure} of {int((~right).sum())}",
-            ]
-            + reliability(right, prob)
+    for method in methods:
+        every = np.concatenate(
+            [r for key, runs in frames.items() if key[0] == method for r in runs]
         )
+        for c, label in enumerate(LABELS):
+            right, prob = every[:, 2 * c] == 1, every[:, 2 * c + 1]
+            wrong_sure = int((~right & (prob >= 0.99)).sum())
+            rows.append(
+                [method, label, str(right.size), f"{right.mean():.3f}"]
+                + [f"{wrong_sure} of {int((~right).sum())}", *reliability(right, prob)]
+            )
     per_cell = [
         [f"{role.split()[0]} {task}", *(summary(np.concatenate(parts), c) for c in (0, 1))]
-        for (role, task), parts in sorted(frames.items())
+        for (method, role, task), parts in sorted(frames.items())
+        if method == DEFAULT_METHOD
     ]
     cmd = "python -m experiments.task_confidence" + (" --quick" if args.quick else "")
     body = (
         f"Command: `{cmd}` ({time.perf_counter() - start:.0f} s on {args.n_jobs} worker(s)). "
-        "NuiSI protocol 2 (the dataset authors'), the default estimator, its belief after every "
-        "frame. Reliability: per bin of the most probable task's p, `frames: share right`.\n\n"
-        + markdown_table(header, rows)
-        + "\n\nPer observed agent and action, `right / wrong with p >= 0.99` (shares of the "
-        "frames):\n\n" + markdown_table(["cell", *LABELS], per_cell)
+        "NuiSI protocol 2 (the dataset authors'), every registered estimator with its "
+        "defaults, its belief after every frame. Reliability: per bin of the most probable "
+        "task's p, `frames: share right`.\n\n"
+        + markdown_table(header + bins, rows)
+        + f"\n\nThe default ({DEFAULT_METHOD}) per observed agent and action, `right / wrong "
+        "with p >= 0.99` (shares of the frames):\n\n" + markdown_table(["cell", *LABELS], per_cell)
     )
     write_result(args.out, "task_confidence", "NuiSI: how honest the task probabilities are", body)
     return body

@@ -231,7 +231,7 @@ def test_task_confidence_candidate_without_correlation_is_the_belief(toy_data):
     module = load("task_confidence")
     library = pf.TaskLibrary.fit(toy_data, obs_noise=MOCAP_NOISE, noise_time=0.0)
     trial = toy_data["screw_handover"][1]
-    task, rows = module.stream((library, trial, "screw_handover"))
+    task, rows = module.stream((library, trial, "screw_handover", DEFAULT_METHOD))
     assert task == "screw_handover" and rows.shape == (trial.n_steps, 4)
     np.testing.assert_array_equal(rows[:, 0], rows[:, 2])
     np.testing.assert_allclose(rows[:, 1], rows[:, 3], rtol=1e-9)
@@ -242,7 +242,7 @@ def test_task_confidence_quick_keeps_the_most_probable_task(tmp_path):
     module = load("task_confidence")
     if not module.nuisi.DEFAULT_DATA.exists():
         pytest.skip(f"NuiSI data not at {module.nuisi.DEFAULT_DATA}")
-    rows = table_rows(module.main(["--quick", "--out", str(tmp_path)]).split("\n\nPer")[0])
-    assert [r[0] for r in rows] == list(module.LABELS)
-    assert rows[0][1] == rows[1][1] and rows[0][2] == rows[1][2]  # an even rate: same argmax
+    rows = table_rows(module.main(["--quick", "--out", str(tmp_path)]).split("\n\nThe default")[0])
+    assert [r[1] for r in rows] == list(module.LABELS) and {r[0] for r in rows} == {"mixture"}
+    assert rows[0][2:4] == rows[1][2:4]  # frames and share right: an even rate, same argmax
     assert (tmp_path / "task_confidence.md").exists()
