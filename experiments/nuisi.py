@@ -132,6 +132,26 @@ def load_nuisi(
     return nuisi.load_nuisi(path, role.split()[0], joints)
 
 
+def authors_split(
+    labels: np.ndarray, n_tasks: int, per_action: int | None = None, n_actions: int | None = None
+) -> tuple[np.ndarray, list[int]]:
+    """The dataset authors' split: per action the first 80 % of its recordings train.
+
+    Returns the training mask (bool, one per recording) and the test recordings' indices,
+    action by action: the first ``per_action`` of each of the first ``n_actions`` actions
+    (None: all).
+    """
+    train = np.zeros(labels.size, bool)
+    tests: list[int] = []
+    for c in range(n_tasks):
+        idx = np.flatnonzero(labels == c)
+        cut = int(round(0.8 * idx.size))
+        train[idx[:cut]] = True
+        if n_actions is None or c < n_actions:
+            tests += [int(i) for i in idx[cut:][:per_action]]
+    return train, tests
+
+
 def fit_library(
     demos, labels, names, train: np.ndarray, fit: dict, onset: float | None = None
 ) -> pf.TaskLibrary:
@@ -265,10 +285,7 @@ def protocol_authors(
     out = {}
     for role in roles:
         demos, labels, _, names = load_nuisi(data, role, ARM_ROLES)
-        train = np.zeros(labels.size, bool)
-        for c in range(len(names)):
-            idx = np.flatnonzero(labels == c)
-            train[idx[: int(round(0.8 * idx.size))]] = True
+        train, _ = authors_split(labels, len(names))
         library = fit_library(demos, labels, names, train, fit)
         if noise_scale != 1.0:
             scaled = {n: library[n].noise_var * noise_scale for n in names}

@@ -72,14 +72,7 @@ def cells(
     seconds = []
     for role in roles:
         demos, labels, _, names = nuisi.load_nuisi(data, role, nuisi.ARM_ROLES)
-        train = np.zeros(labels.size, bool)
-        tests = []
-        for c in range(len(names)):
-            idx = np.flatnonzero(labels == c)
-            cut = int(round(0.8 * idx.size))
-            train[idx[:cut]] = True
-            if n_actions is None or c < n_actions:
-                tests += list(idx[cut:][:per_action])
+        train, tests = nuisi.authors_split(labels, len(names), per_action, n_actions)
         library = nuisi.fit_library(demos, labels, names, train, {})
         for label, method, options in variants:
             start = time.perf_counter()

@@ -95,14 +95,8 @@ def main(argv: list[str] | None = None) -> str:
     frames: dict = {}
     for role in roles:
         demos, labels, _, names = nuisi.load_nuisi(args.data, role, nuisi.ARM_ROLES)
-        train = np.zeros(labels.size, bool)
-        tests = []
-        for c in range(len(names)):
-            idx = np.flatnonzero(labels == c)
-            cut = int(round(0.8 * idx.size))
-            train[idx[:cut]] = True
-            if not args.quick or c < 2:
-                tests += list(idx[cut:][: 1 if args.quick else None])
+        quick = (1, 2) if args.quick else (None, None)
+        train, tests = nuisi.authors_split(labels, len(names), *quick)
         library = nuisi.fit_library(demos, labels, names, train, {})
         for method in methods:
             jobs = [(library, demos[i], names[labels[i]], method) for i in tests]
