@@ -215,8 +215,10 @@ def iterated_update(
     _, lead0, psi0 = rows  # h at the prior is not needed: see linearisation_error
     n_lead = lead0.shape[2]
     error = linearisation_errors(basis, prior_mean, mean, lead0, psi0, dofs, offsets, noise)
-    share = log_weight - np.logaddexp.reduce(log_weight)
-    bad = np.flatnonzero((error > TOLERANCE * dofs.size) & (share >= np.log(MIN_SHARE)))
+    bad = np.flatnonzero(error > TOLERANCE * dofs.size)
+    if bad.size:  # the share only where the linearisation failed (most updates: nowhere)
+        share = log_weight[bad] - np.logaddexp.reduce(log_weight)
+        bad = bad[share >= np.log(MIN_SHARE)]
     if bad.size == 0:
         return mean, cov
     x0, p0, r = prior_mean[bad], prior_cov[bad], noise[bad]
