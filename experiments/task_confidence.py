@@ -7,12 +7,12 @@ frame), library defaults, every registered estimator's belief after every frame
 grouped by the probability the belief gives it (a reliability table: an honest p = 0.9 is
 right about 90 % of the time), and how many wrong answers carry p >= 0.99.
 
-Besides the belief itself, one candidate that is not in the library: the task evidence
-tempered like the timing evidence (:mod:`phasefilter.model.correlation`), with one
-correlation time for every task (the smallest of the tasks' ``noise_time``; per-task times
-would weigh the tasks' absolute log-likelihoods differently, and the comparison between tasks
-would be lost) and the first sample weighted like the second (at an even frame rate every
-increment then has the same weight, so the most probable task is the belief's own).
+Besides the belief itself, the same filter's probabilities with ``temper_tasks=True`` (off
+by default): the task evidence raised to the stream's evidence power, the mean timing weight
+of its intervals with one correlation time for every task
+(:class:`phasefilter.model.correlation.EvidenceCount`). They are read off the same run as
+``softmax(power * task_scores + log prior)``, which is what the option returns
+(``tests/inference/test_task_tempering.py``).
 
 Data: as :mod:`experiments.nuisi` (``--data``). Run: ``python -m experiments.task_confidence
 [--quick] [--n-jobs 2]`` (about 2 min on 2 cores). ``--quick``: agent 1, one test recording
@@ -30,40 +30,29 @@ import phasefilter as pf
 from experiments import nuisi
 from experiments._common import markdown_table, parallel_map, parser, write_result
 from phasefilter.inference import DEFAULT_METHOD, estimator_names
-from phasefilter.model.correlation import timing_weight
 from phasefilter.model.phase_map import log_normalize
 
 #: Probability bins of the reliability table (lower edges; the last bin ends at 1).
 BINS = (0.0, 0.5, 0.9, 0.99, 0.999)
-LABELS = ("the belief (library default)", "candidate: task evidence tempered, one tau")
+LABELS = ("the belief (library default)", "temper_tasks=True")
 
 
 def stream(args: tuple) -> tuple[str, np.ndarray]:
     """One test recording through one estimator: per frame (right?, p) of the belief and of
-    the candidate. ``args``: library, recording, its task, the method.
+    the tempered task evidence. ``args``: library, recording, its task, the method.
 
-    Returns the task and an array (n_frames, 4): belief right, its p, candidate right, its p.
+    Returns the task and an array (n_frames, 4): belief right, its p; tempered right, its p.
     """
     library, test, task, method = args
     online = pf.OnlineFilter(library, method)
-    tau = min(library[name].noise_time for name in library.names)
     k_true = library.names.index(task)
-    before = online.estimator.task_scores(online.state)
-    tempered = np.zeros(len(library.names))
     rows = []
     for j in range(test.n_steps):
         belief = online.update(test.t[j], test.human[j])
-        scores = online.estimator.task_scores(online.state)
-        step, before = scores - before, scores
-        if j == 0:  # weight 1 until the second sample gives the frame interval
-            tempered = step
-        else:
-            w = float(timing_weight(test.t[j] - test.t[j - 1], np.array([tau]))[0])
-            if j == 1:  # the first increment takes the second's weight
-                tempered = w * tempered
-            tempered = tempered + w * step
+        state = online.state
+        scores = state.evidence.power * online.estimator.task_scores(state)
         p = np.exp(belief.log_probabilities)
-        q = np.exp(log_normalize(tempered + library.log_prior))
+        q = np.exp(log_normalize(scores + library.log_prior))
         rows.append((p.argmax() == k_true, p.max(), q.argmax() == k_true, q.max()))
     return task, np.array(rows, dtype=float)
 

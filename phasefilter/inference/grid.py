@@ -42,7 +42,7 @@ from phasefilter._map_kernels import (
     compiled_grid_prediction_map,
     warm_up_maps,
 )
-from phasefilter._validation import check_choice, check_int
+from phasefilter._validation import check_bool, check_choice, check_int
 from phasefilter.inference.alpha_grid import (
     DEFAULT_N_ALPHA,
     DEFAULT_REACH,
@@ -79,7 +79,7 @@ from phasefilter.inference.slot_refinement import (
     replay,
     slots_to_refine,
 )
-from phasefilter.model.correlation import timing_weight
+from phasefilter.model.correlation import EvidenceCount, task_noise_time, timing_weight
 from phasefilter.model.phase_map import (
     DEFAULT_SUBDIVISIONS,
     EDGE_PILE,
@@ -134,6 +134,9 @@ class GridFilterState:
         Whether the rows already are what the evidence decided (the slots it ruled out
         dropped, those it turned to refined): true after :meth:`GridBank.predict`, so that
         a prediction before an update changes nothing the update would not.
+    evidence : EvidenceCount
+        The samples taken and their timing weights: the power of the task evidence
+        (:class:`phasefilter.model.correlation.EvidenceCount`).
     """
 
     mean: FloatArray
@@ -148,6 +151,7 @@ class GridFilterState:
     next_onset: float = np.inf
     replay: SlotReplay | None = None
     settled: bool = False
+    evidence: EvidenceCount = EvidenceCount()
 
     def __repr__(self) -> str:
         return _repr.state(self, "n_hypotheses")
@@ -222,6 +226,10 @@ class GridBank:
         Alpha nodes of a late onset slot until the data turn to it; it then becomes the
         full grid, exactly (:mod:`phasefilter.inference.slot_refinement`). ``n_alpha`` or
         more: every slot full from its onset.
+    temper_tasks : bool
+        Raise each task's evidence to the stream's evidence power, for residuals
+        correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`). Off by
+        default: it tempers what the weight prior says about the first samples too.
 
     Attributes
     ----------
@@ -250,6 +258,7 @@ class GridBank:
         "prune",
         "spacing",
         "slot_nodes",
+        "temper_tasks",
     )
 
     def __init__(
@@ -266,8 +275,10 @@ class GridBank:
         prune: float = DEFAULT_PRUNE,
         spacing: str = DEFAULT_SPACING,
         slot_nodes: int = SLOT_NODES,
+        temper_tasks: bool = False,
     ) -> None:
         self.models = tuple(models)
+        self.temper_tasks = check_bool(temper_tasks, "temper_tasks")
         self._maps: dict[int, tuple[GridFilterState, Any]] = {}  # see _full_map
         self._task_rows: tuple[GridHypotheses, list[NDArray[np.intp]]] | None = None
         self.gate = check_gate(gate)
@@ -285,6 +296,8 @@ class GridBank:
         self.rate = self._rates.reshape(-1)
         #: Each task's residual correlation time (its model's ``noise_time``, s).
         self._noise_time = np.array([m.noise_time for m in self.models])
+        #: The task evidence's one correlation time (s).
+        self._task_time = task_noise_time(self._noise_time)
         #: The alpha nodes (and their prior log masses) of a coarse onset slot.
         self._nodes = coarse_nodes(self.n_alpha, check_int(slot_nodes, "slot_nodes", minimum=2))
         self._nodes_log_prior = coarse_log_prior(self.log_prior, self._nodes)
@@ -531,6 +544,7 @@ class GridBank:
             hyp,
             plan.next_onset,
             slots,
+            evidence=state.evidence.after(t - state.t_seen, self._task_time),
         )
 
     # ---------------------------------------------------------------- beliefs
@@ -557,10 +571,13 @@ class GridBank:
         """Scores by the estimator's rule (:func:`phasefilter.inference.alpha_grid.rule_scores`).
 
         The plug-in score is the likelihood at the task's most probable hypothesis by the
-        untempered evidence, so tempering the timing never changes the recognition.
+        untempered evidence, so tempering the timing never changes the recognition. With
+        ``temper_tasks`` both rules' scores are raised to the stream's evidence power
+        (:class:`phasefilter.model.correlation.EvidenceCount`).
         """
         best = [self._best(state, k, state.loglik) for k in range(self.n_tasks)]
-        return rule_scores(self.rule, state.loglik[best], self.log_evidence(state))
+        scores = rule_scores(self.rule, state.loglik[best], self.log_evidence(state))
+        return state.evidence.power * scores if self.temper_tasks else scores
 
     def alpha_posterior(self, state: GridFilterState, k: int) -> AlphaPosterior:
         """The alpha posterior of task ``k``, marginal over the onset.

@@ -50,7 +50,12 @@ from phasefilter.inference.iterated import iterated_update, observation_rows  # 
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
 from phasefilter.model.basis import GaussianBasis
-from phasefilter.model.correlation import temper_timing, timing_weight
+from phasefilter.model.correlation import (
+    EvidenceCount,
+    task_noise_time,
+    temper_timing,
+    timing_weight,
+)
 from phasefilter.model.phase_map import PhaseMap, gaussian_components
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
@@ -91,6 +96,8 @@ class KalmanBankState:
     t_seen : float
         Time of the latest sample that updated the filters (``-inf``: none yet); the timing
         weight of the next one follows from it (:mod:`phasefilter.model.correlation`).
+    evidence : EvidenceCount
+        The samples taken and their timing weights: the power of the task evidence.
     """
 
     mean: FloatArray
@@ -100,6 +107,7 @@ class KalmanBankState:
     n_observed: int = 0
     n_outliers: int = 0
     t_seen: float = -np.inf
+    evidence: EvidenceCount = EvidenceCount()
 
     def __repr__(self) -> str:
         return _repr.state(self, "n_tasks")
@@ -265,6 +273,10 @@ class KalmanBank:
     temper : bool
         Temper each update's timing evidence for correlated residuals (the models'
         ``noise_time``; no effect where it is 0). Default :data:`DEFAULT_TEMPER`.
+    temper_tasks : bool
+        Raise each task's evidence to the stream's evidence power, for residuals
+        correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`). Off by
+        default: it tempers what the weight prior says about the first samples too.
 
     The log rate's variance never grows past :data:`RATE_VARIANCE_CAP` times its prior's: a
     long gap in the stream (an hour without samples) leaves the speed uncertain, not absurd.
@@ -284,6 +296,7 @@ class KalmanBank:
         "rate_std",
         "gate",
         "temper",
+        "temper_tasks",
     )
 
     def __init__(
@@ -294,12 +307,15 @@ class KalmanBank:
         rate_std: float | None = None,
         gate: float | None = DEFAULT_GATE,
         temper: bool = DEFAULT_TEMPER,
+        temper_tasks: bool = False,
     ) -> None:
         self.models = tuple(models)
         self.gate = check_gate(gate)
         self.temper = check_bool(temper, "temper")
+        self.temper_tasks = check_bool(temper_tasks, "temper_tasks")
         #: Each task's residual correlation time (its model's ``noise_time``, s).
         self.noise_time = np.array([m.noise_time for m in self.models])
+        self._task_time = task_noise_time(self.noise_time)
         warm_up()  # load the compiled kernels now, not on the first sample or command
         warm_up_timing()
         self.basis = self.models[0].basis
@@ -412,6 +428,7 @@ class KalmanBank:
             loglik=loglik,
             n_observed=state.n_observed + int(observed.sum()),
             t_seen=t,
+            evidence=state.evidence.after(t - state.t_seen, self._task_time),
         )
 
     # ---------------------------------------------------------------- beliefs
@@ -420,8 +437,8 @@ class KalmanBank:
         return state.loglik.copy()
 
     def task_scores(self, state: KalmanBankState) -> FloatArray:
-        """The evidence (the filter's own predictive likelihoods)."""
-        return self.log_evidence(state)
+        """The evidence; with ``temper_tasks`` raised to the stream's evidence power."""
+        return state.evidence.power * state.loglik if self.temper_tasks else state.loglik.copy()
 
     def phase_map(self, state: KalmanBankState, k: int) -> PhaseMap:
         """Gaussian over ``(z, log zdot)`` at the state's time."""

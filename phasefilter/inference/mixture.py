@@ -72,7 +72,7 @@ from phasefilter.inference.onsets import DEFAULT_ALIGNED, DEFAULT_MEAN, OnsetPri
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gate_threshold, screen
 from phasefilter.inference.slot_refinement import coarse_nodes
-from phasefilter.model.correlation import temper_timing, timing_weight
+from phasefilter.model.correlation import task_noise_time, temper_timing, timing_weight
 from phasefilter.model.phase_map import (
     PhaseMap,
     condition_on_nodes,
@@ -169,6 +169,10 @@ class MixtureBank:
     temper : bool
         Temper each component's timing update for correlated residuals, as the Kalman
         filter's (the models' ``noise_time``; the component weights are tempered either way).
+    temper_tasks : bool
+        Raise each task's evidence to the stream's evidence power, for residuals
+        correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`). Off by
+        default: it tempers what the weight prior says about the first samples too.
     """
 
     name: ClassVar[str] = "mixture"
@@ -191,6 +195,7 @@ class MixtureBank:
         "onset_mean",
         "aligned",
         "slot_nodes",
+        "temper_tasks",
     )
 
     def __init__(
@@ -213,9 +218,11 @@ class MixtureBank:
         onset_step: float | None = None,
         onset_mean: float = DEFAULT_MEAN,
         aligned: float = DEFAULT_ALIGNED,
+        temper_tasks: bool = False,
     ) -> None:
         self.models = tuple(models)
         self.temper = check_bool(temper, "temper")
+        self.temper_tasks = check_bool(temper_tasks, "temper_tasks")
         warm_up()
         warm_up_timing()
         self.basis = self.models[0].basis
@@ -273,6 +280,7 @@ class MixtureBank:
         cov[:, N_PHASE_STATES:, N_PHASE_STATES:] = cov_h[self._task]
         #: Each component's residual correlation time (its task's ``noise_time``, s).
         self.noise_time = np.array([m.noise_time for m in self.models])
+        self._task_time = task_noise_time(self.noise_time)
         timing = logw.copy() if self.noise_time.any() else None
         next_onset = self.onset_prior.step if onset is not None else np.inf
         self._init = MixtureState(
@@ -357,6 +365,7 @@ class MixtureBank:
             n_observed=state.n_observed + int(observed.sum()),
             timing_weight=timing,
             t_seen=t,
+            evidence=state.evidence.after(t - state.t_seen, self._task_time),
         )
         return self._pruned(new)
 
@@ -394,8 +403,9 @@ class MixtureBank:
         return out
 
     def task_scores(self, state: MixtureState) -> FloatArray:
-        """The evidence of each task (the marginal rule)."""
-        return self.log_evidence(state)
+        """Each task's evidence (marginal rule); ``temper_tasks``: to the evidence power."""
+        scores = self.log_evidence(state)
+        return state.evidence.power * scores if self.temper_tasks else scores
 
     def _members(self, state: MixtureState, k: int, floor: float = 0.0) -> tuple:
         idx = np.flatnonzero(state.task == k)

@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from phasefilter import _repr
 from phasefilter.inference.mixture_onsets import Spawned
+from phasefilter.model.correlation import EvidenceCount
 
 FloatArray = NDArray[np.float64]
 
@@ -34,7 +35,7 @@ class MixtureState:
         Log prior mass plus the tempered evidence ``sum_j w_j log p(y_j | y_<j, c)``: the
         components' weights within their task when the residuals are correlated
         (:mod:`phasefilter.model.correlation`); None: ``log_weight``. The task's evidence
-        is always ``log_weight``'s.
+        is always ``log_weight``'s (with ``temper_tasks``: raised to the ``evidence`` power).
     t_seen : float
         Time of the latest sample with an observed component (``-inf``: none yet).
     onset : array, shape (n_components,), optional
@@ -42,6 +43,8 @@ class MixtureState:
         fixed delays of ``onsets``, no latent onset.
     next_onset : float
         The next onset lattice point not yet passed (``inf``: none).
+    evidence : EvidenceCount
+        The samples taken and their timing weights: the power of the task evidence.
     """
 
     mean: FloatArray
@@ -56,6 +59,7 @@ class MixtureState:
     t_seen: float = -np.inf
     onset: FloatArray | None = None
     next_onset: float = np.inf
+    evidence: EvidenceCount = EvidenceCount()
 
     @property
     def waiting(self) -> NDArray[np.bool_] | None:

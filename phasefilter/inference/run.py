@@ -36,15 +36,19 @@ FloatArray = NDArray[np.float64]
 
 
 def task_log_scores(
-    posteriors: Sequence[AlphaPosterior], log_prior: FloatArray, rule: str
+    posteriors: Sequence[AlphaPosterior], log_prior: FloatArray, rule: str, power: float = 1.0
 ) -> FloatArray:
-    """Normalised ``log p(k | y*)`` from per-task alpha posteriors (see :func:`rule_scores`)."""
+    """Normalised ``log p(k | y*)`` from per-task alpha posteriors (see :func:`rule_scores`).
+
+    ``power``: the evidence power of the samples
+    (:func:`phasefilter.model.correlation.evidence_power`; 1: the full likelihood).
+    """
     scores = rule_scores(
         rule,
         np.array([post.map_log_likelihood for post in posteriors]),
         np.array([post.log_evidence for post in posteriors]),
     )
-    return log_normalize(scores + log_prior)
+    return log_normalize(power * scores + log_prior)
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,10 +16,14 @@ carries the information of
 independent samples about a common offset (the first sample: 1). The hypotheses of a timing
 posterior (the grid's alphas, the mixture's components) are weighted by their tempered
 evidence ``sum_j w_j log p(y_j | y_<j, hypothesis)`` (a power likelihood, sample by sample),
-while each hypothesis' weight Gaussian and the task recognition keep the full likelihood:
-tempering the noise itself (``R / w_j``) was measured to widen the timing the same way but
-to drop NuiSI's recognition at 30 % observed from 1.00 to 0.55-0.64, because a task whose
-prior is broad then explains anything. The weight adapts to the rate: when ``dt << tau`` it
+while each hypothesis' weight Gaussian and the task recognition keep the full likelihood.
+With ``temper_tasks=True`` (every estimator, batch recognition) the tasks are compared by
+their log-likelihoods raised to one power for the whole stream, the mean weight of its
+intervals (:class:`EvidenceCount`, one correlation time for every task): the same task is
+the most probable, but it is no longer sure of itself on a wrong answer. Tempering the
+noise itself (``R / w_j``) was measured to widen the timing the same way but to drop
+NuiSI's recognition at 30 % observed from 1.00 to 0.55-0.64, because a task whose prior is
+broad then explains anything. The weight adapts to the rate: when ``dt << tau`` it
 is ``dt / (2 tau)``, so a second of motion carries about ``1 / (2 tau)`` samples' worth of
 timing evidence at 10, 30 or 100 Hz; when ``dt >> tau`` it is 1 (``tau = 0`` keeps the
 untempered posterior exactly). ``t_{j-1}`` is the previous sample with any observed
@@ -50,6 +54,7 @@ as on NuiSI's arm input), the score rule decides.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -117,6 +122,84 @@ def timing_weights(t: FloatArray, observed: NDArray[np.bool_], tau: float) -> Fl
             rho = np.exp(-np.diff(t[order]) / tau)
             out[order[1:]] = (1.0 - rho) / (1.0 + rho)
     return out
+
+
+def task_noise_time(noise_times: Sequence[float]) -> float:
+    """The one correlation time of the task evidence: the smallest of the tasks' (s).
+
+    One time for every task, because the tasks are compared by their summed log-likelihoods:
+    a power per task would weigh them differently, and on NuiSI it took the most probable
+    task's accuracy from 0.86 to 0.20 (``experiments.task_confidence``). The smallest keeps
+    the most evidence; a task without a correlation time (0) keeps it all.
+    """
+    return float(min(noise_times, default=0.0))
+
+
+@dataclass(frozen=True, slots=True)
+class EvidenceCount:
+    """How much task evidence a stream's samples carry: the power of the task likelihood.
+
+    With residuals correlated over ``tau`` (s), the samples of a stream carry less
+    evidence about *which* task than their number says, as they do about the timing. The
+    task scores are the log-likelihoods raised to one power for the whole stream, the
+    mean timing weight of its intervals (:func:`evidence_power`), so every sample, the
+    first too, counts as ``power`` samples (1 before the second sample; 1 when
+    ``tau = 0``). At an even frame rate that is the same as weighting every increment
+    ``w``, and the most probable task is the untempered one (with an even task prior);
+    only how sure it is changes. On NuiSI (the authors' protocol) the untempered mixture
+    gave 525 of its 625 wrong frames a probability >= 0.99; with this power none, and of
+    its frames at p 0.5-0.9, 93 % were right. Counting the first sample as one whole
+    sample (``(1 + sum w) / n``, the first-order autoregression's own count) left 59 % of
+    those right: the first sample then outweighs the rest early in the movement.
+
+    Why it is not the default: the power tempers all of a task's evidence, also what its
+    weight prior says about where the person is (which is no residual, and no more
+    reliable for being seen once). Two tasks that differ only by an offset of 3.3 prior
+    stds, a person holding the first one's final pose for 50 s (``tau`` = 0.32 s at
+    100 Hz, power 0.016): the untempered belief is sure of the right task, the tempered
+    one says 0.55. Tempering only the residuals (the evidence less ``1 - power`` times the
+    fit at the filtered means) keeps 0.9996 there, but on NuiSI it was worse than no
+    tempering (the Kalman filter: right 0.73 against 0.86, 754 wrong frames at p >= 0.99
+    against 58): what misleads there is the weight prior's word on the first frames.
+
+    Attributes
+    ----------
+    n : int
+        Samples taken (with an observed component, not kept out by a gate).
+    weight_sum : float
+        Sum of the timing weights of samples 2..n (:func:`timing_weight`).
+    """
+
+    n: int = 0
+    weight_sum: float = 0.0
+
+    def after(self, dt: float, tau: float) -> EvidenceCount:
+        """The count with one more sample, ``dt`` s after the previous one taken."""
+        if self.n == 0:
+            return EvidenceCount(1, 0.0)
+        w = float(timing_weight(dt, np.array([tau]))[0])
+        return EvidenceCount(self.n + 1, self.weight_sum + w)
+
+    @property
+    def power(self) -> float:
+        """The power of the task likelihood: the intervals' mean weight (1 for n <= 1)."""
+        return 1.0 if self.n <= 1 else self.weight_sum / (self.n - 1)
+
+
+def evidence_power(t: FloatArray, observed: NDArray[np.bool_], tau: float) -> float:
+    """:attr:`EvidenceCount.power` of a batch of samples (in any time order).
+
+    Parameters
+    ----------
+    t : array, shape (n,)
+    observed : array of bool, shape (n, n_dofs)
+    tau : float
+        Correlation time (s), >= 0 (:func:`task_noise_time`).
+    """
+    n = int(observed.any(axis=1).sum())
+    if n <= 1:
+        return 1.0
+    return float((timing_weights(t, observed, tau).sum() - 1.0) / (n - 1))
 
 
 def keeps_promise(coverage: FloatArray) -> NDArray[np.bool_]:

@@ -18,8 +18,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter._validation import check_observations, check_scalar
+from phasefilter._validation import check_bool, check_observations, check_scalar
 from phasefilter.io import archive
+from phasefilter.model.correlation import evidence_power, task_noise_time
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.promp import InteractionProMP
 
@@ -327,6 +328,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         obs_noise: float | ArrayLike | None = None,
         reach: float | None = None,
         spacing: str | None = None,
+        temper_tasks: bool = False,
     ) -> Recognition:
         """Which task, at which speed, from partial human observations (SPEC section 6).
 
@@ -350,6 +352,10 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         obs_noise : float or array_like, shape (n_human,), optional
             Sensor noise standard deviation of these observations (DoF units), replacing
             the one the library was fitted with (:meth:`with_sensor_noise`).
+        temper_tasks : bool
+            Raise the task evidence to the samples' evidence power, as the online
+            estimators' option of that name
+            (:func:`phasefilter.model.correlation.evidence_power`).
 
         Returns
         -------
@@ -360,7 +366,14 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
 
         if obs_noise is not None:
             return self.with_sensor_noise(obs_noise).recognize(
-                t_obs, y_obs, n_alpha, rule, widen=widen, reach=reach, spacing=spacing
+                t_obs,
+                y_obs,
+                n_alpha,
+                rule,
+                widen=widen,
+                reach=reach,
+                spacing=spacing,
+                temper_tasks=temper_tasks,
             )
         n_alpha = grid.DEFAULT_N_ALPHA if n_alpha is None else n_alpha
         widen = grid.DEFAULT_WIDEN if widen is None else widen
@@ -371,7 +384,10 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         models = tuple(self._models.values())
         grids = grid.alpha_grids(models, n_alpha, widen, reach, spacing)
         posteriors = tuple(grid.grid_posteriors(models, t, y, grids))
-        log_probs = task_log_scores(posteriors, self._log_prior, rule)
+        power = 1.0
+        if check_bool(temper_tasks, "temper_tasks"):  # correlated residuals: SPEC 9
+            power = evidence_power(t, ~np.isnan(y), task_noise_time([m.noise_time for m in models]))
+        log_probs = task_log_scores(posteriors, self._log_prior, rule, power)
         if np.isnan(log_probs).any():
             raise ValueError(
                 "The task probabilities of these observations are not defined (NaN); "

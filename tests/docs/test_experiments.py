@@ -225,8 +225,8 @@ def test_latent_onset(tmp_path):
     assert float(early["mixture (default)"][6]) == 1.0 and early["mixture (default)"][7] == "0"
 
 
-def test_task_confidence_candidate_without_correlation_is_the_belief(toy_data):
-    """With every ``noise_time`` 0 each weight is 1, so the candidate's tempered evidence is
+def test_task_confidence_tempered_without_correlation_is_the_belief(toy_data):
+    """With every ``noise_time`` 0 each weight is 1, so the tempered task evidence is
     the belief's own: the same task and probability on every frame."""
     module = load("task_confidence")
     library = pf.TaskLibrary.fit(toy_data, obs_noise=MOCAP_NOISE, noise_time=0.0)
