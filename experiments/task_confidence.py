@@ -9,7 +9,7 @@ right about 90 % of the time), and how many wrong answers carry p >= 0.99.
 
 Besides the belief itself, the same filter's probabilities with ``temper_tasks=True`` (off
 by default): the task evidence raised to the stream's evidence power, the mean timing weight
-of its intervals with one correlation time for every task
+of its intervals with the library's held-out ``task_time`` for every task
 (:class:`phasefilter.model.correlation.EvidenceCount`). They are read off the same run as
 ``softmax(power * task_scores + log prior)``, which is what the option returns
 (``tests/inference/test_task_tempering.py``).

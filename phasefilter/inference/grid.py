@@ -79,7 +79,7 @@ from phasefilter.inference.slot_refinement import (
     replay,
     slots_to_refine,
 )
-from phasefilter.model.correlation import EvidenceCount, task_noise_time, timing_weight
+from phasefilter.model.correlation import EvidenceCount, timing_weight
 from phasefilter.model.phase_map import (
     DEFAULT_SUBDIVISIONS,
     EDGE_PILE,
@@ -91,6 +91,7 @@ from phasefilter.model.phase_map import (
 )
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
+from phasefilter.model.task_time import task_time_of
 
 FloatArray = NDArray[np.float64]
 
@@ -297,7 +298,7 @@ class GridBank:
         #: Each task's residual correlation time (its model's ``noise_time``, s).
         self._noise_time = np.array([m.noise_time for m in self.models])
         #: The task evidence's one correlation time (s).
-        self._task_time = task_noise_time(self._noise_time)
+        self._task_time = task_time_of(self.models)
         #: The alpha nodes (and their prior log masses) of a coarse onset slot.
         self._nodes = coarse_nodes(self.n_alpha, check_int(slot_nodes, "slot_nodes", minimum=2))
         self._nodes_log_prior = coarse_log_prior(self.log_prior, self._nodes)

@@ -52,13 +52,13 @@ from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
 from phasefilter.model.basis import GaussianBasis
 from phasefilter.model.correlation import (
     EvidenceCount,
-    task_noise_time,
     temper_timing,
     timing_weight,
 )
 from phasefilter.model.phase_map import PhaseMap, gaussian_components
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
+from phasefilter.model.task_time import task_time_of
 
 FloatArray = NDArray[np.float64]
 
@@ -315,7 +315,7 @@ class KalmanBank:
         self.temper_tasks = check_bool(temper_tasks, "temper_tasks")
         #: Each task's residual correlation time (its model's ``noise_time``, s).
         self.noise_time = np.array([m.noise_time for m in self.models])
-        self._task_time = task_noise_time(self.noise_time)
+        self._task_time = task_time_of(self.models)
         warm_up()  # load the compiled kernels now, not on the first sample or command
         warm_up_timing()
         self.basis = self.models[0].basis

@@ -72,7 +72,7 @@ from phasefilter.inference.onsets import DEFAULT_ALIGNED, DEFAULT_MEAN, OnsetPri
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gate_threshold, screen
 from phasefilter.inference.slot_refinement import coarse_nodes
-from phasefilter.model.correlation import task_noise_time, temper_timing, timing_weight
+from phasefilter.model.correlation import temper_timing, timing_weight
 from phasefilter.model.phase_map import (
     PhaseMap,
     condition_on_nodes,
@@ -84,6 +84,7 @@ from phasefilter.model.phase_map import (
 )
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
+from phasefilter.model.task_time import task_time_of
 
 FloatArray = NDArray[np.float64]
 
@@ -280,7 +281,7 @@ class MixtureBank:
         cov[:, N_PHASE_STATES:, N_PHASE_STATES:] = cov_h[self._task]
         #: Each component's residual correlation time (its task's ``noise_time``, s).
         self.noise_time = np.array([m.noise_time for m in self.models])
-        self._task_time = task_noise_time(self.noise_time)
+        self._task_time = task_time_of(self.models)
         timing = logw.copy() if self.noise_time.any() else None
         next_onset = self.onset_prior.step if onset is not None else np.inf
         self._init = MixtureState(

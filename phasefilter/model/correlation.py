@@ -19,7 +19,8 @@ evidence ``sum_j w_j log p(y_j | y_<j, hypothesis)`` (a power likelihood, sample
 while each hypothesis' weight Gaussian and the task recognition keep the full likelihood.
 With ``temper_tasks=True`` (every estimator, batch recognition) the tasks are compared by
 their log-likelihoods raised to one power for the whole stream, the mean weight of its
-intervals (:class:`EvidenceCount`, one correlation time for every task): the same task is
+intervals (:class:`EvidenceCount`), with one correlation time for every task chosen on the
+demonstrations' held-out recognition (:mod:`phasefilter.model.task_time`): the same task is
 the most probable, but it is no longer sure of itself on a wrong answer. Tempering the
 noise itself (``R / w_j``) was measured to widen the timing the same way but to drop
 NuiSI's recognition at 30 % observed from 1.00 to 0.55-0.64, because a task whose prior is
@@ -124,17 +125,6 @@ def timing_weights(t: FloatArray, observed: NDArray[np.bool_], tau: float) -> Fl
     return out
 
 
-def task_noise_time(noise_times: Sequence[float]) -> float:
-    """The one correlation time of the task evidence: the smallest of the tasks' (s).
-
-    One time for every task, because the tasks are compared by their summed log-likelihoods:
-    a power per task would weigh them differently, and on NuiSI it took the most probable
-    task's accuracy from 0.86 to 0.20 (``experiments.task_confidence``). The smallest keeps
-    the most evidence; a task without a correlation time (0) keeps it all.
-    """
-    return float(min(noise_times, default=0.0))
-
-
 @dataclass(frozen=True, slots=True)
 class EvidenceCount:
     """How much task evidence a stream's samples carry: the power of the task likelihood.
@@ -194,7 +184,7 @@ def evidence_power(t: FloatArray, observed: NDArray[np.bool_], tau: float) -> fl
     t : array, shape (n,)
     observed : array of bool, shape (n, n_dofs)
     tau : float
-        Correlation time (s), >= 0 (:func:`task_noise_time`).
+        Correlation time (s), >= 0 (:func:`phasefilter.model.task_time.task_time_of`).
     """
     n = int(observed.any(axis=1).sum())
     if n <= 1:

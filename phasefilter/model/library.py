@@ -20,9 +20,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from phasefilter._validation import check_bool, check_observations, check_scalar
 from phasefilter.io import archive
-from phasefilter.model.correlation import evidence_power, task_noise_time
+from phasefilter.model.correlation import evidence_power
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.promp import InteractionProMP
+from phasefilter.model.task_time import heldout_task_time, task_time_of
 
 if TYPE_CHECKING:
     from phasefilter.inference.run import Recognition
@@ -292,6 +293,11 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
             largest of the tasks' own choices: one sensor observes them all, and a noise
             that differs by task would favour the noisiest task whenever the observations
             are noisier than the demonstrations.
+
+        With two tasks or more, the correlation time of the task evidence is chosen on the
+        demonstrations' held-out recognition and kept in every model's
+        ``info["task_time"]`` (:mod:`phasefilter.model.task_time`; the estimators'
+        ``temper_tasks`` use it).
         """
         if not isinstance(demos_by_task, Mapping):
             raise TypeError(
@@ -315,6 +321,13 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
             # one sensor for every task: the largest of the tasks' choices (module noise)
             shared = np.max([m.info["sensor_std"] for m in models.values()], axis=0)
             models = {name: m.with_sensor_noise(shared) for name, m in models.items()}
+        if len(models) > 1:
+            tau, score, n_checks = heldout_task_time(
+                demos_by_task, models, cls(models, prior).log_prior, fit_kwargs
+            )
+            chosen = {"task_time": tau, "heldout_task_score": score.tolist()}
+            chosen["heldout_task_checks"] = n_checks
+            models = {name: replace(m, info={**m.info, **chosen}) for name, m in models.items()}
         return cls(models, prior)
 
     def recognize(
@@ -386,7 +399,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         posteriors = tuple(grid.grid_posteriors(models, t, y, grids))
         power = 1.0
         if check_bool(temper_tasks, "temper_tasks"):  # correlated residuals: SPEC 9
-            power = evidence_power(t, ~np.isnan(y), task_noise_time([m.noise_time for m in models]))
+            power = evidence_power(t, ~np.isnan(y), task_time_of(models))
         log_probs = task_log_scores(posteriors, self._log_prior, rule, power)
         if np.isnan(log_probs).any():
             raise ValueError(

@@ -17,8 +17,10 @@ TAU = 0.05  # s: at 50 Hz a weight of 0.2 a sample
 
 @pytest.fixture(scope="module")
 def correlated(library) -> pf.TaskLibrary:
-    """The toy library with one correlation time for every task."""
-    return pf.TaskLibrary({n: replace(library[n], noise_time=TAU) for n in library.names})
+    """The toy library with a task evidence correlation time of ``TAU``."""
+    return pf.TaskLibrary(
+        {n: replace(library[n], info={**library[n].info, "task_time": TAU}) for n in library.names}
+    )
 
 
 def uneven_stream(rng):

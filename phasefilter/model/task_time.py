@@ -1,0 +1,142 @@
+"""The task evidence's correlation time, chosen on the demonstrations' own recognition (SPEC 9).
+
+A task's timing correlation time (``noise_time``, :mod:`phasefilter.model.correlation`) is
+chosen on its own demonstrations' held-out timing. How far the *task* evidence is to be
+tempered (:class:`~phasefilter.model.correlation.EvidenceCount`) can only be seen against
+the other tasks: each demonstration in turn is held out, its task refitted without it, and
+its first 10 / 25 / 50 / 75 % recognised among all tasks; the correlation time whose tempered
+probabilities give the true task the best summed log score (a proper rule: it rewards
+being right and sure, and punishes being wrong and sure) is the library's ``task_time``.
+
+Measured with the held-out recognition on the tasks this package is tried on (summed log
+score of the true task over the checks):
+
+- NuiSI, the dataset authors' training split (4 actions, 36 recordings, 144 checks per
+  observed agent): -1721 / -1598 untempered, best at 1.0 s (-65 / -84); 15 / 38 of the
+  untempered checks were wrong at p >= 0.99, 2 / 1 at the chosen time;
+- the toy tasks (3 tasks, 120 checks): -44.3 untempered, best at 0.042 s (-35.7);
+- two tasks apart only in their level by 3.3 prior stds: right and sure untempered, so 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from phasefilter.model.correlation import MAX_STREAM, SCORE_FRACTIONS, TIME_GRID, evidence_power
+from phasefilter.model.demonstration import Demonstration
+from phasefilter.model.phase_map import log_normalize
+from phasefilter.model.promp import InteractionProMP
+
+FloatArray = NDArray[np.float64]
+
+#: Demonstrations of each task held out in turn (evenly spaced when there are more).
+MAX_FOLDS = 5
+#: Fractions of each held-out demonstration recognised: the start too, where a wrong task
+#: is most often sure of itself (the toy tasks: 0 untempered without the 10 %).
+FRACTIONS = (0.1, *SCORE_FRACTIONS)
+#: ``info`` key of the chosen time in every model of a fitted library (s).
+INFO_KEY = "task_time"
+
+
+def task_time_of(models: Sequence[InteractionProMP]) -> float:
+    """The task evidence's correlation time of a set of task models (s; 0: untempered).
+
+    The smallest of the models' ``info["task_time"]``: a model fitted on its own, or one
+    swapped in from elsewhere, has none and keeps every task's evidence untempered.
+    """
+    return float(min((float(m.info.get(INFO_KEY, 0.0)) for m in models), default=0.0))
+
+
+def _marginal_scores(
+    models: Sequence[InteractionProMP], grids: Sequence[Any], t: FloatArray, y: FloatArray
+) -> FloatArray:
+    """Each model's ``log sum_alpha p(y | alpha) p(alpha)`` on its grid, shape (n_tasks,)."""
+    from phasefilter.inference.alpha_grid import grid_log_likelihood
+
+    out = np.empty(len(models))
+    for k, (model, grid) in enumerate(zip(models, grids, strict=True)):
+        joint = grid_log_likelihood(model, t, y, grid.alphas)[0] + grid.log_prior
+        top = joint.max()
+        out[k] = top + np.log(np.exp(joint - top).sum())
+    return out
+
+
+def heldout_task_time(
+    by_task: Mapping[str, Sequence[Demonstration]],
+    models: Mapping[str, InteractionProMP],
+    log_prior: FloatArray,
+    fit_kwargs: Mapping[str, Any],
+    times: FloatArray = TIME_GRID,
+) -> tuple[float, FloatArray, int]:
+    """The correlation time whose tempered task probabilities score held-out demos best.
+
+    Parameters
+    ----------
+    by_task : mapping of task name to demonstrations
+        What the models were fitted on (trimmed to the onset where the library was).
+    models : mapping of task name to InteractionProMP
+        The fitted models, in the library's order.
+    log_prior : array, shape (n_tasks,)
+    fit_kwargs : mapping
+        The fit's settings; a refit keeps them, with the model's own sensor noise and
+        correlation time (nothing is chosen again).
+    times : array, shape (n_times,)
+        Candidate correlation times (s), ascending; the first of the best scores wins.
+
+    Returns
+    -------
+    tau : float
+        0 when no task has 3 demonstrations (nothing to hold out).
+    score : array, shape (n_times,)
+        Summed log probability of the true task over the checks.
+    n_checks : int
+    """
+    from phasefilter.inference.alpha_grid import (
+        DEFAULT_N_ALPHA,
+        DEFAULT_REACH,
+        DEFAULT_SPACING,
+        DEFAULT_WIDEN,
+    )
+    from phasefilter.inference.alpha_nodes import alpha_grids
+
+    def grids_of(ms: Sequence[InteractionProMP]) -> list[Any]:
+        return list(
+            alpha_grids(tuple(ms), DEFAULT_N_ALPHA, DEFAULT_WIDEN, DEFAULT_REACH, DEFAULT_SPACING)
+        )
+
+    names = list(models)
+    full = [models[n] for n in names]
+    full_grids = grids_of(full)
+    score = np.zeros(times.shape[0])
+    n_checks = 0
+    for k, name in enumerate(names):
+        demos = list(by_task[name])
+        if len(demos) < 3:
+            continue
+        model = full[k]
+        refit = {**fit_kwargs, "noise_time": model.noise_time}
+        if "sensor_std" in model.info:
+            refit["obs_noise"] = model.info["sensor_std"]
+        folds = np.unique(np.linspace(0, len(demos) - 1, min(MAX_FOLDS, len(demos))).round())
+        for m in folds.astype(int):
+            held = InteractionProMP.fit(demos[:m] + demos[m + 1 :], **refit)
+            fold = full[:k] + [held] + full[k + 1 :]
+            grids = full_grids[:k] + grids_of([held]) + full_grids[k + 1 :]
+            demo = demos[m]
+            for fraction in FRACTIONS:
+                end = max(int(round(fraction * demo.n_steps)), 2)
+                idx = np.unique(np.linspace(0, end - 1, min(end, MAX_STREAM)).round().astype(int))
+                t, y = demo.t[idx], demo.human[idx]
+                raw = _marginal_scores(fold, grids, t, y)
+                seen = ~np.isnan(y)
+                for i, tau in enumerate(times):
+                    power = evidence_power(t, seen, float(tau))
+                    score[i] += log_normalize(power * raw + log_prior)[k]
+                n_checks += 1
+    if n_checks == 0:
+        return 0.0, score, 0
+    return float(times[int(np.argmax(score))]), score, n_checks
