@@ -2,17 +2,17 @@
 
 The dataset authors' protocol of :mod:`experiments.nuisi` (per action the first 80 % of the
 recordings train, the rest test; one agent's shoulder, elbow and wrist observed every
-frame), library defaults, every registered estimator's belief after every frame
+frame), library defaults, every registered estimator's beliefs after every frame
 (``--quick``: the default's only). Reported: how often the most probable task is right,
-grouped by the probability the belief gives it (a reliability table: an honest p = 0.9 is
+grouped by the probability a belief gives it (a reliability table: an honest p = 0.9 is
 right about 90 % of the time), and how many wrong answers carry p >= 0.99.
 
-Besides the belief itself, the same filter's probabilities with ``temper_tasks=True`` (off
-by default): the task evidence raised to the stream's evidence power, the mean timing weight
-of its intervals with the library's held-out ``task_time`` for every task
-(:class:`phasefilter.model.correlation.EvidenceCount`). They are read off the same run as
-``softmax(power * task_scores + log prior)``, which is what the option returns
-(``tests/inference/test_task_tempering.py``).
+Two beliefs of one run: the task evidence untempered (``temper_tasks=False``, the default
+before this experiment) and raised to the stream's evidence power (``temper_tasks=True``,
+the default now: the mean timing weight of its intervals with the library's held-out
+``task_time``, :class:`phasefilter.model.correlation.EvidenceCount`). The second is read
+off the first filter as ``softmax(power * task_scores + log prior)``, which is what the
+option returns (``tests/inference/test_task_tempering.py``).
 
 Data: as :mod:`experiments.nuisi` (``--data``). Run: ``python -m experiments.task_confidence
 [--quick] [--n-jobs 2]`` (about 2 min on 2 cores). ``--quick``: agent 1, one test recording
@@ -34,7 +34,7 @@ from phasefilter.model.phase_map import log_normalize
 
 #: Probability bins of the reliability table (lower edges; the last bin ends at 1).
 BINS = (0.0, 0.5, 0.9, 0.99, 0.999)
-LABELS = ("the belief (library default)", "temper_tasks=True")
+LABELS = ("temper_tasks=False", "temper_tasks=True (the default)")
 
 
 def stream(args: tuple) -> tuple[str, np.ndarray]:
@@ -44,7 +44,7 @@ def stream(args: tuple) -> tuple[str, np.ndarray]:
     Returns the task and an array (n_frames, 4): belief right, its p; tempered right, its p.
     """
     library, test, task, method = args
-    online = pf.OnlineFilter(library, method)
+    online = pf.OnlineFilter(library, method, temper_tasks=False)
     k_true = library.names.index(task)
     rows = []
     for j in range(test.n_steps):
@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> str:
     body = (
         f"Command: `{cmd}` ({time.perf_counter() - start:.0f} s on {args.n_jobs} worker(s)). "
         "NuiSI protocol 2 (the dataset authors'), every registered estimator with its "
-        "defaults, its belief after every frame. Reliability: per bin of the most probable "
+        "defaults, its beliefs after every frame. Reliability: per bin of the most probable "
         "task's p, `frames: share right`.\n\n"
         + markdown_table(header + bins, rows)
         + f"\n\nThe default ({DEFAULT_METHOD}) per observed agent and action, `right / wrong "

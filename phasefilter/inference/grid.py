@@ -91,7 +91,7 @@ from phasefilter.model.phase_map import (
 )
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import task_time_of
+from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_time_of
 
 FloatArray = NDArray[np.float64]
 
@@ -229,8 +229,9 @@ class GridBank:
         more: every slot full from its onset.
     temper_tasks : bool
         Raise each task's evidence to the stream's evidence power, for residuals
-        correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`). Off by
-        default: it tempers what the weight prior says about the first samples too.
+        correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`), with
+        the library's held-out ``task_time`` (:mod:`phasefilter.model.task_time`; 0: no
+        effect). Default :data:`~phasefilter.model.task_time.DEFAULT_TEMPER_TASKS`.
 
     Attributes
     ----------
@@ -276,7 +277,7 @@ class GridBank:
         prune: float = DEFAULT_PRUNE,
         spacing: str = DEFAULT_SPACING,
         slot_nodes: int = SLOT_NODES,
-        temper_tasks: bool = False,
+        temper_tasks: bool = DEFAULT_TEMPER_TASKS,
     ) -> None:
         self.models = tuple(models)
         self.temper_tasks = check_bool(temper_tasks, "temper_tasks")

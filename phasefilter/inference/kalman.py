@@ -58,7 +58,7 @@ from phasefilter.model.correlation import (
 from phasefilter.model.phase_map import PhaseMap, gaussian_components
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import task_time_of
+from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_time_of
 
 FloatArray = NDArray[np.float64]
 
@@ -275,8 +275,9 @@ class KalmanBank:
         ``noise_time``; no effect where it is 0). Default :data:`DEFAULT_TEMPER`.
     temper_tasks : bool
         Raise each task's evidence to the stream's evidence power, for residuals
-        correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`). Off by
-        default: it tempers what the weight prior says about the first samples too.
+        correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`), with
+        the library's held-out ``task_time`` (:mod:`phasefilter.model.task_time`; 0: no
+        effect). Default :data:`~phasefilter.model.task_time.DEFAULT_TEMPER_TASKS`.
 
     The log rate's variance never grows past :data:`RATE_VARIANCE_CAP` times its prior's: a
     long gap in the stream (an hour without samples) leaves the speed uncertain, not absurd.
@@ -307,7 +308,7 @@ class KalmanBank:
         rate_std: float | None = None,
         gate: float | None = DEFAULT_GATE,
         temper: bool = DEFAULT_TEMPER,
-        temper_tasks: bool = False,
+        temper_tasks: bool = DEFAULT_TEMPER_TASKS,
     ) -> None:
         self.models = tuple(models)
         self.gate = check_gate(gate)

@@ -84,7 +84,7 @@ from phasefilter.model.phase_map import (
 )
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import task_time_of
+from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_time_of
 
 FloatArray = NDArray[np.float64]
 
@@ -172,8 +172,9 @@ class MixtureBank:
         filter's (the models' ``noise_time``; the component weights are tempered either way).
     temper_tasks : bool
         Raise each task's evidence to the stream's evidence power, for residuals
-        correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`). Off by
-        default: it tempers what the weight prior says about the first samples too.
+        correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`), with
+        the library's held-out ``task_time`` (:mod:`phasefilter.model.task_time`; 0: no
+        effect). Default :data:`~phasefilter.model.task_time.DEFAULT_TEMPER_TASKS`.
     """
 
     name: ClassVar[str] = "mixture"
@@ -219,7 +220,7 @@ class MixtureBank:
         onset_step: float | None = None,
         onset_mean: float = DEFAULT_MEAN,
         aligned: float = DEFAULT_ALIGNED,
-        temper_tasks: bool = False,
+        temper_tasks: bool = DEFAULT_TEMPER_TASKS,
     ) -> None:
         self.models = tuple(models)
         self.temper = check_bool(temper, "temper")

@@ -160,7 +160,9 @@ class OnlineFilter:
     **options
         The estimator's own settings: grid ``widen``, ``rule`` ("plugin" or "marginal");
         kalman ``onset_std``, ``rate_noise``, ``rate_std``; mixture ``onset_step``,
-        ``temper``, ``steady`` (:class:`phasefilter.inference.GridBank`,
+        ``temper``, ``steady``; every one ``temper_tasks`` (default True: the task
+        evidence tempered with the library's held-out ``task_time``,
+        :mod:`phasefilter.model.task_time`) (:class:`phasefilter.inference.GridBank`,
         :class:`phasefilter.inference.KalmanBank`, :class:`phasefilter.inference.MixtureBank`).
         An option the estimator does not take is a ``TypeError``.
     """

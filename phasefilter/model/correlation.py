@@ -16,9 +16,9 @@ carries the information of
 independent samples about a common offset (the first sample: 1). The hypotheses of a timing
 posterior (the grid's alphas, the mixture's components) are weighted by their tempered
 evidence ``sum_j w_j log p(y_j | y_<j, hypothesis)`` (a power likelihood, sample by sample),
-while each hypothesis' weight Gaussian and the task recognition keep the full likelihood.
-With ``temper_tasks=True`` (every estimator, batch recognition) the tasks are compared by
-their log-likelihoods raised to one power for the whole stream, the mean weight of its
+while each hypothesis' weight Gaussian keeps the full likelihood. With ``temper_tasks=True``
+(the default of every estimator and of batch recognition) the tasks are compared by their
+log-likelihoods raised to one power for the whole stream, the mean weight of its
 intervals (:class:`EvidenceCount`), with one correlation time for every task chosen on the
 demonstrations' held-out recognition (:mod:`phasefilter.model.task_time`): the same task is
 the most probable, but it is no longer sure of itself on a wrong answer. Tempering the
@@ -142,13 +142,14 @@ class EvidenceCount:
     sample (``(1 + sum w) / n``, the first-order autoregression's own count) left 59 % of
     those right: the first sample then outweighs the rest early in the movement.
 
-    Why it is not the default: the power tempers all of a task's evidence, also what its
-    weight prior says about where the person is (which is no residual, and no more
-    reliable for being seen once). Two tasks that differ only by an offset of 3.3 prior
-    stds, a person holding the first one's final pose for 50 s (``tau`` = 0.32 s at
-    100 Hz, power 0.016): the untempered belief is sure of the right task, the tempered
-    one says 0.55. Tempering only the residuals (the evidence less ``1 - power`` times the
-    fit at the filtered means) keeps 0.9996 there, but on NuiSI it was worse than no
+    The power tempers all of a task's evidence, also what its weight prior says about
+    where the person is. How far is chosen on held-out demonstrations
+    (:mod:`phasefilter.model.task_time`): two tasks apart only in their level by 3.3
+    prior stds, six demonstrations each, held out scored -67.1 untempered and -19.6 at
+    0.1 s (new people of one task often looked like the other, sure of it); a person at
+    the first task's mean, holding its final pose for 50 s at 100 Hz, then reads 0.67-0.72
+    for it, not 1.00. Tempering only the residuals (the evidence less ``1 - power`` times
+    the fit at the filtered means) kept 0.9996 there, but on NuiSI it was worse than no
     tempering (the Kalman filter: right 0.73 against 0.86, 754 wrong frames at p >= 0.99
     against 58): what misleads there is the weight prior's word on the first frames.
 

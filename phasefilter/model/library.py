@@ -23,7 +23,7 @@ from phasefilter.io import archive
 from phasefilter.model.correlation import evidence_power
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import heldout_task_time, task_time_of
+from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, heldout_task_time, task_time_of
 
 if TYPE_CHECKING:
     from phasefilter.inference.run import Recognition
@@ -341,7 +341,7 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         obs_noise: float | ArrayLike | None = None,
         reach: float | None = None,
         spacing: str | None = None,
-        temper_tasks: bool = False,
+        temper_tasks: bool = DEFAULT_TEMPER_TASKS,
     ) -> Recognition:
         """Which task, at which speed, from partial human observations (SPEC section 6).
 
@@ -366,9 +366,9 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
             Sensor noise standard deviation of these observations (DoF units), replacing
             the one the library was fitted with (:meth:`with_sensor_noise`).
         temper_tasks : bool
-            Raise the task evidence to the samples' evidence power, as the online
-            estimators' option of that name
-            (:func:`phasefilter.model.correlation.evidence_power`).
+            Raise the task evidence to the samples' evidence power with the library's
+            ``task_time``, as the online estimators' option of that name
+            (:func:`phasefilter.model.correlation.evidence_power`; default True).
 
         Returns
         -------

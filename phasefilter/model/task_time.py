@@ -8,14 +8,14 @@ its first 10 / 25 / 50 / 75 % recognised among all tasks; the correlation time w
 probabilities give the true task the best summed log score (a proper rule: it rewards
 being right and sure, and punishes being wrong and sure) is the library's ``task_time``.
 
-Measured with the held-out recognition on the tasks this package is tried on (summed log
-score of the true task over the checks):
+Measured with the held-out recognition (summed log score of the true task over the checks,
+untempered -> at the chosen time):
 
-- NuiSI, the dataset authors' training split (4 actions, 36 recordings, 144 checks per
-  observed agent): -1721 / -1598 untempered, best at 1.0 s (-65 / -84); 15 / 38 of the
-  untempered checks were wrong at p >= 0.99, 2 / 1 at the chosen time;
-- the toy tasks (3 tasks, 120 checks): -44.3 untempered, best at 0.042 s (-35.7);
-- two tasks apart only in their level by 3.3 prior stds: right and sure untempered, so 0.
+- NuiSI, the dataset authors' training split (4 actions, 80 checks per observed agent):
+  -584.5 -> -34.8 at 1.0 s (agent 1 observed), -448.2 -> -37.5 at 0.75 s (agent 2);
+- the toy tasks (3 tasks, 60 checks): -19.1 -> -16.7 at 0.032 s;
+- two synthetic tasks apart only in their level by 3.3 prior stds (six demonstrations
+  each): -67.1 -> -19.6 at 0.1 s; 16 prior stds apart: right and sure untempered, so 0.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter.model.correlation import MAX_STREAM, SCORE_FRACTIONS, TIME_GRID, evidence_power
+from phasefilter.model.correlation import SCORE_FRACTIONS, TIME_GRID, evidence_power
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.phase_map import log_normalize
 from phasefilter.model.promp import InteractionProMP
@@ -35,9 +35,18 @@ FloatArray = NDArray[np.float64]
 
 #: Demonstrations of each task held out in turn (evenly spaced when there are more).
 MAX_FOLDS = 5
+#: Samples of each held-out prefix recognised (evenly spaced when it has more), and alpha
+#: nodes per task: the check is a task's marginal evidence, which a coarse grid and a
+#: thinned stream give nearly as well, at a fraction of a library fit's cost.
+MAX_STREAM = 48
+N_ALPHA = 12
 #: Fractions of each held-out demonstration recognised: the start too, where a wrong task
 #: is most often sure of itself (the toy tasks: 0 untempered without the 10 %).
 FRACTIONS = (0.1, *SCORE_FRACTIONS)
+#: Whether the estimators and batch recognition temper the task evidence by default. On the
+#: held-out recognition every library tried scored better tempered (the module docstring);
+#: where the untempered answers are right and sure, ``task_time`` is 0 and nothing changes.
+DEFAULT_TEMPER_TASKS = True
 #: ``info`` key of the chosen time in every model of a fitted library (s).
 INFO_KEY = "task_time"
 
@@ -95,18 +104,11 @@ def heldout_task_time(
         Summed log probability of the true task over the checks.
     n_checks : int
     """
-    from phasefilter.inference.alpha_grid import (
-        DEFAULT_N_ALPHA,
-        DEFAULT_REACH,
-        DEFAULT_SPACING,
-        DEFAULT_WIDEN,
-    )
+    from phasefilter.inference.alpha_grid import DEFAULT_REACH, DEFAULT_SPACING, DEFAULT_WIDEN
     from phasefilter.inference.alpha_nodes import alpha_grids
 
     def grids_of(ms: Sequence[InteractionProMP]) -> list[Any]:
-        return list(
-            alpha_grids(tuple(ms), DEFAULT_N_ALPHA, DEFAULT_WIDEN, DEFAULT_REACH, DEFAULT_SPACING)
-        )
+        return list(alpha_grids(tuple(ms), N_ALPHA, DEFAULT_WIDEN, DEFAULT_REACH, DEFAULT_SPACING))
 
     names = list(models)
     full = [models[n] for n in names]

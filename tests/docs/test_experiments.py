@@ -3,6 +3,7 @@
 import importlib
 import re
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -225,16 +226,32 @@ def test_latent_onset(tmp_path):
     assert float(early["mixture (default)"][6]) == 1.0 and early["mixture (default)"][7] == "0"
 
 
-def test_task_confidence_tempered_without_correlation_is_the_belief(toy_data):
-    """With every ``noise_time`` 0 each weight is 1, so the tempered task evidence is
-    the belief's own: the same task and probability on every frame."""
+def test_task_confidence_reads_the_untempered_and_the_default_belief(toy_data):
+    """The experiment's second belief is what the default filter returns, its first the
+    untempered one; with ``task_time`` 0 they are one, and tempered (an even frame rate,
+    an even prior) the same task is the most probable, less sure."""
     module = load("task_confidence")
-    library = pf.TaskLibrary.fit(toy_data, obs_noise=MOCAP_NOISE, noise_time=0.0)
+    base = pf.TaskLibrary.fit(toy_data, obs_noise=MOCAP_NOISE)
     trial = toy_data["screw_handover"][1]
-    task, rows = module.stream((library, trial, "screw_handover", DEFAULT_METHOD))
-    assert task == "screw_handover" and rows.shape == (trial.n_steps, 4)
-    np.testing.assert_array_equal(rows[:, 0], rows[:, 2])
-    np.testing.assert_allclose(rows[:, 1], rows[:, 3], rtol=1e-9)
+    for tau in (0.0, 0.05):
+        library = pf.TaskLibrary(
+            {n: replace(base[n], info={**base[n].info, "task_time": tau}) for n in base.names}
+        )
+        task, rows = module.stream((library, trial, "screw_handover", DEFAULT_METHOD))
+        assert task == "screw_handover" and rows.shape == (trial.n_steps, 4)
+        online = pf.OnlineFilter(library)
+        default = [
+            max(online.update(t, y).probabilities.values())
+            for t, y in zip(trial.t, trial.human, strict=True)
+        ]
+        np.testing.assert_allclose(rows[:, 3], default, rtol=1e-9)
+        np.testing.assert_array_equal(rows[:, 0], rows[:, 2])
+        if tau == 0.0:
+            np.testing.assert_allclose(rows[:, 1], rows[:, 3], rtol=1e-9)
+        else:
+            assert (rows[:, 3] <= rows[:, 1] + 1e-12).all() and (
+                rows[:, 3] < rows[:, 1] - 0.01
+            ).any()
     assert rows[-1, 0] == 1 and rows[:, 1].min() < 0.99  # not trivially certain throughout
 
 

@@ -117,7 +117,13 @@ def test_dense_sampling_stays_in_weight_space(library, toy_data):
 @pytest.mark.slow
 @pytest.mark.parametrize("method", estimator_names())
 def test_a_long_session_at_rest_after_the_end(small_library, method):
-    """5 000 samples, most of them of a person holding the final pose long after the end."""
+    """5 000 samples, most of them of a person holding the final pose long after the end.
+
+    The tasks differ only in their level, by 3.3 prior stds: the first samples decide, and
+    the rest add nothing. This library's held-out recognition tempers its task evidence
+    (``task_time`` 0.1 s: held-out people of one task often looked like the other, sure of
+    it), so the right task leads at about 0.7 rather than 1.00.
+    """
     rng = np.random.default_rng(3)
     model = small_library["a"]
     t = np.arange(5000) * 0.01  # 50 s, the movement lasts about 1.2 s
@@ -127,7 +133,8 @@ def test_a_long_session_at_rest_after_the_end(small_library, method):
     prob = np.exp(result.log_probabilities)
     assert np.isfinite(prob).all()
     np.testing.assert_allclose(prob.sum(axis=1), 1.0, atol=1e-12)
-    assert prob[-1, 0] > 0.99
+    assert small_library["a"].info["task_time"] > 0.0
+    assert prob[-1].argmax() == 0 and prob[-1, 0] > 0.6
     assert np.isfinite(result.phase_mean).all() and (result.phase_std >= 0).all()
     _assert_psd(result.filtered_cov[-1])
 

@@ -61,8 +61,8 @@ def test_tempered_task_probabilities_are_the_scores_to_the_stream_power(correlat
     """Per sample: the probabilities are softmax(power * untempered scores + prior), the
     power from the times of the samples taken; the timing is untouched."""
     t, y = uneven_stream(np.random.default_rng(4))
-    plain = pf.OnlineFilter(correlated, method)
-    tempered = pf.OnlineFilter(correlated, method, temper_tasks=True)
+    plain = pf.OnlineFilter(correlated, method, temper_tasks=False)
+    tempered = pf.OnlineFilter(correlated, method)  # the default tempers
     count, t_seen, powers = EvidenceCount(), -np.inf, []
     for tj, yj in zip(t, y, strict=True):
         gated = tempered.state.n_outliers
@@ -89,13 +89,13 @@ def test_the_recursive_grid_equals_batch_recognition_tempered(correlated):
     t, y = uneven_stream(np.random.default_rng(5))
     keep = np.arange(t.size) != 12  # batch recognition has no gate: leave the glitch out
     t, y = t[keep], y[keep]
-    online = pf.OnlineFilter(correlated, "grid", onset_step=0.0, temper_tasks=True)
+    online = pf.OnlineFilter(correlated, "grid", onset_step=0.0)
     for j in (3, 10, t.size - 1):
         while online.belief.n_samples <= j:
             n = online.belief.n_samples
             online.update(t[n], y[n])
-        batch = correlated.recognize(t[: j + 1], y[: j + 1], temper_tasks=True)
-        plain = correlated.recognize(t[: j + 1], y[: j + 1])
+        batch = correlated.recognize(t[: j + 1], y[: j + 1])
+        plain = correlated.recognize(t[: j + 1], y[: j + 1], temper_tasks=False)
         np.testing.assert_allclose(
             online.belief.log_probabilities, batch.log_probabilities, atol=1e-8
         )

@@ -29,7 +29,7 @@ def test_probabilities_sum_to_one_and_permute_with_labels(library, toy_data, rul
 def test_plugin_rule_scores_are_map_likelihoods(library, toy_data):
     rng = np.random.default_rng(1)
     t, y = first_fraction(toy_data["plate_handover"][1], 0.25, rng)
-    rec = library.recognize(t, y)
+    rec = library.recognize(t, y, temper_tasks=False)
     scores = np.array(
         [pf.phase_posterior(library[n], t, y).map_log_likelihood for n in library.names]
     )
