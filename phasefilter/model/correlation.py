@@ -54,6 +54,7 @@ as on NuiSI's arm input), the score rule decides.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -168,7 +169,10 @@ class EvidenceCount:
         """The count with one more sample, ``dt`` s after the previous one taken."""
         if self.n == 0:
             return EvidenceCount(1, 0.0)
-        w = float(timing_weight(dt, np.array([tau]))[0])
+        w = 1.0  # :func:`timing_weight` in scalar form (once per update: 10 us -> 1 us)
+        if tau > 0.0 and math.isfinite(dt):
+            rho = math.exp(-max(dt, 0.0) / tau)
+            w = (1.0 - rho) / (1.0 + rho)
         return EvidenceCount(self.n + 1, self.weight_sum + w)
 
     @property
