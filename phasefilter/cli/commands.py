@@ -133,7 +133,10 @@ def train(args: argparse.Namespace) -> int:
     written = library.save(out)
     for name, model in library.items():
         print(f"{name}: {len(data[name])} demos, {model!r}, noise_time {model.noise_time:.3g} s")
-    noise = library[library.names[0]].info["sensor_std"]
+    first = library[library.names[0]].info
+    if "task_time" in first:  # two tasks or more (phasefilter.model.task_time)
+        print(f"task evidence tempered with task_time {first['task_time']:.3g} s (0: not)")
+    noise = first["sensor_std"]
     print(f"sensor noise {', '.join(f'{s:.4g}' for s in noise)}; wrote {written}")
     return 0
 

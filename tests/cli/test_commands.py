@@ -62,7 +62,10 @@ def test_train_then_recognize(demo_csv, tmp_path, toy_data, capsys):
     assert "most probable: screw_handover" in printed
     fixed = tmp_path / "fixed"  # --noise-time: a given correlation time instead of auto
     assert main(["train", str(demo_csv), "-o", str(fixed), "--noise-time", "0.25"]) == 0
-    assert "noise_time 0.25 s" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "noise_time 0.25 s" in printed
+    time = pf.TaskLibrary.load(fixed)[library.names[0]].info["task_time"]
+    assert f"tempered with task_time {time:.3g} s" in printed
     assert {m.noise_time for _, m in pf.TaskLibrary.load(fixed).items()} == {0.25}
 
 
