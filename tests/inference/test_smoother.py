@@ -483,3 +483,28 @@ def test_streaming_sessions_smooth_without_failure_and_with_honest_bands(library
         assert s.failures == [] and s.right.all()
         assert s.coverage >= 0.85 and s.nees < 3.0
         assert np.nanmedian(s.rmse) < 0.05
+
+
+@pytest.mark.parametrize("method", ["batch", "iterated"])
+def test_the_smoothers_task_evidence_is_tempered_like_the_filters(library, method):
+    """The Laplace evidence is raised to the samples' evidence power with the library's
+    ``task_time``, as the filters' scores; ``temper_tasks=False`` keeps it whole."""
+    from phasefilter.model.correlation import evidence_power
+    from phasefilter.model.task_time import task_time_of
+
+    full = _clear_cut_session(library)
+    session = pf.Session(full.t[:12], full.y[:12])
+    tempered = sm.smooth(library, session, method, tasks="all")
+    whole = sm.smooth(library, session, method, tasks="all", temper_tasks=False)
+    tau = task_time_of(tuple(library[n] for n in library.names))
+    power = evidence_power(session.t, ~np.isnan(session.y), tau)
+    assert 0.0 < power < 1.0
+    prior = library.log_prior
+    expected = whole.log_probabilities - prior
+    expected = expected - expected.max()
+    expected = power * expected + prior
+    expected = expected - np.logaddexp.reduce(expected)
+    np.testing.assert_allclose(tempered.log_probabilities, expected, atol=1e-9)
+    assert tempered.task == whole.task
+    with pytest.raises(TypeError, match="temper_tasks"):
+        sm.smooth(library, session, method, temper_tasks="no")

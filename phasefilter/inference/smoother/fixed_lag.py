@@ -65,7 +65,8 @@ class FixedLagSmoother:
         with ``method="fixed-lag"`` reports for every sample). It costs a marginal per
         sample and task (about a third of an update here), so online use leaves it off.
     **options
-        ``onset_std``, ``rate_noise``, ``rate_std`` as for the Kalman filter.
+        ``onset_std``, ``rate_noise``, ``rate_std``, ``temper_tasks`` as for the Kalman
+        filter (the task probabilities are the forward filter's).
     """
 
     def __init__(
@@ -85,8 +86,9 @@ class FixedLagSmoother:
         self.library = library
         self.keep_history = bool(keep_history)
         self.prune = check_choice(tasks, "tasks", ("likely", "all")) == "likely"
-        self.options = dict(options)
         self._forward = OnlineFilter(library, "kalman", **options)
+        # the window's graphs take the noise settings; temper_tasks is the forward filter's
+        self.options = {k: v for k, v in options.items() if k != "temper_tasks"}
         self.reset()
 
     def __repr__(self) -> str:

@@ -208,8 +208,10 @@ class SmoothResult(TaskPosterior):
         The smoothed tasks (``smooth(tasks="likely")`` leaves out the unlikely ones).
     log_probabilities : array, shape (n_tasks,)
         Normalised ``log p(task | session)``. Batch: each task's Laplace-approximate
-        evidence (:func:`~phasefilter.inference.smoother.laplace.laplace_log_evidence`) plus
-        the library's log prior. Fixed-lag: the forward Kalman filter's evidence (the
+        evidence (:func:`~phasefilter.inference.smoother.laplace.laplace_log_evidence`),
+        raised to the samples' evidence power as the filters' task scores
+        (:func:`phasefilter.model.correlation.evidence_power`), plus the library's log
+        prior. Fixed-lag: the forward Kalman filter's evidence (the
         fixed-lag smoother has none of its own).
     session : Session
     """

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._validation import check_choice, check_int, check_scalar
+from phasefilter._validation import check_bool, check_choice, check_int, check_scalar
 from phasefilter.inference.filter_result import FilterResult
 from phasefilter.inference.kalman import KalmanBank
 from phasefilter.inference.smoother.factors import (
@@ -41,9 +41,11 @@ from phasefilter.inference.smoother.smooth_result import (
     whitened_task_smooth,
 )
 from phasefilter.io.session import Session
+from phasefilter.model.correlation import evidence_power
 from phasefilter.model.library import TaskLibrary
 from phasefilter.model.phase_map import log_normalize
 from phasefilter.model.promp import InteractionProMP
+from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_time_of
 
 FloatArray = NDArray[np.float64]
 
@@ -329,7 +331,8 @@ def smooth(
         Kalman filter itself.
     method : {"batch", "fixed-lag", "iterated"}
         ``"batch"``: Levenberg-Marquardt over the whole session, initialised from the
-        forward pass; tasks compared by their Laplace-approximate evidence.
+        forward pass; tasks compared by their Laplace-approximate evidence (raised to the
+        samples' evidence power, as the filters' task scores, unless ``temper_tasks=False``).
         ``"iterated"``: the same MAP, posterior and evidence by the iterated extended
         Kalman smoother (Gauss-Newton by Kalman filter + RTS passes; variable timing; needs
         no gtsam).
@@ -355,7 +358,8 @@ def smooth(
         and its reason in ``result.failures`` (with a warning for a failure); it never takes
         the call down.
     **options
-        ``onset_std``, ``rate_noise``, ``rate_std``, ``gate``: as for the Kalman filter. The
+        ``onset_std``, ``rate_noise``, ``rate_std``, ``gate``, ``temper_tasks``: as for the
+        Kalman filter. The
         ``gate`` (default :data:`phasefilter.inference.robust.DEFAULT_GATE`; 0 switches it
         off) also acts in the graph: a sample that looks like an outlier at the start values
         gets a factor of its own under gtsam's truncated least squares at the gate's
@@ -410,6 +414,7 @@ def smooth(
         from tqdm.auto import tqdm
 
         steps = tqdm(steps, desc="smoothing", unit="task")
+    temper = check_bool(options.pop("temper_tasks", DEFAULT_TEMPER_TASKS), "temper_tasks")
     for k, name in steps:
         settings = dict(name=name, timing=timing, alpha=alpha, segment=segment, **options)
         settings["solver"] = "iterated" if method == "iterated" else "gtsam"
@@ -437,6 +442,10 @@ def smooth(
     if not done:
         raise ValueError(f"Expected at least one task to smooth; {failures}")
     evidence = np.array([done[n].log_evidence if n in done else -np.inf for n in names])
+    if temper:  # raised to the samples' evidence power, as the filters' scores (SPEC 9)
+        tau = task_time_of(tuple(library[n] for n in names))
+        power = evidence_power(session.t, ~np.isnan(session.y), tau)
+        evidence = np.where(np.isfinite(evidence), power * evidence, -np.inf)
     return SmoothResult(
         names,
         method,
