@@ -299,7 +299,8 @@ class GridBank:
         #: Each task's residual correlation time (its model's ``noise_time``, s).
         self._noise_time = np.array([m.noise_time for m in self.models])
         #: The task evidence's one correlation time (s).
-        self._task_time = task_time_of(self.models)
+        # the task evidence's correlation time; 0 (temper_tasks=False) keeps the power at 1
+        self._task_time = task_time_of(self.models) if self.temper_tasks else 0.0
         #: The alpha nodes (and their prior log masses) of a coarse onset slot.
         self._nodes = coarse_nodes(self.n_alpha, check_int(slot_nodes, "slot_nodes", minimum=2))
         self._nodes_log_prior = coarse_log_prior(self.log_prior, self._nodes)
@@ -579,7 +580,7 @@ class GridBank:
         """
         best = [self._best(state, k, state.loglik) for k in range(self.n_tasks)]
         scores = rule_scores(self.rule, state.loglik[best], self.log_evidence(state))
-        return state.evidence.power * scores if self.temper_tasks else scores
+        return state.evidence.power * scores
 
     def alpha_posterior(self, state: GridFilterState, k: int) -> AlphaPosterior:
         """The alpha posterior of task ``k``, marginal over the onset.

@@ -17,8 +17,9 @@ keep their prior conditional given ``w_H`` and are recovered exactly on demand.
   (:mod:`phasefilter.inference.iterated`). With ``temper=True``
   and correlated residuals (the model's ``noise_time``) each update's evidence about
   ``(z, r)`` is tempered by the sample's timing weight, the weights keeping their exact
-  conditional (:func:`phasefilter.model.correlation.temper_timing`); the likelihood, hence
-  the task evidence, is the full one. Off by default (:data:`DEFAULT_TEMPER`).
+  conditional (:func:`phasefilter.model.correlation.temper_timing`); the likelihood is the
+  full one (the task scores take their own power, ``temper_tasks``). Off by default
+  (:data:`DEFAULT_TEMPER`).
 - Range: the phase is not clipped, so ``z(tau) = z + zdot (tau - t)`` stays a consistent
   timeline; outside [0, 1] the bases hold the start / end pose and their derivative is
   zero, so observations move z only while it is inside.
@@ -316,7 +317,8 @@ class KalmanBank:
         self.temper_tasks = check_bool(temper_tasks, "temper_tasks")
         #: Each task's residual correlation time (its model's ``noise_time``, s).
         self.noise_time = np.array([m.noise_time for m in self.models])
-        self._task_time = task_time_of(self.models)
+        # the task evidence's correlation time; 0 (temper_tasks=False) keeps the power at 1
+        self._task_time = task_time_of(self.models) if self.temper_tasks else 0.0
         warm_up()  # load the compiled kernels now, not on the first sample or command
         warm_up_timing()
         self.basis = self.models[0].basis
@@ -439,7 +441,7 @@ class KalmanBank:
 
     def task_scores(self, state: KalmanBankState) -> FloatArray:
         """The evidence; with ``temper_tasks`` raised to the stream's evidence power."""
-        return state.evidence.power * state.loglik if self.temper_tasks else state.loglik.copy()
+        return state.evidence.power * state.loglik
 
     def phase_map(self, state: KalmanBankState, k: int) -> PhaseMap:
         """Gaussian over ``(z, log zdot)`` at the state's time."""

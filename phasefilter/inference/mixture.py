@@ -21,7 +21,8 @@ log-likelihood: the weights are the posterior over the hypotheses, a task's evid
 of its components' (a bank of multiple-model filters, as Stone Soup's Gaussian-mixture
 trackers). With correlated residuals (the models' ``noise_time``) a component's timing
 update and its weight within its task are tempered (:mod:`phasefilter.model.correlation`);
-the task evidence is not. Robustness: a sample no heavy component of any task explains is
+the task evidence keeps the full likelihood, raised to one power for the whole stream
+(``temper_tasks``). Robustness: a sample no heavy component of any task explains is
 gated (:mod:`phasefilter.inference.robust`); a heavy component that cannot explain a sample
 keeps its state (its weight pays the likelihood), so it never diverges; components whose
 weight falls ``prune`` nats below their task's best, or whose rate leaves the prior's +-6
@@ -282,7 +283,8 @@ class MixtureBank:
         cov[:, N_PHASE_STATES:, N_PHASE_STATES:] = cov_h[self._task]
         #: Each component's residual correlation time (its task's ``noise_time``, s).
         self.noise_time = np.array([m.noise_time for m in self.models])
-        self._task_time = task_time_of(self.models)
+        # the task evidence's correlation time; 0 (temper_tasks=False) keeps the power at 1
+        self._task_time = task_time_of(self.models) if self.temper_tasks else 0.0
         timing = logw.copy() if self.noise_time.any() else None
         next_onset = self.onset_prior.step if onset is not None else np.inf
         self._init = MixtureState(
@@ -407,7 +409,7 @@ class MixtureBank:
     def task_scores(self, state: MixtureState) -> FloatArray:
         """Each task's evidence (marginal rule); ``temper_tasks``: to the evidence power."""
         scores = self.log_evidence(state)
-        return state.evidence.power * scores if self.temper_tasks else scores
+        return state.evidence.power * scores
 
     def _members(self, state: MixtureState, k: int, floor: float = 0.0) -> tuple:
         idx = np.flatnonzero(state.task == k)
