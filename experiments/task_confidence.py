@@ -10,9 +10,10 @@ right about 90 % of the time), and how many wrong answers carry p >= 0.99.
 Two beliefs of one run: the task evidence untempered (``temper_tasks=False``, the default
 before this experiment) and raised to the stream's evidence power (``temper_tasks=True``,
 the default now: the mean timing weight of its intervals with the library's held-out
-``task_time``, :class:`phasefilter.model.correlation.EvidenceCount`). The second is read
-off the first filter as ``softmax(power * task_scores + log prior)``, which is what the
-option returns (``tests/inference/test_task_tempering.py``).
+``task_time``, :class:`phasefilter.model.correlation.EvidenceCount`). The second is the
+default filter's belief; the first is read off the same run as
+``softmax(task_scores / power + log prior)``, what ``temper_tasks=False`` returns
+(``tests/inference/test_task_tempering.py``).
 
 Data: as :mod:`experiments.nuisi` (``--data``). Run: ``python -m experiments.task_confidence
 [--quick] [--n-jobs 2]`` (about 2 min on 2 cores). ``--quick``: agent 1, one test recording
@@ -41,18 +42,19 @@ def stream(args: tuple) -> tuple[str, np.ndarray]:
     """One test recording through one estimator: per frame (right?, p) of the belief and of
     the tempered task evidence. ``args``: library, recording, its task, the method.
 
-    Returns the task and an array (n_frames, 4): belief right, its p; tempered right, its p.
+    Returns the task and an array (n_frames, 4): untempered right, its p; the default's
+    (tempered) right, its p.
     """
     library, test, task, method = args
-    online = pf.OnlineFilter(library, method, temper_tasks=False)
+    online = pf.OnlineFilter(library, method)
     k_true = library.names.index(task)
     rows = []
     for j in range(test.n_steps):
         belief = online.update(test.t[j], test.human[j])
-        state = online.state
-        scores = state.evidence.power * online.estimator.task_scores(state)
-        p = np.exp(belief.log_probabilities)
-        q = np.exp(log_normalize(scores + library.log_prior))
+        state = online.state  # a power of 0 (every sample at one time) would carry nothing
+        scores = online.estimator.task_scores(state) / max(state.evidence.power, 1e-300)
+        p = np.exp(log_normalize(scores + library.log_prior))
+        q = np.exp(belief.log_probabilities)
         rows.append((p.argmax() == k_true, p.max(), q.argmax() == k_true, q.max()))
     return task, np.array(rows, dtype=float)
 
