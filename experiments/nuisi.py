@@ -212,6 +212,9 @@ def evaluate_recording(args: tuple) -> list[dict]:
             alpha = post.mean if variant.average else rec.map_alpha[task]
             alpha_std = post.std
             pred = rec.predict(query, task, average=variant.average).robot.mean
+        # the reference that knows the timing: conditioned on the same samples at the true alpha
+        known = model.condition(np.maximum(truth_clock[seen], 0.0), y, alpha=true_alpha)
+        oracle = model.predict(np.maximum(truth_clock, 0.0), known, alpha=true_alpha).robot.mean
         row = {
             "fraction": f,
             "task": task,
@@ -224,6 +227,7 @@ def evaluate_recording(args: tuple) -> list[dict]:
                 wrist=_rmse_cm(pred[rest, PARTNER_WRIST], truth[rest, PARTNER_WRIST]),
                 arm=_rmse_cm(pred[rest], truth[rest]),
                 wrist_prior=_rmse_cm(prior[rest, PARTNER_WRIST], truth[rest, PARTNER_WRIST]),
+                wrist_oracle=_rmse_cm(oracle[rest, PARTNER_WRIST], truth[rest, PARTNER_WRIST]),
                 arm_prior=_rmse_cm(prior[rest], truth[rest]),
             )
         rows.append(row)
@@ -294,25 +298,37 @@ def protocol_authors(
         for column, method, options in AUTHORS_METHODS:
             if reach is not None and method != "kalman":
                 options = {**options, "reach": reach}
-            jobs = [(library, demos[i], names[labels[i]], method, options) for i in tests]
-            for task, errs, prior_errs, correct in parallel_map(
-                _authors_one, jobs, n_jobs, f"authors {role[:6]} {column}"
-            ):
-                entry = out.setdefault((role, task), {"prior": []})
-                entry.setdefault(column, []).extend(errs)
-                entry.setdefault(f"{column} correct", []).extend(correct)
-                if column == AUTHORS_METHODS[0][0]:
-                    entry["prior"] += prior_errs
+            first = column == AUTHORS_METHODS[0][0]  # the references are the same for all
+            jobs = [(library, demos[i], names[labels[i]], method, options, first) for i in tests]
+            for one in parallel_map(_authors_one, jobs, n_jobs, f"authors {role[:6]} {column}"):
+                entry = out.setdefault((role, one["task"]), {"prior": [], "conditioned": []})
+                entry.setdefault(column, []).extend(one["error"])
+                entry.setdefault(f"{column} right task", []).extend(one["error given the task"])
+                entry.setdefault(f"{column} correct", []).extend(one["correct"])
+                if first:
+                    entry["prior"] += one["prior"]
+                    entry["conditioned"] += one["conditioned"]
     return out
 
 
-def _authors_one(args: tuple) -> tuple[str, list[float], list[float], list[bool]]:
-    """All windows of one test recording: frames k+5..k+9 given frames 0..k+4."""
-    library, test, task, method, options = args
+def _authors_one(args: tuple) -> dict[str, Any]:
+    """All windows of one test recording: frames k+5..k+9 given frames 0..k+4.
+
+    Returns per window (lists, cm^2): ``error``, the filter's prediction with its most
+    probable task; ``error given the task``, the filter's prediction of the right task; with
+    ``references`` (else empty) ``prior`` and ``conditioned``, the right task's prior and its
+    weights conditioned on the frames seen, both at the true timing; and ``correct``, whether
+    the most probable task was right. Also ``task``, the recording's task.
+    """
+    library, test, task, method, options, references = args
     model = library[task]
-    prior = model.predict(test.t, alpha=model.duration / test.duration).robot.mean
+    true_alpha = model.duration / test.duration
+    prior = model.predict(test.t, alpha=true_alpha).robot.mean
+    known = model.prior
     online = pf.OnlineFilter(library, method, **options)
-    errs, prior_errs, correct = [], [], []
+    out: dict[str, Any] = {"task": task}
+    out |= {key: [] for key in ("error", "error given the task", "prior", "conditioned")}
+    out["correct"] = []
 
     def window_error(pred: np.ndarray, k: int) -> float:
         frames = slice(k + 5, k + 10)
@@ -321,15 +337,21 @@ def _authors_one(args: tuple) -> tuple[str, list[float], list[float], list[bool]
 
     for j in range(test.n_steps - 5):
         belief = online.update(test.t[j], test.human[j])
+        if references:
+            known = model.condition(test.t[j : j + 1], test.human[j : j + 1], true_alpha, known)
         k = j - 4  # frames 0..k+4 seen
         if k < 0:
             continue
         frames = slice(k + 5, k + 10)
-        pred = online.predict_robot_mean(test.t[frames])
-        errs.append(window_error(pred, k))
-        prior_errs.append(window_error(prior[frames], k))
-        correct.append(belief.task == task)
-    return task, errs, prior_errs, correct
+        out["error"].append(window_error(online.predict_robot_mean(test.t[frames]), k))
+        given = online.predict_robot_mean(test.t[frames], task)
+        out["error given the task"].append(window_error(given, k))
+        out["correct"].append(belief.task == task)
+        if references:
+            out["prior"].append(window_error(prior[frames], k))
+            known_pred = model.predict(test.t[frames], known, alpha=true_alpha).robot.mean
+            out["conditioned"].append(window_error(known_pred, k))
+    return out
 
 
 def main(argv: list[str] | None = None) -> str:
@@ -413,6 +435,7 @@ def main(argv: list[str] | None = None) -> str:
                         f"{_mean(sel, 'wrist'):.1f}",
                         f"{_mean(sel, 'arm'):.1f}",
                         f"{_mean(sel, 'wrist_prior'):.1f}",
+                        f"{_mean(sel, 'wrist_oracle'):.1f}",
                         f"{_mean(sel, 'arm_prior'):.1f}",
                         f"{_mean(sel, 'alpha_error'):.3f}",
                         f"{_mean(sel, 'alpha_covered'):.2f}",
@@ -433,6 +456,7 @@ def main(argv: list[str] | None = None) -> str:
                     "wrist",
                     "whole arm",
                     "wrist: prior @ true timing",
+                    "wrist: conditioned @ true timing",
                     "arm: prior @ true timing",
                     "rel. alpha error",
                     "true alpha within +-2 std",
@@ -446,19 +470,30 @@ def main(argv: list[str] | None = None) -> str:
         cells = [role, task, pr.size]
         for column, _, _ in AUTHORS_METHODS:
             f = np.array(e[column])
-            cells += [f"{f.mean():.1f} ± {f.std():.1f}", f"{np.mean(e[column + ' correct']):.2f}"]
-        auth_rows.append(cells + [f"{pr.mean():.1f} ± {pr.std():.1f}"])
+            cells += [
+                f"{f.mean():.1f} ± {f.std():.1f}",
+                f"{np.mean(e[column + ' right task']):.1f}",
+                f"{np.mean(e[column + ' correct']):.2f}",
+            ]
+        kn = np.array(e["conditioned"])
+        auth_rows.append(
+            cells + [f"{pr.mean():.1f} ± {pr.std():.1f}", f"{kn.mean():.1f} ± {kn.std():.1f}"]
+        )
     header = ["roles", "action", "windows"]
     for column, _, _ in AUTHORS_METHODS:
-        header += [f"{column} [cm^2]", f"{column}: recognised"]
+        header += [f"{column} [cm^2]", f"{column}, right task", f"{column}: recognised"]
     sections.append(
         "## Protocol 2: the dataset authors' (first 80 % of each action train)\n\n"
         "Observed: one agent's shoulder, elbow and wrist, every frame; predicted: the partner's "
         "same joints at frames k+5..k+9 given frames 0..k+4, every k. Error: squared 3-D error "
         "summed over the axes, mean over the 5 frames and 3 joints, in cm^2 (mean ± std over "
-        "the windows); recognised: share of windows whose most probable task is right. Online "
-        "filter, every registered estimator, library defaults.\n\n"
-        + markdown_table(header + ["prior @ true timing [cm^2]"], auth_rows)
+        "the windows) with the filter's most probable task, and (mean only) with the right "
+        "task; recognised: share of windows whose most probable task is right. Online "
+        "filter, every registered estimator, library defaults. References: the right task at "
+        "the true timing, its prior and its weights conditioned on the frames seen.\n\n"
+        + markdown_table(
+            header + ["prior @ true timing [cm^2]", "conditioned @ true timing [cm^2]"], auth_rows
+        )
     )
     fits = ", ".join(f"{role[:6]} {key}: {s:.1f} s" for (role, key), s in fit_times.items())
     figure = ""

@@ -59,6 +59,9 @@ VARIANTS = (
     ),
 )
 QUICK = (0, 2)  # the variants of a --quick run
+#: The references of the right task at the true timing: its prior, and its weights
+#: conditioned on the frames seen.
+REFERENCES = ("prior @ true timing", "conditioned @ true timing")
 
 
 def cells(
@@ -76,14 +79,14 @@ def cells(
         library = nuisi.fit_library(demos, labels, names, train, {})
         for label, method, options in variants:
             start = time.perf_counter()
-            jobs = [(library, demos[i], names[labels[i]], method, options) for i in tests]
-            for task, errs, prior, _ in parallel_map(
-                nuisi._authors_one, jobs, n_jobs, f"{role[:6]} {label[:30]}"
-            ):
-                entry = out.setdefault((role, task), {})
-                entry.setdefault(label, []).extend(errs)
-                if label == variants[0][0]:
-                    entry.setdefault("prior @ true timing", []).extend(prior)
+            first = label == variants[0][0]  # the references are the same for all
+            jobs = [(library, demos[i], names[labels[i]], method, options, first) for i in tests]
+            for one in parallel_map(nuisi._authors_one, jobs, n_jobs, f"{role[:6]} {label[:30]}"):
+                entry = out.setdefault((role, one["task"]), {})
+                entry.setdefault(label, []).extend(one["error"])
+                if first:
+                    entry.setdefault(REFERENCES[0], []).extend(one["prior"])
+                    entry.setdefault(REFERENCES[1], []).extend(one["conditioned"])
             seconds.append(time.perf_counter() - start)
     return out, seconds
 
@@ -99,7 +102,7 @@ def main(argv: list[str] | None = None) -> str:
     results, seconds = cells(args.data, variants, roles, args.n_jobs, *limits)
     keys = sorted(results)
     header = ["variant"] + [f"{role.split()[0]} {action}" for role, action in keys]
-    labels = [v[0] for v in variants] + ["prior @ true timing"]
+    labels = [v[0] for v in variants] + list(REFERENCES)
     rows = [[label] + [f"{np.mean(results[key][label]):.1f}" for key in keys] for label in labels]
     table = markdown_table(header, rows)
     cmd = "python -m experiments.nuisi_mixture" + (" --quick" if args.quick else "")

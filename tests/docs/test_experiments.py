@@ -100,8 +100,13 @@ def test_nuisi_quick_recognises_above_chance(tmp_path):
     assert defaults and all(first_number(r[2]) >= 0.6 for r in defaults)
     errors = table_rows(body.split("RMSE [cm]:")[1].split("## Protocol 2")[0])
     assert errors and all(np.isfinite(first_number(r[3])) for r in errors)
+    # the references at the true timing: the prior (column 5), and the weights conditioned on
+    # the samples seen (column 6), which have seen them: not the prior's numbers
+    assert all(np.isfinite(first_number(r[6])) for r in errors)
+    assert any(r[5] != r[6] for r in errors)
     authors = table_rows(body.split("## Protocol 2")[1].split("![")[0])
     assert authors and all(first_number(r[3]) > 0 for r in authors)
+    assert all(first_number(r[-1]) > 0 and r[-1] != r[-2] for r in authors)
     assert (tmp_path / "nuisi.md").exists() and (tmp_path / "nuisi_recognition.png").exists()
 
 
@@ -110,9 +115,11 @@ def test_nuisi_mixture_quick_gives_every_cell_of_every_variant(tmp_path):
     if not module.nuisi.DEFAULT_DATA.exists():
         pytest.skip(f"NuiSI data not at {module.nuisi.DEFAULT_DATA}")
     rows = table_rows(module.main(["--quick", "--out", str(tmp_path)]))
-    assert [r[0] for r in rows] == [module.VARIANTS[i][0] for i in module.QUICK] + [
-        "prior @ true timing"
-    ]
+    assert [r[0] for r in rows] == [module.VARIANTS[i][0] for i in module.QUICK] + list(
+        module.REFERENCES
+    )
+    # the conditioned reference has seen the frames: it is not the prior
+    assert rows[-1][1:] != rows[-2][1:]
     assert all(len(r) == 1 + 2 and all(first_number(c) > 0 for c in r[1:]) for r in rows)
     assert (tmp_path / "nuisi_mixture.md").exists()
 
