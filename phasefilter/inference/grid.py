@@ -91,7 +91,7 @@ from phasefilter.model.phase_map import (
 )
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_time_of
+from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_evidence_time
 
 FloatArray = NDArray[np.float64]
 
@@ -298,9 +298,8 @@ class GridBank:
         self.rate = self._rates.reshape(-1)
         #: Each task's residual correlation time (its model's ``noise_time``, s).
         self._noise_time = np.array([m.noise_time for m in self.models])
-        #: The task evidence's one correlation time (s).
-        # the task evidence's correlation time; 0 (temper_tasks=False) keeps the power at 1
-        self._task_time = task_time_of(self.models) if self.temper_tasks else 0.0
+        #: The task evidence's correlation time (s; 0 with temper_tasks=False: power 1).
+        self._task_time = task_evidence_time(self.models, self.temper_tasks)
         #: The alpha nodes (and their prior log masses) of a coarse onset slot.
         self._nodes = coarse_nodes(self.n_alpha, check_int(slot_nodes, "slot_nodes", minimum=2))
         self._nodes_log_prior = coarse_log_prior(self.log_prior, self._nodes)

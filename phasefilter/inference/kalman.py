@@ -59,7 +59,7 @@ from phasefilter.model.correlation import (
 from phasefilter.model.phase_map import PhaseMap, gaussian_components
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_time_of
+from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_evidence_time
 
 FloatArray = NDArray[np.float64]
 
@@ -317,8 +317,8 @@ class KalmanBank:
         self.temper_tasks = check_bool(temper_tasks, "temper_tasks")
         #: Each task's residual correlation time (its model's ``noise_time``, s).
         self.noise_time = np.array([m.noise_time for m in self.models])
-        # the task evidence's correlation time; 0 (temper_tasks=False) keeps the power at 1
-        self._task_time = task_time_of(self.models) if self.temper_tasks else 0.0
+        #: The task evidence's correlation time (s; 0 with temper_tasks=False: power 1).
+        self._task_time = task_evidence_time(self.models, self.temper_tasks)
         warm_up()  # load the compiled kernels now, not on the first sample or command
         warm_up_timing()
         self.basis = self.models[0].basis

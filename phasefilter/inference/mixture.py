@@ -85,7 +85,7 @@ from phasefilter.model.phase_map import (
 )
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_time_of
+from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_evidence_time
 
 FloatArray = NDArray[np.float64]
 
@@ -283,8 +283,8 @@ class MixtureBank:
         cov[:, N_PHASE_STATES:, N_PHASE_STATES:] = cov_h[self._task]
         #: Each component's residual correlation time (its task's ``noise_time``, s).
         self.noise_time = np.array([m.noise_time for m in self.models])
-        # the task evidence's correlation time; 0 (temper_tasks=False) keeps the power at 1
-        self._task_time = task_time_of(self.models) if self.temper_tasks else 0.0
+        #: The task evidence's correlation time (s; 0 with temper_tasks=False: power 1).
+        self._task_time = task_evidence_time(self.models, self.temper_tasks)
         timing = logw.copy() if self.noise_time.any() else None
         next_onset = self.onset_prior.step if onset is not None else np.inf
         self._init = MixtureState(

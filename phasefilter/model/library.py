@@ -23,7 +23,11 @@ from phasefilter.io import archive
 from phasefilter.model.correlation import evidence_power
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, heldout_task_time, task_time_of
+from phasefilter.model.task_time import (
+    DEFAULT_TEMPER_TASKS,
+    heldout_task_time,
+    task_evidence_time,
+)
 
 if TYPE_CHECKING:
     from phasefilter.inference.run import Recognition
@@ -397,9 +401,9 @@ class TaskLibrary(Mapping[str, InteractionProMP]):
         models = tuple(self._models.values())
         grids = grid.alpha_grids(models, n_alpha, widen, reach, spacing)
         posteriors = tuple(grid.grid_posteriors(models, t, y, grids))
-        power = 1.0
-        if check_bool(temper_tasks, "temper_tasks"):  # correlated residuals: SPEC 9
-            power = evidence_power(t, ~np.isnan(y), task_time_of(models))
+        # correlated residuals (SPEC 9): the samples' evidence power, 1 untempered
+        tau = task_evidence_time(models, check_bool(temper_tasks, "temper_tasks"))
+        power = evidence_power(t, ~np.isnan(y), tau)
         log_probs = task_log_scores(posteriors, self._log_prior, rule, power)
         if np.isnan(log_probs).any():
             raise ValueError(

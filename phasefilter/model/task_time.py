@@ -60,6 +60,15 @@ def task_time_of(models: Sequence[InteractionProMP]) -> float:
     return float(min((float(m.info.get(INFO_KEY, 0.0)) for m in models), default=0.0))
 
 
+def task_evidence_time(models: Sequence[InteractionProMP], temper_tasks: bool) -> float:
+    """The correlation time (s) the estimators temper the task evidence with.
+
+    :func:`task_time_of`, or 0 with ``temper_tasks=False``, whose evidence power is exactly 1:
+    one mechanism, no branch. ``temper_tasks`` is checked by the caller.
+    """
+    return task_time_of(models) if temper_tasks else 0.0
+
+
 def _marginal_scores(
     models: Sequence[InteractionProMP], grids: Sequence[Any], t: FloatArray, y: FloatArray
 ) -> FloatArray:

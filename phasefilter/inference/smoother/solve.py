@@ -45,7 +45,7 @@ from phasefilter.model.correlation import evidence_power
 from phasefilter.model.library import TaskLibrary
 from phasefilter.model.phase_map import log_normalize
 from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_time_of
+from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_evidence_time
 
 FloatArray = NDArray[np.float64]
 
@@ -442,10 +442,10 @@ def smooth(
     if not done:
         raise ValueError(f"Expected at least one task to smooth; {failures}")
     evidence = np.array([done[n].log_evidence if n in done else -np.inf for n in names])
-    if temper:  # raised to the samples' evidence power, as the filters' scores (SPEC 9)
-        tau = task_time_of(tuple(library[n] for n in names))
-        power = evidence_power(session.t, ~np.isnan(session.y), tau)
-        evidence = np.where(np.isfinite(evidence), power * evidence, -np.inf)
+    # raised to the samples' evidence power, as the filters' scores (SPEC 9; 1 untempered)
+    tau = task_evidence_time(tuple(library[n] for n in names), temper)
+    power = evidence_power(session.t, ~np.isnan(session.y), tau)
+    evidence = np.where(np.isfinite(evidence), power * evidence, -np.inf)
     return SmoothResult(
         names,
         method,
