@@ -24,9 +24,9 @@ import numpy as np
 
 import phasefilter as pf
 from experiments._common import blas_threads, markdown_table, time_call
-from phasefilter import _kernels
+from phasefilter._core import kernels as _kernels
 from phasefilter.inference import estimator_names
-from phasefilter.inference.alpha_grid import DEFAULT_N_ALPHA as A_DEFAULT
+from phasefilter.inference.grid.posterior import DEFAULT_N_ALPHA as A_DEFAULT
 from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
 
 N_SAMPLES = 150

@@ -2,7 +2,7 @@
 
 The grid, the paper's with the onset at t = 0 and the default with a latent onset; the
 mixture with the fixed onset delays it had before (0 and 0.3 s) and its default latent onset
-(:mod:`phasefilter.inference.mixture_onsets`); the Kalman filter, which has none, and the
+(:mod:`phasefilter.inference.mixture.onsets`); the Kalman filter, which has none, and the
 mixture configured as the Kalman filter with a latent onset (one speed node, the drifting
 rate).
 

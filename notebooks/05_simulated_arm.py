@@ -10,12 +10,12 @@
 import matplotlib.pyplot as plt
 import numpy as np
 
-from phasefilter.model.library import TaskLibrary
 from phasefilter.plotting import plot_timeline
 from phasefilter.sim.arm import ArmSimulator
 from phasefilter.sim.assembly import assembly_trial, make_assembly_dataset
 from phasefilter.sim.render import frames_of
 from phasefilter.sim.scenario import LoopConfig, run_phase_policy
+from phasefilter.training.models import TaskLibrary
 
 with ArmSimulator() as sim:
     data = make_assembly_dataset(0, sim=sim)  # seeded demonstrations of three tasks

@@ -11,15 +11,15 @@ below are the public API.
 """
 
 from phasefilter.baselines.time_aligned import TimeAlignedProMP
-from phasefilter.inference.alpha_grid import (
+from phasefilter.inference.belief import Belief
+from phasefilter.inference.filter_result import FilterResult
+from phasefilter.inference.grid.posterior import (
     AlphaGrid,
     AlphaPosterior,
     PhasePosterior,
     alpha_grid,
     phase_posterior,
 )
-from phasefilter.inference.belief import Belief
-from phasefilter.inference.filter_result import FilterResult
 from phasefilter.inference.online import FilterHistory, OnlineFilter
 from phasefilter.inference.run import Recognition, filter_session
 from phasefilter.inference.smoother import FixedLagSmoother, SmoothResult, smooth
@@ -28,11 +28,10 @@ from phasefilter.io.session import Session, SessionRecorder
 from phasefilter.model.alignment import Alignment, TimingProfile
 from phasefilter.model.basis import GaussianBasis
 from phasefilter.model.demonstration import Demonstration
-from phasefilter.model.library import TaskLibrary
 from phasefilter.model.onset import OnsetDetector, detect_onset, trim_to_onset
 from phasefilter.model.phase_map import PhaseMap
 from phasefilter.model.posterior import TrajectoryDistribution, WeightPosterior
-from phasefilter.model.promp import InteractionProMP
+from phasefilter.training.models import InteractionProMP, TaskLibrary
 
 __version__ = "0.1.0"
 

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 import phasefilter as pf
+from phasefilter._core import archive
 from phasefilter.cli import main
-from phasefilter.io import archive
 from phasefilter.io.demonstrations import read_demonstrations, write_demonstrations
 
 
@@ -406,7 +406,7 @@ def test_a_person_faster_than_the_grid_warns_once_with_a_nonzero_std(library, to
     online = pf.OnlineFilter(library, "grid")
     # 1.3x faster than the grid's last point, every sample (at 1.5x and every 2nd sample
     # the movement takes 0.6 s and the gate keeps half of it out)
-    grids = pf.inference.alpha_grid.alpha_grids([library[n] for n in library.names])
+    grids = pf.inference.grid.posterior.alpha_grids([library[n] for n in library.names])
     last = grids[library.names.index("plate_handover")].alphas[-1]
     speedup = 1.3 * last / (library["plate_handover"].duration / trial.duration)
     with warnings.catch_warnings(record=True) as caught:

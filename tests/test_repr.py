@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import phasefilter as pf
-from phasefilter._repr import estimate
+from phasefilter._core.reprs import estimate
 
 
 @pytest.mark.parametrize(

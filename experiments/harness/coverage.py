@@ -17,12 +17,12 @@ from numpy.typing import NDArray
 from scipy.stats import binomtest
 
 from experiments.harness.sessions import STREAM_DELAY, STREAM_DROPOUT, STREAM_EVERY, STREAM_WARP
-from phasefilter._validation import check_choice, check_int
+from phasefilter._core.validation import check_choice, check_int
 from phasefilter.inference.online import OnlineFilter
-from phasefilter.model.library import TaskLibrary
 from phasefilter.sim.human import constant_speed, random_time_warp
 from phasefilter.sim.observe import MOCAP_NOISE, MocapModel
 from phasefilter.sim.synthetic import delay_onset, toy_trial
+from phasefilter.training.models import TaskLibrary
 
 FloatArray = NDArray[np.float64]
 

@@ -17,13 +17,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._validation import check_choice, check_int
+from phasefilter._core.validation import check_choice, check_int
 from phasefilter.inference.online import OnlineFilter
 from phasefilter.io.session import Session
-from phasefilter.model.library import TaskLibrary
 from phasefilter.sim.human import random_time_warp
 from phasefilter.sim.observe import MocapModel
 from phasefilter.sim.synthetic import delay_onset, toy_trial
+from phasefilter.training.models import TaskLibrary
 
 FloatArray = NDArray[np.float64]
 

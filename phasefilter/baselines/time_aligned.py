@@ -14,14 +14,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from phasefilter._validation import check_observations
+from phasefilter._core.validation import check_observations
 from phasefilter.model.demonstration import Demonstration, check_demonstrations
 from phasefilter.model.posterior import TrajectoryDistribution, WeightPosterior
-from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+from phasefilter.training.models import InteractionProMP
 
 
 def dtw_align(reference: Demonstration, demo: Demonstration) -> Demonstration:

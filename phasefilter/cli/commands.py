@@ -89,8 +89,8 @@ def smooth(args: argparse.Namespace) -> int:
     """``phasefilter smooth``: a recorded session smoothed (GTSAM), saved with a figure."""
     from phasefilter.inference.run import filter_session
     from phasefilter.inference.smoother import smooth as smooth_session
-    from phasefilter.model.library import TaskLibrary
     from phasefilter.plotting import _pyplot, plot_smoothing
+    from phasefilter.training.models import TaskLibrary
 
     inputs = [input_file(args.session, "session"), input_file(args.library, "library", ".npz")]
     written, picture = output_files(args.out, (".npz", ".png"))
@@ -118,7 +118,7 @@ def smooth(args: argparse.Namespace) -> int:
 def train(args: argparse.Namespace) -> int:
     """``phasefilter train``: a task library from a demonstration CSV."""
     from phasefilter.io.demonstrations import read_demonstrations
-    from phasefilter.model.library import TaskLibrary
+    from phasefilter.training.models import TaskLibrary
 
     source = input_file(args.data, "demonstration")
     (out,) = output_files(args.out, (".npz",))
@@ -134,7 +134,7 @@ def train(args: argparse.Namespace) -> int:
     for name, model in library.items():
         print(f"{name}: {len(data[name])} demos, {model!r}, noise_time {model.noise_time:.3g} s")
     first = library[library.names[0]].info
-    if "task_time" in first:  # two tasks or more (phasefilter.model.task_time)
+    if "task_time" in first:  # two tasks or more (phasefilter.training.task_time)
         print(f"task evidence tempered with task_time {first['task_time']:.3g} s (0: not)")
     noise = first["sensor_std"]
     print(f"sensor noise {', '.join(f'{s:.4g}' for s in noise)}; wrote {written}")
@@ -143,7 +143,7 @@ def train(args: argparse.Namespace) -> int:
 
 def recognize(args: argparse.Namespace) -> int:
     """``phasefilter recognize``: task, speed and final robot pose from a partial session."""
-    from phasefilter.model.library import TaskLibrary
+    from phasefilter.training.models import TaskLibrary
 
     library = TaskLibrary.load(input_file(args.library, "library", ".npz"))
     session = load_session(args, args.observations)
@@ -166,8 +166,8 @@ def filter_(args: argparse.Namespace) -> int:
 
     from phasefilter.inference.online import OnlineFilter
     from phasefilter.inference.run import check_session
-    from phasefilter.model.library import TaskLibrary
     from phasefilter.plotting import _pyplot, plot_timeline
+    from phasefilter.training.models import TaskLibrary
 
     inputs = [input_file(args.session, "session"), input_file(args.library, "library", ".npz")]
     suffixes = (".csv", ".png") + ((".mcap",) if args.mcap else ())

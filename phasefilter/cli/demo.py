@@ -8,10 +8,10 @@ from typing import Any
 
 import numpy as np
 
-from phasefilter._validation import check_scalar
+from phasefilter._core.validation import check_scalar
 from phasefilter.inference.protocol import DEFAULT_METHOD
-from phasefilter.model.library import TaskLibrary
 from phasefilter.sim.observe import MOCAP_NOISE
+from phasefilter.training.models import TaskLibrary
 
 
 def _pyplot() -> Any:

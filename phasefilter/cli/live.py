@@ -49,7 +49,7 @@ def _source(args: argparse.Namespace):  # noqa: ANN202  (a Source)
 def serve(args: argparse.Namespace) -> int:
     """``phasefilter serve``: stream in, beliefs and robot commands out, until stopped."""
     from phasefilter.live import FoxgloveSink, LslSink, McapSink, RecorderSink, Service
-    from phasefilter.model.library import TaskLibrary
+    from phasefilter.training.models import TaskLibrary
 
     library_path = input_file(args.library, "library", ".npz")
     if args.steps < 1 or args.horizon <= 0:

@@ -2,9 +2,9 @@
 
 - :mod:`~phasefilter.inference.protocol`: the estimator protocol and its registry
   (``make_estimator(name, models)``, :func:`estimator_names`: the only list of estimators);
-- :mod:`~phasefilter.inference.grid`, :mod:`~phasefilter.inference.kalman`: the registered
+- :mod:`~phasefilter.inference.grid.bank`, :mod:`~phasefilter.inference.kalman.bank`: the registered
   recursive estimators (the alpha grid of the paper; the joint phase-and-weights EKF), over
-  the batch alpha grid of :mod:`~phasefilter.inference.alpha_grid`;
+  the batch alpha grid of :mod:`~phasefilter.inference.grid.posterior`;
 - :mod:`~phasefilter.inference.task_posterior`: the one interface of every result a user reads;
 - :mod:`~phasefilter.inference.online` (:class:`OnlineFilter`, :class:`Belief`),
   :mod:`~phasefilter.inference.run` (batch recognition, :func:`filter_session`),
@@ -16,9 +16,9 @@
 from phasefilter.inference import grid, kalman, mixture  # noqa: F401  (registers them)
 from phasefilter.inference.belief import Belief
 from phasefilter.inference.filter_result import FilterResult
-from phasefilter.inference.grid import GridBank, GridFilterState
-from phasefilter.inference.kalman import KalmanBank, KalmanBankState
-from phasefilter.inference.mixture import MixtureBank, MixtureState
+from phasefilter.inference.grid.bank import GridBank, GridFilterState
+from phasefilter.inference.kalman.bank import KalmanBank, KalmanBankState
+from phasefilter.inference.mixture.bank import MixtureBank, MixtureState
 from phasefilter.inference.online import FilterHistory, OnlineFilter
 from phasefilter.inference.protocol import (
     DEFAULT_METHOD,

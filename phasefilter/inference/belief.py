@@ -8,15 +8,13 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from phasefilter._core.types import FloatArray
 from phasefilter.inference.protocol import Estimator
 from phasefilter.inference.task_posterior import Estimate, TaskPosterior
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
-from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 
 class Belief(TaskPosterior):
@@ -70,7 +68,7 @@ class Belief(TaskPosterior):
         log_probabilities: FloatArray,
         method: str,
         phase_maps: dict[str, PhaseMap] | Callable[[], dict[str, PhaseMap]],
-        models: tuple[InteractionProMP, ...] | None = None,
+        models: tuple[InteractionModel, ...] | None = None,
         weights: Callable[[int, bool, bool], WeightPosterior] | None = None,
         n_outliers: int = 0,
     ) -> None:
@@ -152,7 +150,7 @@ class Belief(TaskPosterior):
     def _phase_map(self, k: int) -> PhaseMap:
         return self.phase_maps[self.names[k]]
 
-    def _model(self, k: int) -> InteractionProMP:
+    def _model(self, k: int) -> InteractionModel:
         if self._models is None:
             raise ValueError("Expected a Belief with its task models (from a filter)")
         return self._models[k]

@@ -15,14 +15,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from phasefilter._core.types import FloatArray
 from phasefilter.inference.task_posterior import TaskPosterior
 from phasefilter.model.phase_map import PhaseMap
 from phasefilter.model.posterior import WeightPosterior
-from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,7 +167,7 @@ class FilterResult(TaskPosterior):
     def _time(self) -> float:
         return self._final().t
 
-    def _model(self, k: int) -> InteractionProMP:
+    def _model(self, k: int) -> InteractionModel:
         return self._final()._model(k)
 
     def _phase_map(self, k: int) -> PhaseMap:

@@ -20,32 +20,30 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from phasefilter import _repr
-from phasefilter._validation import (
+from phasefilter._core import archive
+from phasefilter._core import reprs as _repr
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import (
     check_float_array,
     check_magnitude,
     check_phase_times,
     check_scalar,
 )
-from phasefilter.inference.alpha_grid import (
+from phasefilter.inference.belief import Belief
+from phasefilter.inference.grid.posterior import (
     EARLY_CLOCK_HINT,
     AlphaPosterior,
     demonstrated_speeds,
     warn_if_at_grid_edge,
     warn_if_beyond_speeds,
 )
-from phasefilter.inference.belief import Belief
 from phasefilter.inference.protocol import DEFAULT_METHOD, make_estimator, options_of
 from phasefilter.inference.task_posterior import DEFAULT_AVERAGE
-from phasefilter.io import archive
 from phasefilter.io.session import Session, SessionRecorder
-from phasefilter.model.library import TaskLibrary, check_time_base, warn_if_out_of_range
+from phasefilter.model.library import TaskModels, check_time_base, warn_if_out_of_range
 from phasefilter.model.posterior import WeightPosterior
-
-FloatArray = NDArray[np.float64]
-
 
 #: The gate warning needs more than this many gated samples (and half of all).
 GATE_WARN_AFTER = 10
@@ -136,7 +134,7 @@ class OnlineFilter:
 
     Parameters
     ----------
-    library : TaskLibrary
+    library : TaskModels
         Task models; they must share one basis (fit them with the same ``n_basis``).
     method : str
         A registered estimator (:func:`phasefilter.inference.estimator_names`; default
@@ -153,7 +151,7 @@ class OnlineFilter:
         Keep every sample and belief; :meth:`history` returns them as arrays.
     obs_noise : float or array_like, shape (n_human,), optional
         Sensor noise standard deviation of the stream (DoF units), replacing the one the
-        library was fitted with (:meth:`TaskLibrary.with_sensor_noise`).
+        library was fitted with (:meth:`TaskModels.with_sensor_noise`).
     recorder : SessionRecorder, optional
         Every accepted sample is appended (and flushed) to it before the belief is updated,
         so a crash leaves the stream on disk.
@@ -162,14 +160,14 @@ class OnlineFilter:
         kalman ``onset_std``, ``rate_noise``, ``rate_std``; mixture ``onset_step``,
         ``temper``, ``steady``; every one ``temper_tasks`` (default True: the task
         evidence tempered with the library's held-out ``task_time``,
-        :mod:`phasefilter.model.task_time`) (:class:`phasefilter.inference.GridBank`,
+        :mod:`phasefilter.training.task_time`) (:class:`phasefilter.inference.GridBank`,
         :class:`phasefilter.inference.KalmanBank`, :class:`phasefilter.inference.MixtureBank`).
         An option the estimator does not take is a ``TypeError``.
     """
 
     def __init__(
         self,
-        library: TaskLibrary,
+        library: TaskModels,
         method: str = DEFAULT_METHOD,
         n_alpha: int | None = None,
         *,
@@ -187,7 +185,7 @@ class OnlineFilter:
                 f"Expected a recorder of {library.n_human} human DoFs, got {recorder.n_human}"
             )
         self.recorder = recorder
-        if not isinstance(library, TaskLibrary):
+        if not isinstance(library, TaskModels):
             raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
         if obs_noise is not None:
             library = library.with_sensor_noise(obs_noise)

@@ -17,14 +17,13 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
-from numpy.typing import NDArray
+
+from phasefilter._core.types import FloatArray
 
 if TYPE_CHECKING:
     from phasefilter.model.phase_map import PhaseMap
     from phasefilter.model.posterior import WeightPosterior
-    from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+    from phasefilter.model.promp import InteractionModel
 
 
 @runtime_checkable
@@ -44,7 +43,7 @@ class Estimator(Protocol):
     ----------
     name : str
         Registry name (``OnlineFilter(library, method=name)``).
-    models : tuple of InteractionProMP
+    models : tuple of InteractionModel
         The task models in library order (they share one basis).
     state_names : tuple of str
         Names of the leading (non-weight) entries of :meth:`moments`' state vector.
@@ -55,7 +54,7 @@ class Estimator(Protocol):
     name: ClassVar[str]
     state_names: ClassVar[tuple[str, ...]]
     option_names: ClassVar[tuple[str, ...]]
-    models: tuple[InteractionProMP, ...]
+    models: tuple[InteractionModel, ...]
 
     def init(self) -> Any:
         """The prior state at ``t = 0``."""
@@ -130,7 +129,7 @@ def estimator_names() -> tuple[str, ...]:
     return tuple(_REGISTRY)
 
 
-def make_estimator(method: str, models: tuple[InteractionProMP, ...], **options: Any) -> Estimator:
+def make_estimator(method: str, models: tuple[InteractionModel, ...], **options: Any) -> Estimator:
     """Build the estimator registered as ``method`` for ``models``.
 
     Raises
@@ -152,7 +151,7 @@ def make_estimator(method: str, models: tuple[InteractionProMP, ...], **options:
     return cls(models, **options)
 
 
-def check_same_basis(models: tuple[InteractionProMP, ...]) -> None:
+def check_same_basis(models: tuple[InteractionModel, ...]) -> None:
     """``ValueError`` unless every model has the same basis (n_basis, width, outside)."""
     bases = {model.basis for model in models}
     if len(bases) != 1:
@@ -163,7 +162,7 @@ def check_same_basis(models: tuple[InteractionProMP, ...]) -> None:
 
 
 def stack_human_priors(
-    models: tuple[InteractionProMP, ...],
+    models: tuple[InteractionModel, ...],
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Each task's human-block prior, noise and duration, stacked.
 

@@ -24,7 +24,7 @@ import functools
 import numpy as np
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from phasefilter._core.types import FloatArray
 
 #: The gate's default tail probability (0 or None switches the gate off).
 DEFAULT_GATE = 1e-20
@@ -47,40 +47,6 @@ def check_gate(gate: float | None) -> float:
     if isinstance(gate, bool) or not isinstance(gate, int | float) or not 0.0 <= gate < 1.0:
         raise ValueError(f"Expected gate as a tail probability in [0, 1) or None, got {gate!r}")
     return float(gate)
-
-
-def innovation_distance(
-    cov: FloatArray,
-    lead: FloatArray,
-    psi: FloatArray,
-    offsets: NDArray[np.intp],
-    residual: FloatArray,
-    r_diag: FloatArray,
-) -> FloatArray:
-    """``d^2 = v^T S^-1 v`` of each of B Gaussians, array shape (B,).
-
-    The observation rows have the structure of :func:`phasefilter._kernels.structured_update`
-    (``lead`` on the first ``L`` states, ``psi`` in the block at each row's offset); ``S`` is
-    built from products with the covariance blocks those rows touch, never the dense rows.
-
-    Parameters
-    ----------
-    cov : array, shape (B, n, n)
-    lead : array, shape (B, m, L)
-    psi : array, shape (B, N)
-    offsets : array of int, shape (m,)
-    residual : array, shape (B, m)
-    r_diag : array, shape (B, m)
-    """
-    B, m, L = lead.shape
-    N = psi.shape[1]
-    cols = offsets[:, None] + np.arange(N)[None, :]  # (m, N): each row's basis block
-    # U[:, :, s] = P h_s: the lead part plus the basis row in block s, shape (B, n, m)
-    U = cov[:, :, :L] @ np.swapaxes(lead, 1, 2) + np.einsum("bisn,bn->bis", cov[:, :, cols], psi)
-    S = np.einsum("brl,bls->brs", lead, U[:, :L, :])
-    S += np.einsum("bn,brns->brs", psi, U[:, cols, :])
-    S += r_diag[:, :, None] * np.eye(m)
-    return np.einsum("br,br->b", residual, np.linalg.solve(S, residual[:, :, None])[..., 0])
 
 
 def candidates(

@@ -14,25 +14,23 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter._validation import check_magnitude
-from phasefilter.inference.alpha_grid import (
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_magnitude
+from phasefilter.inference.belief import Belief
+from phasefilter.inference.filter_result import FilterResult
+from phasefilter.inference.grid.posterior import (
     AlphaPosterior,
     grid_weight_posterior,
     rule_scores,
 )
-from phasefilter.inference.belief import Belief
-from phasefilter.inference.filter_result import FilterResult
 from phasefilter.inference.protocol import DEFAULT_METHOD, make_estimator
 from phasefilter.inference.task_posterior import TaskPosterior
 from phasefilter.io.session import Session
-from phasefilter.model.library import TaskLibrary, check_time_base
+from phasefilter.model.library import TaskModels, check_time_base
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
-from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 
 def task_log_scores(
@@ -63,7 +61,7 @@ class Recognition(TaskPosterior):
     posteriors : tuple of AlphaPosterior
         Alpha posterior of each task on its grid.
     rule : str
-    library : TaskLibrary
+    library : TaskModels
     t_obs : array, shape (n_samples,)
     y_obs : array, shape (n_samples, n_human)
     """
@@ -72,7 +70,7 @@ class Recognition(TaskPosterior):
     log_probabilities: FloatArray
     posteriors: tuple[AlphaPosterior, ...]
     rule: str
-    library: TaskLibrary
+    library: TaskModels
     t_obs: FloatArray
     y_obs: FloatArray
 
@@ -107,7 +105,7 @@ class Recognition(TaskPosterior):
     #: The former name of :meth:`alpha_posterior` (it is a posterior over alpha).
     phase_posterior = alpha_posterior
 
-    def _model(self, k: int) -> InteractionProMP:
+    def _model(self, k: int) -> InteractionModel:
         return self.library[self.names[k]]
 
     def _phase_map(self, k: int) -> PhaseMap:
@@ -126,9 +124,9 @@ class Recognition(TaskPosterior):
 MAX_COV_BYTES = 2**30
 
 
-def check_session(library: TaskLibrary, session: Session) -> None:
+def check_session(library: TaskModels, session: Session) -> None:
     """Refuse a session the library's estimators cannot take (types, DoFs, times < 0)."""
-    if not isinstance(library, TaskLibrary):
+    if not isinstance(library, TaskModels):
         raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
     if not isinstance(session, Session):
         raise TypeError(f"Expected session as a Session, got {type(session).__name__}")
@@ -144,7 +142,7 @@ def check_session(library: TaskLibrary, session: Session) -> None:
 
 
 def filter_session(
-    library: TaskLibrary,
+    library: TaskModels,
     session: Session,
     method: str = DEFAULT_METHOD,
     *,
@@ -156,7 +154,7 @@ def filter_session(
 
     Parameters
     ----------
-    library : TaskLibrary
+    library : TaskModels
     session : Session
         Samples in time order; ``session.t`` is seconds since onset.
     method : str

@@ -26,15 +26,14 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from phasefilter import _repr
-from phasefilter._validation import check_phase_times
+from phasefilter._core import reprs as _repr
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_phase_times
 from phasefilter.model.phase_map import PhaseMap
 from phasefilter.model.posterior import TrajectoryDistribution, WeightPosterior
-from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 #: The default of every ``average=`` argument: integrate the timing uncertainty.
 DEFAULT_AVERAGE = True
@@ -78,7 +77,7 @@ class TaskPosterior:
         """The time the posterior describes (s since onset): its latest sample's."""
         return float(self.t)  # type: ignore[attr-defined]
 
-    def _model(self, k: int) -> InteractionProMP:
+    def _model(self, k: int) -> InteractionModel:
         raise NotImplementedError
 
     def _phase_map(self, k: int) -> PhaseMap:

@@ -1,6 +1,6 @@
 """Files in and out, each kind in its own module.
 
-- :mod:`~phasefilter.io.archive`: the checksummed, versioned ``.npz`` every saved object uses;
+- :mod:`~phasefilter._core.archive`: the checksummed, versioned ``.npz`` every saved object uses;
 - :mod:`~phasefilter.io.session`: recorded sessions (:class:`phasefilter.Session`) and the
   crash-safe :class:`phasefilter.SessionRecorder`;
 - :mod:`~phasefilter.io.demonstrations`: demonstrations as one CSV table;

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from phasefilter.io import archive
+from phasefilter._core import archive
 from phasefilter.io.session import column_order
 from phasefilter.model.demonstration import Demonstration
 

@@ -24,12 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter.io import archive
+from phasefilter._core import archive
+from phasefilter._core.types import FloatArray
 from phasefilter.io.session import Session
-
-FloatArray = NDArray[np.float64]
 
 BELIEF_TOPIC = "/phasefilter/belief"
 ROBOT_TOPIC = "/phasefilter/robot"

@@ -25,11 +25,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter._validation import check_float_array, check_scalar
-
-FloatArray = NDArray[np.float64]
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_float_array, check_scalar
 
 SESSION_KIND = "Session"
 SESSION_VERSION = 2
@@ -121,7 +119,7 @@ class Session:
     # ---------------------------------------------------------------- npz files
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write a versioned ``.npz`` (arrays + JSON header), atomically; returns the path."""
-        from phasefilter.io import archive
+        from phasefilter._core import archive
 
         arrays = {"t": self.t, "y": self.y}
         if self.robot is not None:
@@ -137,7 +135,7 @@ class Session:
         A recorder's file (CSV, first line ``# phasefilter session``) may end in a sample cut
         off by a crash; that sample is dropped. ``ValueError`` on a bad file.
         """
-        from phasefilter.io import archive
+        from phasefilter._core import archive
 
         path = Path(path)
         if path.is_dir():
@@ -154,7 +152,7 @@ class Session:
     # ---------------------------------------------------------------- csv files
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
         """Write the session as CSV (format in the module docstring), atomically."""
-        from phasefilter.io import archive
+        from phasefilter._core import archive
 
         header = ["t"] + [f"human_{i}" for i in range(self.n_human)]
         header += [f"robot_{j}" for j in range(self.n_robot)]
@@ -330,7 +328,7 @@ class SessionRecorder:
         n_robot: int = 0,
         fsync: bool = False,
     ) -> None:
-        from phasefilter._validation import check_int
+        from phasefilter._core.validation import check_int
 
         self.path = Path(path)
         self.n_human = check_int(n_human, "n_human", minimum=1)

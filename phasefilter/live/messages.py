@@ -16,12 +16,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from phasefilter._core.types import FloatArray
 from phasefilter.inference.belief import Belief
 from phasefilter.io.formats import ROBOT_SCHEMA, belief_message, belief_schema
-
-FloatArray = NDArray[np.float64]
 
 #: The per-task quantities of a belief, in the order of the channels and JSON fields.
 PER_TASK = ("probability", "phase", "phase_std", "alpha", "alpha_std")

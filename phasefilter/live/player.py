@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from phasefilter._validation import check_float_array, check_scalar
+from phasefilter._core.validation import check_float_array, check_scalar
 from phasefilter.live.sources import _lsl
 
 

@@ -24,22 +24,20 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from phasefilter._validation import check_float_array, check_scalar
+from phasefilter._core.validation import check_float_array, check_scalar
 from phasefilter.inference.online import OnlineFilter
 from phasefilter.inference.protocol import DEFAULT_METHOD
 from phasefilter.live.messages import Header, Marker, Output, Sample, task_table
 from phasefilter.live.sinks import Sink
 from phasefilter.live.sources import POLL_S, Source
-from phasefilter.model.library import TaskLibrary
 from phasefilter.model.onset import (
     DEFAULT_THRESHOLD_FRACTION,
     OnsetDetector,
     noise_robust_threshold,
 )
-
-FloatArray = NDArray[np.float64]
+from phasefilter.training.models import TaskLibrary
 
 log = logging.getLogger("phasefilter.live")
 

@@ -26,7 +26,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from phasefilter.io import archive
+from phasefilter._core import archive
 from phasefilter.io.formats import BELIEF_TOPIC, ROBOT_TOPIC
 from phasefilter.io.session import SessionRecorder
 from phasefilter.live.messages import (

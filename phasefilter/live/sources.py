@@ -20,12 +20,10 @@ import time
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from phasefilter._validation import check_float_array, check_scalar
+from phasefilter._core.validation import check_float_array, check_scalar
 from phasefilter.live.messages import Marker, Sample
-
-FloatArray = NDArray[np.float64]
 
 log = logging.getLogger("phasefilter.live")
 

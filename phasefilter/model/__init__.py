@@ -7,20 +7,20 @@ maps, phase-aligned learning) and the onset of a movement.
 from phasefilter.model.alignment import Alignment, TimingProfile
 from phasefilter.model.basis import GaussianBasis
 from phasefilter.model.demonstration import Demonstration
-from phasefilter.model.library import TaskLibrary
+from phasefilter.model.library import TaskModels
 from phasefilter.model.onset import OnsetDetector, detect_onset, trim_to_onset
 from phasefilter.model.phase_map import PhaseMap
 from phasefilter.model.posterior import TrajectoryDistribution, WeightPosterior
-from phasefilter.model.promp import InteractionProMP
+from phasefilter.model.promp import InteractionModel
 
 __all__ = [
     "Alignment",
     "Demonstration",
     "GaussianBasis",
-    "InteractionProMP",
+    "InteractionModel",
     "OnsetDetector",
     "PhaseMap",
-    "TaskLibrary",
+    "TaskModels",
     "TimingProfile",
     "TrajectoryDistribution",
     "WeightPosterior",

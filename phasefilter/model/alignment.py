@@ -36,13 +36,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter._linalg import LOG_2PI, cholesky
-from phasefilter._validation import check_int, check_scalar
+from phasefilter._core.linalg import LOG_2PI, cholesky
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_int, check_scalar
 from phasefilter.model.demonstration import Demonstration
-
-FloatArray = NDArray[np.float64]
 
 #: Basis functions of a warp's log speed.
 DEFAULT_N_KNOTS = 8

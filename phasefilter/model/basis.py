@@ -7,8 +7,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter._kernels import gaussians_and_derivative, normalised_gaussians, reference_basis
-from phasefilter._validation import check_choice, check_int, check_scalar
+from phasefilter._core.kernels import (
+    gaussians_and_derivative,
+    normalised_gaussians,
+    reference_basis,
+)
+from phasefilter._core.validation import check_choice, check_int, check_scalar
 
 OUTSIDE_MODES = ("clamp", "extend")
 

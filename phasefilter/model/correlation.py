@@ -20,7 +20,7 @@ while each hypothesis' weight Gaussian keeps the full likelihood. With ``temper_
 (the default of every estimator and of batch recognition) the tasks are compared by their
 log-likelihoods raised to one power for the whole stream, the mean weight of its
 intervals (:class:`EvidenceCount`), with one correlation time for every task chosen on the
-demonstrations' held-out recognition (:mod:`phasefilter.model.task_time`): the same task is
+demonstrations' held-out recognition (:mod:`phasefilter.training.task_time`): the same task is
 the most probable, but it is no longer sure of itself on a wrong answer. Tempering the
 noise itself (``R / w_j``) was measured to widen the timing the same way but to drop
 NuiSI's recognition at 30 % observed from 1.00 to 0.55-0.64, because a task whose prior is
@@ -57,13 +57,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._kernels import _compiled_temper
-
-FloatArray = NDArray[np.float64]
+from phasefilter._core.kernels import _compiled_temper
+from phasefilter._core.types import FloatArray
 
 #: Correlation times searched by :func:`heldout_noise_time` (s); 0 = independent samples.
 TIME_GRID = np.concatenate([[0.0], np.geomspace(0.01, 10.0, 25)])
@@ -145,7 +145,7 @@ class EvidenceCount:
 
     The power tempers all of a task's evidence, also what its weight prior says about
     where the person is. How far is chosen on held-out demonstrations
-    (:mod:`phasefilter.model.task_time`): two tasks apart only in their level by 3.3
+    (:mod:`phasefilter.training.task_time`): two tasks apart only in their level by 3.3
     prior stds, six demonstrations each, held out scored -67.1 untempered and -19.6 at
     0.1 s (new people of one task often looked like the other, sure of it); a person at
     the first task's mean, holding its final pose for 50 s at 100 Hz, then reads 0.67-0.72
@@ -189,7 +189,7 @@ def evidence_power(t: FloatArray, observed: NDArray[np.bool_], tau: float) -> fl
     t : array, shape (n,)
     observed : array of bool, shape (n, n_dofs)
     tau : float
-        Correlation time (s), >= 0 (:func:`phasefilter.model.task_time.task_time_of`).
+        Correlation time (s), >= 0 (:func:`phasefilter.model.correlation.task_time_of`).
     """
     n = int(observed.any(axis=1).sum())
     if n <= 1:
@@ -325,3 +325,29 @@ def reference_temper_timing(
     mean[idx] += (G @ (m - m1))[..., 0]
     grow = G @ (P - P1[idx]) @ G.transpose(0, 2, 1)
     cov[idx] += 0.5 * (grow + grow.transpose(0, 2, 1))  # exactly symmetric
+
+
+#: Whether the estimators and batch recognition temper the task evidence by default. On the
+#: held-out recognition every library tried scored better tempered (the module docstring);
+#: where the untempered answers are right and sure, ``task_time`` is 0 and nothing changes.
+DEFAULT_TEMPER_TASKS = True
+#: ``info`` key of the chosen time in every model of a fitted library (s).
+INFO_KEY = "task_time"
+
+
+def task_time_of(models: Sequence[Any]) -> float:
+    """The task evidence's correlation time of a set of task models (s; 0: untempered).
+
+    The smallest of the models' ``info["task_time"]``: a model fitted on its own, or one
+    swapped in from elsewhere, has none and keeps every task's evidence untempered.
+    """
+    return float(min((float(m.info.get(INFO_KEY, 0.0)) for m in models), default=0.0))
+
+
+def task_evidence_time(models: Sequence[Any], temper_tasks: bool) -> float:
+    """The correlation time (s) the estimators temper the task evidence with.
+
+    :func:`task_time_of`, or 0 with ``temper_tasks=False``, whose evidence power is exactly 1:
+    one mechanism, no branch. ``temper_tasks`` is checked by the caller.
+    """
+    return task_time_of(models) if temper_tasks else 0.0

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._validation import check_float_array
+from phasefilter._core.validation import check_float_array
 
 #: A demonstration longer than this (seconds) is probably timed in milliseconds.
 LONG_DEMONSTRATION_S = 600.0

@@ -35,11 +35,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter._linalg import cholesky
-
-FloatArray = NDArray[np.float64]
+from phasefilter._core.linalg import cholesky
+from phasefilter._core.types import FloatArray
 
 #: Smallest sensor noise of ``obs_noise="auto"``, relative to each human DoF's spread.
 NOISE_FLOOR = 0.03

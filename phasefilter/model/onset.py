@@ -16,12 +16,10 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from phasefilter._validation import check_float_array, check_scalar
+from phasefilter._core.validation import check_float_array, check_scalar
 from phasefilter.model.demonstration import Demonstration
-
-FloatArray = NDArray[np.float64]
 
 #: Default displacement threshold, relative to the motion's spread (noise.human_spread).
 DEFAULT_THRESHOLD_FRACTION = 0.1

@@ -21,9 +21,8 @@ one mechanism (a moment-matched mixture, :meth:`phasefilter.InteractionProMP.pre
   form (log-normal rate);
 - a known scaling (:meth:`PhaseMap.constant`): one component, the classic ``z = alpha t / D``.
 
-Why this module is long: the map's constructors need their quadrature (Gauss-Hermite nodes
-of a Gaussian timing, weights conditioned on them) and the refinement of a grid posterior;
-they are one mechanism and live beside the class they build.
+The quadrature the constructors use (Gauss-Hermite nodes of a Gaussian timing, a Gaussian
+conditioned on them) is :mod:`phasefilter._core.quadrature`.
 """
 
 from __future__ import annotations
@@ -32,15 +31,18 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.polynomial.hermite_e import hermegauss
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter import _repr
-from phasefilter._kernels import writable
-from phasefilter._map_kernels import compiled_compression, compiled_label_order
-from phasefilter._validation import check_float_array, check_int, check_scalar
-
-FloatArray = NDArray[np.float64]
+from phasefilter._core import reprs as _repr
+from phasefilter._core.kernels import writable
+from phasefilter._core.map_kernels import compiled_compression, compiled_label_order
+from phasefilter._core.quadrature import (
+    GH_WEIGHTS,
+    condition_on_nodes,
+    gauss_hermite_points,
+)
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_float_array, check_int, check_scalar
 
 #: Sub-points per grid cell of the refined grid posterior.
 DEFAULT_SUBDIVISIONS = 32
@@ -48,11 +50,6 @@ DEFAULT_SUBDIVISIONS = 32
 PRUNE_WEIGHT = 1e-12
 #: Node mass on a grid's edge beyond which the map extends one cell past it.
 EDGE_PILE = 0.5
-#: Gauss-Hermite rule with 5 nodes per dimension (exact for polynomials up to degree 9).
-#: Against Monte Carlo over a Kalman posterior, the predicted std of the human DoFs was
-#: off by up to 19 % with 3 nodes, 5 % with 5 and 2 % with 7 (tests/test_online.py).
-_GH_NODES, _GH_WEIGHTS = hermegauss(5)
-_GH_WEIGHTS = _GH_WEIGHTS / _GH_WEIGHTS.sum()
 
 
 def _frozen(arr: ArrayLike) -> FloatArray:
@@ -443,7 +440,7 @@ def _gaussian_map(
     nodes = gauss_hermite_points(timing.mean, timing.cov)
     rates = np.exp(nodes[:, 1])
     offsets = nodes[:, 0] - rates * timing.t_ref
-    weights = np.outer(_GH_WEIGHTS, _GH_WEIGHTS).reshape(-1)
+    weights = np.outer(GH_WEIGHTS, GH_WEIGHTS).reshape(-1)
     return PhaseMap(offsets, rates, weights, duration, timing), nodes
 
 
@@ -531,102 +528,6 @@ def _first_heaviest(w: FloatArray, group: NDArray[np.intp]) -> NDArray[np.intp]:
     candidates = np.flatnonzero(w == top[group])
     first = np.concatenate([[True], np.diff(group[candidates]) != 0])
     return candidates[first]
-
-
-def gauss_hermite_points(mean: FloatArray, cov: FloatArray, order: int = 5) -> FloatArray:
-    """The ``order`` x ``order`` Gauss-Hermite nodes of a 2-D Gaussian, shape (..., order**2, 2).
-
-    ``mean`` (..., 2) and ``cov`` (..., 2, 2) may stack several Gaussians. The nodes' weights
-    are :func:`gauss_hermite_weights`, in row-major order. A singular covariance (e.g. a known
-    onset) is allowed: the factor comes from an eigendecomposition.
-    """
-    vals, vecs = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
-    factor = vecs * np.sqrt(np.maximum(vals, 0.0))[..., None, :]
-    return mean[..., None, :] + _gauss_hermite_grid(order) @ np.swapaxes(factor, -1, -2)
-
-
-@functools.cache
-def _gauss_hermite_grid(order: int) -> FloatArray:
-    """The ``order`` x ``order`` standard nodes in row-major order, shape (order**2, 2)."""
-    x = _GH_NODES if order == 5 else hermegauss(order)[0]
-    grid = np.stack(np.meshgrid(x, x, indexing="ij"), axis=-1).reshape(-1, 2)
-    grid.flags.writeable = False
-    return grid
-
-
-def gauss_hermite_weights(order: int = 5) -> FloatArray:
-    """The weights of :func:`gauss_hermite_points`' nodes, shape (order**2,), summing to 1."""
-    w = hermegauss(order)[1]
-    w = np.outer(w, w).reshape(-1)
-    return w / w.sum()
-
-
-#: Relative cutoff of :func:`pinv_symmetric` (numpy's ``pinv`` default).
-PINV_RCOND = 1e-15
-
-
-def pinv_symmetric(cov: FloatArray) -> FloatArray:
-    """Pseudo-inverse of symmetric positive semi-definite matrices, shape (..., d, d).
-
-    ``numpy.linalg.pinv(cov, hermitian=True)`` (eigenvalues below ``PINV_RCOND`` of the
-    largest dropped); for 2 x 2 matrices (a timing ``(z, log zdot)``) in closed form, which
-    a prediction over a stack of timing Gaussians calls per component: the adjugate over the
-    determinant, and ``cov / trace^2`` for a matrix of rank one (a known phase or rate).
-    """
-    if cov.shape[-2:] != (2, 2):
-        return np.linalg.pinv(cov, hermitian=True)
-    if cov.ndim == 2:  # one matrix (a Kalman filter's timing): in floats
-        a, b, c = float(cov[0, 0]), 0.5 * float(cov[0, 1] + cov[1, 0]), float(cov[1, 1])
-        trace, det = a + c, a * c - b * b
-        if det > PINV_RCOND * trace * trace:
-            return np.array([[c, -b], [-b, a]]) / det
-        return cov / trace**2 if trace > 0.0 else np.zeros((2, 2))
-    a, b, c = cov[..., 0, 0], 0.5 * (cov[..., 0, 1] + cov[..., 1, 0]), cov[..., 1, 1]
-    trace, det = a + c, a * c - b * b
-    # the smaller eigenvalue over the larger is about det / trace^2 when it is tiny
-    regular = det > PINV_RCOND * trace * trace
-    adjugate = np.stack([np.stack([c, -b], -1), np.stack([-b, a], -1)], -2)
-    safe_det = np.where(regular, det, 1.0)[..., None, None]
-    safe_trace = np.where(trace > 0.0, trace, 1.0)[..., None, None]
-    rank_one = np.where((trace > 0.0)[..., None, None], cov / safe_trace**2, 0.0)
-    return np.where(regular[..., None, None], adjugate / safe_det, rank_one)
-
-
-def condition_on_nodes(
-    mean_w: FloatArray,
-    cov_w: FloatArray | None,
-    mean_s: FloatArray,
-    cov_s: FloatArray,
-    cross: FloatArray,
-    nodes: FloatArray,
-) -> tuple[FloatArray, FloatArray | None]:
-    """Gaussian ``w`` given a jointly Gaussian timing ``s`` fixed at each node (exact).
-
-    Parameters
-    ----------
-    mean_w, cov_w : arrays, shapes (n_w,) and (n_w, n_w); ``cov_w`` None: means only (a
-        robot mean needs no covariance, and forming it is most of the work)
-    mean_s, cov_s : arrays, shapes (d,) and (d, d); a singular ``cov_s`` is allowed
-    cross : array, shape (d, n_w)
-        ``Cov(s, w)``.
-    nodes : array, shape (n_nodes, d)
-
-    Every argument may carry the same leading axes (a stack of Gaussians), and so do the
-    results.
-
-    Returns
-    -------
-    means : array, shape (n_nodes, n_w)
-    cov : array, shape (n_w, n_w), or None without ``cov_w``
-        The conditional covariance (the same at every node), symmetrised.
-    """
-    # the gain's transpose, pinv(cov_s) Cov(s, w): contiguous, for the products below
-    gain_t = pinv_symmetric(cov_s) @ cross
-    means = mean_w[..., None, :] + (nodes - mean_s[..., None, :]) @ gain_t
-    if cov_w is None:
-        return means, None
-    cov = cov_w - np.swapaxes(cross, -1, -2) @ gain_t
-    return means, 0.5 * (cov + np.swapaxes(cov, -1, -2))
 
 
 def gaussian_components(

@@ -13,10 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter._validation import check_float_array, check_scalar
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_float_array, check_scalar
 from phasefilter.model.phase_map import PhaseMap
-
-FloatArray = NDArray[np.float64]
 
 
 def _frozen(arr: ArrayLike) -> FloatArray:
@@ -46,7 +45,7 @@ class WeightPosterior:
     component c has the time map ``z_c(t)`` and the weight Gaussian
     ``N(component_means[c], component_covs[cov_index[c]])``; without component moments
     every component shares ``(mean, cov)`` (timing independent of the weights).
-    :meth:`InteractionProMP.predict` integrates over the components, so trajectory bands
+    :meth:`InteractionModel.predict` integrates over the components, so trajectory bands
     widen when the timing is uncertain.
 
     Attributes

@@ -2,14 +2,13 @@
 
 Why this module is long: the model is one frozen class whose methods (conditioning, the
 robot blocks recovered from the human block, prediction over a timing mixture, files) share
-the factors it derives once; the learning itself is in :mod:`phasefilter.model.fitting`
+the factors it derives once; the learning itself is in :mod:`phasefilter.training.fitting`
 and the posterior types in :mod:`phasefilter.model.posterior`.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,9 +16,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter import _repr
-from phasefilter._linalg import cholesky, design_matrix, kalman_update
-from phasefilter._validation import (
+from phasefilter._core import archive
+from phasefilter._core import reprs as _repr
+from phasefilter._core.linalg import cholesky, design_matrix, kalman_update
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import (
     check_float_array,
     check_int,
     check_noise_std,
@@ -27,10 +28,7 @@ from phasefilter._validation import (
     check_phase_times,
     check_scalar,
 )
-from phasefilter.io import archive
 from phasefilter.model.basis import GaussianBasis
-from phasefilter.model.demonstration import Demonstration
-from phasefilter.model.fitting import fit_arguments
 from phasefilter.model.phase_map import PhaseMap
 from phasefilter.model.posterior import (
     TrajectoryDistribution,
@@ -40,18 +38,17 @@ from phasefilter.model.posterior import (
     trajectory_from_weights,
 )
 
-FloatArray = NDArray[np.float64]
-
 MODEL_KIND = "InteractionProMP"
-FIT_POSITIONAL = ("cls", "demos", "n_basis")
 MODEL_VERSION = 1
 
 
 @dataclass(frozen=True, slots=True)
-class InteractionProMP:
+class InteractionModel:
     """Joint Gaussian over the basis weights of human and robot DoFs (one task).
 
-    Build it with :meth:`fit`. Weight vectors are stacked DoF by DoF, human blocks first:
+    The learnt model as data and maths; :class:`phasefilter.InteractionProMP` is this class
+    with :meth:`~phasefilter.InteractionProMP.fit`, and is what a user builds. Weight
+    vectors are stacked DoF by DoF, human blocks first:
     block ``d`` is ``wbar[d * n_basis:(d + 1) * n_basis]``.
 
     Attributes
@@ -142,84 +139,6 @@ class InteractionProMP:
             self, "robot_residual_cov", _frozen(cov[n_h:, n_h:] - gain @ cov[:n_h, n_h:])
         )
 
-    # ------------------------------------------------------------------ fitting
-    @classmethod
-    def fit(
-        cls,
-        demos: Sequence[Demonstration],
-        n_basis: int = 20,
-        *,
-        basis_width: float | None = None,
-        ridge: float = 1e-6,
-        shrinkage: float = 0.02,
-        jitter: float = 1e-6,
-        obs_noise: float | ArrayLike | str = "auto",
-        min_alpha_std: float = 0.01,
-        outside: str = "clamp",
-        phase: str = "linear",
-        align: dict[str, Any] | None = None,
-        phases: Sequence[ArrayLike] | None = None,
-        noise_time: float | str = "auto",
-    ) -> InteractionProMP:
-        """Learn the model from demonstrations of different durations (SPEC section 3).
-
-        Each demonstration is regressed on the bases at its own normalised phase
-        ``z = t / D_i`` (ridge regression), so no time alignment is needed.
-
-        Parameters
-        ----------
-        demos : sequence of Demonstration, at least 2, same (n_human, n_robot)
-        n_basis : int
-            Bases per DoF, N >= 2.
-        basis_width : float, optional
-            Width ``h`` of the bases (phase units squared); see :class:`GaussianBasis`.
-        ridge : float
-            Ridge ``lambda`` of the per-demonstration regression.
-        shrinkage : float in [0, 1]
-            The weight covariance is ``(1 - s) S + s diag(S) + eps I`` with S the sample
-            covariance (ddof = 1) of the weight vectors. With M demonstrations S has rank
-            at most M - 1, far below (P + Q) N; shrinking towards the diagonal makes it
-            full rank while keeping the human-robot correlations (scaled by 1 - s).
-        jitter : float
-            ``eps`` of each DoF's block relative to the mean diagonal of that block of S
-            (plus 1e-12 absolute): a DoF's units never change another DoF's model.
-        obs_noise : "auto", float or array_like, shape (n_human,)
-            Sensor noise standard deviation of each human DoF (DoF units), added in
-            quadrature to the regression residual variance to form ``Sigma_y``. ``"auto"``
-            (default): chosen by the held-out evidence of the demonstrations, never below
-            3 % of the motion's spread (:mod:`phasefilter.model.noise`); the choice is kept in
-            ``info`` (``sensor_std``, ``noise_scale``). Pass the sensor's known noise when
-            you have it.
-        min_alpha_std : float
-            Floor of the alpha prior's standard deviation, relative to its mean (used when
-            all demonstrations have nearly the same duration).
-        outside : {"clamp", "extend"}
-            Meaning of phases outside [0, 1]; see :class:`GaussianBasis`.
-        phase : {"linear", "aligned"}
-            ``"linear"`` (default, the paper): demonstration m has the phase ``t / D_m``.
-            ``"aligned"``: each demonstration gets its own monotone phase, re-estimated in
-            turn with the model until the training log-likelihood stops improving
-            (:func:`phasefilter.model.alignment.align_demonstrations`; its report is in
-            ``info["alignment"]``).
-        align : dict, optional
-            Options of :func:`phasefilter.model.alignment.align_demonstrations`.
-        phases : sequence of array_like, optional
-            Each demonstration's own phases, shape (n_steps_m,), increasing from 0 to 1
-            (overrides ``phase``).
-        noise_time : "auto" or float
-            Correlation time (s) of the residuals, which tempers the timing evidence of
-            samples close in time (:mod:`phasefilter.model.correlation`). ``"auto"``
-            (default): the one whose leave-one-out timing on the demonstrations is best
-            scored (0 with fewer than 3; the choice and the held-out coverage are kept in
-            ``info``); 0: every sample is independent evidence (the paper).
-
-        Returns
-        -------
-        InteractionProMP
-        """
-        options = {key: value for key, value in locals().items() if key not in FIT_POSITIONAL}
-        return cls(**fit_arguments(demos, n_basis, options))
-
     def __repr__(self) -> str:
         phase = self.info.get("phase", "linear")
         demos = self.info.get("n_demos")
@@ -232,7 +151,7 @@ class InteractionProMP:
             + ")"
         )
 
-    def with_sensor_noise(self, sensor_std: float | ArrayLike) -> InteractionProMP:
+    def with_sensor_noise(self, sensor_std: float | ArrayLike) -> InteractionModel:
         """The same model with another sensor noise on the human DoFs.
 
         ``Sigma_y`` of human DoF d becomes ``residual_d + sensor_std_d^2``, where the fit
@@ -252,7 +171,7 @@ class InteractionProMP:
         residual = np.maximum(noise_var[: self.n_human] - old**2, 1e-12)
         noise_var[: self.n_human] = residual + new**2
         info = {**self.info, "sensor_std": new.tolist()}
-        return InteractionProMP(
+        return type(self)(
             self.basis,
             self.mean,
             self.cov,
@@ -680,7 +599,7 @@ class InteractionProMP:
         return arrays, meta
 
     @classmethod
-    def from_arrays(cls, arrays: dict[str, Any], meta: dict[str, Any]) -> InteractionProMP:
+    def from_arrays(cls, arrays: dict[str, Any], meta: dict[str, Any]) -> InteractionModel:
         """Inverse of :meth:`to_arrays`.
 
         The sizes in ``meta`` (read from a file) are checked against the arrays before
@@ -720,7 +639,7 @@ class InteractionProMP:
         return archive.save_archive(path, MODEL_KIND, MODEL_VERSION, arrays, {"model": meta})
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> InteractionProMP:
+    def load(cls, path: str | os.PathLike[str]) -> InteractionModel:
         """Load a file written by :meth:`save`.
 
         Raises

@@ -18,10 +18,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter._validation import check_choice, check_float_array, check_scalar
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_choice, check_float_array, check_scalar
 from phasefilter.sim.limits import arm_limits
-
-FloatArray = NDArray[np.float64]
 
 ARM_URDF = "kuka_iiwa/model.urdf"
 BASE_POSITION = (0.0, 0.0, 0.6)

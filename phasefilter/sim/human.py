@@ -12,12 +12,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
-from phasefilter._validation import check_scalar
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_scalar
 
-FloatArray = NDArray[np.float64]
 TimeWarp = Callable[[FloatArray], FloatArray]
 
 

@@ -21,11 +21,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from phasefilter._validation import check_float_array, check_scalar
-
-FloatArray = NDArray[np.float64]
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_float_array, check_scalar
 
 
 @dataclass(frozen=True, slots=True)

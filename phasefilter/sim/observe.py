@@ -5,12 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter._validation import check_scalar
-
-FloatArray = NDArray[np.float64]
-
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_scalar
 
 #: Noise std of a motion-capture marker (m): the package's one value for simulated streams.
 MOCAP_NOISE = 0.005

@@ -15,19 +15,17 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter._validation import check_choice, check_int, check_scalar
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_choice, check_int, check_scalar
 from phasefilter.baselines.time_aligned import TimeAlignedProMP
 from phasefilter.inference import DEFAULT_METHOD, estimator_names
 from phasefilter.inference.online import OnlineFilter
 from phasefilter.model.demonstration import Demonstration
-from phasefilter.model.library import TaskLibrary
 from phasefilter.sim.arm import ArmSimulator
 from phasefilter.sim.limits import JointFollower, JointLimits
 from phasefilter.sim.observe import MocapModel
-
-FloatArray = NDArray[np.float64]
+from phasefilter.training.models import TaskLibrary
 
 #: How the waiting baseline moves once the person has stopped.
 WAIT_MOTIONS = ("replay", "direct")

@@ -11,8 +11,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
+from phasefilter._core.types import FloatArray
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.sim.human import (
     ASSEMBLY_TASKS,
@@ -21,8 +21,6 @@ from phasefilter.sim.human import (
     minimum_jerk,
     sample_human_trial,
 )
-
-FloatArray = NDArray[np.float64]
 
 NOMINAL_DURATION = 3.0
 SPEED_RANGE = (0.6, 1.6)

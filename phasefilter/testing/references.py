@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import linalg
 
-FloatArray = NDArray[np.float64]
+from phasefilter._core.types import FloatArray
 
 
 def observation_matrix(psi: FloatArray, observed: NDArray[np.bool_], n_dofs: int) -> FloatArray:

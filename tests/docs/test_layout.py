@@ -1,6 +1,6 @@
-"""The README's layout tree names every module and folder of the package, and nothing else.
+"""The design notes' layout tree names every module and folder of the package, and nothing else.
 
-Also: no module grows past ~500 lines without saying why in its docstring.
+Also: no module is longer than 700 lines.
 """
 
 from __future__ import annotations
@@ -10,12 +10,12 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-MAX_LINES = 500
-LONG_REASON = "Why this module is long:"
+MAX_LINES = 700
+DESIGN = ROOT / "docs" / "design.md"
 
 
 def layout_tree() -> list[tuple[int, str]]:
-    text = (ROOT / "README.md").read_text()
+    text = DESIGN.read_text()
     section = text[text.index("## Layout\n") :]
     block = re.search(r"```\n(.*?)```", section, re.S).group(1)
     entries = []
@@ -52,8 +52,8 @@ def package_paths() -> set[str]:
 def test_the_layout_tree_names_exactly_the_package_modules():
     listed = {p for p in tree_paths() if p.startswith("phasefilter/")}
     actual = package_paths()
-    assert sorted(actual - listed) == [], "modules missing from the README's layout"
-    assert sorted(listed - actual) == [], "the README's layout names modules that do not exist"
+    assert sorted(actual - listed) == [], "modules missing from the layout in docs/design.md"
+    assert sorted(listed - actual) == [], "the layout in docs/design.md names modules that do not exist"
 
 
 def test_every_other_entry_of_the_tree_exists():
@@ -61,15 +61,16 @@ def test_every_other_entry_of_the_tree_exists():
         if not path.startswith("phasefilter/"):
             assert (ROOT / path).exists(), path
     folders = {p.name for p in (ROOT / "tests").iterdir() if p.is_dir() and "__" not in p.name}
-    lines = (ROOT / "README.md").read_text().splitlines()
+    lines = DESIGN.read_text().splitlines()
     line = next(line for line in lines if line.startswith("tests/"))
     named = set(re.findall(r"(\w+)/", line.split(None, 1)[1]))
     assert folders == named
 
 
-def test_no_module_is_long_without_a_reason():
+def test_no_module_is_longer_than_700_lines():
+    long = {}
     for path in (ROOT / "phasefilter").rglob("*.py"):
         n_lines = len(path.read_text().splitlines())
         if n_lines > MAX_LINES:
-            doc = ast.get_docstring(ast.parse(path.read_text())) or ""
-            assert LONG_REASON in doc, f"{path.relative_to(ROOT)} has {n_lines} lines"
+            long[path.relative_to(ROOT).as_posix()] = n_lines
+    assert long == {}

@@ -91,7 +91,7 @@ def test_grid_is_increasing_positive_and_prior_masses_normalised(small_model):
 
 def test_tail_points_reach_beyond_the_demonstrations(library):
     """reach=2: tails out to 2x slower / faster than every demo, <= TAIL_STEP apart, one size."""
-    from phasefilter.inference.alpha_grid import TAIL_STEP, alpha_grids
+    from phasefilter.inference.grid.posterior import TAIL_STEP, alpha_grids
 
     models = [library[n] for n in library.names]
     grids = alpha_grids(models, 25, reach=2.0)
@@ -192,7 +192,7 @@ def test_validation(small_model):
 def test_lowrank_loglik_equals_scipy():
     from scipy.stats import multivariate_normal
 
-    from phasefilter._linalg import lowrank_loglik_batched
+    from phasefilter._core.linalg import lowrank_loglik_batched
 
     rng = np.random.default_rng(8)
     G = rng.normal(size=(4, 30, 6))
@@ -230,7 +230,7 @@ def test_latent_onset_without_pruning_is_the_grid_over_shifted_clocks(library, t
     refined slot is exactly the full slot (it was replayed from its seed).
     """
     from phasefilter.inference import GridBank
-    from phasefilter.inference.slot_refinement import coarse_log_prior, coarse_nodes
+    from phasefilter.inference.grid.slots import coarse_log_prior, coarse_nodes
 
     models = tuple(replace(library[n], noise_time=tau) for n in library.names)
     t, y, _, _ = _rest_then_trial("plate_handover", 0.25, seed=3, step=3)
@@ -302,7 +302,7 @@ def test_a_stream_started_at_rest_finds_its_onset(library, delay, seed):
     """The clock starts before the movement: the onset is found within a lattice step and
     a half (two samples where it lies near a lattice point), the task is right and the
     phase within three of its stds; the onset-free grid is more than three stds off."""
-    from phasefilter.inference.onsets import DEFAULT_STEP
+    from phasefilter.inference.grid.onsets import DEFAULT_STEP
 
     task = "screw_handover"
     t, y, phase, trial = _rest_then_trial(task, delay, seed)
@@ -382,8 +382,8 @@ def test_the_latent_grids_prediction_map_stays_small_and_faithful(library):
     prediction's compression groups by hypothesis first (it used to keep 352 of 1341
     components, 17 ms per robot-mean prediction), and the robot mean over the compressed
     map stays within 1 % of the prior's spread of the full map's."""
-    from phasefilter._linalg import mixture_robot_mean
-    from phasefilter.inference.alpha_grid import PREDICTION_COMPONENTS
+    from phasefilter._core.linalg import mixture_robot_mean
+    from phasefilter.inference.grid.posterior import PREDICTION_COMPONENTS
 
     task = "screw_handover"
     t, y, _, trial = _rest_then_trial(task, 0.6, seed=4, step=2)
@@ -412,7 +412,7 @@ def test_slots_replayed_together_equal_each_replayed_alone(library):
     """The stacked replay (one update per sample for all the slots refined at once) does per
     row what a slot's replay alone does: seeds of three tasks, spawned at different samples."""
     from phasefilter.inference import GridBank
-    from phasefilter.inference.slot_refinement import replay
+    from phasefilter.inference.grid.slots import replay
 
     t, y, _, _ = _rest_then_trial("plate_handover", 1.0, seed=3, step=2)
     bank = GridBank(tuple(library[n] for n in library.names), onset_step=0.1, prune=np.inf)
@@ -434,7 +434,7 @@ def test_slots_replayed_together_equal_each_replayed_alone(library):
 def test_a_long_rest_keeps_a_bounded_replay_log(library):
     """A minute at rest at 50 Hz: the coarse slots' seeds and the samples kept for their
     replay stay bounded (old onsets are ruled out or evicted)."""
-    from phasefilter.inference.onsets import MAX_SLOTS
+    from phasefilter.inference.grid.onsets import MAX_SLOTS
 
     t, y, _, _ = _rest_then_trial("plate_handover", 60.0, seed=9, step=1)
     online = pf.OnlineFilter(library, "grid")
@@ -449,7 +449,7 @@ def test_a_long_rest_keeps_a_bounded_replay_log(library):
 
 
 def test_the_hypothesis_count_stays_bounded_at_rest_and_shrinks_in_motion(library):
-    from phasefilter.inference.onsets import DEFAULT_STEP, MAX_SLOTS, MAX_SPAWN
+    from phasefilter.inference.grid.onsets import DEFAULT_STEP, MAX_SLOTS, MAX_SPAWN
 
     t, y, _, trial = _rest_then_trial("hold_screwdriver", 5.0, seed=8, step=3)
     online = pf.OnlineFilter(library, "grid", onset_step=DEFAULT_STEP)
@@ -475,7 +475,7 @@ def test_latent_onset_tracks_a_person_slower_than_every_demo(library):
     (Before the log-spaced grid and the kept onset-0 slot it read a later onset at a
     demonstrated speed: phase 0.84 +- 0.008 against 0.73.)
     """
-    from phasefilter.inference.onsets import DEFAULT_STEP
+    from phasefilter.inference.grid.onsets import DEFAULT_STEP
     from phasefilter.sim.synthetic import toy_trial
 
     name = "plate_handover"

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import phasefilter as pf
-from phasefilter._kernels import structured_update
-from phasefilter.inference import iterated
-from phasefilter.inference.kalman import N_PHASE_STATES, KalmanBank, observation_model
+from phasefilter._core.kernels import structured_update
+from phasefilter.inference.kalman import iterated
+from phasefilter.inference.kalman.bank import N_PHASE_STATES, KalmanBank, observation_model
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import toy_trial
 
@@ -111,7 +111,7 @@ def test_the_kalman_filter_follows_people_far_faster_than_every_demo(library, mo
     """1.6x faster than the fastest demo, every 2nd sample, 4 seeded people: each within 3
     stds at 25 / 50 / 75 %, no sample gated out. With one linearisation per update
     (``TOLERANCE = inf``) a sample could throw the phase far ahead, and the gate then kept
-    out the samples after it as implausible (see :mod:`phasefilter.inference.iterated`)."""
+    out the samples after it as implausible (see :mod:`phasefilter.inference.kalman.iterated`)."""
     name = "hold_screwdriver"
     streams = []
     for seed in range(4):

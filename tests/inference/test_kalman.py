@@ -6,7 +6,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 import phasefilter as pf
 from phasefilter.inference import KalmanBank, KalmanBankState, estimator_names
-from phasefilter.inference.kalman import observation_model, process_noise, transition
+from phasefilter.inference.kalman.bank import observation_model, process_noise, transition
 from phasefilter.model.correlation import temper_timing, timing_weight
 from phasefilter.sim.human import random_time_warp
 from phasefilter.sim.observe import MOCAP_NOISE
@@ -85,7 +85,7 @@ def test_update_equals_filterpy_extended_kalman_filter(library, noise_time, monk
     iterated update where the linearisation fails is switched off here (filterpy's EKF
     linearises once; ``tests/inference/test_iterated.py`` tests the iterations).
     """
-    from phasefilter.inference import iterated
+    from phasefilter.inference.kalman import iterated
 
     monkeypatch.setattr(iterated, "TOLERANCE", np.inf)
     model = replace(library["plate_handover"], noise_time=noise_time)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import phasefilter as pf
-from phasefilter import _kernels
-from phasefilter._linalg import kalman_update
+from phasefilter._core import kernels as _kernels
+from phasefilter._core.linalg import kalman_update
 from phasefilter.inference import estimator_names
 
 pytest.importorskip("numba")
@@ -142,7 +142,7 @@ def test_the_compiled_timing_robot_mean_equals_the_numpy_form(outside, order):
     composition (Gauss-Hermite nodes, conditioned means, bases, one product), including a
     diagonal timing covariance (its own eigenvector branch), a rank-one one (a known phase:
     the pseudo-inverse's other branch) and phases beyond both ends."""
-    from phasefilter._timing_kernels import _compiled, timing_robot_mean
+    from phasefilter.inference.timing_forecast import _compiled, timing_robot_mean
 
     assert _compiled() is not None
     rng = np.random.default_rng(order + (outside == "clamp"))

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import phasefilter as pf
-from phasefilter import _map_kernels
-from phasefilter.inference.alpha_grid import PREDICTION_COMPONENTS
+from phasefilter._core import map_kernels as _map_kernels
+from phasefilter.inference.grid.posterior import PREDICTION_COMPONENTS
 from phasefilter.model import phase_map
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import toy_trial
@@ -159,7 +159,7 @@ def test_the_map_kernels_compile_one_signature_each(library):
     """The warm-up and every later call use the same argument types, so a robot command
     never waits for a compilation: after a stream with predictions (read-only state arrays
     among the inputs) each kernel holds the one signature the warm-up compiled."""
-    from phasefilter import _map_jit
+    from phasefilter._core import map_jit as _map_jit
 
     _map_kernels.warm_up_maps()
     est, states = _states(library, {}, seed=2)
@@ -237,7 +237,7 @@ def test_a_robot_commands_fused_map_is_the_full_maps_compression(library):
 
 
 def test_the_kernels_insertion_order_is_numpys_stable_argsort():
-    from phasefilter import _map_jit
+    from phasefilter._core import map_jit as _map_jit
 
     rng = np.random.default_rng(1)
     for key in (rng.integers(0, 5, 40), np.sort(rng.integers(0, 9, 60)), np.arange(7)[::-1]):

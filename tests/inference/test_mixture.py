@@ -9,7 +9,7 @@ import pytest
 
 import phasefilter as pf
 from phasefilter.inference import GridBank, KalmanBank, MixtureBank
-from phasefilter.inference.mixture_onsets import MAX_SLOTS
+from phasefilter.inference.mixture.onsets import MAX_SLOTS
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import toy_trial
 
@@ -72,7 +72,7 @@ def test_zero_rate_noise_one_onset_no_pruning_is_the_recursive_grid(library, rea
 @pytest.mark.parametrize("temper", [False, True])
 def test_one_component_is_the_kalman_filter(library, temper):
     """Also with the timing updates tempered (residuals correlated over 0.3 s), and with the
-    iterated update where a linearisation fails (:mod:`phasefilter.inference.iterated`),
+    iterated update where a linearisation fails (:mod:`phasefilter.inference.kalman.iterated`),
     which both run."""
     models = tuple(replace(library[n], noise_time=0.3) for n in library.names)
     mix = MixtureBank(
@@ -219,8 +219,8 @@ def test_a_prediction_over_the_timing_belief_keeps_the_five_point_rules_answer(l
     5 x 5 prediction's own std at every time and joint (1.8 % measured; 0.2 % of the prior's
     spread, which was the bound until the correlation times were chosen for honest held-out
     timing and the timing beliefs grew wider), the bands within 5 % of their largest std."""
-    from phasefilter._linalg import mixture_robot_mean
-    from phasefilter.inference.mixture import PREDICTION_FLOOR
+    from phasefilter._core.linalg import mixture_robot_mean
+    from phasefilter.inference.mixture.bank import PREDICTION_FLOOR
     from phasefilter.model.phase_map import PhaseMap, gaussian_components
 
     online = pf.OnlineFilter(library, "mixture")

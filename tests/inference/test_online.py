@@ -94,7 +94,7 @@ def _heavy_tailed_prior_moments(model, method):
     """Mean and std of the grid's alpha prior: the normal, or with the Kalman filter's
     log-normal rate prior the same to 2 %, mixed with eps = 1/(M+1) of a log-uniform out to
     ``DEFAULT_REACH`` times the slowest / fastest demo (``alpha_grid``'s tails, if any)."""
-    from phasefilter.inference.alpha_grid import DEFAULT_REACH
+    from phasefilter.inference.grid.posterior import DEFAULT_REACH
 
     mu, sigma = model.alpha_mean, model.alpha_std
     if method == "kalman" or DEFAULT_REACH == 1.0:
@@ -406,7 +406,11 @@ def test_the_speed_warning_fires_at_95_percent_of_the_mass_beyond_the_edge():
     """One-sided: the alpha estimate's Gaussian puts >= 95 % of its mass past an edge."""
     from scipy.special import ndtri
 
-    from phasefilter.inference.alpha_grid import BEYOND_PROBABILITY, BEYOND_Z, warn_if_beyond_speeds
+    from phasefilter.inference.grid.posterior import (
+        BEYOND_PROBABILITY,
+        BEYOND_Z,
+        warn_if_beyond_speeds,
+    )
     from phasefilter.inference.task_posterior import Estimate
 
     assert abs(BEYOND_Z - float(ndtri(BEYOND_PROBABILITY))) < 1e-15
@@ -459,7 +463,7 @@ def test_a_slow_warning_names_an_early_clock_where_the_estimator_cannot_tell(lib
     1.5x slower than every demonstration, do not blame the clock."""
     import warnings
 
-    from phasefilter.inference.alpha_grid import EARLY_CLOCK_HINT
+    from phasefilter.inference.grid.posterior import EARLY_CLOCK_HINT
 
     name = "screw_handover"
     rng = np.random.default_rng(42)

@@ -7,9 +7,9 @@ import pytest
 from scipy import stats
 
 import phasefilter as pf
-from phasefilter._kernels import structured_rows, structured_update
+from phasefilter._core.kernels import innovation_distance, structured_rows, structured_update
 from phasefilter.inference import estimator_names
-from phasefilter.inference.robust import gate_threshold, innovation_distance
+from phasefilter.inference.robust import gate_threshold
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import toy_trial
 

@@ -8,9 +8,9 @@ from scipy import linalg, optimize, stats
 
 import phasefilter as pf
 from experiments.harness import sessions as sim_smoothing
-from phasefilter.inference import kalman
 from phasefilter.inference import smoother as sm
-from phasefilter.inference.alpha_grid import alpha_grid, grid_log_likelihood
+from phasefilter.inference.grid.posterior import alpha_grid, grid_log_likelihood
+from phasefilter.inference.kalman import bank as kalman
 from phasefilter.sim.synthetic import toy_trial
 from phasefilter.testing.references import linearised_smoother_posterior
 
@@ -489,8 +489,7 @@ def test_streaming_sessions_smooth_without_failure_and_with_honest_bands(library
 def test_the_smoothers_task_evidence_is_tempered_like_the_filters(library, method):
     """The Laplace evidence is raised to the samples' evidence power with the library's
     ``task_time``, as the filters' scores; ``temper_tasks=False`` keeps it whole."""
-    from phasefilter.model.correlation import evidence_power
-    from phasefilter.model.task_time import task_time_of
+    from phasefilter.model.correlation import evidence_power, task_time_of
 
     full = _clear_cut_session(library)
     session = pf.Session(full.t[:12], full.y[:12])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import phasefilter as pf
-from phasefilter.io import archive
+from phasefilter._core import archive
 
 
 @pytest.fixture

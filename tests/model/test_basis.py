@@ -63,7 +63,7 @@ def test_invalid_arguments(kwargs, match):
 def test_compiled_value_and_derivative_equal_the_numpy_form(outside):
     """The Gaussian filters' bases and derivatives in one compiled pass (numba), against the
     numpy softmax, for phases inside, at and beyond both ends, in any array shape."""
-    from phasefilter._kernels import kernel_available
+    from phasefilter._core.kernels import kernel_available
 
     assert kernel_available()
     basis = GaussianBasis(20, outside=outside)

@@ -90,7 +90,7 @@ def test_predict_plugin_and_average(library, toy_data):
         second = np.tensordot(pm.weights, np.stack([p.var + p.mean**2 for p in parts]), axes=1)
         return mean, second - mean**2
 
-    from phasefilter.inference.alpha_grid import PREDICTION_COMPONENTS
+    from phasefilter.inference.grid.posterior import PREDICTION_COMPONENTS
 
     pm, node = post.phase_map(model.duration, PREDICTION_COMPONENTS)
     assert pm.n_components > 1 and abs(pm.weights.sum() - 1) < 1e-12

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from phasefilter.model.phase_map import (
+from phasefilter._core.quadrature import (
     condition_on_nodes,
     gauss_hermite_points,
     gauss_hermite_weights,
@@ -74,7 +74,7 @@ def test_the_closed_form_pseudo_inverse_of_timing_covariances_equals_numpys():
 
 def test_the_mixture_robot_mean_is_the_weighted_sum_of_the_components_means():
     from phasefilter import GaussianBasis
-    from phasefilter._linalg import mixture_robot_mean
+    from phasefilter._core.linalg import mixture_robot_mean
 
     rng = np.random.default_rng(5)
     basis = GaussianBasis(8)

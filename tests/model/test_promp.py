@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 from scipy.stats import multivariate_normal
 
 import phasefilter as pf
-from phasefilter._linalg import design_matrix
+from phasefilter._core.linalg import design_matrix
 from phasefilter.testing import references as gaussian
 from tests.conftest import random_observations
 
@@ -35,7 +35,7 @@ def test_condition_equals_plain_reference_with_masks(small_model, seed):
 
 def test_dense_observations_condition_in_weight_space(small_model):
     """More observed values than weights (m = 160 > n = 20): the weight-space form."""
-    from phasefilter._linalg import kalman_update
+    from phasefilter._core.linalg import kalman_update
 
     rng = np.random.default_rng(21)
     t, y = random_observations(rng, small_model, n_obs=80, alpha=1.1)
@@ -212,7 +212,7 @@ def test_load_rejects_truncated_wrong_version_and_wrong_kind(small_model, tmp_pa
     bad.write_bytes(data[: len(data) // 2])
     with pytest.raises(ValueError, match="truncated"):
         pf.InteractionProMP.load(bad)
-    from phasefilter.io import archive
+    from phasefilter._core import archive
 
     arrays, meta = small_model.to_arrays()
     archive.save_archive(tmp_path / "v99.npz", "InteractionProMP", 99, arrays, {"model": meta})

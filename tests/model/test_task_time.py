@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 import phasefilter as pf
-from phasefilter.model.correlation import TIME_GRID
-from phasefilter.model.task_time import task_time_of
+from phasefilter.model.correlation import TIME_GRID, task_time_of
 
 
 def two_tasks(shift: float, seed: int = 8) -> dict:

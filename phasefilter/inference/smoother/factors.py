@@ -16,11 +16,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter.inference.kalman import process_noise
+from phasefilter._core.types import FloatArray
+from phasefilter.inference.kalman.bank import process_noise
 from phasefilter.inference.robust import gate_threshold
 from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module
-
-FloatArray = NDArray[np.float64]
 
 DT_FLOOR = 1e-3  # s: the motion noise of samples closer than this is that of DT_FLOOR
 NOISE_RATE_SPREAD = 3.0

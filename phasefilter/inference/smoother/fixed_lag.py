@@ -10,9 +10,10 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from phasefilter._validation import check_choice, check_scalar
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_choice, check_scalar
 from phasefilter.inference.smoother.factors import (
     clipped_log_rate,
     graph_keys,
@@ -20,15 +21,12 @@ from phasefilter.inference.smoother.factors import (
     segment_factor,
     unit_noise,
 )
-from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module, make_problem
+from phasefilter.inference.smoother.problem import LIKELY, TaskProblem, gtsam_module, make_problem
 from phasefilter.inference.smoother.smooth_result import SmoothResult, TaskSmooth
-from phasefilter.inference.smoother.solve import LIKELY
 from phasefilter.io.session import Session
-from phasefilter.model.library import TaskLibrary
+from phasefilter.model.library import TaskModels
 from phasefilter.model.phase_map import PhaseMap
-from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 DEFAULT_LAG = 1.0  # s
 #: ISAM2 relinearises a variable's factors when its estimate moves by more than this (per
@@ -51,7 +49,7 @@ class FixedLagSmoother:
 
     Parameters
     ----------
-    library : TaskLibrary
+    library : TaskModels
     lag : float
         Window length (s).
     tasks : {"likely", "all"}
@@ -71,7 +69,7 @@ class FixedLagSmoother:
 
     def __init__(
         self,
-        library: TaskLibrary,
+        library: TaskModels,
         lag: float = DEFAULT_LAG,
         *,
         tasks: str = "likely",
@@ -80,7 +78,7 @@ class FixedLagSmoother:
     ) -> None:
         from phasefilter.inference.online import OnlineFilter
 
-        if not isinstance(library, TaskLibrary):
+        if not isinstance(library, TaskModels):
             raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
         self.lag = check_scalar(lag, "lag", minimum=0.0, strict_min=True)
         self.library = library
@@ -234,7 +232,7 @@ class _LagTask:
     """One task's incremental fixed-lag smoother."""
 
     def __init__(
-        self, model: InteractionProMP, lag: float, options: dict[str, Any], keep_history: bool
+        self, model: InteractionModel, lag: float, options: dict[str, Any], keep_history: bool
     ) -> None:
         self.model, self.lag, self.options = model, lag, options
         self.keep_history = keep_history
@@ -360,7 +358,7 @@ def _relinearize_threshold(rank: int) -> Any:
 
 
 def smooth_fixed_lag(
-    library: TaskLibrary,
+    library: TaskModels,
     session: Session,
     lag: float,
     forward: Any,

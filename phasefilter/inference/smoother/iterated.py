@@ -23,9 +23,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.linalg.lapack import dpotrf, dpotrs
 
+from phasefilter._core.types import FloatArray
 from phasefilter.inference.smoother.factors import (
     clipped_log_rate,
     gate_radius,
@@ -34,8 +34,6 @@ from phasefilter.inference.smoother.factors import (
     suspect_samples,
 )
 from phasefilter.inference.smoother.problem import TaskProblem
-
-FloatArray = NDArray[np.float64]
 
 #: Stop when a step lowers the cost (``0.5 chi^2``, nats) by less than this, relative or
 #: absolute. Gauss-Newton converges only linearly here (the coupling of phase and weights

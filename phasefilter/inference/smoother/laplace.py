@@ -11,15 +11,13 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from phasefilter._core.types import FloatArray
 from phasefilter.inference.smoother.factors import graph_keys
 from phasefilter.inference.smoother.problem import gtsam_module
 
 if TYPE_CHECKING:
-    from phasefilter.inference.smoother.solve import Graph
-
-FloatArray = NDArray[np.float64]
+    from phasefilter.inference.smoother.problem import Graph
 
 
 def laplace_log_evidence(g: Graph, values: Any) -> float:

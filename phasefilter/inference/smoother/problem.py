@@ -8,8 +8,8 @@ The variables (``gtsam`` is imported only when a graph is built, :func:`gtsam_mo
   Gaussian prior on ``eps``. The robot weights are recovered exactly from ``w_H``.
 - ``timing="variable"``: a phase state ``x_i = (z_i, log zdot_i)`` per sample (keys
   ``x0, x1, ..``), the Kalman filter's process model between consecutive samples
-  (:func:`phasefilter.inference.kalman.transition`; the noise of
-  :func:`~phasefilter.inference.kalman.process_noise` with ``dt`` floored at
+  (:func:`phasefilter.inference.kalman.bank.transition`; the noise of
+  :func:`~phasefilter.inference.kalman.bank.process_noise` with ``dt`` floored at
   :data:`DT_FLOOR`, evaluated once at the initial estimate) and the filter's prior
   predicted to the first sample.
 - ``timing="constant"``: the paper's model, one temporal scaling ``alpha`` (key ``a0``)
@@ -23,13 +23,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter.inference.kalman import KalmanBank
+from phasefilter._core.types import FloatArray
+from phasefilter.inference.kalman.bank import KalmanBank
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate
-from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 RANK_TOL = 1e-10  # relative eigenvalue below which a prior direction counts as zero
 
@@ -60,7 +58,7 @@ class TaskProblem:
 
     Attributes
     ----------
-    model : InteractionProMP
+    model : InteractionModel
     t : array, shape (n_samples,)
         Seconds since onset.
     y : array, shape (n_samples, n_human), NaN = not seen
@@ -76,7 +74,7 @@ class TaskProblem:
         chi-square quantile of this tail: an outlier gets zero weight), 0 a Gaussian one.
     """
 
-    model: InteractionProMP
+    model: InteractionModel
     t: FloatArray
     y: FloatArray
     factor: FloatArray
@@ -122,7 +120,7 @@ def whitening_factor(cov: FloatArray) -> FloatArray:
 
 
 def make_problem(
-    model: InteractionProMP,
+    model: InteractionModel,
     t: FloatArray,
     y: FloatArray,
     onset_std: float | None = None,
@@ -154,3 +152,19 @@ def make_problem(
         float(bank.rate_noise[0]),
         check_gate(gate),
     )
+
+
+#: ``tasks="likely"`` smooths the tasks with at least this forward probability at the end.
+LIKELY = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class Graph:
+    """A task's factor graph with its initial values and bookkeeping (gtsam objects)."""
+
+    problem: TaskProblem
+    timing: str
+    graph: Any
+    initial: Any
+    log_normalizer: float
+    alpha: float | None

@@ -16,16 +16,16 @@ import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter._validation import check_float_array
+from phasefilter._core.quadrature import condition_on_nodes
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_float_array
 from phasefilter.inference.smoother.problem import TaskProblem
 from phasefilter.inference.task_posterior import TaskPosterior
 from phasefilter.io.session import Session
-from phasefilter.model.library import TaskLibrary
-from phasefilter.model.phase_map import PhaseMap, condition_on_nodes, gaussian_components
+from phasefilter.model.library import TaskModels
+from phasefilter.model.phase_map import PhaseMap, gaussian_components
 from phasefilter.model.posterior import TrajectoryDistribution, WeightPosterior
-from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 _ALPHA_NODES, _ALPHA_WEIGHTS = hermegauss(7)
 _ALPHA_WEIGHTS = _ALPHA_WEIGHTS / _ALPHA_WEIGHTS.sum()
@@ -40,7 +40,7 @@ class TaskSmooth:
     Attributes
     ----------
     name : str
-    model : InteractionProMP
+    model : InteractionModel
     timing : {"variable", "constant"}
     t : array, shape (n_samples,)
         Anchor times: the session's samples (variable timing).
@@ -58,7 +58,7 @@ class TaskSmooth:
     """
 
     name: str
-    model: InteractionProMP
+    model: InteractionModel
     timing: str
     t: FloatArray
     state_mean: FloatArray
@@ -249,7 +249,7 @@ class SmoothResult(TaskPosterior):
         """Per smoothed task: the timing belief at the last sample."""
         return {n: self._phase_map(self.names.index(n)) for n in self.names if n in self.tasks}
 
-    def _model(self, k: int) -> InteractionProMP:
+    def _model(self, k: int) -> InteractionModel:
         return self._smoothed(k).model
 
     def _phase_map(self, k: int) -> PhaseMap:
@@ -286,7 +286,7 @@ class SmoothResult(TaskPosterior):
         session and, on a grid of 200 times over the session, the phase mean/std and the
         predicted mean/std of every DoF. :func:`load_result` reads it back with a library.
         """
-        from phasefilter.io import archive
+        from phasefilter._core import archive
 
         arrays: dict[str, Any] = {
             "log_probabilities": self.log_probabilities,
@@ -324,9 +324,9 @@ class SmoothResult(TaskPosterior):
         return archive.save_archive(path, RESULT_KIND, RESULT_VERSION, arrays, meta)
 
 
-def load_result(path: str | os.PathLike[str], library: TaskLibrary) -> SmoothResult:
+def load_result(path: str | os.PathLike[str], library: TaskModels) -> SmoothResult:
     """Read a :meth:`SmoothResult.save` file; ``library`` supplies the models by name."""
-    from phasefilter.io import archive
+    from phasefilter._core import archive
 
     arrays, header = archive.load_archive(path, RESULT_KIND, (RESULT_VERSION,))
     try:

@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter._validation import check_bool, check_choice, check_int, check_scalar
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_bool, check_choice, check_int, check_scalar
 from phasefilter.inference.filter_result import FilterResult
-from phasefilter.inference.kalman import KalmanBank
+from phasefilter.inference.kalman.bank import KalmanBank
 from phasefilter.inference.smoother.factors import (
     clipped_log_rate,
     constant_factor,
@@ -34,20 +33,23 @@ from phasefilter.inference.smoother.factors import (
     unit_noise,
 )
 from phasefilter.inference.smoother.laplace import joint_marginals, laplace_log_evidence
-from phasefilter.inference.smoother.problem import TaskProblem, gtsam_module, make_problem
+from phasefilter.inference.smoother.problem import (
+    LIKELY,
+    Graph,
+    TaskProblem,
+    gtsam_module,
+    make_problem,
+)
 from phasefilter.inference.smoother.smooth_result import (
     SmoothResult,
     TaskSmooth,
     whitened_task_smooth,
 )
 from phasefilter.io.session import Session
-from phasefilter.model.correlation import evidence_power
-from phasefilter.model.library import TaskLibrary
+from phasefilter.model.correlation import DEFAULT_TEMPER_TASKS, evidence_power, task_evidence_time
+from phasefilter.model.library import TaskModels
 from phasefilter.model.phase_map import log_normalize
-from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_evidence_time
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 METHODS = ("batch", "fixed-lag", "iterated")
 TIMINGS = ("variable", "constant")
@@ -61,18 +63,6 @@ MAX_ITERATIONS = 200
 START_LOG_RATIO = 7.0  # nats: start at grid nodes with >= 1e-3 of the best's posterior
 START_RATE_STDS = 6.0  # start log rates within the prior mean +- this many prior stds
 START_PHASE_MARGIN = 5.0  # start phases within [-margin, 1 + margin]
-
-
-@dataclass(frozen=True, eq=False)
-class Graph:
-    """A task's factor graph with its initial values and bookkeeping (gtsam objects)."""
-
-    problem: TaskProblem
-    timing: str
-    graph: Any
-    initial: Any
-    log_normalizer: float
-    alpha: float | None
 
 
 def build_graph(
@@ -213,7 +203,7 @@ def _task_smooth(
 
 
 def smooth_task(
-    model: InteractionProMP,
+    model: InteractionModel,
     t: FloatArray,
     y: FloatArray,
     *,
@@ -286,19 +276,19 @@ def _iterated_task(
     )
 
 
-def _grid_modes(model: InteractionProMP, t: FloatArray, y: FloatArray) -> FloatArray:
+def _grid_modes(model: InteractionModel, t: FloatArray, y: FloatArray) -> FloatArray:
     """Start alphas: grid nodes within ``START_LOG_RATIO`` of the grid posterior's best."""
-    from phasefilter.inference.alpha_grid import phase_posterior
+    from phasefilter.inference.grid.posterior import phase_posterior
 
     post = phase_posterior(model, t, y)
     return post.alphas[post.log_prob >= post.log_prob.max() - START_LOG_RATIO]
 
 
-def _as_library(library_or_model: TaskLibrary | InteractionProMP) -> TaskLibrary:
-    if isinstance(library_or_model, TaskLibrary):
+def _as_library(library_or_model: TaskModels | InteractionModel) -> TaskModels:
+    if isinstance(library_or_model, TaskModels):
         return library_or_model
-    if isinstance(library_or_model, InteractionProMP):
-        return TaskLibrary({"task": library_or_model})
+    if isinstance(library_or_model, InteractionModel):
+        return TaskModels({"task": library_or_model})
     raise TypeError(
         "Expected library_or_model as a TaskLibrary or an InteractionProMP, got "
         f"{type(library_or_model).__name__}"
@@ -306,7 +296,7 @@ def _as_library(library_or_model: TaskLibrary | InteractionProMP) -> TaskLibrary
 
 
 def smooth(
-    library_or_model: TaskLibrary | InteractionProMP,
+    library_or_model: TaskModels | InteractionModel,
     session: Session | FilterResult,
     method: str = "batch",
     *,
@@ -322,7 +312,7 @@ def smooth(
 
     Parameters
     ----------
-    library_or_model : TaskLibrary or InteractionProMP
+    library_or_model : TaskModels or InteractionModel
         A single model is smoothed as a one-task library named ``"task"``.
     session : Session or FilterResult
         A recorded session (times in seconds since onset, >= 0, the library's human DoFs,
@@ -455,10 +445,6 @@ def smooth(
         session,
         failures,
     )
-
-
-#: ``tasks="likely"`` smooths the tasks with at least this forward probability at the end.
-LIKELY = 1e-6
 
 
 def _chosen_tasks(

@@ -32,14 +32,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter._linalg import LOG_2PI
-from phasefilter._validation import check_choice, check_int, check_scalar
+from phasefilter._core.linalg import LOG_2PI
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_choice, check_int, check_scalar
 from phasefilter.model.phase_map import log_normalize
-from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 #: Core nodes per task. With the log spacing 35 nodes (gaps of 6-8 % in alpha on the toy
 #: tasks) kept the constant-speed phase coverage of the 25 quantile nodes (0.911 against
@@ -93,7 +91,7 @@ class AlphaGrid:
 
 
 def alpha_grid(
-    model: InteractionProMP,
+    model: InteractionModel,
     n_alpha: int = DEFAULT_N_ALPHA,
     widen: float = DEFAULT_WIDEN,
     reach: float = DEFAULT_REACH,
@@ -104,7 +102,7 @@ def alpha_grid(
 
     Parameters
     ----------
-    model : InteractionProMP
+    model : InteractionModel
     n_alpha : int
         Number of core grid points A >= 1; A = 1 gives the prior mean.
     widen : float >= 1
@@ -142,7 +140,7 @@ def alpha_grid(
 
 
 def alpha_grids(
-    models: Sequence[InteractionProMP],
+    models: Sequence[InteractionModel],
     n_alpha: int = DEFAULT_N_ALPHA,
     widen: float = DEFAULT_WIDEN,
     reach: float = DEFAULT_REACH,

@@ -1,4 +1,4 @@
-"""The numba kernels of :mod:`phasefilter._map_kernels` (imported only when numba is used).
+"""The numba kernels of :mod:`phasefilter._core.map_kernels` (imported only when numba is used).
 
 Module-level functions, so that numba's on-disk cache holds them and the calls between them
 (a closure's jitted helpers are compiled again in every process).
@@ -10,7 +10,7 @@ import numpy as np
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def compression(order, weights, offsets, rates, alphas, labels, max_components):
-    """See :func:`phasefilter._map_kernels.compiled_compression`."""
+    """See :func:`phasefilter._core.map_kernels.compiled_compression`."""
     n = order.shape[0]
     with_labels = labels.shape[0] > 0
     with_alphas = alphas.shape[0] > 0
@@ -52,7 +52,7 @@ def compression(order, weights, offsets, rates, alphas, labels, max_components):
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def label_ordered(key, labels):
-    """See :func:`phasefilter._map_kernels.compiled_label_order`."""
+    """See :func:`phasefilter._core.map_kernels.compiled_label_order`."""
     for i in range(1, key.shape[0]):
         if labels[i] < labels[i - 1] or (labels[i] == labels[i - 1] and key[i] < key[i - 1]):
             return False
@@ -189,7 +189,7 @@ def grid_map(
     edge_pile,
     log_prune,
 ):
-    """See :func:`phasefilter._map_kernels.compiled_grid_map`."""
+    """See :func:`phasefilter._core.map_kernels.compiled_grid_map`."""
     # the task's rows by slot, and by node within a slot (a waiting row, node -1, first)
     key = np.empty(task_rows.shape[0], dtype=np.int64)
     for i in range(task_rows.shape[0]):
@@ -305,7 +305,7 @@ def grid_prediction_map(
     log_prune,
     max_components,
 ):
-    """See :func:`phasefilter._map_kernels.compiled_grid_prediction_map`."""
+    """See :func:`phasefilter._core.map_kernels.compiled_grid_prediction_map`."""
     offsets, rates, weights, labels = grid_map(
         task_rows,
         slot_of,

@@ -22,20 +22,18 @@ import functools
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter._kernels import _numba, writable
-from phasefilter._linalg import mixture_robot_mean
-from phasefilter.model.basis import GaussianBasis
-from phasefilter.model.phase_map import (
+from phasefilter._core.kernels import _numba, writable
+from phasefilter._core.linalg import mixture_robot_mean
+from phasefilter._core.quadrature import (
     PINV_RCOND,
-    _gauss_hermite_grid,
     condition_on_nodes,
+    gauss_hermite_grid,
     gauss_hermite_points,
     gauss_hermite_weights,
 )
-
-FloatArray = NDArray[np.float64]
+from phasefilter._core.types import FloatArray
+from phasefilter.model.basis import GaussianBasis
 
 #: The Gauss-Hermite order of :meth:`PhaseMap.from_gaussian` (a lone Gaussian's timing).
 MAP_ORDER = 5
@@ -118,7 +116,7 @@ def timing_robot_mean(
 @functools.cache
 def _rule(order: int) -> tuple[FloatArray, FloatArray]:
     """The standard nodes (order**2, 2) and weights (order**2,), writable for the kernel."""
-    return np.array(_gauss_hermite_grid(order)), np.array(gauss_hermite_weights(order))
+    return np.array(gauss_hermite_grid(order)), np.array(gauss_hermite_weights(order))
 
 
 @functools.cache
@@ -129,10 +127,10 @@ def _centres(basis: GaussianBasis) -> FloatArray:
 
 @functools.cache
 def _compiled() -> Any:
-    """The numba kernel (:func:`phasefilter._basis_jit.timing_robot_mean`), or None."""
+    """The numba kernel (:func:`phasefilter._core.basis_jit.timing_robot_mean`), or None."""
     if _numba() is None:
         return None
-    from phasefilter import _basis_jit
+    from phasefilter._core import basis_jit as _basis_jit
 
     return _basis_jit.timing_robot_mean
 

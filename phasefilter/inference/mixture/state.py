@@ -8,11 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter import _repr
-from phasefilter.inference.mixture_onsets import Spawned
+from phasefilter._core import reprs as _repr
+from phasefilter._core.types import FloatArray, IntArray
 from phasefilter.model.correlation import EvidenceCount
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,3 +103,33 @@ class MixtureState:
             onset=np.concatenate([self.onset, new.onset]),
             next_onset=new.next_onset,
         )
+
+
+@dataclass(frozen=True, slots=True)
+class Spawned:
+    """The components a spawn adds, and the waiting components' weight loss.
+
+    Made by :func:`~phasefilter.inference.mixture.onsets.spawn`.
+
+    Attributes
+    ----------
+    mean, cov, log_weight, timing_weight, task, rate_noise, onset
+        The new components' rows (``timing_weight`` None when the mixture has none).
+    source : array of int
+        The waiting row each new component copies its weights from.
+    stay : float
+        Log mass each waiting component keeps: ``n_passed log(1 - h)``.
+    next_onset : float
+        The next lattice point not yet passed.
+    """
+
+    mean: FloatArray
+    cov: FloatArray
+    log_weight: FloatArray
+    timing_weight: FloatArray | None
+    task: IntArray
+    rate_noise: FloatArray
+    onset: FloatArray
+    source: IntArray
+    stay: float
+    next_onset: float

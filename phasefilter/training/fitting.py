@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._validation import (
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import (
     check_choice,
     check_float_array,
     check_int,
@@ -26,8 +27,6 @@ from phasefilter._validation import (
 from phasefilter.model import correlation, noise
 from phasefilter.model.basis import GaussianBasis
 from phasefilter.model.demonstration import Demonstration, check_demonstrations
-
-FloatArray = NDArray[np.float64]
 
 
 def fit_arguments(
@@ -293,15 +292,15 @@ def _fold_model(
     settings: dict[str, float],
 ) -> tuple[Any, Any]:
     """The model fitted without demonstration ``m`` (the full fit's noise) and its grid."""
-    from phasefilter.inference.alpha_grid import alpha_grid
-    from phasefilter.model.promp import InteractionProMP
+    from phasefilter.inference.grid.posterior import alpha_grid
+    from phasefilter.model.promp import InteractionModel
 
     keep = [i for i in range(len(demos)) if i != m]
     w = fit.weights[keep]
     durations = np.array([demos[i].duration for i in keep])
     duration, alpha_mean, alpha_std = alpha_prior(durations, args["info"]["min_alpha_std"])
     cov = regularised_cov(w, settings["shrinkage"], settings["jitter"], args["basis"].n_basis)
-    model = InteractionProMP(
+    model = InteractionModel(
         **{
             **args,
             "mean": w.mean(axis=0),
@@ -326,7 +325,7 @@ def _heldout_increments(
     grid; all folds run in one pass, and a shorter stream repeats its last sample, whose
     increments are cut.
     """
-    from phasefilter.inference.increments import stream_increments
+    from phasefilter.inference.grid.increments import stream_increments
 
     ends = [idx.size for idx in streams]
     pick = [

@@ -7,55 +7,39 @@ hypothesis' running total; by the chain rule this equals the batch
 (``onset_step=0``). All hypotheses are updated as one batch. The robot blocks are recovered
 on demand from the prior cross-covariance.
 
-By default the onset is latent (``onset_step=0.1``, :mod:`phasefilter.inference.onsets`):
+By default the onset is latent (``onset_step=0.1``, :mod:`phasefilter.inference.grid.onsets`):
 a stream may start with the person at rest, and per task a waiting hypothesis hands its
 mass to slots of alpha hypotheses as the clock passes each possible onset. Late slots start
 with a few alpha nodes and are made full, exactly, when the data turn to them
-(:mod:`phasefilter.inference.slot_refinement`).
+(:mod:`phasefilter.inference.grid.slots`).
 
 The timing belief of a task is its alpha posterior made continuous between the grid nodes
 (:meth:`phasefilter.PhaseMap.from_grid`), per onset slot, so reported stds do not collapse
 to zero when the posterior is narrower than the grid spacing.
 
-Why this module is long: one estimator, its state, its update with the plan that carries
-out what the last sample decided (the rows dropped, refined and spawned, gathered by the
-update rather than copied), and every belief the protocol reads off it (evidence, scores,
-alpha and onset posteriors, the phase map over onset slots, weight posteriors, robot means,
-moments); the onset bookkeeping itself lives in :mod:`phasefilter.inference.onsets` and
-:mod:`phasefilter.inference.slot_refinement`.
+The state is :mod:`~phasefilter.inference.grid.state`, the timing belief read as a phase map
+:mod:`~phasefilter.inference.grid.maps`, the onset bookkeeping
+:mod:`~phasefilter.inference.grid.onsets` and :mod:`~phasefilter.inference.grid.slots`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter import _repr
-from phasefilter._kernels import warm_up, writable
-from phasefilter._linalg import mixture_robot_mean
-from phasefilter._map_kernels import (
-    compiled_grid_map,
-    compiled_grid_prediction_map,
+from phasefilter._core.kernels import warm_up
+from phasefilter._core.linalg import mixture_robot_mean
+from phasefilter._core.map_kernels import (
     warm_up_maps,
 )
-from phasefilter._validation import check_bool, check_choice, check_int
-from phasefilter.inference.alpha_grid import (
-    DEFAULT_N_ALPHA,
-    DEFAULT_REACH,
-    DEFAULT_SPACING,
-    DEFAULT_WIDEN,
-    PREDICTION_COMPONENTS,
-    RULES,
-    AlphaPosterior,
-    alpha_grids,
-    rule_scores,
-)
-from phasefilter.inference.increments import grid_step
-from phasefilter.inference.onsets import (
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_bool, check_choice, check_int
+from phasefilter.inference.grid.increments import grid_step
+from phasefilter.inference.grid.maps import GridMaps, logsumexp
+from phasefilter.inference.grid.onsets import (
     DEFAULT_ALIGNED,
     DEFAULT_MEAN,
     DEFAULT_PRUNE,
@@ -68,9 +52,17 @@ from phasefilter.inference.onsets import (
     spawn_rows,
     surviving_rows,
 )
-from phasefilter.inference.protocol import register, stack_human_priors
-from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
-from phasefilter.inference.slot_refinement import (
+from phasefilter.inference.grid.posterior import (
+    DEFAULT_N_ALPHA,
+    DEFAULT_REACH,
+    DEFAULT_SPACING,
+    DEFAULT_WIDEN,
+    RULES,
+    AlphaPosterior,
+    alpha_grids,
+    rule_scores,
+)
+from phasefilter.inference.grid.slots import (
     SLOT_NODES,
     Seed,
     SlotReplay,
@@ -79,121 +71,28 @@ from phasefilter.inference.slot_refinement import (
     replay,
     slots_to_refine,
 )
-from phasefilter.model.correlation import EvidenceCount, timing_weight
+from phasefilter.inference.grid.state import GridFilterState, _Plan
+from phasefilter.inference.protocol import register, stack_human_priors
+from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
+from phasefilter.model.correlation import (
+    DEFAULT_TEMPER_TASKS,
+    task_evidence_time,
+    timing_weight,
+)
 from phasefilter.model.phase_map import (
-    DEFAULT_SUBDIVISIONS,
-    EDGE_PILE,
-    PRUNE_WEIGHT,
-    PhaseMap,
-    grid_components,
     log_normalize,
-    unchecked_map,
 )
 from phasefilter.model.posterior import WeightPosterior
-from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_evidence_time
-
-FloatArray = NDArray[np.float64]
-
-#: Where in its lattice cell a slot's onset may lie (in lattice steps): a discrete uniform
-#: over the cell (std 0.27 steps against 0.29 for the continuous one).
-ONSET_CELL = np.array([-1.0, 0.0, 1.0]) / 3.0
-
-
-@dataclass(frozen=True, slots=True)
-class GridFilterState:
-    """Per-hypothesis Gaussian over the human weight blocks and running log-likelihood.
-
-    Row ``h`` is the hypothesis ``hypotheses`` describes (task, alpha node, onset); without
-    a latent onset ``h = k * n_alpha + i`` is task k at grid value i.
-
-    Attributes
-    ----------
-    mean : array, shape (n_hypotheses, n_human * n_basis)
-    cov : array, shape (n_hypotheses, n_human * n_basis, n_human * n_basis)
-    loglik : array, shape (n_hypotheses,)
-        ``log p(y_1..j | hypothesis)`` so far (chain rule of the increments).
-    n_observed : int
-        Scalar components observed so far.
-    t : float
-        Time of the latest sample (s on the stream's clock).
-    n_outliers : int
-        Samples the outlier gate kept out (:mod:`phasefilter.inference.robust`).
-    timing : array, shape (n_hypotheses,), optional
-        The tempered evidence ``sum_j w_j log p(y_j | y_<j, hypothesis)`` that the timing
-        posterior is made of (:mod:`phasefilter.model.correlation`); None: ``loglik``.
-    t_seen : float
-        Time of the latest sample with an observed component (``-inf``: none yet).
-    hypotheses : GridHypotheses
-        Task, alpha node, onset and prior mass of every row.
-    next_onset : float
-        The next onset lattice point to spawn a slot at (s; ``inf``: none).
-    replay : SlotReplay, optional
-        The seeds of the coarse onset slots and the samples since
-        (:mod:`phasefilter.inference.slot_refinement`); None: every slot is full.
-    settled : bool
-        Whether the rows already are what the evidence decided (the slots it ruled out
-        dropped, those it turned to refined): true after :meth:`GridBank.predict`, so that
-        a prediction before an update changes nothing the update would not.
-    evidence : EvidenceCount
-        The samples taken and their timing weights: the power of the task evidence
-        (:class:`phasefilter.model.correlation.EvidenceCount`).
-    """
-
-    mean: FloatArray
-    cov: FloatArray
-    loglik: FloatArray
-    n_observed: int = 0
-    t: float = 0.0
-    n_outliers: int = 0
-    timing: FloatArray | None = None
-    t_seen: float = -np.inf
-    hypotheses: GridHypotheses | None = None
-    next_onset: float = np.inf
-    replay: SlotReplay | None = None
-    settled: bool = False
-    evidence: EvidenceCount = EvidenceCount()
-
-    def __repr__(self) -> str:
-        return _repr.state(self, "n_hypotheses")
-
-    @property
-    def within(self) -> FloatArray:
-        """The evidence that ranks the timing hypotheses within their task."""
-        return self.loglik if self.timing is None else self.timing
-
-
-@dataclass(frozen=True, slots=True)
-class _Plan:
-    """What a grid state becomes at the next time, before that sample is taken.
-
-    Attributes
-    ----------
-    hypotheses : GridHypotheses
-        The main rows (kept, then spawned), then every refined slot's full rows.
-    rows : array of int, or None
-        The state's row each main row continues (None: every row as it is, nothing new).
-    next_onset : float
-    replay : SlotReplay or None
-        The coarse slots' seeds, refined ones removed and spawned ones added.
-    refined : list of Seed
-        The coarse slots to refine, in the order of their rows.
-    """
-
-    hypotheses: GridHypotheses
-    rows: NDArray[np.intp] | None
-    next_onset: float
-    replay: SlotReplay | None
-    refined: list[Seed]
+from phasefilter.model.promp import InteractionModel
 
 
 @register
-class GridBank:
+class GridBank(GridMaps):
     """The paper's alpha grid, recursive, onset latent: ``OnlineFilter(library, "grid")``.
 
     Parameters
     ----------
-    models : tuple of InteractionProMP, sharing one basis
+    models : tuple of InteractionModel, sharing one basis
     n_alpha : int
         Grid size per task (see :func:`phasefilter.alpha_grid`).
     widen : float
@@ -211,7 +110,7 @@ class GridBank:
         Tail probability of the outlier gate (:mod:`phasefilter.inference.robust`); 0 or
         None: no gate. A gated sample leaves the state as it was.
     onset_step : float
-        Lattice step (s) of the latent onset (:mod:`phasefilter.inference.onsets`; the
+        Lattice step (s) of the latent onset (:mod:`phasefilter.inference.grid.onsets`; the
         default 0.1 s is ``DEFAULT_STEP`` there), for a stream that may start with the
         person at rest. 0: the clock starts at the movement's onset (the paper's grid,
         equal to the batch :func:`phasefilter.phase_posterior`, and about half the work per
@@ -225,13 +124,13 @@ class GridBank:
         Onset slots this many nats below their task's best are dropped (``inf``: never).
     slot_nodes : int
         Alpha nodes of a late onset slot until the data turn to it; it then becomes the
-        full grid, exactly (:mod:`phasefilter.inference.slot_refinement`). ``n_alpha`` or
+        full grid, exactly (:mod:`phasefilter.inference.grid.slots`). ``n_alpha`` or
         more: every slot full from its onset.
     temper_tasks : bool
         Raise each task's evidence to the stream's evidence power, for residuals
         correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`), with
-        the library's held-out ``task_time`` (:mod:`phasefilter.model.task_time`; 0: no
-        effect). Default :data:`~phasefilter.model.task_time.DEFAULT_TEMPER_TASKS`.
+        the library's held-out ``task_time`` (:mod:`phasefilter.training.task_time`; 0: no
+        effect). Default :data:`~phasefilter.model.correlation.DEFAULT_TEMPER_TASKS`.
 
     Attributes
     ----------
@@ -265,7 +164,7 @@ class GridBank:
 
     def __init__(
         self,
-        models: tuple[InteractionProMP, ...],
+        models: tuple[InteractionModel, ...],
         n_alpha: int = DEFAULT_N_ALPHA,
         widen: float = DEFAULT_WIDEN,
         rule: str = "plugin",
@@ -343,9 +242,9 @@ class GridBank:
         """The weights are constant in time: the time moves, and onsets passed get slots.
 
         What the last sample decided is carried out first: slots and waiting hypotheses
-        it ruled out are dropped (:func:`~phasefilter.inference.onsets.surviving_rows`),
+        it ruled out are dropped (:func:`~phasefilter.inference.grid.onsets.surviving_rows`),
         coarse slots it turned to are refined
-        (:mod:`phasefilter.inference.slot_refinement`).
+        (:mod:`phasefilter.inference.grid.slots`).
         """
         plan = self._plan(state, t)
         if plan.rows is None:
@@ -562,7 +461,7 @@ class GridBank:
     def log_evidence(self, state: GridFilterState) -> FloatArray:
         """``log sum_h p(y | h) p(h)`` of every task (h over its onsets and alphas)."""
         joint = state.loglik + state.hypotheses.log_mass
-        return np.array([_logsumexp(joint[self._rows(state, k)]) for k in range(self.n_tasks)])
+        return np.array([logsumexp(joint[self._rows(state, k)]) for k in range(self.n_tasks)])
 
     def _best(self, state: GridFilterState, k: int, values: FloatArray) -> int:
         """Task ``k``'s row of the largest ``values + log_mass``."""
@@ -570,7 +469,7 @@ class GridBank:
         return int(rows[np.argmax(values[rows] + state.hypotheses.log_mass[rows])])
 
     def task_scores(self, state: GridFilterState) -> FloatArray:
-        """Scores by the estimator's rule (:func:`phasefilter.inference.alpha_grid.rule_scores`).
+        """Scores by the estimator's rule (:func:`~.grid.posterior.rule_scores`).
 
         The plug-in score is the likelihood at the task's most probable hypothesis by the
         untempered evidence, so tempering the timing never changes the recognition. With
@@ -592,7 +491,7 @@ class GridBank:
         loglik = marginal_over_onsets(hyp, state.loglik, rows, lp)
         joint = loglik + lp
         log_prob = log_normalize(joint)
-        evidence = float(joint[0] - log_prob[0]) if np.isfinite(log_prob[0]) else _logsumexp(joint)
+        evidence = float(joint[0] - log_prob[0]) if np.isfinite(log_prob[0]) else logsumexp(joint)
         timing = None
         if state.timing is not None:
             timing = marginal_over_onsets(hyp, state.timing, rows, lp)
@@ -624,143 +523,6 @@ class GridBank:
         p = np.exp(log_normalize(state.within[rows] + hyp.log_mass[rows]))
         onsets, index = np.unique(onset, return_inverse=True)
         return onsets, np.bincount(index, p, minlength=onsets.size)
-
-    def phase_map(self, state: GridFilterState, k: int) -> PhaseMap:
-        """The continuous timing posterior of task ``k`` over its onsets and alphas."""
-        return self._full_map(state, k)[0]
-
-    def _full_map(self, state: GridFilterState, k: int) -> tuple[PhaseMap, NDArray[np.intp]]:
-        """Task ``k``'s refined phase map and its components' rows, built once per state.
-
-        Per onset slot, the continuous alpha posterior of its hypotheses
-        (:meth:`PhaseMap.from_grid`), shifted to start at the slot's onset and weighted by
-        the slot's posterior mass; the waiting hypothesis is the alpha prior starting now.
-        The belief's timing, the edge check and the robot prediction after one sample all
-        need it; states are immutable, so the latest state's map is kept per task.
-        """
-        memo = self._maps.get(k)
-        if memo is not None and memo[0] is state:
-            return memo[1]
-        value = self._build_map(state, k)
-        self._maps[k] = (state, value)
-        return value
-
-    def _build_map(self, state: GridFilterState, k: int) -> tuple[PhaseMap, NDArray[np.intp]]:
-        kernel = compiled_grid_map()
-        if kernel is None:
-            return self._reference_map(state, k)
-        offsets, rates, weights, labels = kernel(*self._map_args(state, k))
-        return PhaseMap(offsets, rates, weights, float(self.durations[k])), labels
-
-    def _map_args(self, state: GridFilterState, k: int) -> tuple:
-        """The compiled map kernels' arguments for task ``k`` (:func:`compiled_grid_map`)."""
-        hyp = state.hypotheses
-        return (
-            writable(self._rows(state, k), np.intp),
-            writable(hyp.slot, np.intp),
-            writable(hyp.node, np.intp),
-            writable(state.within),
-            writable(hyp.log_mass),
-            writable(hyp.onset),
-            writable(self.alphas[k]),
-            writable(self.log_prior_density[k]),
-            float(state.t),
-            writable(self._onset_shift()),
-            float(self.durations[k]),
-            DEFAULT_SUBDIVISIONS,
-            EDGE_PILE,
-            float(np.log(PRUNE_WEIGHT)),
-        )
-
-    def _onset_shift(self) -> FloatArray:
-        """A slot stands for the onsets of its lattice cell: the shifts spread over it (s)."""
-        return self.onset_prior.step * ONSET_CELL if self.onset_prior.latent else np.zeros(1)
-
-    def _reference_map(self, state: GridFilterState, k: int) -> tuple[PhaseMap, NDArray[np.intp]]:
-        """:meth:`_build_map` in numpy (without numba; the compiled one's reference)."""
-        hyp, rows = state.hypotheses, self._rows(state, k)
-        within = state.within
-        duration = float(self.durations[k])
-        lpd = self.log_prior_density[k]
-        parts = []
-        for s in np.unique(hyp.slot[rows]):
-            r = rows[hyp.slot[rows] == s]
-            if hyp.node[r[0]] < 0:  # waiting: every alpha, from now on
-                nodes = np.arange(self.n_alpha)
-                values = np.full(self.n_alpha, within[r[0]])
-                mass = within[r[0]] + hyp.log_mass[r[0]]
-                onset, labels = state.t, np.full(self.n_alpha, r[0])
-            else:
-                r = r[np.argsort(hyp.node[r])]
-                nodes = hyp.node[r]  # every node, or a coarse slot's few
-                values = within[r]
-                mass = _logsumexp(values + hyp.log_mass[r])
-                onset, labels = float(hyp.onset[r[0]]), r
-            alpha, weights, node = grid_components(self.alphas[k, nodes], values + lpd[nodes])
-            parts.append((alpha / duration, weights, labels[node], onset, mass))
-        # by row: a slot's components come by row and by rate, so the compression of the
-        # prediction map finds them in its order and need not sort them
-        parts.sort(key=lambda part: int(part[2][0]))
-        log_w = log_normalize(np.array([p[4] for p in parts]))
-        # a slot stands for the onsets of its lattice cell: spread evenly over it (the
-        # std of the phase then holds the lattice's resolution, alpha (t - t_0) / D_nom);
-        # not the clock's own onset, an atom of the prior (spread, the grid's constant-speed
-        # coverage went from 0.911 to 1.000: stds too wide)
-        shift = self._onset_shift()
-
-        def cell(onset: float, labels: NDArray[np.intp]) -> FloatArray:
-            atom = onset == 0.0 and hyp.node[labels[0]] >= 0
-            return onset + (0.0 * shift if atom else shift)
-
-        rates = np.concatenate([np.repeat(p[0], shift.size) for p in parts])
-        offsets = np.concatenate(
-            [-np.repeat(p[0], shift.size) * np.tile(cell(p[3], p[2]), p[0].size) for p in parts]
-        )
-        weights = np.concatenate(
-            [
-                np.repeat(p[1] * np.exp(w) / shift.size, shift.size)
-                for p, w in zip(parts, log_w, strict=True)
-            ]
-        )
-        labels = np.concatenate([np.repeat(p[2], shift.size) for p in parts])
-        keep = weights > 0
-        weights = weights[keep] / weights[keep].sum()
-        return PhaseMap(offsets[keep] + 0.0, rates[keep], weights, duration), labels[keep]
-
-    def _prediction_map(
-        self, state: GridFilterState, k: int, average: bool
-    ) -> tuple[PhaseMap, NDArray[np.intp]]:
-        """The map a prediction uses and each component's row.
-
-        ``average``: the refined map compressed to ``PREDICTION_COMPONENTS`` mass groups
-        (never across rows); otherwise the most probable hypothesis at its known timing
-        (the paper's plug-in; a waiting one at its prior's most probable alpha, from now).
-        """
-        if average:
-            memo = self._maps.get(k)
-            fused = compiled_grid_prediction_map()
-            if fused is not None and (memo is None or memo[0] is not state):
-                # a robot command right after a sample: the compressed map in one call,
-                # the same arithmetic as the full map's compression below
-                offsets, rates, weights, rows, ok = fused(
-                    *self._map_args(state, k), PREDICTION_COMPONENTS
-                )
-                if ok:
-                    return unchecked_map(offsets, rates, weights, float(self.durations[k])), rows
-            full, labels = self._full_map(state, k)
-            pm, representative = full.compressed(PREDICTION_COMPONENTS, labels)
-            return pm, labels[representative]
-        h = self._best(state, k, state.within)
-        hyp = state.hypotheses
-        if hyp.node[h] >= 0:
-            rate, onset = float(hyp.rate[h]), float(hyp.onset[h])
-        else:
-            rate = float(self._rates[k, np.argmax(self.log_prior[k])])
-            onset = state.t
-        pm = PhaseMap(
-            np.array([-rate * onset + 0.0]), np.array([rate]), np.ones(1), float(self.durations[k])
-        )
-        return pm, np.array([h])
 
     def weight_posterior(
         self, state: GridFilterState, k: int, average: bool = True, components: bool = True
@@ -811,10 +573,3 @@ class GridBank:
             cov[k, 1:, 1:] += np.einsum("a,anm->nm", p, state.cov[rows])
             cov[k, 0, 0] += p @ alpha_var[rows]
         return mean, cov
-
-
-def _logsumexp(values: FloatArray) -> float:
-    top = float(np.max(values))
-    if not np.isfinite(top):
-        return top
-    return top + float(np.log(np.exp(values - top).sum()))

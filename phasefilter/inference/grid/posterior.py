@@ -1,6 +1,6 @@
 """Posterior over the temporal scaling alpha on a grid (SPEC section 5; the paper's method).
 
-The grid's nodes and prior masses are built in :mod:`phasefilter.inference.alpha_nodes`
+The grid's nodes and prior masses are built in :mod:`phasefilter.inference.grid.nodes`
 (re-exported here); this module holds the likelihood over them, the posterior, and the
 checks that a person lies beyond the grid or the demonstrations.
 """
@@ -15,13 +15,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from phasefilter._linalg import (
+from phasefilter._core.linalg import (
     design_matrix,
     gaussian_loglik_batched,
     lowrank_loglik_stacked,
 )
-from phasefilter._validation import check_choice, check_observations
-from phasefilter.inference.alpha_nodes import (  # noqa: F401  (re-exported)
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_choice, check_observations
+from phasefilter.inference.grid.increments import grid_timing_log_likelihood
+from phasefilter.inference.grid.nodes import (  # noqa: F401  (re-exported)
     DEFAULT_N_ALPHA,
     DEFAULT_REACH,
     DEFAULT_SPACING,
@@ -34,12 +36,9 @@ from phasefilter.inference.alpha_nodes import (  # noqa: F401  (re-exported)
     alpha_grids,
     tail_points,
 )
-from phasefilter.inference.increments import grid_timing_log_likelihood
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
-from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 #: Task-recognition rules of a grid estimate (SPEC section 6).
 RULES = ("plugin", "marginal")
@@ -156,7 +155,7 @@ class AlphaPosterior:
 
 
 def grid_log_likelihood(
-    model: InteractionProMP,
+    model: InteractionModel,
     t: FloatArray,
     y: FloatArray,
     alphas: FloatArray,
@@ -170,7 +169,7 @@ def grid_log_likelihood(
 
     Parameters
     ----------
-    model : InteractionProMP
+    model : InteractionModel
     t : array, shape (n_obs,)
     y : array, shape (n_obs, n_human), NaN = not observed
     alphas : array, shape (n_alpha,)
@@ -235,7 +234,7 @@ def posterior_from_loglik(
 
 
 def phase_posterior(
-    model: InteractionProMP,
+    model: InteractionModel,
     t_obs: ArrayLike,
     y_obs: ArrayLike,
     n_alpha: int = DEFAULT_N_ALPHA,
@@ -247,7 +246,7 @@ def phase_posterior(
 
     Parameters
     ----------
-    model : InteractionProMP
+    model : InteractionModel
     t_obs : array_like, shape (n_obs,)
         Seconds since onset.
     y_obs : array_like, shape (n_obs, n_human)
@@ -263,7 +262,7 @@ def phase_posterior(
     -------
     AlphaPosterior
     """
-    if not isinstance(model, InteractionProMP):
+    if not isinstance(model, InteractionModel):
         raise TypeError(f"Expected model as an InteractionProMP, got {type(model).__name__}")
     t, y = check_observations(t_obs, y_obs, model.n_human)
     if grid is None:
@@ -272,7 +271,7 @@ def phase_posterior(
 
 
 def grid_posteriors(
-    models: tuple[InteractionProMP, ...],
+    models: tuple[InteractionModel, ...],
     t: FloatArray,
     y: FloatArray,
     grids: tuple[AlphaGrid, ...] | list[AlphaGrid],
@@ -299,7 +298,7 @@ PREDICTION_COMPONENTS = 16
 
 
 def grid_weight_posterior(
-    model: InteractionProMP,
+    model: InteractionModel,
     posterior: AlphaPosterior,
     weights_at: Callable[[int], tuple[FloatArray, FloatArray]],
     average: bool,
@@ -308,7 +307,7 @@ def grid_weight_posterior(
 
     Parameters
     ----------
-    model : InteractionProMP
+    model : InteractionModel
     posterior : AlphaPosterior
         The task's alpha posterior.
     weights_at : callable
@@ -402,7 +401,7 @@ SPEED_MARGIN = 0.2
 
 
 def demonstrated_speeds(
-    model: InteractionProMP, margin: float = SPEED_MARGIN
+    model: InteractionModel, margin: float = SPEED_MARGIN
 ) -> tuple[float, float]:
     """The alphas a task's demonstrations span, widened by ``margin``: ``(low, high)``.
 

@@ -18,19 +18,16 @@ import functools
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter._kernels import _numba
-
-FloatArray = NDArray[np.float64]
+from phasefilter._core.kernels import _numba
 
 
 @functools.cache
 def _jit() -> Any:
-    """The compiled module (:mod:`phasefilter._map_jit`), or None without numba."""
+    """The compiled module (:mod:`phasefilter._core.map_jit`), or None without numba."""
     if _numba() is None:
         return None
-    from phasefilter import _map_jit
+    from phasefilter._core import map_jit as _map_jit
 
     return _map_jit
 

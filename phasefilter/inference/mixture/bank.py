@@ -1,12 +1,12 @@
 """Estimator "mixture": a Gaussian sum over speed, onset and motion hypotheses (SPEC 10).
 
 Per task, a set of components, each the Kalman filter's Gaussian over ``x = [z, log zdot,
-w_H]`` (:mod:`phasefilter.inference.kalman`), seeded at
+w_H]`` (:mod:`phasefilter.inference.kalman.bank`), seeded at
 
 - the nodes of the task's alpha grid (:func:`phasefilter.alpha_grid`), ``log zdot =
   log(alpha / D_nom)``, each with the prior mass of its node and, by default, the rate
   variance of its cell (so the components cover the speeds between nodes);
-- the onset: latent (:mod:`phasefilter.inference.mixture_onsets`, the grid's change point: a
+- the onset: latent (:mod:`phasefilter.inference.mixture.onsets`, the grid's change point: a
   waiting component per task hands a slot to each onset the clock passes), or fixed delays
   ``t_0`` (``onsets``, s): the phase starts at ``z = -alpha t_0 / D_nom`` and the bases hold
   the start pose while it is negative;
@@ -16,7 +16,7 @@ w_H]`` (:mod:`phasefilter.inference.kalman`), seeded at
 
 Each sample updates every component (the Kalman bank's compiled step, iterated where its
 linearisation fails and the component carries weight,
-:mod:`phasefilter.inference.iterated`), and a component's log weight gains its predictive
+:mod:`phasefilter.inference.kalman.iterated`), and a component's log weight gains its predictive
 log-likelihood: the weights are the posterior over the hypotheses, a task's evidence the sum
 of its components' (a bank of multiple-model filters, as Stone Soup's Gaussian-mixture
 trackers). With correlated residuals (the models' ``noise_time``) a component's timing
@@ -45,13 +45,19 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._kernels import structured_update, warm_up
-from phasefilter._linalg import mixture_robot_mean
-from phasefilter._timing_kernels import MAP_ORDER, timing_robot_mean, warm_up_timing
-from phasefilter._validation import check_bool, check_choice, check_int, check_scalar
-from phasefilter.inference.alpha_grid import DEFAULT_REACH, DEFAULT_WIDEN, alpha_grids
-from phasefilter.inference.iterated import iterated_update, observation_rows
-from phasefilter.inference.kalman import (
+from phasefilter._core.kernels import structured_update, warm_up
+from phasefilter._core.linalg import mixture_robot_mean
+from phasefilter._core.quadrature import (
+    condition_on_nodes,
+    gauss_hermite_points,
+    gauss_hermite_weights,
+)
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_bool, check_choice, check_int, check_scalar
+from phasefilter.inference.grid.onsets import DEFAULT_ALIGNED, DEFAULT_MEAN, OnsetPrior
+from phasefilter.inference.grid.posterior import DEFAULT_REACH, DEFAULT_WIDEN, alpha_grids
+from phasefilter.inference.grid.slots import coarse_nodes
+from phasefilter.inference.kalman.bank import (
     DEFAULT_ONSET_STD,
     N_PHASE_STATES,
     RATE_VARIANCE_CAP,
@@ -59,7 +65,8 @@ from phasefilter.inference.kalman import (
     log_rate_prior,
     time_update,
 )
-from phasefilter.inference.mixture_onsets import (
+from phasefilter.inference.kalman.iterated import iterated_update, observation_rows
+from phasefilter.inference.mixture.onsets import (
     DEFAULT_STEP,
     SLOT_NODES,
     implied_onsets,
@@ -68,26 +75,19 @@ from phasefilter.inference.mixture_onsets import (
     spawn,
     waiting_components,
 )
-from phasefilter.inference.mixture_state import MixtureState
-from phasefilter.inference.onsets import DEFAULT_ALIGNED, DEFAULT_MEAN, OnsetPrior
+from phasefilter.inference.mixture.state import MixtureState
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gate_threshold, screen
-from phasefilter.inference.slot_refinement import coarse_nodes
-from phasefilter.model.correlation import temper_timing, timing_weight
-from phasefilter.model.phase_map import (
-    PhaseMap,
-    condition_on_nodes,
-    gauss_hermite_points,
-    gauss_hermite_weights,
-    gaussian_components,
-    log_normalize,
-    unchecked_map,
+from phasefilter.inference.timing_forecast import MAP_ORDER, timing_robot_mean, warm_up_timing
+from phasefilter.model.correlation import (
+    DEFAULT_TEMPER_TASKS,
+    task_evidence_time,
+    temper_timing,
+    timing_weight,
 )
+from phasefilter.model.phase_map import PhaseMap, gaussian_components, log_normalize, unchecked_map
 from phasefilter.model.posterior import WeightPosterior
-from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_evidence_time
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 MOTIONS = ("both", "constant", "drift")
 DEFAULT_N_ALPHA = 9
@@ -129,7 +129,7 @@ class MixtureBank:
 
     Parameters
     ----------
-    models : tuple of InteractionProMP, sharing one basis
+    models : tuple of InteractionModel, sharing one basis
     n_alpha : int
         Speed hypotheses per task (alpha grid nodes).
     widen : float
@@ -146,7 +146,7 @@ class MixtureBank:
         Fixed onset delays after the stream's first sample (s), each equally likely a
         priori, instead of the latent onset. None (default): the latent onset.
     onset_step, onset_mean, aligned : float
-        The latent onset's prior (:class:`phasefilter.inference.onsets.OnsetPrior`): lattice
+        The latent onset's prior (:class:`phasefilter.inference.grid.onsets.OnsetPrior`): lattice
         step (s; 0: the clock starts at the onset), mean delay of a late onset (s) and the
         probability of the onset at ``t = 0``. Not with ``onsets``.
     slot_nodes : int
@@ -174,8 +174,8 @@ class MixtureBank:
     temper_tasks : bool
         Raise each task's evidence to the stream's evidence power, for residuals
         correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`), with
-        the library's held-out ``task_time`` (:mod:`phasefilter.model.task_time`; 0: no
-        effect). Default :data:`~phasefilter.model.task_time.DEFAULT_TEMPER_TASKS`.
+        the library's held-out ``task_time`` (:mod:`phasefilter.training.task_time`; 0: no
+        effect). Default :data:`~phasefilter.model.correlation.DEFAULT_TEMPER_TASKS`.
     """
 
     name: ClassVar[str] = "mixture"
@@ -203,7 +203,7 @@ class MixtureBank:
 
     def __init__(
         self,
-        models: tuple[InteractionProMP, ...],
+        models: tuple[InteractionModel, ...],
         n_alpha: int = DEFAULT_N_ALPHA,
         widen: float = DEFAULT_WIDEN,
         onsets: tuple[float, ...] | None = None,
@@ -457,7 +457,7 @@ class MixtureBank:
 
         ``robot``: the means of the robot weights, not the human ones, and no covariances
         (None), for a robot mean (conditioned on the nodes directly:
-        :meth:`InteractionProMP.robot_given_human_and_cross`).
+        :meth:`InteractionModel.robot_given_human_and_cross`).
 
         ``average``: each member's ``PREDICTION_ORDER``-squared Gauss-Hermite timing nodes
         with its weights conditioned on each (all members at once; a lone member keeps the

@@ -20,18 +20,20 @@ untempered -> at the chosen time):
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter.model.correlation import SCORE_FRACTIONS, TIME_GRID, evidence_power
+from phasefilter._core.types import FloatArray
+from phasefilter.model.correlation import (
+    SCORE_FRACTIONS,
+    TIME_GRID,
+    evidence_power,
+)
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.phase_map import log_normalize
-from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 #: Demonstrations of each task held out in turn (evenly spaced when there are more).
 MAX_FOLDS = 5
@@ -43,37 +45,13 @@ N_ALPHA = 12
 #: Fractions of each held-out demonstration recognised: the start too, where a wrong task
 #: is most often sure of itself (the toy tasks: 0 untempered without the 10 %).
 FRACTIONS = (0.1, *SCORE_FRACTIONS)
-#: Whether the estimators and batch recognition temper the task evidence by default. On the
-#: held-out recognition every library tried scored better tempered (the module docstring);
-#: where the untempered answers are right and sure, ``task_time`` is 0 and nothing changes.
-DEFAULT_TEMPER_TASKS = True
-#: ``info`` key of the chosen time in every model of a fitted library (s).
-INFO_KEY = "task_time"
-
-
-def task_time_of(models: Sequence[InteractionProMP]) -> float:
-    """The task evidence's correlation time of a set of task models (s; 0: untempered).
-
-    The smallest of the models' ``info["task_time"]``: a model fitted on its own, or one
-    swapped in from elsewhere, has none and keeps every task's evidence untempered.
-    """
-    return float(min((float(m.info.get(INFO_KEY, 0.0)) for m in models), default=0.0))
-
-
-def task_evidence_time(models: Sequence[InteractionProMP], temper_tasks: bool) -> float:
-    """The correlation time (s) the estimators temper the task evidence with.
-
-    :func:`task_time_of`, or 0 with ``temper_tasks=False``, whose evidence power is exactly 1:
-    one mechanism, no branch. ``temper_tasks`` is checked by the caller.
-    """
-    return task_time_of(models) if temper_tasks else 0.0
 
 
 def _marginal_scores(
-    models: Sequence[InteractionProMP], grids: Sequence[Any], t: FloatArray, y: FloatArray
+    models: Sequence[InteractionModel], grids: Sequence[Any], t: FloatArray, y: FloatArray
 ) -> FloatArray:
     """Each model's ``log sum_alpha p(y | alpha) p(alpha)`` on its grid, shape (n_tasks,)."""
-    from phasefilter.inference.alpha_grid import grid_log_likelihood
+    from phasefilter.inference.grid.posterior import grid_log_likelihood
 
     out = np.empty(len(models))
     for k, (model, grid) in enumerate(zip(models, grids, strict=True)):
@@ -85,9 +63,10 @@ def _marginal_scores(
 
 def heldout_task_time(
     by_task: Mapping[str, Sequence[Demonstration]],
-    models: Mapping[str, InteractionProMP],
+    models: Mapping[str, InteractionModel],
     log_prior: FloatArray,
     fit_kwargs: Mapping[str, Any],
+    fit: Callable[..., InteractionModel],
     times: FloatArray = TIME_GRID,
 ) -> tuple[float, FloatArray, int]:
     """The correlation time whose tempered task probabilities score held-out demos best.
@@ -96,7 +75,7 @@ def heldout_task_time(
     ----------
     by_task : mapping of task name to demonstrations
         What the models were fitted on (trimmed to the onset where the library was).
-    models : mapping of task name to InteractionProMP
+    models : mapping of task name to InteractionModel
         The fitted models, in the library's order.
     log_prior : array, shape (n_tasks,)
     fit_kwargs : mapping
@@ -113,10 +92,10 @@ def heldout_task_time(
         Summed log probability of the true task over the checks.
     n_checks : int
     """
-    from phasefilter.inference.alpha_grid import DEFAULT_REACH, DEFAULT_SPACING, DEFAULT_WIDEN
-    from phasefilter.inference.alpha_nodes import alpha_grids
+    from phasefilter.inference.grid.nodes import alpha_grids
+    from phasefilter.inference.grid.posterior import DEFAULT_REACH, DEFAULT_SPACING, DEFAULT_WIDEN
 
-    def grids_of(ms: Sequence[InteractionProMP]) -> list[Any]:
+    def grids_of(ms: Sequence[InteractionModel]) -> list[Any]:
         return list(alpha_grids(tuple(ms), N_ALPHA, DEFAULT_WIDEN, DEFAULT_REACH, DEFAULT_SPACING))
 
     names = list(models)
@@ -134,7 +113,7 @@ def heldout_task_time(
             refit["obs_noise"] = model.info["sensor_std"]
         folds = np.unique(np.linspace(0, len(demos) - 1, min(MAX_FOLDS, len(demos))).round())
         for m in folds.astype(int):
-            held = InteractionProMP.fit(demos[:m] + demos[m + 1 :], **refit)
+            held = fit(demos[:m] + demos[m + 1 :], **refit)
             fold = full[:k] + [held] + full[k + 1 :]
             grids = full_grids[:k] + grids_of([held]) + full_grids[k + 1 :]
             demo = demos[m]

@@ -37,14 +37,11 @@ demos" 0.700 -> 0.800 phase coverage, but constant speed 0.933 -> 0.867 (30 tria
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter import _kernels
-from phasefilter._kernels import structured_update
+from phasefilter._core import kernels as _kernels
+from phasefilter._core.kernels import structured_update
+from phasefilter._core.types import FloatArray, IntArray
 from phasefilter.model.basis import GaussianBasis
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.intp]
 
 #: Iterate where the summed squared linearisation error exceeds this many noise variances per
 #: observed component. On NuiSI protocol 2 (skeleton noise of centimetres) the Kalman filter
@@ -150,7 +147,7 @@ def linearisation_errors(
 ) -> FloatArray:
     """``sum_d e_d^2 / noise_d`` of :func:`linearisation_error`, shape (n_filters,).
 
-    One compiled pass per filter (:func:`phasefilter._kernels.linearisation_errors`: the
+    One compiled pass per filter (:func:`phasefilter._core.kernels.linearisation_errors`: the
     check runs on every update, and its numpy form's calls cost more than the sums); the
     numpy form without numba. ``offsets``: the observed DoFs' weight blocks, ``noise``
     (n_filters, m) their variances; the rest as :func:`linearisation_error`.

@@ -2,7 +2,7 @@
 
 By the chain rule a hypothesis' log-likelihood of a stream is the sum of each sample's
 predictive log-likelihood given the earlier ones. The recursive grid
-(:class:`phasefilter.inference.grid.GridBank`) adds them as samples arrive; the batch alpha
+(:class:`phasefilter.inference.grid.bank.GridBank`) adds them as samples arrive; the batch alpha
 posterior needs them one by one only when the timing evidence is tempered sample by sample
 (:mod:`phasefilter.model.correlation`), and the choice of the correlation time streams
 held-out demonstrations through many grids at once (:func:`stream_increments`).
@@ -16,13 +16,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._kernels import structured_update
+from phasefilter._core.kernels import structured_update
+from phasefilter._core.types import FloatArray
 from phasefilter.model.correlation import timing_weights
 
 if TYPE_CHECKING:
-    from phasefilter.model.promp import InteractionProMP
-
-FloatArray = NDArray[np.float64]
+    from phasefilter.model.promp import InteractionModel
 
 
 def grid_step(
@@ -124,7 +123,7 @@ def stream_increments(
 
 
 def grid_increments(
-    models: Sequence[InteractionProMP],
+    models: Sequence[InteractionModel],
     t: FloatArray,
     y: FloatArray,
     alphas: Sequence[FloatArray],
@@ -137,7 +136,7 @@ def grid_increments(
 
     Parameters
     ----------
-    models : sequence of InteractionProMP, sharing one basis
+    models : sequence of InteractionModel, sharing one basis
     t : array, shape (n_obs,)
     y : array, shape (n_obs, n_human), NaN = not observed
     alphas : sequence of array, shape (n_alpha_k,), one grid per model
@@ -167,7 +166,7 @@ def grid_increments(
 
 
 def grid_timing_log_likelihood(
-    models: Sequence[InteractionProMP],
+    models: Sequence[InteractionModel],
     t: FloatArray,
     y: FloatArray,
     alphas: Sequence[FloatArray],

@@ -2,9 +2,9 @@
 
 Module-level functions, so that numba's on-disk cache holds them and the calls between them
 (a closure's jitted helpers are compiled again in every process): the normalised bases of
-:func:`phasefilter._kernels.normalised_gaussians` (and with their phase derivative, for the
+:func:`phasefilter._core.kernels.normalised_gaussians` (and with their phase derivative, for the
 Gaussian filters' updates), and the robot mean over Gaussian timings
-of :func:`phasefilter._timing_kernels.timing_robot_mean` share one basis row.
+of :func:`phasefilter.inference.timing_forecast.timing_robot_mean` share one basis row.
 """
 
 import numba
@@ -58,7 +58,7 @@ def basis_row(z, centres, step, width, shrink, root, out):
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def normalised_gaussians(z, centres, step, width, out):
-    """See :func:`phasefilter._kernels.normalised_gaussians`; ``out`` (n, N) is filled."""
+    """See :func:`phasefilter._core.kernels.normalised_gaussians`; ``out`` (n, N) is filled."""
     shrink, root = row_ratios(step, width)
     for i in range(z.shape[0]):
         row = out[i]
@@ -111,7 +111,7 @@ def timing_robot_mean(
     rcond,
     out,
 ):
-    """See :func:`phasefilter._timing_kernels.timing_robot_mean`."""
+    """See :func:`phasefilter.inference.timing_forecast.timing_robot_mean`."""
     C, n_w = mean_r.shape
     N = centres.shape[0]
     R = n_w // N
@@ -183,7 +183,7 @@ def timing_robot_mean(
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def linearisation_errors(prior_z, mean, offsets, psi0, slope0, noise, centres, step, width, clamp):
-    """See :func:`phasefilter.inference.iterated.linearisation_errors`: array (n,).
+    """See :func:`phasefilter.inference.kalman.iterated.linearisation_errors`: array (n,).
 
     Per filter ``sum_d e_d^2 / noise_d`` with ``e_d = (psi(z+) - psi0)^T w+_d - slope0_d
     (z+ - z-)``; ``w+_d`` is read in place from ``mean`` at ``offsets[d]``.

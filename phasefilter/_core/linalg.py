@@ -11,7 +11,8 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from phasefilter._core.types import FloatArray
+
 LOG_2PI = float(np.log(2.0 * np.pi))
 
 

@@ -1,7 +1,7 @@
 """The onset as a latent variable of the mixture: a waiting component that spawns slots.
 
-The mixture's version of the grid's change point (:mod:`phasefilter.inference.onsets`, whose
-:class:`~phasefilter.inference.onsets.OnsetPrior` it shares). Per task one *waiting*
+The mixture's version of the grid's change point (:mod:`phasefilter.inference.grid.onsets`, whose
+:class:`~phasefilter.inference.grid.onsets.OnsetPrior` it shares). Per task one *waiting*
 component holds the person at rest: its phase is 0 with no spread and does not move, its
 log rate keeps the task's prior (the rest says nothing about the speed of a movement that
 has not begun), and its human weights learn the start pose from the samples. It carries
@@ -21,20 +21,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter.inference.alpha_nodes import AlphaGrid
-from phasefilter.inference.onsets import OnsetPrior
-from phasefilter.inference.slot_refinement import coarse_log_prior
-
-if TYPE_CHECKING:
-    from phasefilter.inference.mixture_state import MixtureState
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.intp]
+from phasefilter._core.types import FloatArray, IntArray
+from phasefilter.inference.grid.nodes import AlphaGrid
+from phasefilter.inference.grid.onsets import OnsetPrior
+from phasefilter.inference.grid.slots import coarse_log_prior
+from phasefilter.inference.mixture.state import MixtureState, Spawned
 
 #: Onset lattice step of the mixture (s). Coarser than the grid's 0.1 s: a component's phase
 #: is a Gaussian the samples move, so it need not sit on the true onset to follow it.
@@ -73,34 +68,6 @@ class Seeds:
     log_rate_var: FloatArray
     rate_noise: FloatArray
     log_prior: FloatArray
-
-
-@dataclass(frozen=True, slots=True)
-class Spawned:
-    """The components :func:`spawn` adds, and the waiting components' weight loss.
-
-    Attributes
-    ----------
-    mean, cov, log_weight, timing_weight, task, rate_noise, onset
-        The new components' rows (``timing_weight`` None when the mixture has none).
-    source : array of int
-        The waiting row each new component copies its weights from.
-    stay : float
-        Log mass each waiting component keeps: ``n_passed log(1 - h)``.
-    next_onset : float
-        The next lattice point not yet passed.
-    """
-
-    mean: FloatArray
-    cov: FloatArray
-    log_weight: FloatArray
-    timing_weight: FloatArray | None
-    task: IntArray
-    rate_noise: FloatArray
-    onset: FloatArray
-    source: IntArray
-    stay: float
-    next_onset: float
 
 
 def seed_components(

@@ -10,9 +10,8 @@ import numbers
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from phasefilter._core.types import FloatArray
 
 
 def _describe(x: Any) -> str:

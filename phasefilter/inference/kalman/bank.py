@@ -14,7 +14,7 @@ keep their prior conditional given ``w_H`` and are recovered exactly on demand.
 - Update: ``y_d = psi(z)^T w_d + v_d`` for each observed human DoF d, linearised at the
   predicted mean with the analytic basis derivative (SPEC section 2); iterated
   (Gauss-Newton) where that linearisation fails at the updated mean
-  (:mod:`phasefilter.inference.iterated`). With ``temper=True``
+  (:mod:`phasefilter.inference.kalman.iterated`). With ``temper=True``
   and correlated residuals (the model's ``noise_time``) each update's evidence about
   ``(z, r)`` is tempered by the sample's timing weight, the weights keeping their exact
   conditional (:func:`phasefilter.model.correlation.temper_timing`); the likelihood is the
@@ -42,26 +42,26 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter import _repr
-from phasefilter._kernels import structured_rows, structured_update, warm_up
-from phasefilter._linalg import mixture_robot_mean
-from phasefilter._timing_kernels import MAP_ORDER, timing_robot_mean, warm_up_timing
-from phasefilter._validation import check_bool, check_choice, check_scalar
-from phasefilter.inference.iterated import iterated_update, observation_rows  # noqa: F401
+from phasefilter._core import reprs as _repr
+from phasefilter._core.kernels import structured_rows, structured_update, warm_up
+from phasefilter._core.linalg import mixture_robot_mean
+from phasefilter._core.types import FloatArray
+from phasefilter._core.validation import check_bool, check_choice, check_scalar
+from phasefilter.inference.kalman.iterated import iterated_update, observation_rows  # noqa: F401
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
+from phasefilter.inference.timing_forecast import MAP_ORDER, timing_robot_mean, warm_up_timing
 from phasefilter.model.basis import GaussianBasis
 from phasefilter.model.correlation import (
+    DEFAULT_TEMPER_TASKS,
     EvidenceCount,
+    task_evidence_time,
     temper_timing,
     timing_weight,
 )
 from phasefilter.model.phase_map import PhaseMap, gaussian_components
 from phasefilter.model.posterior import WeightPosterior
-from phasefilter.model.promp import InteractionProMP
-from phasefilter.model.task_time import DEFAULT_TEMPER_TASKS, task_evidence_time
-
-FloatArray = NDArray[np.float64]
+from phasefilter.model.promp import InteractionModel
 
 DEFAULT_ONSET_STD = 0.02
 #: The log rate's variance never exceeds this many times its prior's (twice the prior std):
@@ -114,7 +114,7 @@ class KalmanBankState:
         return _repr.state(self, "n_tasks")
 
 
-def default_rate_noise(model: InteractionProMP) -> float:
+def default_rate_noise(model: InteractionModel) -> float:
     """``q = (2 cv)^2 / D_nom`` with ``cv = alpha_std / alpha_mean`` (1/s).
 
     Over one nominal movement the log rate can wander by about twice the relative spread of
@@ -130,7 +130,7 @@ def default_rate_noise(model: InteractionProMP) -> float:
     return (2.0 * cv) ** 2 / model.duration
 
 
-def _rate_noise(model: InteractionProMP, rate_noise: float | str | None) -> float:
+def _rate_noise(model: InteractionModel, rate_noise: float | str | None) -> float:
     """The ``q`` of one task: given, learnt from aligned demonstrations, or the default."""
     if rate_noise is None:
         return default_rate_noise(model)
@@ -242,7 +242,7 @@ def observation_model(
     """Predicted observation ``h`` (n_tasks, m) and its dense Jacobian ``H`` (n_tasks, m, n).
 
     ``H`` has ``dh/dz`` in column 0, zero for the rate and ``psi(z)`` in block d: the rows
-    :func:`observation_rows` describe, as :func:`phasefilter._kernels.structured_rows`.
+    :func:`observation_rows` describe, as :func:`phasefilter._core.kernels.structured_rows`.
     """
     dofs = np.flatnonzero(observed)
     h, lead, psi = observation_rows(basis, mean, dofs)
@@ -258,7 +258,7 @@ class KalmanBank:
 
     Parameters
     ----------
-    models : tuple of InteractionProMP, sharing one basis
+    models : tuple of InteractionModel, sharing one basis
     onset_std : float
         Prior standard deviation of the phase at t = 0 (unknown onset).
     rate_noise : float or "learnt", optional
@@ -277,8 +277,8 @@ class KalmanBank:
     temper_tasks : bool
         Raise each task's evidence to the stream's evidence power, for residuals
         correlated in time (:class:`phasefilter.model.correlation.EvidenceCount`), with
-        the library's held-out ``task_time`` (:mod:`phasefilter.model.task_time`; 0: no
-        effect). Default :data:`~phasefilter.model.task_time.DEFAULT_TEMPER_TASKS`.
+        the library's held-out ``task_time`` (:mod:`phasefilter.training.task_time`; 0: no
+        effect). Default :data:`~phasefilter.model.correlation.DEFAULT_TEMPER_TASKS`.
 
     The log rate's variance never grows past :data:`RATE_VARIANCE_CAP` times its prior's: a
     long gap in the stream (an hour without samples) leaves the speed uncertain, not absurd.
@@ -303,7 +303,7 @@ class KalmanBank:
 
     def __init__(
         self,
-        models: tuple[InteractionProMP, ...],
+        models: tuple[InteractionModel, ...],
         onset_std: float = DEFAULT_ONSET_STD,
         rate_noise: float | str | None = None,
         rate_std: float | None = None,

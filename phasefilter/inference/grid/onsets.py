@@ -31,12 +31,9 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-from phasefilter._validation import check_scalar
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.intp]
+from phasefilter._core.types import FloatArray, IntArray
+from phasefilter._core.validation import check_scalar
 
 #: Onset lattice step (s). At 0.05 s the grid ran about twice as long per sample on a stream
 #: that starts at rest, for an onset error that the tests' two-sample target already meets
@@ -227,7 +224,7 @@ def spawn_rows(
     rates, log_prior : arrays, shape (n_tasks, n_alpha)
     nodes : array of int, shape (n_nodes,), optional
         The alpha nodes a new slot holds (default: all); see
-        :mod:`phasefilter.inference.slot_refinement`.
+        :mod:`phasefilter.inference.grid.slots`.
     nodes_log_prior : array, shape (n_tasks, n_nodes), optional
         Their prior log masses (each node's share of the grid; required with ``nodes``).
     first_slot : int, optional

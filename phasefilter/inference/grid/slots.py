@@ -1,6 +1,6 @@
 """Late onset slots start coarse, and are made the full grid, exactly, when the data turn to them.
 
-With a latent onset (:mod:`phasefilter.inference.onsets`) a stream at rest keeps up to
+With a latent onset (:mod:`phasefilter.inference.grid.onsets`) a stream at rest keeps up to
 ``MAX_SLOTS`` onset slots per task. With every alpha node in each, a sample at rest cost
 about eight times the onset-free grid's (6.5 ms against 0.8 ms for 3 tasks x 35 nodes). Yet
 while the person rests, the samples say next to nothing about the speed of a movement that
@@ -27,11 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter.inference.increments import grid_step
+from phasefilter._core.types import FloatArray, IntArray
+from phasefilter.inference.grid.increments import grid_step
 from phasefilter.model.correlation import timing_weight
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.intp]
 
 #: Alpha nodes of a late slot until it is refined. 12 were tried: the calibration's late-onset
 #: and streaming coverage is then that of full slots (0.922 / 0.611 against 0.900 / 0.589),
@@ -90,7 +88,7 @@ class Seed:
     Attributes
     ----------
     slot : int
-        The slot's id (:attr:`phasefilter.inference.onsets.GridHypotheses.slot`).
+        The slot's id (:attr:`phasefilter.inference.grid.onsets.GridHypotheses.slot`).
     task : int
     onset : float
         The slot's onset (s on the stream's clock).

@@ -29,9 +29,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._linalg import LOG_2PI, batched_kalman_update
-
-FloatArray = NDArray[np.float64]
+from phasefilter._core.linalg import LOG_2PI, batched_kalman_update
+from phasefilter._core.types import FloatArray
 
 
 def structured_rows(
@@ -104,10 +103,10 @@ def reference_basis(z: FloatArray, centres: FloatArray, width: float) -> FloatAr
 
 @functools.cache
 def _compiled_basis() -> Any:
-    """The numba form of :func:`normalised_gaussians` (:mod:`phasefilter._basis_jit`), or None."""
+    """The numba form of :func:`normalised_gaussians` (module ``basis_jit``), or None."""
     if _numba() is None:
         return None
-    from phasefilter import _basis_jit
+    from phasefilter._core import basis_jit as _basis_jit
 
     return _basis_jit.normalised_gaussians
 
@@ -168,10 +167,10 @@ def gaussians_and_derivative(
 
 @functools.cache
 def _compiled_derivative() -> Any:
-    """The numba form of :func:`gaussians_and_derivative` (:mod:`phasefilter._basis_jit`)."""
+    """The numba form of :func:`gaussians_and_derivative` (:mod:`phasefilter._core.basis_jit`)."""
     if _numba() is None:
         return None
-    from phasefilter import _basis_jit
+    from phasefilter._core import basis_jit as _basis_jit
 
     return _basis_jit.gaussians_and_derivative
 
@@ -188,7 +187,7 @@ def linearisation_errors(
     width: float,
     clamp: bool,
 ) -> FloatArray | None:
-    """The compiled form of :func:`phasefilter.inference.iterated.linearisation_errors`.
+    """The compiled form of :func:`phasefilter.inference.kalman.iterated.linearisation_errors`.
 
     Shapes: ``prior_z`` (n,), ``mean`` (n, n_state), ``offsets`` (m,), ``psi0`` (n, N),
     ``slope0`` and ``noise`` (n, m); returns (n,), or None without numba (the caller's
@@ -196,7 +195,7 @@ def linearisation_errors(
     """
     if _numba() is None:
         return None
-    from phasefilter import _basis_jit
+    from phasefilter._core import basis_jit as _basis_jit
 
     return _basis_jit.linearisation_errors(
         writable(prior_z),
@@ -438,7 +437,7 @@ def structured_update(
         Buffers for the result (must not alias ``mean`` / ``cov``).
     d2 : array, shape (B,), optional
         Filled with each Gaussian's squared innovation distance ``v^T S^-1 v`` (what the
-        outlier gate tests, :func:`phasefilter.inference.robust.innovation_distance`), which
+        outlier gate tests, :func:`innovation_distance`), which
         the update computes anyway.
     source : array of int, shape (B,), optional
         Row ``b`` of the result updates the input's Gaussian ``source[b]`` (default: row
@@ -448,13 +447,11 @@ def structured_update(
     Returns
     -------
     mean_new, cov_new, loglik
-        As :func:`phasefilter._linalg.batched_kalman_update`, equal to it to rounding.
+        As :func:`phasefilter._core.linalg.batched_kalman_update`, equal to it to rounding.
     """
     kernel = _compiled()
     if kernel is None:
         if d2 is not None:
-            from phasefilter.inference.robust import innovation_distance
-
             picked = cov if source is None else cov[source]
             d2[:] = innovation_distance(picked, lead, psi, offsets, residual, r_diag)
         return reference_update(mean, cov, lead, psi, offsets, residual, r_diag, out, source)
@@ -485,3 +482,37 @@ def structured_update(
     if not ok:  # let the reference raise its clear error
         return reference_update(mean, cov, lead, psi, offsets, residual, r_diag, None, source)
     return out[0], out[1], loglik
+
+
+def innovation_distance(
+    cov: FloatArray,
+    lead: FloatArray,
+    psi: FloatArray,
+    offsets: NDArray[np.intp],
+    residual: FloatArray,
+    r_diag: FloatArray,
+) -> FloatArray:
+    """``d^2 = v^T S^-1 v`` of each of B Gaussians, array shape (B,).
+
+    The observation rows have the structure of :func:`phasefilter._core.kernels.structured_update`
+    (``lead`` on the first ``L`` states, ``psi`` in the block at each row's offset); ``S`` is
+    built from products with the covariance blocks those rows touch, never the dense rows.
+
+    Parameters
+    ----------
+    cov : array, shape (B, n, n)
+    lead : array, shape (B, m, L)
+    psi : array, shape (B, N)
+    offsets : array of int, shape (m,)
+    residual : array, shape (B, m)
+    r_diag : array, shape (B, m)
+    """
+    B, m, L = lead.shape
+    N = psi.shape[1]
+    cols = offsets[:, None] + np.arange(N)[None, :]  # (m, N): each row's basis block
+    # U[:, :, s] = P h_s: the lead part plus the basis row in block s, shape (B, n, m)
+    U = cov[:, :, :L] @ np.swapaxes(lead, 1, 2) + np.einsum("bisn,bn->bis", cov[:, :, cols], psi)
+    S = np.einsum("brl,bls->brs", lead, U[:, :L, :])
+    S += np.einsum("bn,brns->brs", psi, U[:, cols, :])
+    S += r_diag[:, :, None] * np.eye(m)
+    return np.einsum("br,br->b", residual, np.linalg.solve(S, residual[:, :, None])[..., 0])
