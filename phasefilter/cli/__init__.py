@@ -96,7 +96,7 @@ EXAMPLES = {
 }
 
 
-def _command(sub: Any, name: str, func: Any, help: str) -> argparse.ArgumentParser:  # noqa: A002
+def _command(sub: Any, name: str, func: Any, help: str) -> argparse.ArgumentParser:
     """A subcommand with its help line, the example under its --help, and its function."""
     parser = sub.add_parser(name, help=help, epilog=EXAMPLES[name])
     parser.set_defaults(func=func)

@@ -29,7 +29,7 @@ def _log_to_stderr(command: str) -> None:
     logger.setLevel(logging.INFO)
 
 
-def _source(args: argparse.Namespace):  # noqa: ANN202  (a Source)
+def _source(args: argparse.Namespace):
     """``--input``: ``lsl:NAME_OR_TYPE``, or a session file replayed at its real rate."""
     from phasefilter.live import ArraySource, LslSource
 

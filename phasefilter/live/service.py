@@ -341,7 +341,7 @@ class Service:
         for sink in opened:
             try:
                 sink.close()
-            except Exception as exc:  # noqa: BLE001  (close the others first)
+            except Exception as exc:
                 log.error("closing %s failed: %s", type(sink).__name__, exc)
                 failure = failure or exc
         self.source.close()

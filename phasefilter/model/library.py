@@ -176,13 +176,13 @@ class TaskModels(Mapping[str, InteractionModel]):
         except KeyError:
             raise KeyError(f"Unknown task {name!r}; the library has {list(self._names)}") from None
 
-    def __iter__(self):  # noqa: D105
+    def __iter__(self):
         return iter(self._names)
 
-    def __len__(self) -> int:  # noqa: D105
+    def __len__(self) -> int:
         return len(self._names)
 
-    def __repr__(self) -> str:  # noqa: D105
+    def __repr__(self) -> str:
         return f"{type(self).__name__}({list(self._names)})"
 
     @property

@@ -5,7 +5,6 @@ Also: no module is longer than 700 lines.
 
 from __future__ import annotations
 
-import ast
 import re
 from pathlib import Path
 
@@ -53,7 +52,7 @@ def test_the_layout_tree_names_exactly_the_package_modules():
     listed = {p for p in tree_paths() if p.startswith("phasefilter/")}
     actual = package_paths()
     assert sorted(actual - listed) == [], "modules missing from the layout in docs/design.md"
-    assert sorted(listed - actual) == [], "the layout in docs/design.md names modules that do not exist"
+    assert sorted(listed - actual) == [], "docs/design.md names modules that do not exist"
 
 
 def test_every_other_entry_of_the_tree_exists():

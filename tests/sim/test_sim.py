@@ -3,11 +3,11 @@ import pytest
 
 pytest.importorskip("pybullet")
 
-import phasefilter as pf  # noqa: E402
-from phasefilter.sim.arm import ArmSimulator, UnreachableTargetError  # noqa: E402
-from phasefilter.sim.assembly import assembly_trial, make_assembly_dataset  # noqa: E402
-from phasefilter.sim.observe import MocapModel  # noqa: E402
-from phasefilter.sim.scenario import LoopConfig, run_phase_policy, run_wait_policy  # noqa: E402
+import phasefilter as pf
+from phasefilter.sim.arm import ArmSimulator, UnreachableTargetError
+from phasefilter.sim.assembly import assembly_trial, make_assembly_dataset
+from phasefilter.sim.observe import MocapModel
+from phasefilter.sim.scenario import LoopConfig, run_phase_policy, run_wait_policy
 
 
 @pytest.fixture(scope="module")

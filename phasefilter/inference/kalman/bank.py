@@ -47,7 +47,7 @@ from phasefilter._core.kernels import structured_rows, structured_update, warm_u
 from phasefilter._core.linalg import mixture_robot_mean
 from phasefilter._core.types import FloatArray
 from phasefilter._core.validation import check_bool, check_choice, check_scalar
-from phasefilter.inference.kalman.iterated import iterated_update, observation_rows  # noqa: F401
+from phasefilter.inference.kalman.iterated import iterated_update, observation_rows
 from phasefilter.inference.protocol import register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
 from phasefilter.inference.timing_forecast import MAP_ORDER, timing_robot_mean, warm_up_timing
