@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 # Figures go to files, not windows, in every target but the notebooks.
 AGG    := MPLBACKEND=Agg
 
-.PHONY: demo live test test-fast lint bench clean notebooks notebooks-build
+.PHONY: demo live test test-fast lint bench clean notebooks notebooks-build docs experiments
 
 # (Re)create the virtual environment when it is missing or pyproject.toml changed.
 $(STAMP): pyproject.toml
@@ -67,3 +67,19 @@ notebooks-build: $(STAMP)
 
 clean:
 	rm -rf $(VENV) demo-output live-output .pytest_cache
+
+# The manual: Sphinx, warnings as errors, the tutorials executed (installs the docs extra once).
+docs: $(STAMP)
+	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[docs]"
+	$(AGG) $(PY) -m sphinx -W --keep-going -b html -D nb_execution_mode=force docs docs/_build/html
+
+# Every experiment whose committed table the docs' results and performance pages include,
+# in the order of those pages (hours on 2 cores; the NuiSI ones skip without the data).
+EXPERIMENTS := calibration "calibration --defaults" latent_onset time_warp nuisi \
+	"nuisi --authors-only --noise-scale 4" "nuisi --authors-only --noise-time 0" nuisi_mixture \
+	task_confidence smoothing reaction_time fig4_screwdriver fig5_handover alpha_samples \
+	timing soak
+experiments: $(STAMP)
+	@for e in $(EXPERIMENTS); do echo "== python -m experiments.$$e"; \
+		$(AGG) $(PY) -m experiments.$$e --n-jobs 2 || exit 1; done
+	$(AGG) OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.timing

@@ -105,11 +105,51 @@ def parallel_map(fn: Callable[..., Any], items: Iterable[Any], n_jobs: int, desc
     return list(tqdm(results, total=len(items), desc=desc, unit="run"))
 
 
+def run_stamp() -> str:
+    """When, at which commit and on what machine this run was made (one markdown line)."""
+    import datetime
+    import platform
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+
+    def git(*args: str) -> str:
+        try:
+            return subprocess.run(
+                ["git", *args], cwd=root, capture_output=True, text=True, timeout=10, check=True
+            ).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    commit = git("rev-parse", "--short", "HEAD") or "unknown"
+    if git("status", "--porcelain", "--untracked-files=no"):
+        commit += " with local changes"
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        pages = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        memory = f", {pages / 2**30:.0f} GiB"
+    except (ValueError, OSError, AttributeError):
+        memory = ""
+    date = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    return (
+        f"Run: {date}, commit {commit}; {platform.system()} {platform.machine()}, "
+        f"{os.cpu_count()} cores ({cpu}){memory}, BLAS threads {blas_threads()}, "
+        f"Python {platform.python_version()}."
+    )
+
+
 def write_result(out: Path, name: str, title: str, body: str) -> Path:
-    """Write ``<out>/<name>.md`` (title, the command to redo it, the body) and return it."""
+    """Write ``<out>/<name>.md`` (title, the body, the run's stamp) and return it."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{name}.md"
-    path.write_text(f"# {title}\n\n{body}\n")
+    path.write_text(f"# {title}\n\n{body}\n\n{run_stamp()}\n")
     print(body)
     return path
 

@@ -36,7 +36,7 @@ TARGETS_MS = {  # the performance issue's targets (ms)
     "kalman update per task": 0.1,
     "update, 3 tasks": 1.0,  # the robust-filter issue's budget for the default update
     "robot command": 0.2,  # the robust-filter issue: the next command over the timing belief
-    "robot mean, issue 22": 2.0,  # the robust-filter issue: 150 steps over the timing belief
+    "robot mean, 150 steps": 2.0,  # 150 steps of the robot mean over the timing belief
     "robot mean": 0.05,
     "full predict": 0.3,
     "batch recognize m=50": 5.0,
@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> str:
                 row(
                     f"{method}: robot mean, 150 steps, {label} (robust-filter issue)",
                     mean_ms * 1e3,
-                    "robot mean, issue 22",
+                    "robot mean, 150 steps",
                 )
             full_ms = np.median(
                 time_call(lambda o=online, a=average: o.predict(t_query, average=a), 50)

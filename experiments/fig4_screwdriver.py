@@ -48,7 +48,7 @@ def fold(args: tuple) -> dict:
     for fraction in (0.25, 0.5):
         last = max(int(fraction * test.n_steps), 5)
         idx = np.sort(rng.choice(last, 5, replace=False))
-        posterior = pf.phase_posterior(model, test.t[idx], noisy[idx], n_alpha=25)
+        posterior = pf.alpha_posterior(model, test.t[idx], noisy[idx], n_alpha=25)
         alpha = posterior.map_alpha
         cond = model.condition(test.t[idx], noisy[idx], alpha)
         out[f"phase, 5 samples in {fraction:.0%}"] = (cond, model, alpha, idx)

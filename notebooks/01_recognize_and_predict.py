@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import phasefilter as pf
-from phasefilter.plotting import plot_bands, plot_phase_posterior
+from phasefilter.plotting import plot_alpha_posterior, plot_bands
 from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
 
 rng = np.random.default_rng(0)
@@ -44,7 +44,7 @@ print(f"alpha* = {rec.map_alpha[rec.task]:.3f}, true alpha = {true_alpha:.3f}")
 
 # %%
 post = rec.alpha_posterior()
-plot_phase_posterior(post.alphas, post.prob, true_alpha)
+plot_alpha_posterior(post.alphas, post.prob, true_alpha)
 dist = rec.predict(trial.t, average=True)  # averaged over the alpha posterior
 axes = plot_bands(dist, trial, part="robot", labels=[f"joint {j + 1}" for j in range(7)])
 plt.tight_layout()
@@ -63,7 +63,7 @@ fig, ax = plt.subplots(figsize=(6, 2.8))
 for fraction in (0.1, 0.25, 0.5):
     k = np.arange(0, int(fraction * trial.n_steps), 3)
     y_k = trial.human[k] + rng.normal(0.0, 0.005, (k.size, 3))
-    post_k = library.recognize(trial.t[k], y_k).phase_posterior("hold_screwdriver")
+    post_k = library.recognize(trial.t[k], y_k).alpha_posterior("hold_screwdriver")
     ax.plot(post_k.alphas, post_k.prob, "o-", ms=3, label=f"{fraction:.0%} seen")
 ax.axvline(true_alpha, color="k", ls="--", lw=1, label="true alpha")
 ax.set_xlabel("alpha (temporal scaling)")

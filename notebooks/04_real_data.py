@@ -15,7 +15,7 @@ import numpy as np
 
 import phasefilter as pf
 from phasefilter.io.nuisi import load_nuisi
-from phasefilter.plotting import plot_phase_posterior
+from phasefilter.plotting import plot_alpha_posterior
 
 # the repacked file: $NUISI_V2, or the layout beside this repository's checkout
 candidates = [os.environ.get("NUISI_V2", ""), "../../shared/data/nuisi_v2/nuisi_v2.npz"]
@@ -64,7 +64,7 @@ if DATA:
     axes[0].set_xlabel("time [s]")
     axes[0].set_ylabel("partner wrist [m]")
     axes[0].legend(fontsize=7)
-    plot_phase_posterior(post.alphas, post.prob, true_alpha, ax=axes[1])
+    plot_alpha_posterior(post.alphas, post.prob, true_alpha, ax=axes[1])
     plt.tight_layout()
     rest = test.t > test.t[seen[-1]]
     err = pred.mean[rest, 9:12] - test.robot[rest, 9:12]

@@ -3,7 +3,7 @@
 Run: ``python notebooks/build.py`` (``make notebooks-build``). Each ``notebooks/NN_*.py`` is
 read with jupytext, executed with nbclient in a fresh kernel (figures inline) and written
 beside it as ``NN_*.ipynb``, so they render on a code host. The ``.py`` file is the source:
-edit it and rebuild; ``tests/test_notebooks.py`` fails when a committed notebook no longer
+edit it and rebuild; ``tests/docs/test_notebooks.py`` fails when a committed notebook no longer
 matches its source.
 """
 

@@ -10,14 +10,15 @@ The sub-packages follow the architecture: :mod:`phasefilter.model` (what is lear
 below are the public API.
 """
 
+from phasefilter._core.deprecation import renamed_attributes
 from phasefilter.baselines.time_aligned import TimeAlignedProMP
 from phasefilter.inference.belief import Belief
 from phasefilter.inference.filter_result import FilterResult
 from phasefilter.inference.grid.posterior import (
     AlphaGrid,
     AlphaPosterior,
-    PhasePosterior,
     alpha_grid,
+    alpha_posterior,
     phase_posterior,
 )
 from phasefilter.inference.online import FilterHistory, OnlineFilter
@@ -34,6 +35,9 @@ from phasefilter.model.posterior import TrajectoryDistribution, WeightPosterior
 from phasefilter.training.models import InteractionProMP, TaskLibrary
 
 __version__ = "0.1.0"
+
+#: Old names served with a DeprecationWarning for one release.
+__getattr__ = renamed_attributes(__name__, {"PhasePosterior": ("AlphaPosterior", AlphaPosterior)})
 
 __all__ = [
     "Alignment",
@@ -62,6 +66,7 @@ __all__ = [
     "TrajectoryDistribution",
     "WeightPosterior",
     "alpha_grid",
+    "alpha_posterior",
     "detect_onset",
     "filter_session",
     "phase_posterior",

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from phasefilter._core.deprecation import renamed_function
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.posterior import TrajectoryDistribution
 
@@ -97,7 +98,7 @@ def plot_probabilities(probabilities: Mapping[str, float], ax: Any = None) -> An
     return ax
 
 
-def plot_phase_posterior(
+def plot_alpha_posterior(
     alphas: ArrayLike, prob: ArrayLike, true_alpha: float | None = None, ax: Any = None
 ) -> Any:
     """Stem plot of an alpha posterior on its grid, with the true alpha if known."""
@@ -231,3 +232,7 @@ def plot_smoothing(result: Any, filtered: Any = None, n_joints: int = 3) -> Any:
             ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+#: The former name of :func:`plot_alpha_posterior`, with a warning.
+plot_phase_posterior = renamed_function(plot_alpha_posterior, "plot_phase_posterior")

@@ -158,7 +158,7 @@ CASES = [
         TypeError,
         "array of numbers",
     ),
-    # ---- condition / predict / phase_posterior on one model
+    # ---- condition / predict / alpha_posterior on one model
     (
         "condition-other-P",
         lambda lib, d: _model(lib).condition(_obs(d)[0], _obs(d)[1][:, :2], 1.0),
@@ -235,20 +235,20 @@ CASES = [
         "posterior as a WeightPosterior",
     ),
     (
-        "phase_posterior-other-P",
-        lambda lib, d: pf.phase_posterior(_model(lib), _obs(d)[0], _obs(d)[1][:, :1]),
+        "alpha_posterior-other-P",
+        lambda lib, d: pf.alpha_posterior(_model(lib), _obs(d)[0], _obs(d)[1][:, :1]),
         ValueError,
         r"\(5, 3\), got \(5, 1\)",
     ),
     (
-        "phase_posterior-negative-t",
-        lambda lib, d: pf.phase_posterior(_model(lib), _obs(d)[0] - 5, _obs(d)[1]),
+        "alpha_posterior-negative-t",
+        lambda lib, d: pf.alpha_posterior(_model(lib), _obs(d)[0] - 5, _obs(d)[1]),
         ValueError,
         "t_obs >= 0",
     ),
     (
-        "phase_posterior-n_alpha-0",
-        lambda lib, d: pf.phase_posterior(_model(lib), *_obs(d), n_alpha=0),
+        "alpha_posterior-n_alpha-0",
+        lambda lib, d: pf.alpha_posterior(_model(lib), *_obs(d), n_alpha=0),
         ValueError,
         "n_alpha >= 1",
     ),
@@ -298,7 +298,7 @@ CASES = [
     ),
     (
         "recognition-unknown-phase",
-        lambda lib, d: lib.recognize(*_obs(d)).phase_posterior("nope"),
+        lambda lib, d: lib.recognize(*_obs(d)).alpha_posterior("nope"),
         ValueError,
         "Unknown task 'nope'",
     ),
@@ -386,7 +386,7 @@ CASES = [
     ),
     (
         "online-kalman-phase-posteriors",
-        lambda lib, d: pf.OnlineFilter(lib, method="kalman").phase_posteriors(),
+        lambda lib, d: pf.OnlineFilter(lib, method="kalman").alpha_posteriors(),
         ValueError,
         "alpha grid",
     ),

@@ -39,7 +39,7 @@ def test_public_objects_print_short(library, toy_data):
         model.predict(demo.t),
         library,
         rec,
-        rec.phase_posterior(),
+        rec.alpha_posterior(),
         pf.alpha_grid(model, 25),
         online,
         online.belief,

@@ -145,7 +145,7 @@ def compare_with_filter(
     )
 
 
-#: The streaming case (issue 23): speed warps up to this strength, every 3rd sample of a
+#: The streaming case: speed warps up to this strength, every 3rd sample of a
 #: 50 Hz trial, 10 % of frames dropped, and every second session's clock started 0.3-0.6 s
 #: before the onset.
 STREAM_WARP = 0.8

@@ -84,9 +84,14 @@ class FilterResult(TaskPosterior):
         return int(self.t.shape[0])
 
     @property
-    def log_evidence(self) -> FloatArray:
-        """Each task's total log evidence, array shape (n_tasks,)."""
-        return self.log_evidence_increments.sum(axis=0)
+    def log_evidence(self) -> dict[str, float]:
+        """Each task's log evidence ``log p(samples | task)``, by task name.
+
+        (The same type as on every other result; the per-step increments are
+        ``log_evidence_increments``.)
+        """
+        total = self.log_evidence_increments.sum(axis=0)
+        return {name: float(v) for name, v in zip(self.names, total, strict=True)}
 
     def __repr__(self) -> str:
         p = np.exp(self.log_probabilities[-1]) if self.n_samples else np.array([])

@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike
 
 from phasefilter._core import archive
 from phasefilter._core import reprs as _repr
+from phasefilter._core.deprecation import renamed_method
 from phasefilter._core.types import FloatArray
 from phasefilter._core.validation import (
     check_float_array,
@@ -327,8 +328,8 @@ class OnlineFilter:
             )
         return tuple(posterior(self._state, k) for k in range(len(self._models)))
 
-    #: The former name of :meth:`alpha_posteriors`.
-    phase_posteriors = alpha_posteriors
+    #: The former name of :meth:`alpha_posteriors`, with a warning.
+    phase_posteriors = renamed_method("alpha_posteriors", "phase_posteriors")
 
     def _task_index(self, task: str | None) -> int:
         return self._belief.index(task)

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from phasefilter._core.deprecation import renamed_method
 from phasefilter._core.types import FloatArray
 
 if TYPE_CHECKING:
@@ -60,12 +61,15 @@ class Estimator(Protocol):
         """The prior state at ``t = 0``."""
         ...
 
-    def predict(self, state: Any, t: float) -> Any:
-        """The state propagated to time ``t >= state.t`` without a sample."""
+    def propagate(self, state: Any, t: float) -> Any:
+        """The time update: the state propagated to time ``t >= state.t`` without a sample.
+
+        (``predict`` is kept for the forecast of a trajectory, on every result.)
+        """
         ...
 
     def update(self, state: Any, t: float, y: FloatArray) -> Any:
-        """Predict to ``t`` and take the sample ``y`` (shape (n_human,), NaN = occluded).
+        """Propagate to ``t`` and take the sample ``y`` (shape (n_human,), NaN = occluded).
 
         Returns a new state; the input ``state`` is never modified, so every state handed
         out (and every belief read off it) stays valid.
@@ -116,6 +120,14 @@ _REGISTRY: dict[str, Any] = {}
 
 #: The estimator of every entry point that takes a ``method`` (OnlineFilter, filter_session).
 DEFAULT_METHOD = "mixture"
+
+
+class DeprecatedPredict:
+    """Mixin: the estimators' old name of the time update, ``predict``, warns and propagates."""
+
+    #: ``predict(state, t)``: deprecated name of :meth:`Estimator.propagate` (``predict`` is
+    #: the forecast of a trajectory on every result).
+    predict = renamed_method("propagate", "predict")
 
 
 def register(cls: type) -> type:

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from phasefilter._core.deprecation import renamed_method
 from phasefilter._core.types import FloatArray
 from phasefilter._core.validation import check_magnitude
 from phasefilter.inference.belief import Belief
@@ -92,6 +93,14 @@ class Recognition(TaskPosterior):
         return int(self.t_obs.size)
 
     @property
+    def log_evidence(self) -> dict[str, float]:
+        """Each task's log evidence ``log p(samples | task)`` on its alpha grid, by task name."""
+        return {
+            name: float(post.log_evidence)
+            for name, post in zip(self.names, self.posteriors, strict=True)
+        }
+
+    @property
     def map_alpha(self) -> dict[str, float]:
         """Task name to the MAP grid value ``alpha*_k`` (the paper's plug-in)."""
         return {
@@ -102,8 +111,8 @@ class Recognition(TaskPosterior):
         """The grid's alpha posterior of ``task`` (default the most probable)."""
         return self.posteriors[self.index(task)]
 
-    #: The former name of :meth:`alpha_posterior` (it is a posterior over alpha).
-    phase_posterior = alpha_posterior
+    #: The former name of :meth:`alpha_posterior` (it is a posterior over alpha), with a warning.
+    phase_posterior = renamed_method("alpha_posterior", "phase_posterior")
 
     def _model(self, k: int) -> InteractionModel:
         return self.library[self.names[k]]
@@ -213,7 +222,7 @@ def filter_session(
         t = float(session.t[j])
         if linearised:
             steps_F[j], steps_Q[j] = linearised(state, t)
-        state = est.predict(state, t)
+        state = est.propagate(state, t)
         for when in ("predicted", "filtered"):
             if when == "filtered":
                 state = est.update(state, t, session.y[j])

@@ -315,7 +315,10 @@ class SessionRecorder:
     n_robot : int
         Robot DoFs recorded with each sample (0: none).
     fsync : bool
+        Force every row to disk as well (survives a power cut; slower).
 
+    Notes
+    -----
     Use as a context manager, or call :meth:`close`.
     """
 

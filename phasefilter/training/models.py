@@ -190,6 +190,8 @@ class TaskLibrary(TaskModels):
             that differs by task would favour the noisiest task whenever the observations
             are noisier than the demonstrations.
 
+        Notes
+        -----
         With two tasks or more, the correlation time of the task evidence is chosen on the
         demonstrations' held-out recognition and kept in every model's
         ``info["task_time"]`` (:mod:`phasefilter.training.task_time`; the estimators'

@@ -39,7 +39,7 @@ def test_near_singular_prior_from_three_demos(toy_data):
     mean, cov, _, _ = reference_condition(model, t, y, 1.0)
     np.testing.assert_allclose(post.mean, mean, atol=1e-6 * np.abs(mean).max())
     _assert_psd(post.cov)
-    phase = pf.phase_posterior(model, t, y)
+    phase = pf.alpha_posterior(model, t, y)
     assert np.isfinite(phase.log_prob).all() and phase.prob.sum() == pytest.approx(1.0)
 
 

@@ -53,7 +53,7 @@ def test_grid_equals_loop_over_reference(small_model, seed, n_obs, tau):
     model = replace(small_model, noise_time=tau)
     rng = np.random.default_rng(seed)
     t, y = random_observations(rng, model, n_obs, alpha=1.0, p_missing=0.25)
-    post = pf.phase_posterior(model, t, y, n_alpha=9)
+    post = pf.alpha_posterior(model, t, y, n_alpha=9)
     grid = pf.alpha_grid(model, 9)
     loglik, log_prob = loop_reference(model, t, y, grid, tau)
     np.testing.assert_allclose(post.log_likelihood, loglik, atol=1e-8, rtol=0)
@@ -141,7 +141,7 @@ def test_a_person_faster_than_every_demonstration_is_tracked(library):
             grid = pf.alpha_grid(model, 25, reach=reach, spacing=spacing)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                post = pf.phase_posterior(model, t[half], y[half], grid=grid)
+                post = pf.alpha_posterior(model, t[half], y[half], grid=grid)
             truth = model.duration / trial.duration
             # the phase at half the movement is alpha * t / D_nom: its error and std
             scale = 0.5 * trial.duration / model.duration
@@ -151,7 +151,7 @@ def test_a_person_faster_than_every_demonstration_is_tracked(library):
 
 def test_nothing_observed_gives_the_prior(small_model):
     y = np.full((4, small_model.n_human), np.nan)
-    post = pf.phase_posterior(small_model, np.linspace(0, 1, 4), y, n_alpha=11)
+    post = pf.alpha_posterior(small_model, np.linspace(0, 1, 4), y, n_alpha=11)
     np.testing.assert_allclose(post.log_prob, post.log_prior)
     assert post.log_evidence == pytest.approx(0.0) and post.n_observed == 0
 
@@ -171,7 +171,7 @@ def test_map_within_one_grid_step_of_true_alpha(library):
         z = true_alpha * t / model.duration
         y = model.basis(z) @ w[: 3 * model.n_basis].reshape(3, model.n_basis).T
         y += rng.normal(size=y.shape) * np.sqrt(model.noise_var[:3])
-        post = pf.phase_posterior(model, t, y, grid=grid)
+        post = pf.alpha_posterior(model, t, y, grid=grid)
         nearest = int(np.argmin(np.abs(grid.alphas - true_alpha)))
         hits += abs(post.map_index - nearest) <= 1
     print(f"MAP within one grid step: {hits}/{n_trials}")
@@ -180,13 +180,13 @@ def test_map_within_one_grid_step_of_true_alpha(library):
 
 def test_validation(small_model):
     with pytest.raises(TypeError, match="model as an InteractionProMP"):
-        pf.phase_posterior("model", [0.1], [[0.0, 0.0]])
+        pf.alpha_posterior("model", [0.1], [[0.0, 0.0]])
     with pytest.raises(ValueError, match="n_alpha >= 1"):
-        pf.phase_posterior(small_model, [0.1], [[0.0, 0.0]], n_alpha=0)
+        pf.alpha_posterior(small_model, [0.1], [[0.0, 0.0]], n_alpha=0)
     with pytest.raises(ValueError, match="widen >= 1"):
         pf.alpha_grid(small_model, 5, widen=0.5)
     with pytest.raises(ValueError, match=r"= \(1, 2\)"):
-        pf.phase_posterior(small_model, [0.1], [[0.0, 0.0, 0.0]])
+        pf.alpha_posterior(small_model, [0.1], [[0.0, 0.0, 0.0]])
 
 
 def test_lowrank_loglik_equals_scipy():

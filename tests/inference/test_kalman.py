@@ -33,7 +33,7 @@ def test_known_phase_equals_exact_conditioning(library):
         ours = online.weight_posterior(name)
         np.testing.assert_allclose(ours.mean, exact.mean, atol=1e-9, rtol=0)
         np.testing.assert_allclose(ours.cov, exact.cov, atol=1e-9, rtol=0)
-        batch = pf.phase_posterior(model, t, y, n_alpha=1)
+        batch = pf.alpha_posterior(model, t, y, n_alpha=1)
         k = library.index(name)
         assert online.state.loglik[k] == pytest.approx(batch.log_likelihood[0], abs=1e-8)
         tq = np.linspace(0, trial.duration, 30)
@@ -137,7 +137,7 @@ def test_predict_step_process_noise(library):
     mean = np.zeros((1, bank.init().mean.shape[1]))
     mean[0, 1] = np.log(0.5)
     state = KalmanBankState(mean, np.zeros((1,) + 2 * mean.shape[1:]), np.zeros(1))
-    out = bank.predict(state, 0.5)
+    out = bank.propagate(state, 0.5)
     assert out.mean[0, 0] == pytest.approx(0.25)
     assert out.mean[0, 1] == pytest.approx(np.log(0.5))  # the rate itself is a random walk
     e = 0.5
@@ -150,7 +150,7 @@ def test_predict_step_process_noise(library):
 def test_a_long_gap_leaves_the_rate_uncertain_not_absurd(library):
     """An hour without samples: the log rate's variance stops at 4 prior variances."""
     bank = KalmanBank((library["plate_handover"],))
-    state = bank.predict(bank.init(), 3600.0)
+    state = bank.propagate(bank.init(), 3600.0)
     prior_var = bank.init().cov[0, 1, 1]
     assert state.cov[0, 1, 1] == pytest.approx(4.0 * prior_var, rel=1e-12)
     assert np.all(np.linalg.eigvalsh(state.cov[0]) > -1e-9)

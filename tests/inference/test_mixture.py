@@ -148,7 +148,7 @@ def test_a_late_onset_takes_mass_from_the_waiting_component_and_none_is_lost(lib
     stays at phase 0 with its task's rate prior."""
     est = MixtureBank(tuple(library[n] for n in library.names))
     step = est.onset_prior.step
-    state = est.predict(est.init(), 2.5 * step)
+    state = est.propagate(est.init(), 2.5 * step)
     assert np.unique(state.onset[np.isfinite(state.onset)]).tolist() == pytest.approx(
         [0.0, step, 2 * step]
     )

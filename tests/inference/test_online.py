@@ -33,7 +33,7 @@ def test_recursive_grid_equals_batch_after_every_sample(library, rule, reach, ta
     # the batch functions take the clock at the onset: so does this grid
     online = pf.OnlineFilter(library, "grid", onset_step=0.0, **opts)
     session = pf.filter_session(library, pf.Session(t, y), "grid", onset_step=0.0, **opts)
-    n_points = {post.alphas.size for post in online.phase_posteriors()}
+    n_points = {post.alphas.size for post in online.alpha_posteriors()}
     assert n_points == ({25} if reach == 1.0 else n_points - {25}) and len(n_points) == 1
     tq = np.linspace(0.0, trial.duration, 40)
     for j in range(t.size):
@@ -42,7 +42,7 @@ def test_recursive_grid_equals_batch_after_every_sample(library, rule, reach, ta
         np.testing.assert_allclose(
             belief.log_probabilities, batch.log_probabilities, atol=1e-9, rtol=0
         )
-        for ours, ref in zip(online.phase_posteriors(), batch.posteriors, strict=True):
+        for ours, ref in zip(online.alpha_posteriors(), batch.posteriors, strict=True):
             np.testing.assert_allclose(ours.log_prob, ref.log_prob, atol=1e-9, rtol=0)
             assert ours.map_alpha == ref.map_alpha
         np.testing.assert_allclose(

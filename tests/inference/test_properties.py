@@ -64,7 +64,7 @@ def test_batch_recognition_ignores_observation_order(sets, obs, seed):
     b = library.recognize(t[order], y[order])
     np.testing.assert_allclose(a.log_probabilities, b.log_probabilities, atol=1e-8)
     np.testing.assert_allclose(
-        a.phase_posterior().log_prob, b.phase_posterior().log_prob, atol=1e-8
+        a.alpha_posterior().log_prob, b.alpha_posterior().log_prob, atol=1e-8
     )
 
 
@@ -85,8 +85,8 @@ def test_recursive_grid_filter_equals_batch_recognition(sets, obs):
     )
     for k, name in enumerate(library.names):
         np.testing.assert_allclose(
-            online.phase_posteriors()[k].log_prob,
-            batch.phase_posterior(name).log_prob,
+            online.alpha_posteriors()[k].log_prob,
+            batch.alpha_posterior(name).log_prob,
             atol=1e-7,
         )
 

@@ -90,10 +90,15 @@ def test_estimator_keeps_the_protocol(library, toy_data, method):
             scale = np.abs(post.cov).max()
             np.testing.assert_allclose(moments.cov, post.cov, rtol=0, atol=1e-10 * scale)
     # time passes without a sample: the evidence does not move; an all-NaN sample neither
-    later = est.predict(state, float(t[-1]) + 0.1)
+    later = est.propagate(state, float(t[-1]) + 0.1)
     np.testing.assert_array_equal(est.log_evidence(later), est.log_evidence(state))
     blind = est.update(state, float(t[-1]) + 0.1, np.full(library.n_human, np.nan))
     np.testing.assert_array_equal(est.log_evidence(blind), est.log_evidence(state))
+    # the old name of the time update warns and gives the same state
+    with pytest.warns(DeprecationWarning, match="propagate"):
+        old = est.predict(state, float(t[-1]) + 0.1)
+    np.testing.assert_array_equal(est.log_evidence(old), est.log_evidence(later))
+    np.testing.assert_array_equal(est.moments(old)[0], est.moments(later)[0])
 
 
 def _check_posterior(post, library, t_query):

@@ -224,7 +224,7 @@ def test_result_recognises_the_task_and_round_trips(library, tmp_path):
     assert dist.mean.shape == (session.n_samples, 10)
     assert result.weights.mean.shape == library["hold_screwdriver"].mean.shape
     path = result.save(tmp_path / "smoothed")
-    loaded = sm.load_result(path, library)
+    loaded = pf.SmoothResult.load(path, library)
     assert loaded.task == result.task
     np.testing.assert_allclose(loaded.phase(session.t)[0], z)
     np.testing.assert_allclose(loaded.predict(session.t).mean, dist.mean)
@@ -318,7 +318,7 @@ def test_cli_smooth_writes_result_and_figure(library, tmp_path, capsys):
     )
     assert code == 0
     assert (tmp_path / "smoothed.png").stat().st_size > 10_000
-    loaded = sm.load_result(tmp_path / "smoothed.npz", library)
+    loaded = pf.SmoothResult.load(tmp_path / "smoothed.npz", library)
     assert loaded.task == "plate_handover"
     assert "plate_handover" in capsys.readouterr().out
 
@@ -399,7 +399,7 @@ def test_unlikely_tasks_are_left_out_with_their_reason_and_survive_a_round_trip(
     assert all(result.log_evidence[n] == -np.inf for n in left_out)
     with pytest.raises(ValueError, match="no smoothed posterior: left out"):
         result.predict([0.0, 1.0], left_out[0])
-    back = sm.load_result(result.save(tmp_path / "r"), library)
+    back = pf.SmoothResult.load(result.save(tmp_path / "r"), library)
     assert back.failures == result.failures and set(back.tasks) == set(result.tasks)
     np.testing.assert_array_equal(back.log_probabilities, result.log_probabilities)
     everything = sm.smooth(library, session, tasks="all")

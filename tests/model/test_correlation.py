@@ -153,7 +153,7 @@ def test_held_out_demos_choose_a_correlation_time_that_makes_their_timing_honest
         idx = np.arange(0, trial.n_steps // 2, 2)
         truth = model.duration / trial.duration
         for tau in covered:
-            post = pf.phase_posterior(
+            post = pf.alpha_posterior(
                 replace(model, noise_time=tau), trial.t[idx], trial.human[idx]
             )
             covered[tau].append(abs(post.mean - truth) <= 2 * post.std)

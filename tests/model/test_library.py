@@ -31,7 +31,7 @@ def test_plugin_rule_scores_are_map_likelihoods(library, toy_data):
     t, y = first_fraction(toy_data["plate_handover"][1], 0.25, rng)
     rec = library.recognize(t, y, temper_tasks=False)
     scores = np.array(
-        [pf.phase_posterior(library[n], t, y).map_log_likelihood for n in library.names]
+        [pf.alpha_posterior(library[n], t, y).map_log_likelihood for n in library.names]
     )
     expected = np.exp(scores - scores.max())
     np.testing.assert_allclose(
@@ -79,7 +79,7 @@ def test_predict_plugin_and_average(library, toy_data):
     avg = rec.predict(demo.t, average=True, min_weight=0.0)
     # the continuous alpha posterior (compressed for predictions): each component at its
     # own alpha, with the weights conditioned at its nearest grid value
-    post = rec.phase_posterior()
+    post = rec.alpha_posterior()
 
     def mixture(pm, node):
         parts = [

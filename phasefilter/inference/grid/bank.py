@@ -3,7 +3,7 @@
 Each arriving sample is one Kalman update of every hypothesis' human-weight Gaussian with
 that sample's rows of H, and the update's predictive log-likelihood is added to the
 hypothesis' running total; by the chain rule this equals the batch
-:func:`phasefilter.phase_posterior` after every sample when the clock starts at the onset
+:func:`phasefilter.alpha_posterior` after every sample when the clock starts at the onset
 (``onset_step=0``). All hypotheses are updated as one batch. The robot blocks are recovered
 on demand from the prior cross-covariance.
 
@@ -72,7 +72,7 @@ from phasefilter.inference.grid.slots import (
     slots_to_refine,
 )
 from phasefilter.inference.grid.state import GridFilterState, _Plan
-from phasefilter.inference.protocol import register, stack_human_priors
+from phasefilter.inference.protocol import DeprecatedPredict, register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
 from phasefilter.model.correlation import (
     DEFAULT_TEMPER_TASKS,
@@ -87,7 +87,7 @@ from phasefilter.model.promp import InteractionModel
 
 
 @register
-class GridBank(GridMaps):
+class GridBank(GridMaps, DeprecatedPredict):
     """The paper's alpha grid, recursive, onset latent: ``OnlineFilter(library, "grid")``.
 
     Parameters
@@ -113,7 +113,7 @@ class GridBank(GridMaps):
         Lattice step (s) of the latent onset (:mod:`phasefilter.inference.grid.onsets`; the
         default 0.1 s is ``DEFAULT_STEP`` there), for a stream that may start with the
         person at rest. 0: the clock starts at the movement's onset (the paper's grid,
-        equal to the batch :func:`phasefilter.phase_posterior`, and about half the work per
+        equal to the batch :func:`phasefilter.alpha_posterior`, and about half the work per
         sample). On a clock started early the onset-free grid is confidently wrong
         (``experiments.latent_onset``: 5 % of phases within 2 stds, against 88 %).
     onset_mean : float
@@ -238,7 +238,7 @@ class GridBank(GridMaps):
             mean, cov, np.zeros(hyp.size), 0, 0.0, 0, timing, -np.inf, hyp, next_onset, replay
         )
 
-    def predict(self, state: GridFilterState, t: float) -> GridFilterState:
+    def propagate(self, state: GridFilterState, t: float) -> GridFilterState:
         """The weights are constant in time: the time moves, and onsets passed get slots.
 
         What the last sample decided is carried out first: slots and waiting hypotheses
@@ -384,7 +384,7 @@ class GridBank(GridMaps):
         """
         observed = ~np.isnan(y)
         if not observed.any():
-            return self.predict(state, t)
+            return self.propagate(state, t)
         plan = self._plan(state, t)
         hyp = plan.hypotheses
         B, n = hyp.size, state.mean.shape[1]
@@ -425,7 +425,7 @@ class GridBank(GridMaps):
             timing_before = np.concatenate(timing) if len(timing) > 1 else timing[0]
         joint = (before if timing_before is None else timing_before) + hyp.log_mass
         if screen(self.gate, d2, joint, hyp.task, int(observed.sum()))[0]:
-            state = self.predict(state, t)  # the heaviest hypotheses judged it an outlier
+            state = self.propagate(state, t)  # the heaviest hypotheses judged it an outlier
             return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
         if timing_before is not None:
             weight = timing_weight(t - state.t_seen, self._noise_time)[hyp.task]  # per task
@@ -483,7 +483,7 @@ class GridBank(GridMaps):
     def alpha_posterior(self, state: GridFilterState, k: int) -> AlphaPosterior:
         """The alpha posterior of task ``k``, marginal over the onset.
 
-        Without a latent onset it equals the batch :func:`phase_posterior`. Its own
+        Without a latent onset it equals the batch :func:`alpha_posterior`. Its own
         :meth:`~AlphaPosterior.phase_map` puts the onset at ``t = 0``; the estimator's
         :meth:`phase_map` keeps every onset.
         """

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from phasefilter._core.deprecation import renamed_attributes, renamed_function
 from phasefilter._core.linalg import (
     design_matrix,
     gaussian_loglik_batched,
@@ -233,7 +234,7 @@ def posterior_from_loglik(
     )
 
 
-def phase_posterior(
+def alpha_posterior(
     model: InteractionModel,
     t_obs: ArrayLike,
     y_obs: ArrayLike,
@@ -350,8 +351,11 @@ def rule_scores(rule: str, map_log_likelihood: FloatArray, log_evidence: FloatAr
     return np.asarray(map_log_likelihood if rule == "plugin" else log_evidence, dtype=np.float64)
 
 
-#: The former name of :class:`AlphaPosterior` (it is a posterior over alpha, not phase).
-PhasePosterior = AlphaPosterior
+#: The former name of :func:`alpha_posterior` (it is a posterior over alpha, not phase).
+phase_posterior = renamed_function(alpha_posterior, "phase_posterior")
+
+#: The former name of :class:`AlphaPosterior`, served with a warning.
+__getattr__ = renamed_attributes(__name__, {"PhasePosterior": ("AlphaPosterior", AlphaPosterior)})
 
 
 #: Posterior mass on the first or last alpha grid point above which the grid is too narrow.

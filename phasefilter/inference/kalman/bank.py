@@ -48,7 +48,7 @@ from phasefilter._core.linalg import mixture_robot_mean
 from phasefilter._core.types import FloatArray
 from phasefilter._core.validation import check_bool, check_choice, check_scalar
 from phasefilter.inference.kalman.iterated import iterated_update, observation_rows
-from phasefilter.inference.protocol import register, stack_human_priors
+from phasefilter.inference.protocol import DeprecatedPredict, register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, screen
 from phasefilter.inference.timing_forecast import MAP_ORDER, timing_robot_mean, warm_up_timing
 from phasefilter.model.basis import GaussianBasis
@@ -251,7 +251,7 @@ def observation_model(
 
 
 @register
-class KalmanBank:
+class KalmanBank(DeprecatedPredict):
     """Joint phase-and-weights EKF per task: ``OnlineFilter(library, method="kalman")``.
 
     Follows speed changes within a movement and an uncertain onset.
@@ -280,6 +280,8 @@ class KalmanBank:
         the library's held-out ``task_time`` (:mod:`phasefilter.training.task_time`; 0: no
         effect). Default :data:`~phasefilter.model.correlation.DEFAULT_TEMPER_TASKS`.
 
+    Notes
+    -----
     The log rate's variance never grows past :data:`RATE_VARIANCE_CAP` times its prior's: a
     long gap in the stream (an hour without samples) leaves the speed uncertain, not absurd.
 
@@ -361,7 +363,7 @@ class KalmanBank:
         cov[:, 2:, 2:] = self._cov_h
         return KalmanBankState(mean, cov, np.zeros(self.n_tasks), 0.0, 0)
 
-    def predict(self, state: KalmanBankState, t: float) -> KalmanBankState:
+    def propagate(self, state: KalmanBankState, t: float) -> KalmanBankState:
         """EKF time update of every task to ``t >= state.t``."""
         dt = t - state.t
         if dt == 0.0:
@@ -373,7 +375,7 @@ class KalmanBank:
     def linearised_transition(
         self, state: KalmanBankState, t: float
     ) -> tuple[FloatArray, FloatArray]:
-        """The phase block's Jacobian and process noise of :meth:`predict` to ``t``.
+        """The phase block's Jacobian and process noise of :meth:`propagate` to ``t``.
 
         Returns
         -------
@@ -401,7 +403,7 @@ class KalmanBank:
         y : array, shape (n_human,)
             NaN marks occluded components; all-NaN only advances time.
         """
-        state = self.predict(state, t)
+        state = self.propagate(state, t)
         observed = ~np.isnan(y)
         if not observed.any():
             return state

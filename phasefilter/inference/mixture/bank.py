@@ -76,7 +76,7 @@ from phasefilter.inference.mixture.onsets import (
     waiting_components,
 )
 from phasefilter.inference.mixture.state import MixtureState
-from phasefilter.inference.protocol import register, stack_human_priors
+from phasefilter.inference.protocol import DeprecatedPredict, register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gate_threshold, screen
 from phasefilter.inference.timing_forecast import MAP_ORDER, timing_robot_mean, warm_up_timing
 from phasefilter.model.correlation import (
@@ -124,7 +124,7 @@ _PREDICTION_W = gauss_hermite_weights(PREDICTION_ORDER)
 
 
 @register
-class MixtureBank:
+class MixtureBank(DeprecatedPredict):
     """Gaussian sum over speed, onset and motion hypotheses: ``method="mixture"``.
 
     Parameters
@@ -307,7 +307,7 @@ class MixtureBank:
         """Every hypothesis at its prior."""
         return self._init
 
-    def predict(self, state: MixtureState, t: float) -> MixtureState:
+    def propagate(self, state: MixtureState, t: float) -> MixtureState:
         """Every component's EKF time update to ``t`` (its own motion model).
 
         Waiting components stay at rest; onsets the clock passed get their slots.
@@ -330,7 +330,7 @@ class MixtureBank:
 
     def update(self, state: MixtureState, t: float, y: FloatArray) -> MixtureState:
         """Predict to ``t``, gate, update every component, reweight, prune."""
-        state = self.predict(state, t)
+        state = self.propagate(state, t)
         observed = ~np.isnan(y)
         if not observed.any():
             return state

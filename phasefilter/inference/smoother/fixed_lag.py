@@ -399,7 +399,7 @@ def smooth_fixed_lag(
             np.zeros((mean.shape[0], 2, w_mean.size)),
             w_mean,
             0.5 * (w_cov + w_cov.T),
-            float(forward.log_evidence[k]),
+            float(forward.log_evidence_increments[:, k].sum()),
             int(np.sum(~np.isnan(session.y))),
         )
     return SmoothResult(

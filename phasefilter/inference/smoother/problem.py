@@ -140,7 +140,7 @@ def make_problem(
     onset_std = SMOOTHER_ONSET_STD if onset_std is None else onset_std
     options = {"rate_noise": rate_noise} if rate_noise is not None else {}
     bank = KalmanBank((model,), onset_std=onset_std, rate_std=rate_std, **options)
-    state = bank.predict(bank.init(), float(t[0]) if t.size else 0.0)
+    state = bank.propagate(bank.init(), float(t[0]) if t.size else 0.0)
     n_h = model.n_human_weights
     return TaskProblem(
         model,

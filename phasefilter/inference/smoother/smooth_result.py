@@ -16,6 +16,7 @@ import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
 from numpy.typing import ArrayLike, NDArray
 
+from phasefilter._core.deprecation import warn_renamed
 from phasefilter._core.quadrature import condition_on_nodes
 from phasefilter._core.types import FloatArray
 from phasefilter._core.validation import check_float_array
@@ -284,7 +285,7 @@ class SmoothResult(TaskPosterior):
 
         Holds per task the anchors, timing moments, weight moments and evidence, plus the
         session and, on a grid of 200 times over the session, the phase mean/std and the
-        predicted mean/std of every DoF. :func:`load_result` reads it back with a library.
+        predicted mean/std of every DoF. :meth:`load` reads it back with a library.
         """
         from phasefilter._core import archive
 
@@ -323,47 +324,66 @@ class SmoothResult(TaskPosterior):
         }
         return archive.save_archive(path, RESULT_KIND, RESULT_VERSION, arrays, meta)
 
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], library: TaskModels) -> SmoothResult:
+        """Read a :meth:`save` file; ``library`` supplies the models by name.
+
+        Raises
+        ------
+        ValueError
+            A damaged or incomplete file, or a library without the file's tasks.
+        """
+        from phasefilter._core import archive
+
+        arrays, header = archive.load_archive(path, RESULT_KIND, (RESULT_VERSION,))
+        try:
+            names = tuple(header["names"])
+            missing = [n for n in names if n not in library]
+            if missing:
+                raise ValueError(f"Expected a library with the tasks {missing} of {path}")
+            tasks = {}
+            smoothed = header.get("smoothed", [True] * len(names))
+            for k, name in enumerate(names):
+                if not smoothed[k]:
+                    continue
+                keys = (
+                    "t",
+                    "state_mean",
+                    "state_cov",
+                    "state_cross",
+                    "weights_mean",
+                    "weights_cov",
+                )
+                archive.require_arrays(arrays, tuple(f"task{k}/{key}" for key in keys), path)
+                tasks[name] = TaskSmooth(
+                    name,
+                    library[name],
+                    header["timing"],
+                    *(arrays[f"task{k}/{key}"] for key in keys),
+                    float(header["log_evidence"][k]),
+                    int(header["n_observed"][k]),
+                    int(header["iterations"][k]),
+                )
+            session = Session(
+                arrays["session/t"],
+                arrays["session/y"],
+                header.get("session_metadata", {}),
+                arrays.get("session/robot"),
+            )
+            return cls(
+                names,
+                header["method"],
+                header["timing"],
+                tasks,
+                arrays["log_probabilities"],
+                session,
+                dict(header.get("failures", {})),
+            )
+        except (KeyError, IndexError, TypeError) as exc:
+            raise ValueError(f"Cannot read {path}: incomplete SmoothResult ({exc})") from exc
+
 
 def load_result(path: str | os.PathLike[str], library: TaskModels) -> SmoothResult:
-    """Read a :meth:`SmoothResult.save` file; ``library`` supplies the models by name."""
-    from phasefilter._core import archive
-
-    arrays, header = archive.load_archive(path, RESULT_KIND, (RESULT_VERSION,))
-    try:
-        names = tuple(header["names"])
-        missing = [n for n in names if n not in library]
-        if missing:
-            raise ValueError(f"Expected a library with the tasks {missing} of {path}")
-        tasks = {}
-        smoothed = header.get("smoothed", [True] * len(names))
-        for k, name in enumerate(names):
-            if not smoothed[k]:
-                continue
-            keys = ("t", "state_mean", "state_cov", "state_cross", "weights_mean", "weights_cov")
-            archive.require_arrays(arrays, tuple(f"task{k}/{key}" for key in keys), path)
-            tasks[name] = TaskSmooth(
-                name,
-                library[name],
-                header["timing"],
-                *(arrays[f"task{k}/{key}"] for key in keys),
-                float(header["log_evidence"][k]),
-                int(header["n_observed"][k]),
-                int(header["iterations"][k]),
-            )
-        session = Session(
-            arrays["session/t"],
-            arrays["session/y"],
-            header.get("session_metadata", {}),
-            arrays.get("session/robot"),
-        )
-        return SmoothResult(
-            names,
-            header["method"],
-            header["timing"],
-            tasks,
-            arrays["log_probabilities"],
-            session,
-            dict(header.get("failures", {})),
-        )
-    except (KeyError, IndexError, TypeError) as exc:
-        raise ValueError(f"Cannot read {path}: incomplete SmoothResult ({exc})") from exc
+    """Deprecated name of :meth:`SmoothResult.load`."""
+    warn_renamed("load_result", "SmoothResult.load")
+    return SmoothResult.load(path, library)

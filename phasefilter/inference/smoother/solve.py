@@ -223,7 +223,7 @@ def smooth_task(
     :mod:`phasefilter.inference.smoother.iterated`).
 
     Constant timing with alpha unknown starts Levenberg-Marquardt at every node of the
-    alpha grid (:func:`phasefilter.phase_posterior`) with at least 1e-3 of the best node's
+    alpha grid (:func:`phasefilter.alpha_posterior`) with at least 1e-3 of the best node's
     posterior and keeps the best MAP: the joint posterior of alpha and the weights can have
     near-equal modes a cell apart, and one start finds either.
     """
@@ -278,9 +278,9 @@ def _iterated_task(
 
 def _grid_modes(model: InteractionModel, t: FloatArray, y: FloatArray) -> FloatArray:
     """Start alphas: grid nodes within ``START_LOG_RATIO`` of the grid posterior's best."""
-    from phasefilter.inference.grid.posterior import phase_posterior
+    from phasefilter.inference.grid.posterior import alpha_posterior
 
-    post = phase_posterior(model, t, y)
+    post = alpha_posterior(model, t, y)
     return post.alphas[post.log_prob >= post.log_prob.max() - START_LOG_RATIO]
 
 
