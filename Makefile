@@ -6,13 +6,13 @@ STAMP  := $(VENV)/.installed-stamp
 # Figures go to files, not windows, in every target but the notebooks.
 AGG    := MPLBACKEND=Agg
 
-.PHONY: demo live test test-fast lint bench clean notebooks notebooks-build docs experiments
+.PHONY: demo live test test-fast lint bench clean notebooks notebooks-build docs experiments experiments-smoke
 
 # (Re)create the virtual environment when it is missing or pyproject.toml changed.
 $(STAMP): pyproject.toml
 	@if [ ! -x $(PY) ] || ! $(PY) -c "import sys" >/dev/null 2>&1; then \
 		rm -rf $(VENV); $(PYTHON) -m venv $(VENV); fi
-	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[all,dev]"
+	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[all,dev,docs]"
 	@touch $(STAMP)
 
 demo: $(STAMP)
@@ -40,11 +40,15 @@ PARALLEL := -n auto --maxprocesses 4 --dist worksteal
 ONE_BLAS := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
 test: lint
-	$(AGG) $(ONE_BLAS) $(PY) -m pytest $(PARALLEL)
+	$(AGG) $(ONE_BLAS) $(PY) -m pytest $(PARALLEL) -m "not experiment"
 
 # The suite without the slow experiment, demo and notebook smoke tests (for quick iterations).
 test-fast: $(STAMP)
 	$(AGG) $(ONE_BLAS) $(PY) -m pytest $(PARALLEL) -m "not slow"
+
+# The experiment scripts' --quick smoke tests (left out of make test: they test the scripts).
+experiments-smoke: $(STAMP)
+	$(AGG) $(ONE_BLAS) $(PY) -m pytest $(PARALLEL) -m experiment
 
 bench: $(STAMP)
 	$(AGG) $(PY) -m experiments.bench_recognize
@@ -79,7 +83,7 @@ EXPERIMENTS := calibration "calibration --defaults" latent_onset time_warp nuisi
 	"nuisi --authors-only --noise-scale 4" "nuisi --authors-only --noise-time 0" nuisi_mixture \
 	task_confidence smoothing reaction_time fig4_screwdriver fig5_handover alpha_samples \
 	timing soak
-experiments: $(STAMP)
+experiments: experiments-smoke
 	@for e in $(EXPERIMENTS); do echo "== python -m experiments.$$e"; \
 		$(AGG) $(PY) -m experiments.$$e --n-jobs 2 || exit 1; done
 	$(AGG) OPENBLAS_NUM_THREADS=1 $(PY) -m experiments.timing

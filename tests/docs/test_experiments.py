@@ -1,4 +1,8 @@
-"""Smoke tests: the --quick version of every experiment script runs and writes its results."""
+"""Smoke tests: the --quick version of every experiment script runs and writes its results.
+
+Marked ``experiment``: they exercise the experiment scripts, not the package, so ``make test``
+leaves them out and ``make experiments-smoke`` (or ``pytest -m experiment``) runs them.
+"""
 
 import importlib
 import re
@@ -14,7 +18,7 @@ from experiments.harness.coverage import CASES
 from phasefilter.inference import DEFAULT_METHOD, estimator_names
 from phasefilter.sim.observe import MOCAP_NOISE
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.experiment]
 
 ROOT = Path(__file__).resolve().parents[2]
 
