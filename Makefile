@@ -8,11 +8,13 @@ AGG    := MPLBACKEND=Agg
 
 .PHONY: demo live test test-fast lint bench clean notebooks notebooks-build docs experiments experiments-smoke
 
-# (Re)create the virtual environment when it is missing or pyproject.toml changed.
+# (Re)create the virtual environment when it is missing or pyproject.toml changed. Without
+# byte-compiling every installed file (--no-compile: half the install time); Python compiles
+# what it imports, once.
 $(STAMP): pyproject.toml
 	@if [ ! -x $(PY) ] || ! $(PY) -c "import sys" >/dev/null 2>&1; then \
 		rm -rf $(VENV); $(PYTHON) -m venv $(VENV); fi
-	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[all,dev,docs]"
+	$(PY) -m pip install --quiet --no-compile --disable-pip-version-check -e ".[all,dev,docs]"
 	@touch $(STAMP)
 
 demo: $(STAMP)

@@ -52,6 +52,9 @@ napoleon_use_rtype = False
 # name is documented once, by autodoc).
 napoleon_use_ivar = True
 
+# Objects stay out of the navigation tree (it would hold every method of every module).
+toc_object_entries = False
+
 html_theme = "furo"
 html_title = f"phasefilter {release}"
 html_static_path: list[str] = []

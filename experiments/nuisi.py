@@ -41,7 +41,7 @@ import numpy as np
 
 import phasefilter as pf
 from experiments._common import markdown_table, parallel_map, parser, pyplot, write_result
-from phasefilter.inference import estimator_names
+from phasefilter.inference import DEFAULT_METHOD, estimator_names
 from phasefilter.io import nuisi
 from phasefilter.model.onset import default_threshold, detect_onset, trim_to_onset
 
@@ -58,6 +58,19 @@ ARM_ROLES = {
 }
 PARTNER_WRIST = slice(9, 12)  # within the partner's 12 columns
 PARTNER_JOINTS = slice(3, 12)  # shoulder, elbow, wrist within the partner's 12 columns
+#: Constant alphas (log-spaced over 0.5-2x the truth) searched for the best in hindsight.
+HINDSIGHT_ALPHAS = 57
+#: The rows of the forecast-error decomposition: (label, row key).
+DECOMPOSITION = (
+    ("the estimator", "wrist"),
+    ("no data: prior mean averaged over the alpha prior", "wrist_no_data"),
+    ("prior mean at the estimated alpha", "wrist_prior_estimate"),
+    ("prior mean at the true t/T", "wrist_prior"),
+    ("conditioned at the true t/T", "wrist_oracle"),
+    ("best constant alpha in hindsight, prior mean", "wrist_best_alpha"),
+)
+#: The fraction observed at which the decomposition is shown.
+DECOMPOSITION_FRACTION = 0.5
 FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 STEP = 3  # every 3rd frame is observed
 #: (column, method, options) of the authors' protocol: the online filter's default first
@@ -185,6 +198,15 @@ def evaluate_recording(args: tuple) -> list[dict]:
             clock = truth_clock
     true_alpha = model.duration / (truth_clock[-1] if variant.onset else test.duration)
     prior = model.predict(np.maximum(truth_clock, 0.0), alpha=true_alpha).robot.mean
+    # the decomposition's references: no data at all (the prior averaged over the alpha
+    # prior, on the model's own clock) and the prior mean at every constant alpha of a grid
+    # around the truth (the best of them in hindsight, per fraction, below)
+    blank = library.recognize(np.empty(0), np.empty((0, model.n_human)))
+    no_data = blank.predict(np.maximum(clock, 0.0), task, average=True).robot.mean
+    hindsight = [
+        model.predict(np.maximum(truth_clock, 0.0), alpha=a).robot.mean
+        for a in true_alpha * np.exp(np.linspace(-0.7, 0.7, HINDSIGHT_ALPHAS))
+    ]
     online = (
         pf.OnlineFilter(library, variant.method, **variant.options)
         if variant.online or variant.method != "grid"
@@ -223,7 +245,15 @@ def evaluate_recording(args: tuple) -> list[dict]:
             "alpha_covered": abs(alpha - true_alpha) <= 2.0 * alpha_std,
         }
         if rest.size:
+            at_estimate = model.predict(query, alpha=alpha).robot.mean
+
+            def wrist_rmse(forecast: np.ndarray, rest: np.ndarray = rest) -> float:
+                return _rmse_cm(forecast[rest, PARTNER_WRIST], truth[rest, PARTNER_WRIST])
+
             row.update(
+                wrist_no_data=wrist_rmse(no_data),
+                wrist_prior_estimate=wrist_rmse(at_estimate),
+                wrist_best_alpha=min(wrist_rmse(h) for h in hindsight),
                 wrist=_rmse_cm(pred[rest, PARTNER_WRIST], truth[rest, PARTNER_WRIST]),
                 arm=_rmse_cm(pred[rest], truth[rest]),
                 wrist_prior=_rmse_cm(prior[rest, PARTNER_WRIST], truth[rest, PARTNER_WRIST]),
@@ -232,6 +262,39 @@ def evaluate_recording(args: tuple) -> list[dict]:
             )
         rows.append(row)
     return rows
+
+
+def decomposition_table(results: dict, role: str, variants) -> str:
+    """Where the default estimator's partner-wrist error lives, per action (markdown).
+
+    Rows: the estimator; the prior with no data; the prior mean at the estimated and at the
+    true timing; the weights conditioned at the true timing; the best constant alpha in
+    hindsight. Columns: each action and all, at :data:`DECOMPOSITION_FRACTION` observed.
+    """
+    default = next(
+        (v for v in variants if v.method == DEFAULT_METHOD and not v.fit and not v.onset), None
+    )
+    if default is None:
+        return ""
+    rows = [
+        r
+        for r in results[role, default.name]
+        if r["fraction"] == DECOMPOSITION_FRACTION and "wrist" in r
+    ]
+    tasks = sorted({r["task"] for r in rows})
+    body = [
+        [label]
+        + [f"{_mean([r for r in rows if r['task'] == t], key):.1f}" for t in tasks]
+        + [f"{_mean(rows, key):.1f}"]
+        for label, key in DECOMPOSITION
+    ]
+    return (
+        f"\n\nWhere the error lives: partner-wrist RMSE [cm] over the rest at "
+        f"{DECOMPOSITION_FRACTION:.0%} observed, {default.name!r}, right task, per action "
+        "(the timing is the gap between the prior at the estimated and at the true t/T; the "
+        "weight update is the gap between the prior and the conditioned forecast at the true "
+        "t/T):\n\n" + markdown_table(["forecast", *tasks, "all"], body)
+    )
 
 
 def _label(fit: dict[str, Any]) -> str:
@@ -390,7 +453,7 @@ def main(argv: list[str] | None = None) -> str:
     authors_fit = {} if args.noise_time is None else {"noise_time": args.noise_time}
     quick = args.quick
     fractions = (0.3, 0.5, 1.0) if quick else FRACTIONS
-    variants = (VARIANTS[0], VARIANTS[3], VARIANTS[5]) if quick else VARIANTS
+    variants = (VARIANTS[0], VARIANTS[3], VARIANTS[5], VARIANTS[7]) if quick else VARIANTS
     roles = list(ROLES)[:1] if quick else list(ROLES)
     limit = 4 if quick else None
     out = args.out  # results/quick for --quick (see _common.ExperimentParser)
@@ -442,6 +505,7 @@ def main(argv: list[str] | None = None) -> str:
                     ]
                 )
         noise = ", ".join(f"{k}: {100 * s:.1f} cm" for k, s in results[role, "sensor_std"].items())
+        decomposition = decomposition_table(results, role, variants)
         sections.append(
             f"## Protocol 1, {role} (authors' 33/11 split)\n\n"
             f"Sensor noise of each fit (`info['sensor_std']`): {noise}.\n\n"
@@ -463,6 +527,7 @@ def main(argv: list[str] | None = None) -> str:
                 ],
                 err_rows,
             )
+            + decomposition
         )
     auth_rows = []
     for (role, task), e in sorted(authors.items()):
