@@ -2,11 +2,18 @@
 
 Layout of every phasefilter file: the archive member ``__header__`` holds a UTF-8 JSON
 object ``{"format": "phasefilter", "kind": <str>, "version": <int>, "checksums": {array
-name: SHA-256 of its dtype, shape and bytes}, ...metadata}``; every other member is a plain
-numeric array. Loading verifies every checksum (files written before checksums existed,
-without the field, still load). Files are written to a temporary name in
-the same folder and moved into place, so a crash never leaves a half-written file under
-the final name.
+name: SHA-256 of its dtype, shape and bytes}, "header_checksum": <SHA-256 of the rest of
+the header>, ...metadata}``; every other member is a plain numeric array. Loading verifies
+the header's checksum and every array's, so a changed task name, basis width or prior is
+refused like a changed array; a file without checksums (written by another program, or by
+a phasefilter before they covered the header) is refused unless the caller passes
+``verify=False``, which loads it with a warning. Before a member is read, its size in the
+zip directory and its ``.npy`` header are checked against bounds, so a small file cannot
+make the reader allocate gigabytes. Any damage a reader meets surfaces as one
+``ValueError`` naming the file.
+
+Files are written to a temporary name in the same folder and moved into place, so a crash
+never leaves a half-written file under the final name.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ import hashlib
 import json
 import os
 import tempfile
+import warnings
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -29,6 +37,16 @@ ZIP_MAGIC = b"PK\x03\x04"
 MAX_HEADER_BYTES = 16 * 2**20
 MAX_HEADER_DEPTH = 32
 NUMERIC_KINDS = "biuf"
+#: The largest array member a file may hold, inflated (bytes).
+MAX_MEMBER_BYTES = 2**31
+#: A compressed member larger than this may inflate at most :data:`MAX_INFLATION` times.
+INFLATION_FREE_BYTES = 16 * 2**20
+MAX_INFLATION = 20
+#: What a file that cannot be verified is told (the remedy included).
+UNVERIFIED_HINT = (
+    "pass verify=False (--no-verify at the command line) to load it unverified, and save it "
+    "again to add them"
+)
 
 
 def _depth(value: Any, level: int = 0) -> int:
@@ -50,6 +68,20 @@ def _read_member(bundle: zipfile.ZipFile, info: zipfile.ZipInfo) -> NDArray[Any]
     """
     if not info.filename.endswith(".npy"):
         raise ValueError(f"member {info.filename!r} is not an array")
+    if info.file_size > MAX_MEMBER_BYTES:
+        raise ValueError(
+            f"member {info.filename!r} inflates to {info.file_size} bytes (at most "
+            f"{MAX_MEMBER_BYTES} are read)"
+        )
+    if (
+        info.compress_type != zipfile.ZIP_STORED
+        and info.file_size > INFLATION_FREE_BYTES
+        and info.file_size > MAX_INFLATION * max(info.compress_size, 1)
+    ):
+        raise ValueError(
+            f"member {info.filename!r} inflates {info.file_size / max(info.compress_size, 1):.0f}"
+            f"-fold to {info.file_size} bytes (phasefilter writes its arrays uncompressed)"
+        )
     with bundle.open(info) as member:
         version = np.lib.format.read_magic(member)
         if version not in ((1, 0), (2, 0), (3, 0)):
@@ -114,6 +146,7 @@ def save_archive(
         if value.dtype == object:
             raise TypeError(f"Expected numeric array for {name!r}, got dtype object")
     header["checksums"] = {name: array_checksum(value) for name, value in payload.items()}
+    header["header_checksum"] = header_checksum(header)
     payload["__header__"] = np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8)
     return atomic_write(path, lambda handle: np.savez(handle, **payload))
 
@@ -124,6 +157,13 @@ def array_checksum(array: NDArray[Any]) -> str:
     digest = hashlib.sha256(f"{array.dtype.str}{array.shape}".encode())
     digest.update(array.tobytes())
     return digest.hexdigest()
+
+
+def header_checksum(header: dict[str, Any]) -> str:
+    """SHA-256 of a header's canonical JSON, its own ``header_checksum`` field left out."""
+    body = {key: value for key, value in header.items() if key != "header_checksum"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def _umask() -> int:
@@ -161,9 +201,24 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], Any])
 
 
 def load_archive(
-    path: str | os.PathLike[str], kind: str, supported_versions: tuple[int, ...]
+    path: str | os.PathLike[str],
+    kind: str,
+    supported_versions: tuple[int, ...],
+    *,
+    verify: bool = True,
 ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
     """Read a file written by :func:`save_archive`.
+
+    Parameters
+    ----------
+    path : path-like
+    kind : str
+        The kind of file expected.
+    supported_versions : tuple of int
+    verify : bool
+        Check the header's and every array's checksum and refuse a file without them
+        (default). ``False`` skips the checks, with a :class:`UserWarning`: for a file you
+        trust that was written without checksums.
 
     Returns
     -------
@@ -195,8 +250,12 @@ def load_archive(
                 info.filename.removesuffix(".npy"): _read_member(bundle, info)
                 for info in bundle.infolist()
             }
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
-        raise ValueError(f"Cannot read {path}: truncated or not an .npz archive ({exc})") from exc
+    except MemoryError as exc:
+        raise ValueError(f"Cannot read {path}: an array does not fit in memory") from exc
+    except Exception as exc:  # a damaged file: whatever the parsers raise, one message
+        raise ValueError(
+            f"Cannot read {path}: truncated or not an .npz archive ({type(exc).__name__}: {exc})"
+        ) from exc
     if "__header__" not in arrays:
         raise ValueError(f"Cannot read {path}: no phasefilter header (not a phasefilter file)")
     raw = arrays.pop("__header__")
@@ -219,13 +278,24 @@ def load_archive(
             f"Unsupported {kind} file version {header.get('version')!r} in {path}; "
             f"this phasefilter reads versions {supported_versions}"
         )
-    checksums = header.get("checksums")
-    if checksums is not None:  # files written before checksums existed have none
-        if not isinstance(checksums, dict) or set(checksums) != set(arrays):
-            raise ValueError(f"Cannot read {path}: its arrays do not match its checksum list")
-        for name, value in arrays.items():
-            if array_checksum(value) != checksums[name]:
-                raise ValueError(f"Cannot read {path}: array {name!r} fails its checksum")
+    if not verify:
+        warnings.warn(
+            f"Loading {path} without verifying its checksums (verify=False)",
+            UserWarning,
+            stacklevel=3,
+        )
+        return arrays, header
+    checksums, own = header.get("checksums"), header.get("header_checksum")
+    if checksums is None or own is None:
+        missing = "checksums" if checksums is None else "a header checksum"
+        raise ValueError(f"Cannot verify {path}: the file has no {missing}; {UNVERIFIED_HINT}")
+    if own != header_checksum(header):
+        raise ValueError(f"Cannot read {path}: its header fails its checksum")
+    if not isinstance(checksums, dict) or set(checksums) != set(arrays):
+        raise ValueError(f"Cannot read {path}: its arrays do not match its checksum list")
+    for name, value in arrays.items():
+        if array_checksum(value) != checksums[name]:
+            raise ValueError(f"Cannot read {path}: array {name!r} fails its checksum")
     return arrays, header
 
 

@@ -16,9 +16,21 @@ from phasefilter.cli.commands import UsageError  # noqa: F401  (re-exported)
 from phasefilter.inference import DEFAULT_METHOD, estimator_names
 
 
+def _add_no_verify(parser: argparse.ArgumentParser) -> None:
+    """``--no-verify``: load .npz files without checksums (once per parser)."""
+    if "--no-verify" not in parser._option_string_actions:
+        parser.add_argument(
+            "--no-verify",
+            action="store_true",
+            help="load .npz files that carry no checksums (written elsewhere, or by an older "
+            "phasefilter) unverified, with a warning",
+        )
+
+
 def _add_library_and_noise(parser: argparse.ArgumentParser, noise_help: str | None) -> None:
     """The ``--library`` option (and ``--obs-noise`` when ``noise_help``) of a command."""
     parser.add_argument("--library", required=True, help="task library file (phasefilter train)")
+    _add_no_verify(parser)
     if noise_help:
         parser.add_argument("--obs-noise", type=float, default=None, help=noise_help)
 
@@ -37,6 +49,7 @@ def _add_session_options(parser: argparse.ArgumentParser) -> None:
     """``--marker`` (C3D) and ``--topic`` (MCAP): what to read from a session file."""
     parser.add_argument("--marker", default=None, help="C3D marker to read (a .c3d session)")
     parser.add_argument("--topic", default=None, help="MCAP topic of positions (a .mcap session)")
+    _add_no_verify(parser)
 
 
 def _add_grid(parser: argparse.ArgumentParser) -> None:
@@ -238,6 +251,7 @@ def _add_live(sub: Any) -> None:
         "live: an LSL stream in; beliefs and robot commands out (LSL, Foxglove, MCAP, recording)",
     )
     sv.add_argument("--library", required=True, help="task library file (phasefilter train)")
+    _add_no_verify(sv)
     sv.add_argument(
         "--input",
         required=True,

@@ -21,6 +21,7 @@ from phasefilter.cli.paths import (
     check_outputs,
     input_file,
     output_files,
+    verify,
 )
 
 if TYPE_CHECKING:
@@ -56,7 +57,7 @@ def load_session(args: argparse.Namespace, name: str) -> Session:
         from phasefilter.io.formats import read_mcap_positions
 
         return read_mcap_positions(path, topic)
-    return Session.load(path)
+    return Session.load(path, verify=verify(args))
 
 
 def grid_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -96,7 +97,7 @@ def smooth(args: argparse.Namespace) -> int:
     written, picture = output_files(args.out, (".npz", ".png"))
     check_outputs([written, picture], inputs, args.force)
     session = load_session(args, args.session)
-    library = TaskLibrary.load(args.library)
+    library = TaskLibrary.load(args.library, verify=verify(args))
     options = {} if args.onset_std is None else {"onset_std": args.onset_std}
     forward = filter_session(library, session, "kalman", **options)
     result = smooth_session(
@@ -145,7 +146,7 @@ def recognize(args: argparse.Namespace) -> int:
     """``phasefilter recognize``: task, speed and final robot pose from a partial session."""
     from phasefilter.training.models import TaskLibrary
 
-    library = TaskLibrary.load(input_file(args.library, "library", ".npz"))
+    library = TaskLibrary.load(input_file(args.library, "library", ".npz"), verify=verify(args))
     session = load_session(args, args.observations)
     if not np.isfinite(session.y).any():
         raise UsageError(f"{args.observations} has no observed sample: nothing to recognise from")
@@ -173,7 +174,7 @@ def filter_(args: argparse.Namespace) -> int:
     suffixes = (".csv", ".png") + ((".mcap",) if args.mcap else ())
     outputs = output_files(args.out, suffixes)
     check_outputs(outputs, inputs, args.force)
-    library = TaskLibrary.load(args.library)
+    library = TaskLibrary.load(args.library, verify=verify(args))
     session = load_session(args, args.session)
     check_session(library, session)
     if session.n_samples == 0:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from phasefilter.cli.paths import UsageError, check_outputs, input_file
+from phasefilter.cli.paths import UsageError, check_outputs, input_file, verify
 
 #: The stream ``phasefilter stream`` creates unless told otherwise.
 SIM_STREAM = "phasefilter-sim"
@@ -56,7 +56,7 @@ def serve(args: argparse.Namespace) -> int:
         raise UsageError("--horizon must be > 0 s and --steps >= 1")
     if args.mcap is not None:
         check_outputs([Path(args.mcap)], [library_path], force=False)
-    library = TaskLibrary.load(library_path)
+    library = TaskLibrary.load(library_path, verify=verify(args))
     _log_to_stderr("serve")
     sinks = [LslSink(args.lsl_prefix)] if args.lsl_prefix else []
     if args.record is not None:

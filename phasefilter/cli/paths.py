@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 from collections.abc import Iterable
 from pathlib import Path
@@ -85,3 +86,8 @@ def check_demo_folder(folder: Path, force: bool) -> None:
             f"{folder} holds files that are not an earlier demo's; pass --force to write there "
             "anyway"
         )
+
+
+def verify(args: argparse.Namespace) -> bool:
+    """Whether to verify the checksums of the .npz files read (not ``--no-verify``)."""
+    return not getattr(args, "no_verify", False)

@@ -129,11 +129,12 @@ class Session:
         )
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> Session:
+    def load(cls, path: str | os.PathLike[str], *, verify: bool = True) -> Session:
         """Read a file written by :meth:`save` (versions 1 and 2) or a :class:`SessionRecorder`.
 
         A recorder's file (CSV, first line ``# phasefilter session``) may end in a sample cut
-        off by a crash; that sample is dropped. ``ValueError`` on a bad file.
+        off by a crash; that sample is dropped. ``ValueError`` on a bad file. ``verify=False``
+        loads an ``.npz`` without checksums (with a warning).
         """
         from phasefilter._core import archive
 
@@ -145,9 +146,14 @@ class Session:
                 start = handle.read(len(CSV_MAGIC) + 3).removeprefix(b"\xef\xbb\xbf")
             if start.startswith(CSV_MAGIC.encode()):
                 return cls.from_csv(path)
-        arrays, header = archive.load_archive(path, SESSION_KIND, (1, SESSION_VERSION))
+        arrays, header = archive.load_archive(
+            path, SESSION_KIND, (1, SESSION_VERSION), verify=verify
+        )
         archive.require_arrays(arrays, ("t", "y"), path)
-        return cls(arrays["t"], arrays["y"], header.get("metadata", {}), arrays.get("robot"))
+        try:
+            return cls(arrays["t"], arrays["y"], header.get("metadata", {}), arrays.get("robot"))
+        except Exception as exc:  # arrays that parse but do not make a session
+            raise ValueError(f"Cannot read {path}: not a valid session ({exc})") from exc
 
     # ---------------------------------------------------------------- csv files
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
@@ -197,9 +203,9 @@ class Session:
             raise ValueError(f"{path}: not a text (UTF-8) CSV file ({exc.reason})") from exc
         lines = text.splitlines()
         ours = bool(lines) and lines[0].startswith(CSV_MAGIC)
-        if ours and not text.endswith(("\n", "\r")):
+        if ours and not text.endswith(("\n", "\r")) and _torn(lines):
             warnings.warn(
-                f"{path}: the last line has no line end (a sample cut off mid-write); dropped",
+                f"{path}: the last line is incomplete (a sample cut off mid-write); dropped",
                 UserWarning,
                 stacklevel=2,
             )
@@ -258,7 +264,37 @@ class Session:
             )
         y = table[:, order["human"]]
         robot = table[:, order["robot"]] if order["robot"] else None
-        return cls(t, y, metadata if isinstance(metadata, dict) else {}, robot)
+        try:
+            return cls(t, y, metadata if isinstance(metadata, dict) else {}, robot)
+        except (ValueError, TypeError) as exc:  # e.g. a cell of 1e999: name the file
+            raise ValueError(f"{path}: {exc}") from exc
+
+
+def _torn(lines: list[str]) -> bool:
+    """Whether the last line of a recorder's file (no line end after it) was cut off.
+
+    A row with all its fields, each empty or a number, is complete: the recorder writes each
+    row in one piece, and an editor may drop the final line end. Fewer fields, or a field
+    that is no number, is a row cut off mid-write.
+    """
+    header = next((line for line in lines if line and not line.startswith("#")), None)
+    last = lines[-1]
+    if header is None or last is header:
+        return False
+    try:
+        fields = next(csv.reader([last]))
+        width = len(next(csv.reader([header])))
+    except (csv.Error, StopIteration):
+        return True
+    if len(fields) != width:
+        return True
+    try:
+        for cell in fields:
+            if cell.strip():
+                float(cell)
+    except ValueError:
+        return True
+    return False
 
 
 def column_order(header: list[str], path: Path) -> dict[str, list[int]]:

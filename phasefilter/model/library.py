@@ -248,9 +248,13 @@ class TaskModels(Mapping[str, InteractionModel]):
         )
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> TaskModels:
-        """Load a file written by :meth:`save`; ``ValueError`` on a bad file."""
-        arrays, header = archive.load_archive(path, LIBRARY_KIND, (LIBRARY_VERSION,))
+    def load(cls, path: str | os.PathLike[str], *, verify: bool = True) -> TaskModels:
+        """Load a file written by :meth:`save`; ``ValueError`` on a bad file.
+
+        ``verify=False`` loads a file without checksums (with a warning; see
+        :func:`phasefilter._core.archive.load_archive`).
+        """
+        arrays, header = archive.load_archive(path, LIBRARY_KIND, (LIBRARY_VERSION,), verify=verify)
         try:
             names, metas = header["names"], header["models"]
             models = {}
@@ -261,6 +265,6 @@ class TaskModels(Mapping[str, InteractionModel]):
                     {key: arrays[f"task{k}/{key}"] for key in keys}, meta
                 )
             prior = dict(zip(names, np.exp(arrays["log_prior"]).tolist(), strict=True))
-        except (KeyError, TypeError) as exc:
+            return cls(models, prior)
+        except Exception as exc:  # a header that parses but does not describe a library
             raise ValueError(f"Cannot read {path}: incomplete library header ({exc})") from exc
-        return cls(models, prior)

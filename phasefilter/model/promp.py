@@ -639,17 +639,20 @@ class InteractionModel:
         return archive.save_archive(path, MODEL_KIND, MODEL_VERSION, arrays, {"model": meta})
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> InteractionModel:
+    def load(cls, path: str | os.PathLike[str], *, verify: bool = True) -> InteractionModel:
         """Load a file written by :meth:`save`.
+
+        ``verify=False`` loads a file without checksums (with a warning; see
+        :func:`phasefilter._core.archive.load_archive`).
 
         Raises
         ------
         ValueError
-            Truncated, corrupt, wrong-kind or wrong-version file.
+            Truncated, corrupt, unverifiable, wrong-kind or wrong-version file.
         """
-        arrays, header = archive.load_archive(path, MODEL_KIND, (MODEL_VERSION,))
+        arrays, header = archive.load_archive(path, MODEL_KIND, (MODEL_VERSION,), verify=verify)
         archive.require_arrays(arrays, ("mean", "cov", "noise_var"), path)
         try:
             return cls.from_arrays(arrays, header["model"])
-        except (KeyError, TypeError) as exc:
+        except Exception as exc:  # a header that parses but does not describe a model
             raise ValueError(f"Cannot read {path}: incomplete model header ({exc})") from exc

@@ -61,6 +61,23 @@ def test_a_cut_last_line_is_dropped(tmp_path):
         assert pf.Session.from_csv(path).n_samples == 5
 
 
+def test_a_complete_last_row_without_a_line_end_is_kept(tmp_path):
+    """Only a row with missing fields is torn: an editor may drop the final line end."""
+    path = tmp_path / "whole.csv"
+    with pf.SessionRecorder(path, 3) as rec:
+        for j in range(20):
+            rec.append(*_sample(j))
+    path.write_bytes(path.read_bytes().rstrip(b"\n"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        session = pf.Session.load(path)
+    assert session.n_samples == 20
+    np.testing.assert_allclose(session.y[-1], _sample(19)[1])
+    path.write_bytes(path.read_bytes() + b"\n0.5,1.0,x")  # a number cut to junk: torn
+    with pytest.warns(UserWarning, match="cut off mid-write"):
+        assert pf.Session.load(path).n_samples == 20
+
+
 def test_bad_use(tmp_path, library):
     path = tmp_path / "x.csv"
     rec = pf.SessionRecorder(path, 3)
@@ -81,7 +98,12 @@ def test_bad_use(tmp_path, library):
 
 
 def test_truncation_at_every_byte_of_the_last_record(tmp_path):
-    """Cut the file at each byte of its last row: at most that one sample is lost."""
+    """Cut the file at each byte of its last row: at most that one sample is lost.
+
+    A cut that leaves the row without all its fields drops it, with a warning; one that
+    leaves every field (an editor's stripped line end, or a cut inside the last number)
+    keeps it: a complete row is never thrown away.
+    """
     path = tmp_path / "full.csv"
     with pf.SessionRecorder(path, 3, {"subject": "s1"}) as rec:
         for j in range(12):
@@ -90,16 +112,23 @@ def test_truncation_at_every_byte_of_the_last_record(tmp_path):
     last_start = data.rstrip(b"\n").rfind(b"\n") + 1
     want = np.array([_sample(j)[1] for j in range(12)])
     cut = tmp_path / "cut.csv"
+    kept = dropped = 0
     for offset in range(last_start, len(data) + 1):
         cut.write_bytes(data[:offset])
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             session = pf.Session.load(cut)
-        assert len(caught) == int(last_start < offset < len(data)), offset
-        n = 12 if offset == len(data) else 11
+        row = data[last_start:offset].decode()
+        # every field present (an empty last cell reads as a component not seen)
+        complete = offset == len(data) or row.count(",") == 3 and not row.endswith("-")
+        n = 12 if complete and row else 11
         assert session.n_samples == n, offset
-        np.testing.assert_array_equal(session.y, want[:n])
+        assert len(caught) == int(not complete and offset > last_start), offset
+        np.testing.assert_array_equal(session.y[:11], want[:11])
         assert session.metadata == {"subject": "s1"}
+        kept += n == 12
+        dropped += n == 11 and offset > last_start
+    assert kept >= 2 and dropped >= 5  # both cases were met
     assert len(data) - last_start > 10  # the row was long enough to cut mid-number
 
 

@@ -325,7 +325,9 @@ class SmoothResult(TaskPosterior):
         return archive.save_archive(path, RESULT_KIND, RESULT_VERSION, arrays, meta)
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], library: TaskModels) -> SmoothResult:
+    def load(
+        cls, path: str | os.PathLike[str], library: TaskModels, *, verify: bool = True
+    ) -> SmoothResult:
         """Read a :meth:`save` file; ``library`` supplies the models by name.
 
         Raises
@@ -335,7 +337,7 @@ class SmoothResult(TaskPosterior):
         """
         from phasefilter._core import archive
 
-        arrays, header = archive.load_archive(path, RESULT_KIND, (RESULT_VERSION,))
+        arrays, header = archive.load_archive(path, RESULT_KIND, (RESULT_VERSION,), verify=verify)
         try:
             names = tuple(header["names"])
             missing = [n for n in names if n not in library]
@@ -379,7 +381,9 @@ class SmoothResult(TaskPosterior):
                 session,
                 dict(header.get("failures", {})),
             )
-        except (KeyError, IndexError, TypeError) as exc:
+        except Exception as exc:  # a header that parses but does not describe a result
+            if isinstance(exc, ValueError) and str(path) in str(exc):
+                raise
             raise ValueError(f"Cannot read {path}: incomplete SmoothResult ({exc})") from exc
 
 
