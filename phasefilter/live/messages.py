@@ -12,6 +12,7 @@ MCAP), whose schemas extend those of :func:`phasefilter.io.formats.write_beliefs
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -108,6 +109,8 @@ class Output:
         The belief's per-task numbers, columns ``PER_TASK`` (computed once for every sink).
     reason : str
         Why a sample was rejected ("" otherwise).
+    received : float
+        The service's clock when the sample was read (s); NaN if not known.
     """
 
     stamp: float
@@ -120,6 +123,17 @@ class Output:
     lag: float
     table: FloatArray
     reason: str = ""
+    received: float = float("nan")
+
+    @property
+    def transport_stamp(self) -> float:
+        """The time to send this output at (s): the input's stamp, else when it was read.
+
+        A rejected sample whose stamp is not a number still gets its output, in order.
+        """
+        if math.isfinite(self.stamp):
+            return self.stamp
+        return self.received if math.isfinite(self.received) else 0.0
 
     @property
     def started(self) -> bool:

@@ -11,6 +11,13 @@ is (``Output.lag``, the statistics, a log line); a sample the filter refuses is 
 ``"rejected"`` with its reason. A stopped stream is waited for (the source reconnects) and
 the gap is the filter's to bridge with its prior. SIGINT and SIGTERM stop the loop between
 two samples, and every sink is closed however the loop ends.
+
+Bad input never stops the service: a sample whose stamp is not a number, or repeats the
+previous one (a frozen clock), or whose values are infinite, is rejected before the onset
+detector or the filter sees it (counted; logged once per kind), and still gets its output. A
+clock that jumps back, or forward by more than ``max_gap`` (far longer than a trial could
+pause), ends the trial and starts a new one, with a warning. The lag statistics are kept in
+a fixed-size histogram, so memory stays flat over a day.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from phasefilter._core.types import FloatArray
 from phasefilter._core.validation import check_float_array, check_scalar
 from phasefilter.inference.online import OnlineFilter
 from phasefilter.inference.protocol import DEFAULT_METHOD
@@ -49,6 +57,47 @@ LAG_LOG_EVERY = 5.0
 #: A marker stamped up to this long (s) after a trial's first sample marks that trial's start
 #: (marker and sample streams have clock offsets of their own, measured separately).
 MARKER_SLACK = 0.005
+#: Default ``max_gap``: this many times the longest task's nominal duration, and at least
+#: MIN_MAX_GAP seconds. A gap longer than that between two samples is a clock that jumped.
+MAX_GAP_DURATIONS = 3.0
+MIN_MAX_GAP = 10.0
+
+
+class _Interrupted(Exception):
+    """Raised by the signal handler to leave a blocking wait for the stream."""
+
+
+class LagHistogram:
+    """Lags (s) in log-spaced bins from 1 us to 1000 s: percentiles in bounded memory.
+
+    The median and p99 are read to the bin's resolution (0.5 %); the count and maximum are
+    exact. Lags below 1 us fall in the first bin, above 1000 s in the last.
+    """
+
+    LOW, HIGH, BINS = 1e-6, 1e3, 4000
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS, dtype=np.int64)
+        self.n = 0
+        self.max = -np.inf
+        self._scale = self.BINS / np.log(self.HIGH / self.LOW)
+
+    def add(self, lag: float) -> None:
+        """Count one lag (a NaN is not counted)."""
+        if not np.isfinite(lag):
+            return
+        k = int(np.log(max(lag, self.LOW) / self.LOW) * self._scale)
+        self.counts[min(max(k, 0), self.BINS - 1)] += 1
+        self.n += 1
+        self.max = max(self.max, lag)
+
+    def percentile(self, q: float) -> float:
+        """The ``q``-th percentile (0-100), the geometric centre of its bin; NaN if empty."""
+        if self.n == 0:
+            return float("nan")
+        k = int(np.searchsorted(np.cumsum(self.counts), q / 100.0 * self.n, side="left"))
+        k = min(k, self.BINS - 1)
+        return float(min(self.LOW * np.exp((k + 0.5) / self._scale), self.max))
 
 
 def default_onset_threshold(library: TaskLibrary) -> float:
@@ -95,9 +144,12 @@ class ServiceStats:
         Of those: taken by the filter, before a trial's onset, refused by the filter.
     n_markers, n_trials, n_reconnects : int
     lag_median, lag_p99, lag_max : float
-        Seconds from a sample's stamp to the end of its processing.
+        Seconds from a sample's stamp to the end of its processing (median and p99 to 0.5 %,
+        from :class:`LagHistogram`).
     duration : float
         Seconds the loop ran.
+    n_clock_jumps : int
+        Times the stream's clock jumped (each started a new trial).
     """
 
     n_samples: int
@@ -111,6 +163,7 @@ class ServiceStats:
     lag_p99: float
     lag_max: float
     duration: float
+    n_clock_jumps: int = 0
 
     def __str__(self) -> str:
         return (
@@ -153,6 +206,10 @@ class Service:
         about values far outside every demonstrated range).
     lag_warning : float
         Seconds behind the stream beyond which a log line says so.
+    max_gap : float, optional
+        Seconds between two samples beyond which the clock is taken to have jumped (the trial
+        ends and a new one starts, with a warning). Default :data:`MAX_GAP_DURATIONS` times
+        the longest task's nominal duration, at least :data:`MIN_MAX_GAP`.
     obs_noise, **options
         As for :class:`phasefilter.OnlineFilter`.
     """
@@ -170,6 +227,7 @@ class Service:
         reset_markers: Any = None,
         units: str | None = None,
         lag_warning: float = DEFAULT_LAG_WARNING,
+        max_gap: float | None = None,
         obs_noise: Any = None,
         **options: Any,
     ) -> None:
@@ -202,13 +260,22 @@ class Service:
         self.reset_markers = None if reset_markers is None else {str(m) for m in reset_markers}
         self.units = units
         self.lag_warning = check_scalar(lag_warning, "lag_warning", 0.0, strict_min=True)
+        longest = max(library[name].duration for name in library.names)
+        self.max_gap = (
+            max(MIN_MAX_GAP, MAX_GAP_DURATIONS * longest)
+            if max_gap is None
+            else check_scalar(max_gap, "max_gap", 0.0, strict_min=True)
+        )
         self.filter = OnlineFilter(library, method, obs_noise=obs_noise, **options)
         self.n_robot = library[library.names[0]].n_robot
         self._stop = threading.Event()
+        self._connecting = False
         self._reset_requested = threading.Event()
         self._trial = 0
-        self._lags: list[float] = []
-        self._counts = dict.fromkeys(("filtered", "rest", "rejected", "markers"), 0)
+        self._n_samples = 0
+        self._lags = LagHistogram()
+        self._counts = dict.fromkeys(("filtered", "rest", "rejected", "markers", "jumps"), 0)
+        self._logged_kinds: set[str] = set()
         self._last_lag_log = -np.inf
 
     def __repr__(self) -> str:
@@ -267,11 +334,27 @@ class Service:
             No source within ``connect_timeout``.
         """
         self._warm_up()
-        self.source.connect(connect_timeout)
-        self._check_source()
         previous = self._install_signals() if handle_signals else None
-        opened: list[Sink] = []
         start = time.monotonic()
+        self._connecting = True
+        try:
+            self.source.connect(connect_timeout)
+        except _Interrupted:  # a signal while waiting for the stream: the same clean stop
+            self.source.close()
+            self._restore_signals(previous)
+            log.info("stopped while waiting for %s", self.source.name)
+            return self.stats(time.monotonic() - start)
+        except BaseException:
+            self._restore_signals(previous)
+            raise
+        finally:
+            self._connecting = False
+        try:
+            self._check_source()
+        except BaseException:
+            self._restore_signals(previous)
+            raise
+        opened: list[Sink] = []
         try:
             header = self.header
             for sink in self.sinks:
@@ -281,7 +364,7 @@ class Service:
             while not self._stop.is_set():
                 if duration is not None and time.monotonic() - start >= duration:
                     break
-                if max_samples is not None and len(self._lags) >= max_samples:
+                if max_samples is not None and self._n_samples >= max_samples:
                     break
                 if self.source.finished:
                     break
@@ -293,10 +376,13 @@ class Service:
         finally:
             self._summarise_trial()
             self._close(opened)
-            if previous is not None:
-                for sig, handler in previous.items():
-                    signal.signal(sig, handler)
+            self._restore_signals(previous)
         return self.stats(time.monotonic() - start)
+
+    @staticmethod
+    def _restore_signals(previous: dict[int, Any] | None) -> None:
+        for sig, handler in (previous or {}).items():
+            signal.signal(sig, handler)
 
     def _warm_up(self) -> None:
         """Run one update, belief and prediction on a scratch filter.
@@ -332,8 +418,14 @@ class Service:
             return None
         previous = {}
         for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: self.stop())
+            previous[sig] = signal.signal(sig, self._on_signal)
         return previous
+
+    def _on_signal(self, *_: Any) -> None:
+        """SIGINT / SIGTERM: stop after this sample, or at once while waiting for the stream."""
+        self.stop()
+        if self._connecting:
+            raise _Interrupted
 
     def _close(self, opened: list[Sink]) -> None:
         """Close every opened sink and the source; the first failure is raised after all."""
@@ -373,6 +465,7 @@ class Service:
         self._trial += 1
         self._trial_samples = 0
         self._trial_start = -np.inf
+        self._last_stamp: float | None = None
         self._onset_stamp: float | None = None
         self._detector = OnsetDetector(self.threshold) if self.onset == "detect" else None
         self._rest_robot = self.filter.predict_robot_mean(self.horizon)
@@ -390,18 +483,59 @@ class Service:
             log.info("marker %r at %.3f: a new trial", marker.text, marker.stamp)
             self._reset_requested.set()
 
+    def _log_once(self, kind: str, message: str, *args: Any) -> None:
+        """A warning the first time a kind of bad input is met (every one is counted)."""
+        if kind not in self._logged_kinds:
+            self._logged_kinds.add(kind)
+            log.warning(message + " (logged once; every such sample is counted)", *args)
+
+    def _bad_sample(self, stamp: float, y: FloatArray) -> tuple[str, str] | None:
+        """(kind, reason) of a sample no trial can take as it is, else None."""
+        if not np.isfinite(stamp):
+            return "stamp", f"stamp {stamp!r} is not a finite number"
+        if np.isinf(y).any():
+            return "values", "a value is infinite (NaN marks an occluded channel)"
+        if self._last_stamp is not None and stamp == self._last_stamp:
+            return "frozen", f"stamp {stamp!r} repeats the previous sample's (a frozen clock?)"
+        return None
+
+    def _check_clock(self, stamp: float) -> None:
+        """A clock that jumped back, or forward beyond ``max_gap``: a new trial, warned."""
+        last = self._last_stamp
+        if last is None or last < stamp <= last + self.max_gap:
+            return
+        self._counts["jumps"] += 1
+        log.warning(
+            "the stream's clock jumped %s by %.3f s (%.3f -> %.3f): trial %d ends, a new one "
+            "starts",
+            "back" if stamp < last else "forward",
+            abs(stamp - last),
+            last,
+            stamp,
+            self._trial,
+        )
+        self._new_trial()
+
     def _on_sample(self, sample: Sample) -> None:
         if self._reset_requested.is_set():
             if self._trial_samples:
                 self._new_trial()
             else:  # a reset before the trial's first sample: this trial is the new one
                 self._reset_requested.clear()
-        if not self._trial_samples:
+        y = np.asarray(sample.values, dtype=np.float64)
+        bad = self._bad_sample(sample.stamp, y)
+        if bad is None:
+            self._check_clock(sample.stamp)
+            self._last_stamp = sample.stamp
+        if not self._trial_samples and bad is None:
             self._trial_start = sample.stamp
         self._trial_samples += 1
-        y = sample.values
         status, reason, t = "rest", "", float("nan")
-        if self._onset_stamp is None:
+        if bad is not None:
+            kind, reason = bad
+            status = "rejected"
+            self._log_once(kind, "sample at %r rejected: %s", sample.stamp, reason)
+        elif self._onset_stamp is None:
             if self._detector is None:
                 self._onset_stamp = sample.stamp
             else:
@@ -418,15 +552,21 @@ class Service:
                 status = "filtered"
             except (ValueError, TypeError) as exc:
                 status, reason = "rejected", str(exc).splitlines()[0]
-        if status == "rejected" and self._counts["rejected"] < 10:
-            log.warning("sample at %.4f rejected: %s", sample.stamp, reason)
+        if status == "rejected" and bad is None:
+            self._log_once(
+                "filter: " + reason.split(":")[0][:60],
+                "sample at %r rejected: %s",
+                sample.stamp,
+                reason,
+            )
         self._counts[status] += 1
         if status == "rest" or self._onset_stamp is None:
             robot, table = self._rest_robot, self._rest_table
         else:
             robot = self.filter.predict_robot_mean(max(t, 0.0) + self.horizon)
             table = task_table(self.filter.belief)
-        lag = self.source.clock() - sample.stamp
+        now = self.source.clock()
+        lag = now - sample.stamp if np.isfinite(sample.stamp) else float("nan")
         out = Output(
             stamp=sample.stamp,
             t=t,
@@ -438,10 +578,12 @@ class Service:
             lag=lag,
             table=table,
             reason=reason,
+            received=now,
         )
         for sink in self.sinks:
             sink.write(out)
-        self._lags.append(lag)
+        self._n_samples += 1
+        self._lags.add(lag)
         self._report_lag(lag)
 
     def _report_lag(self, lag: float) -> None:
@@ -456,17 +598,18 @@ class Service:
     # ---------------------------------------------------------------- stats
     def stats(self, duration: float = float("nan")) -> ServiceStats:
         """Counts and lag percentiles so far."""
-        lags = np.array(self._lags) if self._lags else np.array([np.nan])
+        lags = self._lags
         return ServiceStats(
-            n_samples=len(self._lags),
+            n_samples=self._n_samples,
             n_filtered=self._counts["filtered"],
             n_rest=self._counts["rest"],
             n_rejected=self._counts["rejected"],
             n_markers=self._counts["markers"],
             n_trials=self._trial,
             n_reconnects=int(getattr(self.source, "n_reconnects", 0)),
-            lag_median=float(np.median(lags)),
-            lag_p99=float(np.percentile(lags, 99)),
-            lag_max=float(np.max(lags)),
+            lag_median=lags.percentile(50.0),
+            lag_p99=lags.percentile(99.0),
+            lag_max=float(lags.max) if lags.n else float("nan"),
             duration=float(duration),
+            n_clock_jumps=self._counts["jumps"],
         )

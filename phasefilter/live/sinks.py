@@ -132,8 +132,8 @@ class LslSink:
 
     def write(self, out: Output) -> None:
         """Push the belief and the robot command, stamped with the input's stamp."""
-        self._belief.push_sample(belief_row(out).tolist(), out.stamp)
-        self._robot.push_sample(out.robot.ravel().tolist(), out.stamp)
+        self._belief.push_sample(belief_row(out).tolist(), out.transport_stamp)
+        self._robot.push_sample(out.robot.ravel().tolist(), out.transport_stamp)
 
     def close(self) -> None:
         """Drop the outlets (their streams disappear)."""
@@ -169,9 +169,15 @@ class FoxgloveSink:
                 name="foxglove",
             ) from exc
         context = self._context = foxglove.Context()  # kept: channels die with it
-        self._server = foxglove.start_server(
-            name="phasefilter", host=self.host, port=self.requested_port, context=context
-        )
+        try:
+            self._server = foxglove.start_server(
+                name="phasefilter", host=self.host, port=self.requested_port, context=context
+            )
+        except RuntimeError as exc:  # the SDK's error for a port in use or not allowed
+            raise OSError(
+                f"cannot start the Foxglove server on {self.host}:{self.requested_port} (in use? "
+                f"pass another port to --foxglove): {str(exc).splitlines()[0]}"
+            ) from exc
         self._channels = (
             foxglove.Channel(
                 BELIEF_TOPIC, schema=live_belief_schema(header.names), context=context
@@ -185,7 +191,7 @@ class FoxgloveSink:
     def write(self, out: Output) -> None:
         """Log the two messages at the input sample's wall-clock time."""
         belief, robot = self._channels
-        stamp = self._offset_ns + int(round(out.stamp * 1e9))
+        stamp = _nanoseconds(self._offset_ns, out.transport_stamp)
         belief.log(json_safe(belief_body(out)), log_time=stamp)
         robot.log(json_safe(robot_body(out, self._horizon)), log_time=stamp)
 
@@ -238,7 +244,7 @@ class McapSink:
 
     def write(self, out: Output) -> None:
         """Append the two messages (log time: the input sample's wall-clock time)."""
-        stamp = self._offset_ns + int(round(out.stamp * 1e9))
+        stamp = _nanoseconds(self._offset_ns, out.transport_stamp)
         for channel, body in zip(
             self._ids, (belief_body(out), robot_body(out, self._horizon)), strict=True
         ):
@@ -256,6 +262,12 @@ class McapSink:
                 handle.close()
 
 
+def _nanoseconds(offset_ns: int, stamp: float) -> int:
+    """A message time in ns (``offset_ns + stamp``), clipped to MCAP's unsigned 64 bits."""
+    value = offset_ns + round(stamp * 1e9)
+    return min(max(value, 0), 2**64 - 1)
+
+
 class RecorderSink:
     """Every sample of every trial, crash-safe, into a folder.
 
@@ -264,7 +276,13 @@ class RecorderSink:
     robot's next command (``robot_*`` columns); its first line's metadata says which stamp
     ``t = 0`` is. When a trial ends, ``trial-001.json`` holds its summary: the detected onset
     in the CSV's time (``onset_t``; pass ``t - onset_t`` to the filter), sample, rejection and
-    reconnect counts, the largest lag.
+    reconnect counts, the largest lag; it is written when the trial starts and again when it
+    ends, so a killed service leaves it too.
+
+    A sample the session CSV cannot hold as it arrived (a stamp that is not a number or does
+    not come after the previous row's, an infinite value) is never altered to fit: it goes,
+    with its stamp, values and the reason, as one row of ``trial-001-rejected.csv``
+    (columns ``stamp,reason,human_0,..``), and the trial's summary counts it.
 
     Parameters
     ----------
@@ -309,7 +327,8 @@ class RecorderSink:
             path, self._header.n_human, meta, n_robot=self._header.n_robot, fsync=self.fsync
         )
         self.paths.append(path)
-        self._t0 = out.stamp
+        self._t0 = out.stamp if np.isfinite(out.stamp) else None
+        self._rejected_log = None
         self._summary = {
             "trial": out.trial,
             "csv": path.name,
@@ -318,31 +337,63 @@ class RecorderSink:
             "n_samples": 0,
             "n_rejected": 0,
             "max_lag_s": 0.0,
+            "n_unrecordable": 0,
         }
+        self._write_summary(path)
+
+    def _write_summary(self, csv_path: Path) -> None:
+        summary = json.dumps(self._summary, indent=1).encode()
+        target = csv_path.with_suffix(".json")
+        archive.atomic_write(target, lambda handle: handle.write(summary))
 
     def _finish_trial(self) -> None:
         if self._recorder is None:
             return
         recorder, self._recorder = self._recorder, None
         recorder.close()
-        summary = json.dumps(self._summary, indent=1).encode()
-        target = recorder.path.with_suffix(".json")
-        archive.atomic_write(target, lambda handle: handle.write(summary))
+        if self._rejected_log is not None:
+            self._rejected_log.close()
+            self._rejected_log = None
+        self._write_summary(recorder.path)
+
+    def _log_unrecordable(self, out: Output, why: str) -> None:
+        """One row of the trial's rejected-samples file: the sample exactly as it arrived."""
+        if self._rejected_log is None:
+            path = self._recorder.path.with_name(self._recorder.path.stem + "-rejected.csv")
+            self._rejected_log = open(path, "x", buffering=1, encoding="utf-8")  # noqa: SIM115
+            columns = ",".join(f"human_{i}" for i in range(self._header.n_human))
+            self._rejected_log.write(f"stamp,reason,{columns}\n")
+            self.paths.append(path)
+        reason = (out.reason or why).replace('"', "'").replace("\n", " ")
+        values = ",".join(repr(float(v)) for v in np.asarray(out.y, dtype=float).ravel())
+        self._rejected_log.write(f'{float(out.stamp)!r},"{reason}",{values}\n')
+        self._summary["n_unrecordable"] += 1
 
     def write(self, out: Output) -> None:
-        """Append the sample (a new trial opens a new file)."""
+        """Append the sample (a new trial opens a new file); never changes a time."""
         if self._recorder is None or out.trial != self._trial:
             self._start_trial(out)
-        t = out.stamp - self._t0
-        if t <= self._recorder.last_t:
-            t = float(np.nextafter(self._recorder.last_t, np.inf))  # equal stamps: keep order
-        self._recorder.append(t, out.y, out.robot[0])
+        if self._t0 is None and np.isfinite(out.stamp):
+            self._t0 = out.stamp
+            self._summary["stamp_at_t0"] = out.stamp
+        y = np.asarray(out.y, dtype=float)
+        t = out.stamp - self._t0 if self._t0 is not None else float("nan")
+        if not np.isfinite(t):
+            self._log_unrecordable(out, "stamp is not a number")
+        elif t <= self._recorder.last_t:
+            self._log_unrecordable(out, "stamp does not come after the previous row's")
+        elif np.isinf(y).any():
+            self._log_unrecordable(out, "a value is infinite")
+        else:
+            self._recorder.append(t, y, out.robot[0])
         summary = self._summary
         summary["n_samples"] += 1
         summary["n_rejected"] += out.status == "rejected"
-        summary["max_lag_s"] = max(summary["max_lag_s"], out.lag)
-        if summary["onset_t"] is None and out.started:
+        if np.isfinite(out.lag):
+            summary["max_lag_s"] = max(summary["max_lag_s"], out.lag)
+        if summary["onset_t"] is None and out.status == "filtered" and np.isfinite(t):
             summary["onset_t"] = t - out.t
+            self._write_summary(self._recorder.path)  # the onset survives a kill too
 
     def close(self) -> None:
         """Close the open trial's file and write its summary (idempotent)."""

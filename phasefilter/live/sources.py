@@ -187,15 +187,26 @@ def _predicate(query: str) -> str:
     return f"name='{query}' or type='{query}'"
 
 
+#: Seconds to keep listening once a stream is found, so that a second one of the same name
+#: (a decoy, a forgotten sender) is seen before one is picked.
+SETTLE_S = 0.3
+
+
 def resolve(query: str, timeout: float) -> Any:
-    """The first LSL stream whose name or type is ``query`` (a ``pylsl.StreamInfo``).
+    """The one LSL stream whose name or type is ``query`` (a ``pylsl.StreamInfo``).
+
+    ``query`` may end in ``@SOURCE_ID`` to pick one of several streams of the same name by
+    its source id. A stream named ``query`` wins over streams of that type.
 
     Raises
     ------
     TimeoutError
         When none appears within ``timeout`` seconds.
+    ValueError
+        When several streams match: the message lists each (name, source_id, hostname).
     """
     pylsl = _lsl()
+    query, _, source_id = query.partition("@")
     if not query or "'" in query:
         raise ValueError(f"Expected a stream name or type without quotes, got {query!r}")
     # a continuous resolver, polled: pylsl's one-shot resolve can block for seconds longer
@@ -206,10 +217,27 @@ def resolve(query: str, timeout: float) -> Any:
     while not found and time.monotonic() < end:
         time.sleep(min(POLL_S, max(end - time.monotonic(), 0.0)))
         found = resolver.results()
+    if found:
+        time.sleep(SETTLE_S)
+        found = resolver.results() or found
+    if source_id:
+        found = [info for info in found if info.source_id() == source_id]
     if not found:
-        raise TimeoutError(f"No LSL stream named or typed {query!r} found within {timeout:g} s")
-    by_name = [info for info in found if info.name() == query]
-    return (by_name or found)[0]
+        which = f" with source_id {source_id!r}" if source_id else ""
+        raise TimeoutError(
+            f"No LSL stream named or typed {query!r}{which} found within {timeout:g} s"
+        )
+    by_name = [info for info in found if info.name() == query] or found
+    if len(by_name) > 1:
+        listed = "; ".join(
+            f"name {i.name()!r}, source_id {i.source_id()!r}, host {i.hostname()!r}"
+            for i in by_name
+        )
+        raise ValueError(
+            f"{len(by_name)} LSL streams match {query!r} ({listed}); pick one with "
+            f"lsl:{query}@SOURCE_ID"
+        )
+    return by_name[0]
 
 
 def declared_units(info: Any) -> str | None:
@@ -279,7 +307,7 @@ class LslSource:
         self._open(resolve(self.query, timeout), max(timeout, 1.0))
         if self._resolver is None:  # watches the stream's comings and goings, never blocks
             self._resolver = _lsl().ContinuousResolver(
-                pred=_predicate(self.query), forget_after=1.0
+                pred=_predicate(self.query.partition("@")[0]), forget_after=1.0
             )
 
     def _open(self, info: Any, wait: float) -> None:
@@ -333,7 +361,12 @@ class LslSource:
             self._inlet.close_stream()
             self._inlet = None
             log.warning("%s stopped; waiting for it to come back", self.name)
-        found = [info for info in self._resolver.results() if info.uid() != self._uid]
+        source_id = self.query.partition("@")[2]
+        found = [
+            info
+            for info in self._resolver.results()
+            if info.uid() != self._uid and (not source_id or info.source_id() == source_id)
+        ]
         if not found:
             return
         n_channels = self.n_channels
