@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -76,24 +77,50 @@ def read_c3d_marker(path: str | os.PathLike[str], marker: str) -> tuple[FloatArr
             reader = c3d.Reader(handle)
         except Exception as exc:  # the library raises plain errors on foreign files
             raise ValueError(f"Cannot read {path}: not a C3D file ({exc})") from exc
-        labels = [str(label).strip() for label in reader.point_labels]
-        if marker not in labels:
-            raise ValueError(f"No marker {marker!r} in {path}; it has {labels}")
-        index = labels.index(marker)
         try:
-            units = str(reader.get_string("POINT:UNITS")).strip().lower()
-        except Exception:  # no POINT:UNITS parameter: C3D's default is millimetres
-            units = "mm"
-        if units not in _UNITS:
-            raise ValueError(f"Cannot read {path}: unknown POINT:UNITS {units!r}")
-        scale = _UNITS[units]
-        rate = float(reader.point_rate)
-        rows = []
-        for _, points, _ in reader.read_frames():
-            xyz = np.array(points[index, :3], dtype=np.float64)
-            if points[index, 3] < 0:  # the residual is -1 where the marker was not seen
-                xyz[:] = np.nan
-            rows.append(xyz)
+            return _c3d_marker(reader, path, marker)
+        except ValueError as exc:
+            if str(path) in str(exc):
+                raise
+            raise ValueError(f"Cannot read {path}: damaged C3D file ({exc})") from exc
+        except Exception as exc:  # a damaged file: whatever the library raises, one message
+            raise ValueError(
+                f"Cannot read {path}: damaged C3D file ({type(exc).__name__}: {exc})"
+            ) from exc
+
+
+def _c3d_marker(reader: Any, path: Path, marker: str) -> tuple[FloatArray, FloatArray]:
+    """The body of :func:`read_c3d_marker` on an open reader (any failure: a damaged file)."""
+    labels = [str(label).strip() for label in reader.point_labels]
+    if marker not in labels:
+        raise ValueError(f"No marker {marker!r} in {path}; it has {labels}")
+    index = labels.index(marker)
+    try:
+        units = str(reader.get_string("POINT:UNITS")).strip().lower()
+    except Exception:  # no POINT:UNITS parameter: C3D's default is millimetres
+        units = "mm"
+    if units not in _UNITS:
+        raise ValueError(f"Cannot read {path}: unknown POINT:UNITS {units!r}")
+    scale = _UNITS[units]
+    rate = float(reader.point_rate)
+    if not np.isfinite(rate) or rate <= 0:
+        raise ValueError(f"Cannot read {path}: POINT:RATE {rate!r} is not a frame rate")
+    rows = []
+    for _, points, _ in reader.read_frames():
+        xyz = np.array(points[index, :3], dtype=np.float64)
+        if points[index, 3] < 0:  # the residual is -1 where the marker was not seen
+            xyz[:] = np.nan
+        rows.append(xyz)
+    declared = getattr(reader, "frame_count", None)
+    if isinstance(declared, int | np.integer) and len(rows) < declared:
+        warnings.warn(
+            f"{path} declares {int(declared)} frames but holds {len(rows)} (a truncated "
+            "file?); read those",
+            UserWarning,
+            stacklevel=3,
+        )
+    if not rows:
+        raise ValueError(f"Cannot read {path}: no frames")
     xyz = np.array(rows) * scale
     return np.arange(xyz.shape[0]) / rate, xyz
 
@@ -158,6 +185,47 @@ def _decoder(channel: Any, schema: Any, path: Path, topic: str) -> Any:
     )
 
 
+def _mcap_messages(handle: Any, path: Path) -> Any:
+    """(schema, channel, message) of an MCAP file, recovering one cut off without its summary.
+
+    A file whose writer was killed has no summary (and maybe a torn last record): its
+    messages are read linearly up to where it breaks, with a warning. A file that yields no
+    message at all is refused with one ``ValueError`` naming it.
+    """
+    from mcap.reader import NonSeekingReader, make_reader
+
+    got = 0
+    try:
+        for item in make_reader(handle).iter_messages(log_time_order=False):
+            got += 1
+            yield item
+        return
+    except ModuleNotFoundError:
+        raise
+    except Exception as exc:  # the library's errors on a damaged file, of any type
+        if got:
+            warnings.warn(
+                f"{path} ends early ({type(exc).__name__}); read the {got} messages before it",
+                UserWarning,
+                stacklevel=3,
+            )
+            return
+        first = exc
+    handle.seek(0)
+    try:
+        for item in NonSeekingReader(handle).iter_messages(log_time_order=False):
+            got += 1
+            yield item
+    except Exception as exc:  # the torn end of a recording whose writer died
+        if not got:
+            raise ValueError(f"Cannot read {path}: not an MCAP file ({first})") from exc
+    warnings.warn(
+        f"{path} has no summary (its writer stopped before closing it); recovered {got} messages",
+        UserWarning,
+        stacklevel=3,
+    )
+
+
 def read_mcap_positions(path: str | os.PathLike[str], topic: str) -> Session:
     """A session from one topic of positions in an MCAP file (JSON or ROS 2 messages).
 
@@ -170,7 +238,6 @@ def read_mcap_positions(path: str | os.PathLike[str], topic: str) -> Session:
     coordinate that is ``null`` is a sample not seen (NaN).
     """
     _require("mcap")
-    from mcap.reader import make_reader
 
     path = Path(path)
     if not path.exists():
@@ -178,8 +245,7 @@ def read_mcap_positions(path: str | os.PathLike[str], topic: str) -> Session:
     t, y, topics, decoders = [], [], set(), {}
     with path.open("rb") as handle:
         try:
-            reader = make_reader(handle)
-            for schema, channel, message in reader.iter_messages():
+            for schema, channel, message in _mcap_messages(handle, path):
                 topics.add(channel.topic)
                 if channel.topic != topic:
                     continue
@@ -205,9 +271,12 @@ def read_mcap_positions(path: str | os.PathLike[str], topic: str) -> Session:
     if not t:
         raise ValueError(f"No messages on {topic!r} in {path}; its topics are {sorted(topics)}")
     start = t[0]
-    t_arr = (np.array(t, dtype=np.int64) - start) * 1e-9
+    t_arr = np.array([(v - start) * 1e-9 for v in t])  # Python ints: no 64-bit overflow
     meta = {"source": str(path), "topic": topic, "start_time_ns": int(start)}
-    return Session(t_arr, np.array(y, dtype=np.float64), meta)
+    try:
+        return Session(t_arr, np.array(y, dtype=np.float64), meta)
+    except (ValueError, TypeError) as exc:  # e.g. stamps in milliseconds, out of order
+        raise ValueError(f"Cannot read {path}, topic {topic!r}: {exc}") from exc
 
 
 def belief_schema(names: list[str]) -> dict[str, Any]:
@@ -340,10 +409,16 @@ def write_beliefs_mcap(
 def read_beliefs_mcap(path: str | os.PathLike[str]) -> dict[str, list[dict[str, Any]]]:
     """The messages of :func:`write_beliefs_mcap` by topic, decoded (JSON)."""
     _require("mcap")
-    from mcap.reader import make_reader
-
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"No such MCAP file: {path}")
     out: dict[str, list[dict[str, Any]]] = {}
-    with Path(path).open("rb") as handle:
-        for _, channel, message in make_reader(handle).iter_messages():
-            out.setdefault(channel.topic, []).append(json.loads(message.data))
+    with path.open("rb") as handle:
+        try:
+            for _, channel, message in _mcap_messages(handle, path):
+                out.setdefault(channel.topic, []).append(json.loads(message.data))
+        except ValueError as exc:
+            if str(path) in str(exc):
+                raise
+            raise ValueError(f"Cannot read {path}: a message is not JSON ({exc})") from exc
     return out

@@ -202,6 +202,12 @@ class FoxgloveSink:
             server.stop()
 
 
+#: Seconds between flushes of the live MCAP file: what a killed service can lose at most.
+MCAP_FLUSH_S = 0.5
+#: Chunk size of the live MCAP file (bytes); a chunk also ends at every flush.
+MCAP_CHUNK_BYTES = 64 * 1024
+
+
 class McapSink:
     """Belief and robot command messages into an MCAP file, written as they come.
 
@@ -209,8 +215,10 @@ class McapSink:
     ----------
     path : path-like
         The file to create; an existing file is refused (nothing is overwritten). A
-        process killed before :meth:`close` leaves the messages written so far, without
-        the file's summary (``mcap`` readers recover them).
+        process killed before :meth:`close` leaves the messages written up to
+        :data:`MCAP_FLUSH_S` seconds before it (small chunks, flushed to the file on that
+        timer), without the file's summary;
+        :func:`phasefilter.io.formats.read_beliefs_mcap` recovers them.
     """
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
@@ -229,7 +237,7 @@ class McapSink:
         from mcap.writer import Writer
 
         self._handle = self.path.open("xb")
-        self._writer = Writer(self._handle)
+        self._writer = Writer(self._handle, chunk_size=MCAP_CHUNK_BYTES)
         self._writer.start(profile="", library="phasefilter")
         ids = []
         for topic, title, schema in (
@@ -241,6 +249,8 @@ class McapSink:
         self._ids = tuple(ids)
         self._horizon = header.horizon
         self._offset_ns = wall_offset_ns()
+        self._writer.flush()  # the file is readable from the start
+        self._flushed = time.monotonic()
 
     def write(self, out: Output) -> None:
         """Append the two messages (log time: the input sample's wall-clock time)."""
@@ -251,6 +261,9 @@ class McapSink:
             data = json.dumps(json_safe(body)).encode()
             self._writer.add_message(channel, stamp, data, stamp, self._sequence)
         self._sequence += 1
+        if time.monotonic() - self._flushed >= MCAP_FLUSH_S:
+            self._writer.flush()  # ends the chunk, writes it and flushes the file
+            self._flushed = time.monotonic()
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent)."""

@@ -204,3 +204,77 @@ def test_the_mutator_changes_every_mutant():
     rng = np.random.default_rng(0)
     data = bytes(range(256)) * 4
     assert all(_mutate(data, rng) != data for _ in range(100))
+
+
+# ----------------------------------------------------------------- motion capture and logs
+def _c3d_file(path, n_frames=40):
+    c3d = pytest.importorskip("c3d")
+    writer = c3d.Writer(point_rate=100.0)
+    writer.set_point_labels(["HEAD", "RWRIST"])
+    frames = []
+    for j in range(n_frames):
+        points = np.zeros((2, 5), dtype=np.float32)
+        points[1, :3] = [500.0 + j, 20.0, 1000.0]
+        frames.append((points, np.zeros((0, 0), dtype=np.float32)))
+    writer.add_frames(frames)
+    with open(path, "wb") as handle:
+        writer.write(handle)
+    return path
+
+
+def _positions_mcap(path, stamps_ns, body=lambda j: {"x": 0.1 * j, "y": 0.0, "z": 1.0}):
+    mcap_writer = pytest.importorskip("mcap.writer")
+    with open(path, "wb") as handle:
+        writer = mcap_writer.Writer(handle)
+        writer.start()
+        schema = writer.register_schema("Point", "jsonschema", b'{"type": "object"}')
+        channel = writer.register_channel("/wrist", "json", schema)
+        for j, stamp in enumerate(stamps_ns):
+            writer.add_message(channel, stamp, json.dumps(body(j)).encode(), stamp, j)
+        writer.finish()
+    return path
+
+
+def test_fuzzed_c3d_files(tmp_path):
+    from phasefilter.io.formats import read_c3d_marker
+
+    path = _c3d_file(tmp_path / "trial.c3d")
+    _fuzz(path, lambda p: read_c3d_marker(p, "RWRIST"), ".c3d", tmp_path, 7)
+
+
+def test_a_truncated_c3d_file_warns_that_frames_are_missing(tmp_path):
+    from phasefilter.io.formats import read_c3d_marker
+
+    path = _c3d_file(tmp_path / "trial.c3d", n_frames=40)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.c3d"
+    cut.write_bytes(data[: len(data) - 10 * 2 * 4 * 4])  # the last ten frames' points
+    with pytest.warns(UserWarning, match="declares 40 frames but holds"):
+        t, xyz = read_c3d_marker(cut, "RWRIST")
+    assert 0 < t.size < 40
+
+
+def test_fuzzed_mcap_files(tmp_path):
+    from phasefilter.io.formats import read_beliefs_mcap, read_mcap_positions
+
+    path = _positions_mcap(tmp_path / "bag.mcap", [int(1e9 + 1e7 * j) for j in range(30)])
+    _fuzz(path, lambda p: read_mcap_positions(p, "/wrist"), ".mcap", tmp_path, 8)
+    _fuzz(path, read_beliefs_mcap, ".mcap", tmp_path, 9)
+
+
+def test_extreme_mcap_times_read_without_overflow(tmp_path):
+    """Log times up to 2**64 - 1 (valid MCAP) and stamps in milliseconds: finite seconds."""
+    from phasefilter.io.formats import read_mcap_positions
+
+    path = _positions_mcap(tmp_path / "late.mcap", [0, 2**64 - 1])
+    session = read_mcap_positions(path, "/wrist")
+    assert session.t[-1] == pytest.approx((2**64 - 1) * 1e-9)
+
+    def millis(j):  # header.stamp.sec written in milliseconds
+        stamp = {"sec": 1_700_000_000_000 + 10 * j, "nanosec": 0}
+        return {"header": {"stamp": stamp}, "x": 0.0, "y": 0.0, "z": 1.0}
+
+    path = _positions_mcap(tmp_path / "ms.mcap", [j * 10**7 for j in range(5)], millis)
+    session = read_mcap_positions(path, "/wrist")
+    np.testing.assert_allclose(np.diff(session.t), 10.0)  # what the stamps say
+    assert session.metadata["start_time_ns"] == 1_700_000_000_000 * 10**9

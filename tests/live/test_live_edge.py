@@ -234,3 +234,33 @@ def test_a_foxglove_port_in_use_is_one_oserror_naming_it(live_library):
         )
         with pytest.raises(OSError, match=f"Foxglove server on 127.0.0.1:{port}"):
             sink.open(header)
+
+
+def test_a_killed_mcap_recording_keeps_its_messages_up_to_the_last_flush(
+    live_library, tmp_path, monkeypatch
+):
+    pytest.importorskip("mcap")
+    from phasefilter.io.formats import read_beliefs_mcap
+    from phasefilter.live import McapSink, sinks
+
+    t, y = stream_at_rest(live_library.names[0], seed=15)
+    collect = CollectSink()
+    Service(live_library, ListSource(100.0 + t, y), [collect]).run()
+    monkeypatch.setattr(sinks, "MCAP_FLUSH_S", 0.0)  # flush at every sample
+    sink = McapSink(tmp_path / "live.mcap")
+    service = Service(live_library, ListSource(100.0 + t[:50], y[:50]), [])
+    sink.open(service.header)
+    for out in collect.outputs[:50]:
+        sink.write(out)
+    killed = tmp_path / "killed.mcap"  # the file as a SIGKILL leaves it: no summary
+    killed.write_bytes((tmp_path / "live.mcap").read_bytes())
+    with pytest.warns(UserWarning, match="no summary"):
+        got = read_beliefs_mcap(killed)
+    assert len(got["/phasefilter/belief"]) == len(got["/phasefilter/robot"]) == 50
+    # a torn last record: the messages before it
+    killed.write_bytes(killed.read_bytes()[:-7])
+    with pytest.warns(UserWarning):
+        torn = read_beliefs_mcap(killed)
+    assert 40 <= len(torn["/phasefilter/belief"]) <= 50
+    sink.close()
+    assert len(read_beliefs_mcap(tmp_path / "live.mcap")["/phasefilter/belief"]) == 50
