@@ -48,6 +48,11 @@ from phasefilter.model.posterior import WeightPosterior
 
 #: The gate warning needs more than this many gated samples (and half of all).
 GATE_WARN_AFTER = 10
+#: A gap between two samples longer than this many times the longest task's nominal
+#: duration draws a warning (the filter bridges it with its prior; a jumped clock wants a reset).
+GAP_WARN_DURATIONS = 10.0
+#: Fewer alpha nodes than this make the grid's stds unreliable (a warning at construction).
+MIN_HONEST_N_ALPHA = 5
 #: Every estimator has its speed checked every this many samples.
 SPEED_CHECK_EVERY = 10
 #: ... once the most probable task has at least this probability. While the person rests
@@ -155,7 +160,9 @@ class OnlineFilter:
         library was fitted with (:meth:`TaskModels.with_sensor_noise`).
     recorder : SessionRecorder, optional
         Every accepted sample is appended (and flushed) to it before the belief is updated,
-        so a crash leaves the stream on disk.
+        so a crash leaves the stream on disk. :meth:`reset` starts a new trial, and with it
+        the recording's next segment (:meth:`SessionRecorder.next_segment`); the files are
+        in :attr:`recordings`.
     **options
         The estimator's own settings: grid ``widen``, ``rule`` ("plugin" or "marginal");
         kalman ``onset_std``, ``rate_noise``, ``rate_std``; mixture ``onset_step``,
@@ -186,6 +193,8 @@ class OnlineFilter:
                 f"Expected a recorder of {library.n_human} human DoFs, got {recorder.n_human}"
             )
         self.recorder = recorder
+        #: The recording's files, one per trial (with a recorder).
+        self.recordings = [] if recorder is None else [recorder.path]
         if not isinstance(library, TaskModels):
             raise TypeError(f"Expected library as a TaskLibrary, got {type(library).__name__}")
         if obs_noise is not None:
@@ -204,6 +213,16 @@ class OnlineFilter:
         prior = getattr(self.estimator, "onset_prior", None)
         self._slow_hint = "" if prior is not None and prior.latent else EARLY_CLOCK_HINT
         self.record = bool(record)
+        self._gap_limit = GAP_WARN_DURATIONS * max(m.duration for m in self._models)
+        n_nodes = getattr(self.estimator, "n_alpha", None)
+        if isinstance(n_nodes, int) and n_nodes < MIN_HONEST_N_ALPHA:
+            warnings.warn(
+                f"n_alpha={n_nodes} alpha nodes are too few for honest stds (the truth can lie "
+                f"many stds from the estimate between two nodes); use n_alpha >= "
+                f"{MIN_HONEST_N_ALPHA} (the defaults are 35 for the grid and 9 for the mixture)",
+                UserWarning,
+                stacklevel=2,
+            )
         self.reset()
 
     def __repr__(self) -> str:
@@ -214,7 +233,14 @@ class OnlineFilter:
 
     # ---------------------------------------------------------------- state
     def reset(self) -> None:
-        """Forget every sample (and the recorded history)."""
+        """Forget every sample (and the recorded history): a new trial starts.
+
+        With a recorder that holds samples, the recording moves on to its next segment, so
+        the new trial's times (from 0 again) are recorded too.
+        """
+        if self.recorder is not None and self.recorder.n_samples:
+            self.recorder = self.recorder.next_segment()
+            self.recordings.append(self.recorder.path)
         self._state = self.estimator.init()
         self._t = 0.0
         self._n_samples = 0
@@ -222,6 +248,7 @@ class OnlineFilter:
         self._edge_warned = False  # the grid-edge warning fires once per stream
         self._speed_warned = False  # and the beyond-the-demonstrations one
         self._gate_warned = False  # so does the warning that most samples are gated
+        self._gap_warned = False  # and the one on a long gap between samples
         self._records: list[FloatArray] = []  # one row per sample (see _record_row)
         self._belief = self._make_belief(self._state, 0)
 
@@ -274,6 +301,16 @@ class OnlineFilter:
             check_time_base(self.library, np.array([t]))  # raises on a wall clock
         if not self._range_checked and not np.isnan(y).all():
             self._range_checked = warn_if_out_of_range(self.library, y[None, :]) or True
+        gap = t - self._t if self._n_samples else 0.0
+        if not self._gap_warned and gap > self._gap_limit:
+            self._gap_warned = True
+            warnings.warn(
+                f"{gap:.4g} s since the previous sample (at {self._t:.4g} s), far longer than "
+                f"any task ({self._gap_limit / GAP_WARN_DURATIONS:.3g} s): the filter bridges "
+                "the gap with its prior; if the clock jumped or a new trial began, call reset()",
+                UserWarning,
+                stacklevel=2,
+            )
         state = self.estimator.update(self._state, t, y)
         belief = self._make_belief(state, self._n_samples + 1)
         if np.isnan(belief.log_probabilities).any():

@@ -373,6 +373,7 @@ class SessionRecorder:
         self.n_human = check_int(n_human, "n_human", minimum=1)
         self.n_robot = check_int(n_robot, "n_robot", minimum=0)
         self.fsync = bool(fsync)
+        self.metadata = dict(metadata or {})
         self.n_samples = 0
         self._last_t = -np.inf
         self._broken: str | None = None
@@ -439,6 +440,20 @@ class SessionRecorder:
         self._write((",".join(cells) + "\n").encode())
         self._last_t = t
         self.n_samples += 1
+
+    def next_segment(self) -> SessionRecorder:
+        """Close this file and start the next segment of the recording (a new trial).
+
+        ``run.csv`` is followed by ``run-2.csv``, ``run-3.csv``, ...: the same columns and
+        metadata, plus ``"segment"`` (its number) and ``"follows"`` (the previous file's
+        name). Its times start afresh.
+        """
+        self.close()
+        number = int(self.metadata.get("segment", 1)) + 1
+        stem = self.path.stem.rsplit("-", 1)[0] if self.metadata.get("segment") else self.path.stem
+        path = self.path.with_name(f"{stem}-{number}{self.path.suffix}")
+        meta = {**self.metadata, "segment": number, "follows": self.path.name}
+        return type(self)(path, self.n_human, meta, n_robot=self.n_robot, fsync=self.fsync)
 
     @property
     def last_t(self) -> float:

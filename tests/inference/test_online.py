@@ -1,4 +1,5 @@
 import tracemalloc
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -487,3 +488,24 @@ def test_a_slow_warning_names_an_early_clock_where_the_estimator_cannot_tell(lib
         found = slow_warnings(method, slow.t[::2], noisy)
         assert found, method
         assert not any(EARLY_CLOCK_HINT in m for m in found), found
+
+
+def test_an_hour_without_samples_warns_once(library, toy_data):
+    demo = toy_data["plate_handover"][0]
+    online = pf.OnlineFilter(library)
+    online.update(demo.t[0], demo.human[0])
+    with pytest.warns(UserWarning, match="since the previous sample.*reset"):
+        online.update(3600.0, demo.human[1])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        online.update(7200.0, demo.human[2])
+    assert not [w for w in caught if "since the previous sample" in str(w.message)]
+
+
+@pytest.mark.parametrize("method", ["grid", "mixture"])
+def test_too_few_alpha_nodes_warn(library, method):
+    with pytest.warns(UserWarning, match="n_alpha=3 alpha nodes are too few"):
+        pf.OnlineFilter(library, method, n_alpha=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        pf.OnlineFilter(library, method)

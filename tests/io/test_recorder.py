@@ -182,3 +182,22 @@ def test_sigkill_at_random_points_loses_at_most_the_last_sample(tmp_path):
             np.testing.assert_array_equal(session.y, want)
             survived.append(session.n_samples - acknowledged)
     assert len(survived) == n_kills
+
+
+def test_a_reset_starts_a_new_recording_segment(tmp_path, library, toy_data):
+    demo = toy_data["plate_handover"][0]
+    rec = pf.SessionRecorder(tmp_path / "run.csv", 3, {"who": "s1"})
+    online = pf.OnlineFilter(library, recorder=rec)
+    for _trial in range(3):
+        for j in range(0, 30, 3):
+            online.update(demo.t[j], demo.human[j])  # each trial's clock starts at 0 again
+        online.reset()
+    online.recorder.close()
+    names = [p.name for p in online.recordings]
+    assert names == ["run.csv", "run-2.csv", "run-3.csv", "run-4.csv"]
+    for k, path in enumerate(online.recordings[:3], start=1):
+        session = pf.Session.load(path)
+        np.testing.assert_allclose(session.t, demo.t[0:30:3])
+        assert session.metadata["who"] == "s1"
+        assert session.metadata.get("segment", 1) == k
+    assert pf.Session.load(online.recordings[3]).n_samples == 0  # the trial not yet begun

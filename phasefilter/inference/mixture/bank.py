@@ -242,6 +242,7 @@ class MixtureBank(DeprecatedPredict):
             raise ValueError(f"Expected onsets as delays >= 0 (s), got {onsets.tolist()}")
         self.onset_std = onset_std
         n_alpha = check_int(n_alpha, "n_alpha", minimum=1)
+        self.n_alpha = n_alpha  # speed hypotheses per task (before tails)
         mean_h, cov_h, self.noise_var_task, self.duration = stack_human_priors(self.models)
         n_state = N_PHASE_STATES + mean_h.shape[1]
         drift_q = [_rate_noise(m, rate_noise) for m in self.models]
