@@ -84,7 +84,7 @@ docs: $(STAMP)
 EXPERIMENTS := calibration "calibration --defaults" latent_onset time_warp nuisi \
 	"nuisi --authors-only --noise-scale 4" "nuisi --authors-only --noise-time 0" nuisi_mixture \
 	task_confidence smoothing reaction_time fig4_screwdriver fig5_handover alpha_samples \
-	timing soak
+	timing soak soak_live
 experiments: experiments-smoke
 	@for e in $(EXPERIMENTS); do echo "== python -m experiments.$$e"; \
 		$(AGG) $(PY) -m experiments.$$e --n-jobs 2 || exit 1; done

@@ -20,7 +20,7 @@ RESULTS = ROOT / "experiments" / "results"
 NOTEBOOKS = ROOT / "notebooks"
 
 #: Results tables shown on the performance page rather than as results of an experiment.
-PERFORMANCE = ("timing", "timing_1thread", "soak")
+PERFORMANCE = ("timing", "timing_1thread", "soak", "soak_live")
 #: What each experiment's page is about, in the order of the results index.
 EXPERIMENTS = {
     "calibration": "Are the online filters' stds honest? Phase coverage on five kinds of stream.",

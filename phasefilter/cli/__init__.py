@@ -251,6 +251,14 @@ def _add_live(sub: Any) -> None:
         "live: an LSL stream in; beliefs and robot commands out (LSL, Foxglove, MCAP, recording)",
     )
     sv.add_argument("--library", required=True, help="task library file (phasefilter train)")
+    sv.add_argument(
+        "--max-lag",
+        type=float,
+        default=None,
+        help="seconds behind the stream beyond which samples are answered with the latest "
+        "belief instead of filtered (a stream faster than the service keeps a bounded lag; "
+        "default: filter every sample and report the lag)",
+    )
     _add_no_verify(sv)
     sv.add_argument(
         "--input",

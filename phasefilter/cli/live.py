@@ -81,6 +81,7 @@ def serve(args: argparse.Namespace) -> int:
         onset_threshold=args.onset_threshold,
         horizon=args.horizon * np.arange(1, args.steps + 1) / args.steps,
         units=args.units,
+        max_lag=args.max_lag,
         obs_noise=args.obs_noise,
         **{key: value for key, value in options.items() if value is not None},
     )

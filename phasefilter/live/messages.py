@@ -94,7 +94,8 @@ class Output:
     status : str
         ``"rest"`` (before the onset: the belief is the prior), ``"filtered"`` (the filter took
         the sample), ``"rejected"`` (the filter refused it, ``reason`` says why; its belief
-        is unchanged).
+        is unchanged), ``"skipped"`` (the service ran ``max_lag`` behind the stream and
+        answered with its latest belief).
     y : array, shape (n_human,)
         The sample as received.
     belief : Belief

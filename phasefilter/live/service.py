@@ -142,6 +142,8 @@ class ServiceStats:
         Samples received (each gave one output).
     n_filtered, n_rest, n_rejected : int
         Of those: taken by the filter, before a trial's onset, refused by the filter.
+    n_skipped : int
+        Answered without filtering because the service ran ``max_lag`` behind.
     n_markers, n_trials, n_reconnects : int
     lag_median, lag_p99, lag_max : float
         Seconds from a sample's stamp to the end of its processing (median and p99 to 0.5 %,
@@ -164,6 +166,7 @@ class ServiceStats:
     lag_max: float
     duration: float
     n_clock_jumps: int = 0
+    n_skipped: int = 0
 
     def __str__(self) -> str:
         return (
@@ -210,6 +213,11 @@ class Service:
         Seconds between two samples beyond which the clock is taken to have jumped (the trial
         ends and a new one starts, with a warning). Default :data:`MAX_GAP_DURATIONS` times
         the longest task's nominal duration, at least :data:`MIN_MAX_GAP`.
+    max_lag : float, optional
+        Seconds behind the stream beyond which a sample is not filtered but answered with
+        the latest belief (status ``"skipped"``, counted, logged once), so a stream faster
+        than the service keeps a bounded lag. Default: every sample is filtered, in order,
+        and a growing lag is reported.
     obs_noise, **options
         As for :class:`phasefilter.OnlineFilter`.
     """
@@ -228,6 +236,7 @@ class Service:
         units: str | None = None,
         lag_warning: float = DEFAULT_LAG_WARNING,
         max_gap: float | None = None,
+        max_lag: float | None = None,
         obs_noise: Any = None,
         **options: Any,
     ) -> None:
@@ -266,6 +275,10 @@ class Service:
             if max_gap is None
             else check_scalar(max_gap, "max_gap", 0.0, strict_min=True)
         )
+        self.max_lag = (
+            None if max_lag is None else check_scalar(max_lag, "max_lag", 0.0, strict_min=True)
+        )
+        self.max_lag_s = np.inf if self.max_lag is None else self.max_lag
         self.filter = OnlineFilter(library, method, obs_noise=obs_noise, **options)
         self.n_robot = library[library.names[0]].n_robot
         self._stop = threading.Event()
@@ -274,7 +287,9 @@ class Service:
         self._trial = 0
         self._n_samples = 0
         self._lags = LagHistogram()
-        self._counts = dict.fromkeys(("filtered", "rest", "rejected", "markers", "jumps"), 0)
+        self._counts = dict.fromkeys(
+            ("filtered", "rest", "rejected", "skipped", "markers", "jumps"), 0
+        )
         self._logged_kinds: set[str] = set()
         self._last_lag_log = -np.inf
 
@@ -466,6 +481,7 @@ class Service:
         self._trial_samples = 0
         self._trial_start = -np.inf
         self._last_stamp: float | None = None
+        self._last_answer: tuple[FloatArray, FloatArray] | None = None
         self._onset_stamp: float | None = None
         self._detector = OnsetDetector(self.threshold) if self.onset == "detect" else None
         self._rest_robot = self.filter.predict_robot_mean(self.horizon)
@@ -545,7 +561,16 @@ class Service:
                     found, status, reason = None, "rejected", str(exc)
                 if found is not None:
                     self._onset_stamp = found
-        if self._onset_stamp is not None and status != "rejected":
+        behind = self.source.clock() - sample.stamp if self.max_lag is not None else 0.0
+        if self._onset_stamp is not None and status != "rejected" and behind > self.max_lag_s:
+            # an explicit max_lag: a sample this far behind is answered with the latest
+            # belief and not filtered, so the service catches up with the stream
+            t = sample.stamp - self._onset_stamp
+            status, reason = "skipped", f"{behind:.3f} s behind the stream (max_lag)"
+            self._log_once(
+                "skipped", "running %.3f s behind the stream: skipping samples (max_lag)", behind
+            )
+        elif self._onset_stamp is not None and status != "rejected":
             t = sample.stamp - self._onset_stamp
             try:
                 self.filter.update(t, y)
@@ -562,6 +587,8 @@ class Service:
         self._counts[status] += 1
         if status == "rest" or self._onset_stamp is None:
             robot, table = self._rest_robot, self._rest_table
+        elif status == "skipped" and self._last_answer is not None:
+            robot, table = self._last_answer
         else:
             robot = self.filter.predict_robot_mean(max(t, 0.0) + self.horizon)
             table = task_table(self.filter.belief)
@@ -580,6 +607,8 @@ class Service:
             reason=reason,
             received=now,
         )
+        if status == "filtered":
+            self._last_answer = (robot, table)
         for sink in self.sinks:
             sink.write(out)
         self._n_samples += 1
@@ -612,4 +641,5 @@ class Service:
             lag_max=float(lags.max) if lags.n else float("nan"),
             duration=float(duration),
             n_clock_jumps=self._counts["jumps"],
+            n_skipped=self._counts["skipped"],
         )

@@ -274,3 +274,10 @@ def test_task_confidence_quick_keeps_the_most_probable_task(tmp_path):
     assert [r[1] for r in rows] == list(module.LABELS) and {r[0] for r in rows} == {"mixture"}
     assert rows[0][2:4] == rows[1][2:4]  # frames and share right: an even rate, same argmax
     assert (tmp_path / "task_confidence.md").exists()
+
+
+def test_soak_live_quick_answers_every_sample(tmp_path):
+    body = load("soak_live").main(["--quick", "--out", str(tmp_path)])
+    row = table_rows(body)[0]
+    assert row[0] == row[2] == "3000"  # every sample answered
+    assert int(row[3]) >= 2 and row[4] == "0"

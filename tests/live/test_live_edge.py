@@ -264,3 +264,42 @@ def test_a_killed_mcap_recording_keeps_its_messages_up_to_the_last_flush(
     assert 40 <= len(torn["/phasefilter/belief"]) <= 50
     sink.close()
     assert len(read_beliefs_mcap(tmp_path / "live.mcap")["/phasefilter/belief"]) == 50
+
+
+class FastSource(ListSource):
+    """A stream far faster than the service: samples 0.2 ms apart, released in real time."""
+
+    def __init__(self, values, spacing=2e-4):
+        super().__init__(np.arange(len(values)) * spacing, values)
+        self.spacing = spacing
+
+    def connect(self, timeout):
+        self._t0 = time.monotonic() + 0.05
+        self.samples = [
+            Sample(self._t0 + k * self.spacing, s.values) for k, s in enumerate(self.samples)
+        ]
+
+    def read(self, timeout):
+        now = time.monotonic()
+        out = []
+        while not self.finished and self.samples[self._next].stamp <= now:
+            out.append(self.samples[self._next])
+            self._next += 1
+        if not out and not self.finished:
+            time.sleep(min(timeout, max(self.samples[self._next].stamp - now, 0.0)))
+        return out
+
+
+def test_max_lag_keeps_a_stream_faster_than_the_service_bounded(live_library):
+    t, y = stream_at_rest(live_library.names[0], seed=16, rest=0.2)
+    values = np.concatenate([y, y, y])
+    free = CollectSink()
+    Service(live_library, FastSource(values), [free], onset="first").run()
+    assert max(o.lag for o in free.outputs) > 0.2  # unbounded: it grows with the backlog
+    bounded = CollectSink()
+    stats = Service(live_library, FastSource(values), [bounded], onset="first", max_lag=0.05).run()
+    assert stats.n_samples == len(bounded.outputs) == len(values)  # every sample answered
+    assert stats.n_skipped > 0 and stats.n_filtered > 0
+    assert max(o.lag for o in bounded.outputs) < 0.05 + 0.05
+    skipped = [o for o in bounded.outputs if o.status == "skipped"]
+    assert all("behind the stream" in o.reason for o in skipped)
