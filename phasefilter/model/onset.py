@@ -54,6 +54,11 @@ def noise_robust_threshold(threshold: float, sensor_std: ArrayLike) -> float:
     return float(max(threshold, ONSET_NOISE_FACTOR * noise))
 
 
+#: The most samples the rest pose is averaged over (a clock that does not advance never
+#: leaves the rest window; the detector's memory stays bounded all the same).
+MAX_REST_SAMPLES = 5000
+
+
 @dataclass
 class OnsetDetector:
     """Online onset detection on a stream of human samples.
@@ -118,8 +123,8 @@ class OnsetDetector:
         if self._t0 is None:
             self._t0 = float(t)
         if float(t) - self._t0 <= self.rest_window or not self._rest:
-            if not np.isnan(y).all():
-                self._rest.append(y)
+            if not np.isnan(y).all() and len(self._rest) < MAX_REST_SAMPLES:
+                self._rest.append(y)  # bounded: a frozen clock never ends the window
             return None
         rest = np.nanmean(np.array(self._rest), axis=0)
         if not self._checked:

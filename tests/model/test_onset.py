@@ -81,3 +81,12 @@ def test_sensor_noise_at_rest_neither_starts_nor_warns_at_the_noise_robust_thres
         for _ in range(20):
             y = 0.3 + rng.normal(0.0, sigma, (t.size, 3))
             assert detect_onset(t, y, threshold) is None
+
+
+def test_a_frozen_clock_keeps_the_detector_bounded():
+    from phasefilter.model.onset import MAX_REST_SAMPLES, OnsetDetector
+
+    detector = OnsetDetector(0.05)
+    for _ in range(MAX_REST_SAMPLES + 2000):
+        assert detector.update(1.0, np.zeros(3)) is None
+    assert len(detector._rest) == MAX_REST_SAMPLES
