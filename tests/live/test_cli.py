@@ -74,6 +74,62 @@ def test_sigterm_mid_session_leaves_a_readable_recording(live_library, unique_na
     assert n_served - 1 <= len(beliefs) <= n_served
 
 
+@pytest.mark.slow  # two processes in real time
+def test_sigkill_leaves_a_readable_recording_mcap_and_trial_summary(
+    live_library, unique_name, tmp_path
+):
+    import json
+    import warnings
+
+    library = live_library.save(tmp_path / "lib.npz")
+    record, mcap = tmp_path / "rec", tmp_path / "beliefs.mcap"
+    stream = subprocess.Popen(
+        _cli("stream", "--toy", "--name", unique_name, "--rest", "0.5", "--loops", "0"),
+        stderr=subprocess.DEVNULL,
+    )
+    serve = subprocess.Popen(
+        _cli(
+            "serve",
+            "--library",
+            str(library),
+            "--input",
+            f"lsl:{unique_name}",
+            "--record",
+            str(record),
+            "--mcap",
+            str(mcap),
+            "--lsl-prefix",
+            "",
+            "--duration",
+            "60",
+        ),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        csv = record / "trial-001.csv"
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end:
+            if csv.exists() and csv.read_text().count("\n") > 120:
+                break
+            time.sleep(0.1)
+        time.sleep(1.0)  # more than the MCAP flush period
+        serve.kill()
+        serve.wait(10.0)
+    finally:
+        stream.terminate()
+        stream.wait(10.0)
+    session = pf.Session.load(csv)
+    assert session.n_samples > 100
+    summary = json.loads((record / "trial-001.json").read_text())  # written at the start
+    assert summary["trial"] == 1 and summary["csv"] == "trial-001.csv"
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        beliefs = read_beliefs_mcap(mcap)["/phasefilter/belief"]
+    # the messages up to the last flush (0.5 s at 50 Hz: at most ~25 + the last chunk missing)
+    assert session.n_samples - 60 <= len(beliefs) <= session.n_samples + 5
+
+
 def test_serve_refuses_a_stream_with_the_wrong_channel_count(
     live_library, unique_name, tmp_path, capsys
 ):
