@@ -161,38 +161,37 @@ def test_lag_statistics_are_a_bounded_histogram_close_to_the_exact_percentiles()
     assert np.isnan(LagHistogram().percentile(50))
 
 
-@pytest.mark.slow  # a process that waits a few seconds
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_a_signal_while_waiting_for_the_stream_stops_cleanly(
-    live_library, unique_name, tmp_path, sig
-):
+@pytest.mark.slow  # processes that wait a few seconds
+def test_a_signal_while_waiting_for_the_stream_stops_cleanly(live_library, unique_name, tmp_path):
+    """SIGINT and SIGTERM (one process each, side by side) while no stream has appeared."""
     pytest.importorskip("pylsl")
     library = live_library.save(tmp_path / "lib.npz")
-    serve = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "phasefilter",
-            "serve",
-            "--library",
-            str(library),
-            "--input",
-            f"lsl:{unique_name}",
-            "--lsl-prefix",
-            "",
-            "--connect-timeout",
-            "60",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    command = [
+        sys.executable,
+        "-m",
+        "phasefilter",
+        "serve",
+        "--library",
+        str(library),
+        "--input",
+        f"lsl:{unique_name}",
+        "--lsl-prefix",
+        "",
+        "--connect-timeout",
+        "60",
+    ]
+    serves = {
+        sig: subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for sig in (signal.SIGINT, signal.SIGTERM)
+    }
     time.sleep(4.0)  # imports, warm-up, then waiting for a stream that never comes
-    serve.send_signal(sig)
-    out, err = serve.communicate(timeout=20)
-    assert serve.returncode == 0, err
-    assert "Traceback" not in err
-    assert "0 samples" in out
+    for sig, serve in serves.items():
+        serve.send_signal(sig)
+    for sig, serve in serves.items():
+        out, err = serve.communicate(timeout=20)
+        assert serve.returncode == 0, (sig, err)
+        assert "Traceback" not in err
+        assert "0 samples" in out
 
 
 def test_several_streams_of_one_name_are_refused_with_the_candidates(unique_name):
