@@ -10,11 +10,6 @@ from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import make_toy_dataset
 
 
-def pytest_collection_modifyitems(session, config, items):
-    """Run the slow tests first: the parallel workers then end together, not on a long tail."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
-
-
 @pytest.fixture(scope="session")
 def toy_data() -> dict[str, list[pf.Demonstration]]:
     return make_toy_dataset(np.random.default_rng(12345))

@@ -339,6 +339,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, TypeError, OSError, TimeoutError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"phasefilter {args.command}: error: {message}", file=sys.stderr)
+    except KeyboardInterrupt:  # Ctrl-C before a command installs its own handling
+        print(f"phasefilter {args.command}: interrupted", file=sys.stderr)
+        return 130
     return 2
 
 

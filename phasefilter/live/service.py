@@ -348,16 +348,16 @@ class Service:
         TimeoutError
             No source within ``connect_timeout``.
         """
-        self._warm_up()
         previous = self._install_signals() if handle_signals else None
         start = time.monotonic()
         self._connecting = True
         try:
+            self._warm_up()
             self.source.connect(connect_timeout)
         except _Interrupted:  # a signal while waiting for the stream: the same clean stop
             self.source.close()
             self._restore_signals(previous)
-            log.info("stopped while waiting for %s", self.source.name)
+            log.info("stopped before %s was connected", self.source.name)
             return self.stats(time.monotonic() - start)
         except BaseException:
             self._restore_signals(previous)
@@ -437,7 +437,7 @@ class Service:
         return previous
 
     def _on_signal(self, *_: Any) -> None:
-        """SIGINT / SIGTERM: stop after this sample, or at once while waiting for the stream."""
+        """SIGINT / SIGTERM: stop after this sample, or at once while warming up or waiting."""
         self.stop()
         if self._connecting:
             raise _Interrupted

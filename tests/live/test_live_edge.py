@@ -12,6 +12,7 @@ import logging
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -184,11 +185,26 @@ def test_a_signal_while_waiting_for_the_stream_stops_cleanly(live_library, uniqu
         sig: subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         for sig in (signal.SIGINT, signal.SIGTERM)
     }
-    time.sleep(4.0)  # imports, warm-up, then waiting for a stream that never comes
+    logs = {sig: [] for sig in serves}
+    readers = [
+        threading.Thread(target=lambda s=s, p=p: logs[s].extend(p.stderr), daemon=True)
+        for s, p in serves.items()
+    ]
+    for reader in readers:
+        reader.start()
+    end = time.monotonic() + 60.0  # until each says it serves (its run has begun)
+    while time.monotonic() < end and not all(
+        any("serving" in line for line in lines) for lines in logs.values()
+    ):
+        time.sleep(0.05)
+    time.sleep(0.5)  # warming up or waiting for a stream that never comes
     for sig, serve in serves.items():
         serve.send_signal(sig)
     for sig, serve in serves.items():
-        out, err = serve.communicate(timeout=20)
+        out = serve.stdout.read()
+        serve.wait(timeout=20)
+        readers[list(serves).index(sig)].join(5)
+        err = "".join(logs[sig])
         assert serve.returncode == 0, (sig, err)
         assert "Traceback" not in err
         assert "0 samples" in out
