@@ -8,13 +8,16 @@ AGG    := MPLBACKEND=Agg
 
 .PHONY: demo live test test-fast lint bench clean notebooks notebooks-build docs experiments experiments-smoke
 
-# (Re)create the virtual environment when it is missing or pyproject.toml changed. Without
-# byte-compiling every installed file (--no-compile: half the install time); Python compiles
-# what it imports, once.
+# (Re)create the virtual environment when it is missing or pyproject.toml changed. The
+# installed files are byte-compiled on every core afterwards (compileall -j 0), not one by
+# one by pip: the same .pyc files in less time. They matter: with PYTHONDONTWRITEBYTECODE
+# set, as on CI machines, a process would otherwise compile numpy, scipy and numba anew at
+# every start (2-3 s a process here, and the suite starts dozens).
 $(STAMP): pyproject.toml
 	@if [ ! -x $(PY) ] || ! $(PY) -c "import sys" >/dev/null 2>&1; then \
 		rm -rf $(VENV); $(PYTHON) -m venv $(VENV); fi
 	$(PY) -m pip install --quiet --no-compile --disable-pip-version-check -e ".[all,dev,docs]"
+	$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null
 	@touch $(STAMP)
 
 demo: $(STAMP)
