@@ -11,7 +11,7 @@ AGG    := MPLBACKEND=Agg
 # (Re)create the virtual environment when it is missing or pyproject.toml changed. The
 # installed files are byte-compiled on every core afterwards (compileall -j 0), not one by
 # one by pip: the same .pyc files in less time. They matter: with PYTHONDONTWRITEBYTECODE
-# set, as on CI machines, a process would otherwise compile numpy, scipy and numba anew at
+# set (as on this machine), a process would otherwise compile numpy, scipy and numba anew at
 # every start (2-3 s a process here, and the suite starts dozens).
 $(STAMP): pyproject.toml
 	@if [ ! -x $(PY) ] || ! $(PY) -c "import sys" >/dev/null 2>&1; then \
