@@ -177,15 +177,18 @@ def _fuzz(original, read, suffix, tmp_path, seed):
     return outcomes
 
 
+@pytest.mark.slow  # 200 mutants
 def test_fuzzed_libraries(library_file, tmp_path):
     _fuzz(library_file, pf.TaskLibrary.load, ".npz", tmp_path, 1)
 
 
+@pytest.mark.slow  # 200 mutants
 def test_fuzzed_models(library, tmp_path):
     path = library[library.names[0]].save(tmp_path / "model.npz")
     _fuzz(path, pf.InteractionProMP.load, ".npz", tmp_path, 2)
 
 
+@pytest.mark.slow  # 200 mutants
 def test_fuzzed_session_archives_and_csvs(toy_data, tmp_path):
     trial = toy_data["screw_handover"][0]
     session = pf.Session(trial.t[:30], trial.human[:30], {"who": "fuzz"}, trial.robot[:30])
@@ -194,6 +197,7 @@ def test_fuzzed_session_archives_and_csvs(toy_data, tmp_path):
     _fuzz(tmp_path / "s.csv", pf.Session.from_csv, ".csv", tmp_path, 5)
 
 
+@pytest.mark.slow  # 200 mutants
 def test_fuzzed_demonstration_tables(toy_data, tmp_path):
     small = {name: demos[:2] for name, demos in toy_data.items()}
     path = write_demonstrations(tmp_path / "demos.csv", small)
@@ -235,6 +239,7 @@ def _positions_mcap(path, stamps_ns, body=lambda j: {"x": 0.1 * j, "y": 0.0, "z"
     return path
 
 
+@pytest.mark.slow  # 200 mutants
 def test_fuzzed_c3d_files(tmp_path):
     from phasefilter.io.formats import read_c3d_marker
 
@@ -254,6 +259,7 @@ def test_a_truncated_c3d_file_warns_that_frames_are_missing(tmp_path):
     assert 0 < t.size < 40
 
 
+@pytest.mark.slow  # 200 mutants
 def test_fuzzed_mcap_files(tmp_path):
     from phasefilter.io.formats import read_beliefs_mcap, read_mcap_positions
 
