@@ -23,21 +23,19 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "phasefilter", *args]
 
 
-@pytest.mark.slow  # two processes in real time
-def test_sigterm_mid_session_leaves_a_readable_recording(live_library, unique_name, tmp_path):
-    library = live_library.save(tmp_path / "lib.npz")
-    record, mcap = tmp_path / "rec", tmp_path / "beliefs.mcap"
+def _stream_and_serve(library_path, name, record, mcap, rows):
+    """A simulated stream and ``serve --record --mcap`` on it, once ``rows`` are recorded."""
     stream = subprocess.Popen(
-        _cli("stream", "--toy", "--name", unique_name, "--rest", "0.5", "--loops", "0"),
+        _cli("stream", "--toy", "--name", name, "--rest", "0.5", "--loops", "0"),
         stderr=subprocess.DEVNULL,
     )
     serve = subprocess.Popen(
         _cli(
             "serve",
             "--library",
-            str(library),
+            str(library_path),
             "--input",
-            f"lsl:{unique_name}",
+            f"lsl:{name}",
             "--record",
             str(record),
             "--mcap",
@@ -51,13 +49,21 @@ def test_sigterm_mid_session_leaves_a_readable_recording(live_library, unique_na
         stderr=subprocess.PIPE,
         text=True,
     )
+    csv = record / "trial-001.csv"
+    end = time.monotonic() + 30.0
+    while time.monotonic() < end:
+        if csv.exists() and csv.read_text().count("\n") > rows:
+            break
+        time.sleep(0.1)
+    return stream, serve, csv
+
+
+@pytest.mark.slow  # two processes in real time
+def test_sigterm_mid_session_leaves_a_readable_recording(live_library, unique_name, tmp_path):
+    library = live_library.save(tmp_path / "lib.npz")
+    record, mcap = tmp_path / "rec", tmp_path / "beliefs.mcap"
+    stream, serve, csv = _stream_and_serve(library, unique_name, record, mcap, 80)
     try:
-        csv = record / "trial-001.csv"
-        end = time.monotonic() + 30.0
-        while time.monotonic() < end:
-            if csv.exists() and csv.read_text().count("\n") > 80:
-                break
-            time.sleep(0.1)
         serve.send_signal(signal.SIGTERM)
         out, err = serve.communicate(timeout=10.0)
     finally:
@@ -83,36 +89,8 @@ def test_sigkill_leaves_a_readable_recording_mcap_and_trial_summary(
 
     library = live_library.save(tmp_path / "lib.npz")
     record, mcap = tmp_path / "rec", tmp_path / "beliefs.mcap"
-    stream = subprocess.Popen(
-        _cli("stream", "--toy", "--name", unique_name, "--rest", "0.5", "--loops", "0"),
-        stderr=subprocess.DEVNULL,
-    )
-    serve = subprocess.Popen(
-        _cli(
-            "serve",
-            "--library",
-            str(library),
-            "--input",
-            f"lsl:{unique_name}",
-            "--record",
-            str(record),
-            "--mcap",
-            str(mcap),
-            "--lsl-prefix",
-            "",
-            "--duration",
-            "60",
-        ),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    stream, serve, csv = _stream_and_serve(library, unique_name, record, mcap, 120)
     try:
-        csv = record / "trial-001.csv"
-        end = time.monotonic() + 30.0
-        while time.monotonic() < end:
-            if csv.exists() and csv.read_text().count("\n") > 120:
-                break
-            time.sleep(0.1)
         time.sleep(1.0)  # more than the MCAP flush period
         serve.kill()
         serve.wait(10.0)
