@@ -169,11 +169,14 @@ class ServiceStats:
     n_skipped: int = 0
 
     def __str__(self) -> str:
+        skipped = f", {self.n_skipped} skipped (max_lag)" if self.n_skipped else ""
+        jumps = f", {self.n_clock_jumps} clock jump(s)" if self.n_clock_jumps else ""
         return (
             f"{self.n_samples} samples ({self.n_filtered} filtered, {self.n_rest} at rest, "
-            f"{self.n_rejected} rejected) in {self.n_trials} trial(s) over {self.duration:.1f} s; "
-            f"lag median {1e3 * self.lag_median:.2f} ms, p99 {1e3 * self.lag_p99:.2f} ms, "
-            f"max {1e3 * self.lag_max:.2f} ms; {self.n_reconnects} reconnects"
+            f"{self.n_rejected} rejected{skipped}) in {self.n_trials} trial(s){jumps} over "
+            f"{self.duration:.1f} s; lag median {1e3 * self.lag_median:.2f} ms, p99 "
+            f"{1e3 * self.lag_p99:.2f} ms, max {1e3 * self.lag_max:.2f} ms; "
+            f"{self.n_reconnects} reconnects"
         )
 
 
