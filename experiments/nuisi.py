@@ -18,7 +18,10 @@ Two protocols:
    measured from the onset detected in the stream (``phasefilter.model.onset``: the first sample
    10 % of the motion's spread away from rest; the same rule trims the training recordings),
    and the grid's latent onset (``onset_step=0.1``) on the raw test stream of a library
-   trained from the detected onsets.
+   trained from the detected onsets; and the library's timing checked by held-out forecasts
+   (``noise_time="forecast"``, :mod:`phasefilter.training.forecast_time`).
+   ``experiments.nuisi_timing`` shows the default estimator's forecast at each correlation
+   time on the training recordings left out in turn and on the test split.
 2. **The dataset authors'** (per action the first 80 % of recordings train, the rest test).
    Observed: one agent's shoulder, elbow and wrist (P = 9), every frame; predicted: the
    partner's same three joints at frames k+5 ... k+9 given the first k+5 frames, for every k.
@@ -106,6 +109,11 @@ VARIANTS = (
     Variant("defaults: Kalman", method="kalman"),
     Variant("Kalman, tempered timing (temper=True)", method="kalman", options={"temper": True}),
     Variant("defaults: mixture (online)", method="mixture"),
+    Variant(
+        "noise_time='forecast' (held-out forecast check): mixture",
+        {"noise_time": "forecast"},
+        method="mixture",
+    ),
     Variant("defaults + detected onset: grid averaged", average=True, onset=True),
     Variant("defaults + detected onset: Kalman", method="kalman", onset=True),
     Variant(
@@ -265,36 +273,38 @@ def evaluate_recording(args: tuple) -> list[dict]:
 
 
 def decomposition_table(results: dict, role: str, variants) -> str:
-    """Where the default estimator's partner-wrist error lives, per action (markdown).
+    """Where the mixture's partner-wrist error lives, per action (markdown).
 
-    Rows: the estimator; the prior with no data; the prior mean at the estimated and at the
-    true timing; the weights conditioned at the true timing; the best constant alpha in
-    hindsight. Columns: each action and all, at :data:`DECOMPOSITION_FRACTION` observed.
+    One table for the default estimator with library defaults and one for each other
+    mixture variant with its own fit and no onset detection. Rows: the estimator; the prior
+    with no data; the prior mean at the estimated and at the true timing; the weights
+    conditioned at the true timing; the best constant alpha in hindsight. Columns: each
+    action and all, at :data:`DECOMPOSITION_FRACTION` observed.
     """
-    default = next(
-        (v for v in variants if v.method == DEFAULT_METHOD and not v.fit and not v.onset), None
-    )
-    if default is None:
-        return ""
-    rows = [
-        r
-        for r in results[role, default.name]
-        if r["fraction"] == DECOMPOSITION_FRACTION and "wrist" in r
-    ]
-    tasks = sorted({r["task"] for r in rows})
-    body = [
-        [label]
-        + [f"{_mean([r for r in rows if r['task'] == t], key):.1f}" for t in tasks]
-        + [f"{_mean(rows, key):.1f}"]
-        for label, key in DECOMPOSITION
-    ]
-    return (
-        f"\n\nWhere the error lives: partner-wrist RMSE [cm] over the rest at "
-        f"{DECOMPOSITION_FRACTION:.0%} observed, {default.name!r}, right task, per action "
-        "(the timing is the gap between the prior at the estimated and at the true t/T; the "
-        "weight update is the gap between the prior and the conditioned forecast at the true "
-        "t/T):\n\n" + markdown_table(["forecast", *tasks, "all"], body)
-    )
+    shown = [v for v in variants if v.method == DEFAULT_METHOD and not v.onset and not v.options]
+    shown.sort(key=lambda v: bool(v.fit))  # library defaults first
+    parts = []
+    for variant in shown:
+        rows = [
+            r
+            for r in results[role, variant.name]
+            if r["fraction"] == DECOMPOSITION_FRACTION and "wrist" in r
+        ]
+        tasks = sorted({r["task"] for r in rows})
+        body = [
+            [label]
+            + [f"{_mean([r for r in rows if r['task'] == t], key):.1f}" for t in tasks]
+            + [f"{_mean(rows, key):.1f}"]
+            for label, key in DECOMPOSITION
+        ]
+        parts.append(
+            f"\n\nWhere the error lives: partner-wrist RMSE [cm] over the rest at "
+            f"{DECOMPOSITION_FRACTION:.0%} observed, {variant.name!r}, right task, per action "
+            "(the timing is the gap between the prior at the estimated and at the true t/T; "
+            "the weight update is the gap between the prior and the conditioned forecast at "
+            "the true t/T):\n\n" + markdown_table(["forecast", *tasks, "all"], body)
+        )
+    return "".join(parts)
 
 
 def _label(fit: dict[str, Any]) -> str:

@@ -11,7 +11,12 @@ import numpy as np
 
 from phasefilter._core.types import FloatArray
 from phasefilter.inference.protocol import Estimator
-from phasefilter.inference.task_posterior import Estimate, TaskPosterior
+from phasefilter.inference.task_posterior import (
+    Estimate,
+    TaskPosterior,
+    scaled_estimate,
+    std_scale,
+)
 from phasefilter.model.phase_map import PhaseMap, log_normalize
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionModel
@@ -126,7 +131,10 @@ class Belief(TaskPosterior):
     def _timing_parts(self) -> tuple[Any, ...]:
         if self._timing is None:
             maps = self._maps() if callable(self._maps) else dict(self._maps)
-            alpha = {name: Estimate(*map(float, pm.alpha())) for name, pm in maps.items()}
+            alpha = {
+                name: scaled_estimate(pm.alpha(), self._std_scale(k))
+                for k, (name, pm) in enumerate(maps.items())
+            }
             map_alpha = {name: pm.map_alpha for name, pm in maps.items()}
             object.__setattr__(self, "_timing", (maps, alpha, map_alpha))
             object.__setattr__(self, "_maps", maps)  # drop the reference to the state
@@ -149,6 +157,9 @@ class Belief(TaskPosterior):
 
     def _phase_map(self, k: int) -> PhaseMap:
         return self.phase_maps[self.names[k]]
+
+    def _std_scale(self, k: int) -> float:
+        return 1.0 if self._models is None else std_scale(self._models[k], self.method)
 
     def _model(self, k: int) -> InteractionModel:
         if self._models is None:

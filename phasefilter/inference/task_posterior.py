@@ -39,6 +39,22 @@ from phasefilter.model.promp import InteractionModel
 DEFAULT_AVERAGE = True
 
 
+def std_scale(model: InteractionModel, method: str) -> float:
+    """The factor estimator ``method``'s phase and alpha stds are widened by (>= 1).
+
+    ``model.info["phase_std_scale"][method]``, learnt from held-out phases by
+    ``TaskLibrary.fit(noise_time="forecast")`` for the default estimator
+    (:mod:`phasefilter.training.forecast_time`); 1 for every other model and estimator.
+    """
+    scales = model.info.get("phase_std_scale") or {}
+    return float(scales.get(method, 1.0))
+
+
+def scaled_estimate(moments: tuple[float, float], scale: float) -> Estimate:
+    """``Estimate(mean, scale * std)`` of a (mean, std) pair, as floats."""
+    return Estimate(float(moments[0]), scale * float(moments[1]))
+
+
 class Estimate(NamedTuple):
     """A posterior mean and standard deviation (floats, or arrays over query times)."""
 
@@ -125,7 +141,10 @@ class TaskPosterior:
     @property
     def alpha(self) -> dict[str, Estimate]:
         """Per task: mean and std of the temporal scaling alpha."""
-        return {n: Estimate(*map(float, pm.alpha())) for n, pm in self.phase_maps.items()}
+        return {
+            n: scaled_estimate(pm.alpha(), self._std_scale(k))
+            for k, (n, pm) in enumerate(self.phase_maps.items())
+        }
 
     @property
     def map_alpha(self) -> dict[str, float]:
@@ -151,9 +170,14 @@ class TaskPosterior:
         scalar = t is None or np.ndim(t) == 0
         times = check_phase_times(np.atleast_1d(self._time if t is None else t), "t")
         mean, std = self._phase(k, times)
+        std = std * self._std_scale(k)
         if scalar:
             return Estimate(float(mean[0]), float(std[0]))
         return Estimate(mean, std)
+
+    def _std_scale(self, k: int) -> float:
+        """Factor of task ``k``'s reported phase and alpha stds: 1, the estimate's own."""
+        return 1.0
 
     def _phase(self, k: int, t: FloatArray) -> tuple[FloatArray, FloatArray]:
         mean, std = self._phase_map(k).phase(t)

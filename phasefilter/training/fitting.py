@@ -42,6 +42,11 @@ def fit_arguments(
     min_alpha_std, outside, phase = options["min_alpha_std"], options["outside"], options["phase"]
     align, phases = options["align"], options["phases"]
     noise_time = options["noise_time"]
+    if noise_time == "forecast":
+        raise ValueError(
+            "Expected noise_time 'auto' or a float >= 0 for one model; 'forecast' checks the "
+            "choice with every task's held-out forecast: use TaskLibrary.fit"
+        )
     if isinstance(noise_time, str):
         check_choice(noise_time, "noise_time", ("auto",))
     else:

@@ -25,6 +25,7 @@ from phasefilter.model.library import TaskModels, check_time_base, warn_if_out_o
 from phasefilter.model.onset import default_threshold, noise_robust_threshold, trim_to_onset
 from phasefilter.model.promp import InteractionModel
 from phasefilter.training.fitting import fit_arguments
+from phasefilter.training.forecast_time import heldout_forecast_time
 from phasefilter.training.task_time import heldout_task_time
 
 _FIT_POSITIONAL = ("cls", "demos", "n_basis")
@@ -184,7 +185,11 @@ class TaskLibrary(TaskModels):
             stream's onset is found by the same rule (:class:`phasefilter.live.Service`) and
             phase 0 means the same at training and at run time.
         **fit_kwargs
-            Passed to :meth:`InteractionProMP.fit` (e.g. ``n_basis``, ``obs_noise``). With
+            Passed to :meth:`InteractionProMP.fit` (e.g. ``n_basis``, ``obs_noise``), and
+            ``noise_time="forecast"``: each task's ``"auto"`` correlation time, then checked
+            against one library-wide time by the default estimator's held-out forecast of
+            the demonstrations' rest, with the phase stds widened to what held-out phases
+            need (:mod:`phasefilter.training.forecast_time`; costs about ten fits). With
             ``obs_noise="auto"`` (the default) every task gets the same sensor noise, the
             largest of the tasks' own choices: one sensor observes them all, and a noise
             that differs by task would favour the noisiest task whenever the observations
@@ -204,6 +209,11 @@ class TaskLibrary(TaskModels):
             )
         if len(demos_by_task) == 0:
             raise ValueError("Expected at least one task in demos_by_task, got an empty mapping")
+        forecast = isinstance(fit_kwargs.get("noise_time"), str) and (
+            fit_kwargs["noise_time"] == "forecast"
+        )
+        if forecast:  # each task's own first, then the held-out forecast check
+            fit_kwargs = {**fit_kwargs, "noise_time": "auto"}
         threshold = None
         if trim_onset is not False:
             demos_by_task, threshold = _trim_to_onset(demos_by_task, trim_onset, fit_kwargs)
@@ -230,6 +240,10 @@ class TaskLibrary(TaskModels):
             chosen = {"task_time": tau, "heldout_task_score": score.tolist()}
             chosen["heldout_task_checks"] = n_checks
             models = {name: replace(m, info={**m.info, **chosen}) for name, m in models.items()}
+        if forecast:
+            models, _ = heldout_forecast_time(
+                demos_by_task, models, prior, fit_kwargs, InteractionProMP.fit
+            )
         return cls(models, prior)
 
     def recognize(

@@ -281,3 +281,20 @@ def test_soak_live_quick_answers_every_sample(tmp_path):
     row = table_rows(body)[0]
     assert row[0] == row[2] == "3000"  # every sample answered
     assert int(row[3]) >= 2 and row[4] == "0"
+
+
+def test_nuisi_timing_quick_gives_every_forecast_for_both_sets(tmp_path):
+    module = load("nuisi_timing")
+    if not module.nuisi.DEFAULT_DATA.exists():
+        pytest.skip(f"NuiSI data not at {module.nuisi.DEFAULT_DATA}")
+    body = module.main(["--quick", "--out", str(tmp_path)])
+    test, loo = (table_rows(part) for part in body.split("Leave-one-out")[:2])
+    assert len(test) == len(loo) == 1 + 2 + 3  # as fitted, two noise times, three references
+    assert all(first_number(c) > 0 for r in test + loo for c in r[1:])
+    # the hindsight reference knows the rest: never worse than the estimator's phase now
+    for rows in (test, loo):
+        by = {r[0]: [first_number(c) for c in r[1:]] for r in rows}
+        estimated = by["prior mean at the estimated phase now, nominal rate"]
+        best = by["prior mean at the best phase now in hindsight, nominal rate"]
+        assert all(b <= e + 1e-9 for b, e in zip(best, estimated, strict=True))
+    assert (tmp_path / "nuisi_timing.md").exists()
