@@ -31,6 +31,7 @@ EXPERIMENTS = {
     "nuisi_authors-only_noise-scale4": "NuiSI, the authors' protocol, with 4x the sensor noise.",
     "nuisi_authors-only_noise-time0": "NuiSI, the authors' protocol, without timing tempering.",
     "nuisi_mixture": "NuiSI: the Gaussian-sum estimator's variants.",
+    "nuisi_timing": "NuiSI: what the timing evidence can tell, on left-out and test people.",
     "task_confidence": "NuiSI: how honest the task probabilities are.",
     "smoothing": "Smoothing a recorded session against the online filter.",
     "reaction_time": "The closed loop: how much sooner the arm hands over.",
