@@ -83,9 +83,7 @@ def main(argv: list[str] | None = None) -> str:
         v = times[part]
         row = [part, v.size, f"{np.median(v):.3f}", f"{np.percentile(v, 99):.3f}", f"{v.max():.2f}"]
         if part == "all":
-            met = (
-                np.percentile(v, 99) <= TARGET_MS["p99"] and v.max() <= TARGET_MS["max"]
-            )
+            met = np.percentile(v, 99) <= TARGET_MS["p99"] and v.max() <= TARGET_MS["max"]
             row.append("met" if met else "missed")
         else:
             row.append("")

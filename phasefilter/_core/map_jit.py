@@ -331,3 +331,67 @@ def grid_prediction_map(
         order, weights, offsets, rates, np.empty(0), labels, max_components
     )
     return offset / mass, rate / mass, mass / mass.sum(), labels[heaviest], True
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def gaussian_sum_moments(weights, mean, cov, grid, grid_w, t_ref, t, duration):
+    """Phase moments at ``t`` (clipped to [0, 1]) and alpha moments of a Gaussian sum.
+
+    The arithmetic of the mixture's phase map (each component's tensor Gauss-Hermite nodes
+    ``grid`` of its ``(z, log zdot)`` Gaussian at ``t_ref``, weights ``weights[c] *
+    grid_w[n]``) and of :meth:`PhaseMap.phase` / :meth:`PhaseMap.alpha` on it, without
+    forming the map: returns ``(phase_mean (m,), phase_std (m,), alpha_mean, alpha_std)``.
+    """
+    C, n = weights.size, grid_w.size
+    z = np.empty((C * n,))
+    rate = np.empty((C * n,))
+    w = np.empty((C * n,))
+    for c in range(C):
+        a = cov[c, 0, 0]
+        b = 0.5 * (cov[c, 0, 1] + cov[c, 1, 0])
+        d = cov[c, 1, 1]
+        # eigendecomposition of the symmetric 2 x 2 (as the compiled forecast's); the
+        # tensor rule is symmetric, so the eigenvectors' signs and order do not matter
+        if b == 0.0:
+            l0, l1 = a, d
+            v00, v10, v01, v11 = 1.0, 0.0, 0.0, 1.0
+        else:
+            mid, half = 0.5 * (a + d), 0.5 * (a - d)
+            rad = np.sqrt(half * half + b * b)
+            l0, l1 = mid - rad, mid + rad
+            if a >= d:
+                x, y = l1 - d, b
+            else:
+                x, y = b, l1 - a
+            norm = np.sqrt(x * x + y * y)
+            v01, v11 = x / norm, y / norm
+            v00, v10 = -v11, v01
+        f0, f1 = np.sqrt(max(l0, 0.0)), np.sqrt(max(l1, 0.0))
+        for j in range(n):
+            g0, g1 = grid[j, 0], grid[j, 1]
+            i = c * n + j
+            z[i] = mean[c, 0] + g0 * f0 * v00 + g1 * f1 * v01
+            rate[i] = np.exp(mean[c, 1] + g0 * f0 * v10 + g1 * f1 * v11)
+            w[i] = weights[c] * grid_w[j]
+    m = t.size
+    phase_mean = np.empty(m)
+    phase_std = np.empty(m)
+    for k in range(m):
+        dt = t[k] - t_ref
+        s = 0.0
+        for i in range(C * n):
+            s += w[i] * min(max(z[i] + rate[i] * dt, 0.0), 1.0)
+        v = 0.0
+        for i in range(C * n):
+            e = min(max(z[i] + rate[i] * dt, 0.0), 1.0) - s
+            v += w[i] * e * e
+        phase_mean[k] = min(max(s, 0.0), 1.0)
+        phase_std[k] = np.sqrt(max(v, 0.0))
+    s = 0.0
+    for i in range(C * n):
+        s += w[i] * rate[i] * duration
+    v = 0.0
+    for i in range(C * n):
+        e = rate[i] * duration - s
+        v += w[i] * e * e
+    return phase_mean, phase_std, s, np.sqrt(max(v, 0.0))

@@ -84,6 +84,19 @@ def compiled_grid_prediction_map() -> Any:
     return None if jit is None else jit.grid_prediction_map
 
 
+def compiled_gaussian_sum_moments() -> Any:
+    """The numba form of a Gaussian-sum timing's phase and alpha moments, or None.
+
+    ``kernel(weights, mean, cov, grid, grid_w, t_ref, t, duration)`` with the components'
+    weights (C,), ``(z, log zdot)`` means (C, 2) and covariances (C, 2, 2) at ``t_ref``, the
+    standard tensor Gauss-Hermite nodes and weights: ``(phase_mean, phase_std, alpha_mean,
+    alpha_std)`` of that map, the phase clipped to [0, 1] at the times ``t``, as
+    :meth:`PhaseMap.phase` and :meth:`PhaseMap.alpha` give them.
+    """
+    jit = _jit()
+    return None if jit is None else jit.gaussian_sum_moments
+
+
 def warm_up_maps() -> None:
     """Load (or compile) the map kernels now, so that the first robot command does not."""
     grid_map = compiled_grid_map()
@@ -110,3 +123,7 @@ def warm_up_maps() -> None:
     compiled_grid_prediction_map()(*args, 1)
     compiled_compression()(one, np.ones(1), np.zeros(1), np.ones(1), np.empty(0), one, 1)
     compiled_label_order()(np.zeros(1), one)
+    compiled_gaussian_sum_moments()(
+        np.ones(1), np.zeros((1, 2)), np.eye(2)[None], np.zeros((1, 2)), np.ones(1), 0.0,
+        np.zeros(1), 1.0,
+    )  # fmt: skip

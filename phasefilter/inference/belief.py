@@ -63,6 +63,9 @@ class Belief(TaskPosterior):
         "_timing",
         "_models",
         "_weights",
+        "_moments",
+        "_alphas",
+        "_now",
     )
 
     def __init__(
@@ -76,6 +79,8 @@ class Belief(TaskPosterior):
         models: tuple[InteractionModel, ...] | None = None,
         weights: Callable[[int, bool, bool], WeightPosterior] | None = None,
         n_outliers: int = 0,
+        moments: Callable[[int, FloatArray], tuple[Any, ...]] | None = None,
+        now: dict[int, tuple[Any, ...]] | None = None,
     ) -> None:
         log_probabilities = np.array(log_probabilities, dtype=np.float64)
         log_probabilities.setflags(write=False)
@@ -90,6 +95,9 @@ class Belief(TaskPosterior):
             ("_timing", None),
             ("_models", models),
             ("_weights", weights),
+            ("_moments", moments),
+            ("_alphas", None),
+            ("_now", dict(now or {})),
         ):
             object.__setattr__(self, name, value)
 
@@ -103,7 +111,11 @@ class Belief(TaskPosterior):
         ``predict`` raise a ``ValueError``.
         """
         fields = (self.t, self.n_samples, self.names, self.log_probabilities, self.method)
-        return (Belief, (*fields, self.phase_maps, self._models, None, self.n_outliers))
+        now = {k: self._moments_now(k) for k in range(len(self.names))} if self._moments else {}
+        return (
+            Belief,
+            (*fields, self.phase_maps, self._models, None, self.n_outliers, None, now),
+        )
 
     @classmethod
     def from_state(
@@ -126,17 +138,14 @@ class Belief(TaskPosterior):
             estimator.models,
             _weights_of(estimator, state),
             state.n_outliers,
+            _moments_of(estimator, state),
         )
 
     def _timing_parts(self) -> tuple[Any, ...]:
         if self._timing is None:
             maps = self._maps() if callable(self._maps) else dict(self._maps)
-            alpha = {
-                name: scaled_estimate(pm.alpha(), self._std_scale(k))
-                for k, (name, pm) in enumerate(maps.items())
-            }
             map_alpha = {name: pm.map_alpha for name, pm in maps.items()}
-            object.__setattr__(self, "_timing", (maps, alpha, map_alpha))
+            object.__setattr__(self, "_timing", (maps, map_alpha))
             object.__setattr__(self, "_maps", maps)  # drop the reference to the state
         return self._timing
 
@@ -148,12 +157,35 @@ class Belief(TaskPosterior):
     @property
     def alpha(self) -> dict[str, Estimate]:
         """Per task: mean and std of the temporal scaling alpha."""
-        return self._timing_parts()[1]
+        if self._alphas is None:
+            if self._moments is not None or len(self._now) == len(self.names):
+                moments = [self._moments_now(k)[2:] for k in range(len(self.names))]
+            else:
+                moments = [pm.alpha() for pm in self.phase_maps.values()]
+            alphas = {
+                name: scaled_estimate(m, self._std_scale(k))
+                for k, (name, m) in enumerate(zip(self.names, moments, strict=True))
+            }
+            object.__setattr__(self, "_alphas", alphas)
+        return self._alphas
 
     @property
     def map_alpha(self) -> dict[str, float]:
         """Per task: the most probable alpha."""
-        return self._timing_parts()[2]
+        return self._timing_parts()[1]
+
+    def _moments_now(self, k: int) -> tuple[Any, ...]:
+        """Task ``k``'s timing moments at the belief's own time (computed once)."""
+        if k not in self._now:
+            self._now[k] = self._moments(k, np.array([self.t]))
+        return self._now[k]
+
+    def _phase(self, k: int, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        now = t.shape == (1,) and t[0] == self.t
+        if self._moments is not None or (now and k in self._now):
+            mean, std = (self._moments_now(k) if now else self._moments(k, t))[:2]
+            return np.asarray(mean, dtype=np.float64), np.asarray(std, dtype=np.float64)
+        return super()._phase(k, t)
 
     def _phase_map(self, k: int) -> PhaseMap:
         return self.phase_maps[self.names[k]]
@@ -196,6 +228,22 @@ def _takes_components(kind: type) -> bool:
     An estimator registered before it existed (a user's own) gets the full posterior.
     """
     return "components" in inspect.signature(kind.weight_posterior).parameters
+
+
+def _moments_of(estimator: Estimator, state: Any) -> Callable[..., tuple[Any, ...]] | None:
+    """``(k, t) -> (phase mean, phase std, alpha mean, alpha std)`` read off ``state``.
+
+    Only for an estimator that computes them without its phase map (``timing_moments``);
+    None for the others.
+    """
+    moments = getattr(estimator, "timing_moments", None)
+    if moments is None:
+        return None
+
+    def of(k: int, t: FloatArray) -> tuple[Any, ...]:
+        return moments(state, k, t)
+
+    return of
 
 
 def _weights_of(estimator: Estimator, state: Any) -> Callable[..., WeightPosterior]:

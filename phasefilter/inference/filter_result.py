@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from phasefilter._core.types import FloatArray
-from phasefilter.inference.task_posterior import TaskPosterior
+from phasefilter.inference.task_posterior import Estimate, TaskPosterior
 from phasefilter.model.phase_map import PhaseMap
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionModel
@@ -177,6 +177,17 @@ class FilterResult(TaskPosterior):
 
     def _phase_map(self, k: int) -> PhaseMap:
         return self._final()._phase_map(k)
+
+    def _phase(self, k: int, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return self._final()._phase(k, t)
+
+    def _std_scale(self, k: int) -> float:
+        return self._final()._std_scale(k)
+
+    @property
+    def alpha(self) -> dict[str, Estimate]:
+        """Per task: mean and std of the temporal scaling alpha (the final belief's)."""
+        return self._final().alpha
 
     def _weight_posterior(self, k: int, average: bool) -> WeightPosterior:
         return self._final()._weight_posterior(k, average)

@@ -298,3 +298,26 @@ def test_tempered_components_are_more_honest_on_correlated_residuals():
                     hits.append(abs(z.value - trial.t[j] / trial.duration) <= 2 * z.std)
     assert np.mean(inside[True]) >= np.mean(inside[False]) + 0.05
     assert np.mean(inside[True]) >= 0.8
+
+
+def test_the_beliefs_compiled_timing_moments_are_the_phase_maps(library):
+    """Phase (clipped, at several times) and alpha moments straight off the components equal
+    those of the phase map the belief would build, from the rest through the movement."""
+    rng = np.random.default_rng(5)
+    demo = toy_trial("screw_handover", rng)
+    t = np.concatenate([np.linspace(0.0, 0.8, 9), 1.0 + demo.t[::4]])
+    y = np.concatenate([np.repeat(demo.human[:1], 9, axis=0), demo.human[::4]])
+    online = pf.OnlineFilter(library)
+    checked = 0
+    for tj, yj in zip(t, y, strict=True):
+        belief = online.update(tj, yj)
+        query = np.array([belief.t - 0.5, belief.t, belief.t + 0.4, belief.t + 10.0])
+        for name in belief.names:
+            reference = belief.phase_maps[name]
+            mean, std = reference.phase(query)
+            got = belief.phase(query, name)
+            np.testing.assert_allclose(got.value, mean, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(got.std, std, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(belief.alpha[name], reference.alpha(), rtol=1e-12)
+            checked += online._state.task.tolist().count(belief.names.index(name)) > 1
+    assert checked > 0  # the compiled path (several components) ran

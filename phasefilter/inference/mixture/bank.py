@@ -47,8 +47,10 @@ from numpy.typing import NDArray
 
 from phasefilter._core.kernels import structured_update, warm_up
 from phasefilter._core.linalg import mixture_robot_mean
+from phasefilter._core.map_kernels import compiled_gaussian_sum_moments, warm_up_maps
 from phasefilter._core.quadrature import (
     condition_on_nodes,
+    gauss_hermite_grid,
     gauss_hermite_points,
     gauss_hermite_weights,
 )
@@ -115,6 +117,7 @@ RATE_PRUNE_STDS = 6.0
 #: Components lighter than this (relative to the task's best) are left out of predictions.
 PREDICTION_FLOOR = 1e-4
 _GH_W = gauss_hermite_weights(5)
+_GH_GRID = np.array(gauss_hermite_grid(5))
 #: Gauss-Hermite nodes per timing axis of each component in a prediction over the timing
 #: belief (3 x 3 = 9 per component instead of 25). Measured on a plate-handover trial
 #: streamed at 50 Hz (3 tasks): the robot mean over 150 steps moved by at most 0.2 % of its
@@ -228,6 +231,7 @@ class MixtureBank(DeprecatedPredict):
         self.temper_tasks = check_bool(temper_tasks, "temper_tasks")
         warm_up()
         warm_up_timing()
+        warm_up_maps()
         self.basis = self.models[0].basis
         self.gate = check_gate(gate)
         self.prune = np.inf if prune == np.inf else check_scalar(prune, "prune", minimum=0.0)
@@ -446,6 +450,33 @@ class MixtureBank(DeprecatedPredict):
         weights = (w[:, None] * _GH_W[None, :]).ravel()
         # of the (finite) state's own nodes: not validated again (a belief builds one per task)
         return unchecked_map(nodes[:, 0] - rates * state.t, rates, weights, float(duration))
+
+    def timing_moments(
+        self, state: MixtureState, k: int, t: FloatArray
+    ) -> tuple[FloatArray, FloatArray, float, float]:
+        """Task ``k``'s phase mean and std at times ``t`` (clipped) and alpha mean and std.
+
+        The numbers of :meth:`phase_map`'s ``phase(t)`` and ``alpha()``, in one compiled
+        pass over the components when numba is there (a belief's phase and alpha at every
+        sample; the map itself is built only when asked for).
+        """
+        idx, w = self._members(state, k, PREDICTION_FLOOR)
+        kernel = compiled_gaussian_sum_moments()
+        if idx.size == 1 or kernel is None:
+            pm = self.phase_map(state, k)
+            mean, std = pm.phase(t)
+            return (mean, std, *pm.alpha())
+        mean, std, alpha, alpha_std = kernel(
+            w,
+            state.mean[idx, :2],
+            state.cov[idx, :2, :2],
+            _GH_GRID,
+            _GH_W,
+            float(state.t),
+            np.ascontiguousarray(t, dtype=np.float64),
+            float(self.duration[k]),
+        )
+        return mean, std, float(alpha), float(alpha_std)
 
     def _components(
         self,
