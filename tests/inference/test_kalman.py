@@ -214,3 +214,23 @@ def test_constant_speed_recognition_at_25_percent(library, method):
             belief = online.update(tj, yj)
         hits += belief.task == name
     assert hits / n >= 0.95, hits / n
+
+
+def test_the_compiled_time_update_is_the_numpy_one():
+    from phasefilter.inference.kalman.bank import reference_time_update, time_update
+
+    rng = np.random.default_rng(4)
+    n = 2 + 3 * 5
+    mean = rng.normal(size=(12, n))
+    mean[:, 1] = rng.normal(-1.5, 0.4, 12)
+    a = rng.normal(size=(12, n, n))
+    cov = a @ np.swapaxes(a, 1, 2) / n
+    noise = rng.uniform(0.0, 0.2, 12)
+    cap = np.where(np.arange(12) % 2 == 0, 0.3 * cov[:, 1, 1], 1e6)  # half of them capped
+    for dt in (0.0, 0.01, 2.5):
+        got = time_update(mean, cov, noise, cap, dt)
+        want = reference_time_update(mean, cov, noise, cap, dt)
+        np.testing.assert_allclose(got[0], want[0], rtol=1e-14, atol=0)
+        np.testing.assert_allclose(got[1], want[1], rtol=1e-13, atol=1e-15)
+        assert (got[1][:, 1, 1] <= cap * (1 + 1e-12)).all()
+    assert not np.shares_memory(got[1], cov)  # new arrays, the inputs untouched

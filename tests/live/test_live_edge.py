@@ -289,7 +289,9 @@ class FastSource(ListSource):
         self.spacing = spacing
 
     def connect(self, timeout):
-        self._t0 = time.monotonic() + 0.05
+        # the stream starts 0.5 s after connect: the service's own start (sinks, the rest
+        # belief) is not counted against it, however loaded the machine
+        self._t0 = time.monotonic() + 0.5
         self.samples = [
             Sample(self._t0 + k * self.spacing, s.values) for k, s in enumerate(self.samples)
         ]

@@ -36,14 +36,15 @@ scipy, which costs several times our latency budget; the tests check our steps a
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from phasefilter._core import reprs as _repr
-from phasefilter._core.kernels import structured_rows, structured_update, warm_up
+from phasefilter._core.kernels import _numba, structured_rows, structured_update, warm_up, writable
 from phasefilter._core.linalg import mixture_robot_mean
 from phasefilter._core.types import FloatArray
 from phasefilter._core.validation import check_bool, check_choice, check_scalar
@@ -206,7 +207,39 @@ def time_update(
     Returns
     -------
     mean, cov : new arrays (the inputs are not modified)
+
+    In one compiled pass when numba is there (:mod:`phasefilter._core.timing_jit`; every
+    component at every sample, where numpy's copies and small products cost a fifth of a
+    mixture update); :func:`reference_time_update` is the numpy form, equal to rounding.
     """
+    kernel = _compiled_time_update()
+    if kernel is None:
+        return reference_time_update(mean, cov, rate_noise, rate_cap, dt)
+    return kernel(
+        writable(mean), writable(cov), writable(rate_noise), writable(rate_cap), float(dt)
+    )
+
+
+@functools.cache
+def _compiled_time_update() -> Any:
+    """The numba time update, or None without numba (or ``PHASEFILTER_KERNELS=numpy``)."""
+    if _numba() is None:
+        return None
+    from phasefilter._core import timing_jit
+
+    return timing_jit.time_update
+
+
+def warm_up_time_update() -> None:
+    """Load (or compile) the compiled time update now, not at the first sample."""
+    if _compiled_time_update() is not None:
+        time_update(np.zeros((1, 3)), np.eye(3)[None], np.zeros(1), np.ones(1), 0.01)
+
+
+def reference_time_update(
+    mean: FloatArray, cov: FloatArray, rate_noise: FloatArray, rate_cap: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """The numpy form of :func:`time_update` (same arguments and results)."""
     new_mean, F = transition(mean, dt)
     new_cov = cov.copy()
     new_cov[:, :2, :] = F @ new_cov[:, :2, :]
@@ -322,6 +355,7 @@ class KalmanBank(DeprecatedPredict):
         #: The task evidence's correlation time (s; 0 with temper_tasks=False: power 1).
         self._task_time = task_evidence_time(self.models, self.temper_tasks)
         warm_up()  # load the compiled kernels now, not on the first sample or command
+        warm_up_time_update()
         warm_up_timing()
         self.basis = self.models[0].basis
         self.onset_std = check_scalar(onset_std, "onset_std", minimum=0.0)

@@ -66,6 +66,7 @@ from phasefilter.inference.kalman.bank import (
     _rate_noise,
     log_rate_prior,
     time_update,
+    warm_up_time_update,
 )
 from phasefilter.inference.kalman.iterated import iterated_update, observation_rows
 from phasefilter.inference.mixture.onsets import (
@@ -230,6 +231,7 @@ class MixtureBank(DeprecatedPredict):
         self.temper = check_bool(temper, "temper")
         self.temper_tasks = check_bool(temper_tasks, "temper_tasks")
         warm_up()
+        warm_up_time_update()
         warm_up_timing()
         warm_up_maps()
         self.basis = self.models[0].basis
