@@ -40,7 +40,14 @@ EXPERIMENTS = {
     "alpha_samples": "How many alpha grid points are enough.",
 }
 #: Benchmark tables written by ``experiments/bench_*.py --out`` (shown if committed).
-BENCHMARKS = ("bench_kernel", "bench_serve", "bench_smoother", "bench_fit", "bench_recognize")
+BENCHMARKS = (
+    "bench_update",
+    "bench_kernel",
+    "bench_serve",
+    "bench_smoother",
+    "bench_fit",
+    "bench_recognize",
+)
 
 
 def _git(*args: str) -> str:

@@ -298,3 +298,14 @@ def test_nuisi_timing_quick_gives_every_forecast_for_both_sets(tmp_path):
         best = by["prior mean at the best phase now in hindsight, nominal rate"]
         assert all(b <= e + 1e-9 for b, e in zip(best, estimated, strict=True))
     assert (tmp_path / "nuisi_timing.md").exists()
+
+
+def test_bench_update_quick_times_every_part_of_the_trial(tmp_path):
+    module = load("bench_update")
+    rows = table_rows(module.main(["--quick", "--out", str(tmp_path)]))
+    assert [r[0] for r in rows] == list(module.PARTS)
+    counts = [int(r[1]) for r in rows]
+    assert counts[-1] == sum(counts[:-1]) > 0  # every update in exactly one part
+    assert all(0 < first_number(r[2]) <= first_number(r[3]) <= first_number(r[4]) for r in rows)
+    assert rows[-1][5] in ("met", "missed")
+    assert not list(tmp_path.iterdir())  # a quick run never writes the committed table
