@@ -94,6 +94,32 @@ def gaussians_and_derivative(z, inside, centres, step, width, psi, dpsi):
 
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def sqrt_factor_2x2(a, b, d):
+    """``V sqrt(L)`` of the symmetric PSD ``[[a, b], [b, d]]``: its entries (00, 01, 10, 11).
+
+    The eigendecomposition in closed form (negative eigenvalues clipped to 0); a timing
+    Gaussian's Gauss-Hermite nodes are ``mean + F g``. The tensor rule is symmetric, so the
+    eigenvectors' signs and order do not matter.
+    """
+    if b == 0.0:
+        l0, l1 = a, d
+        v00, v10, v01, v11 = 1.0, 0.0, 0.0, 1.0
+    else:
+        mid, half = 0.5 * (a + d), 0.5 * (a - d)
+        rad = np.sqrt(half * half + b * b)
+        l0, l1 = mid - rad, mid + rad
+        if a >= d:  # the larger eigenvalue's vector, from its better-conditioned row
+            x, y = l1 - d, b
+        else:
+            x, y = b, l1 - a
+        norm = np.sqrt(x * x + y * y)
+        v01, v11 = x / norm, y / norm
+        v00, v10 = -v11, v01
+    f0, f1 = np.sqrt(max(l0, 0.0)), np.sqrt(max(l1, 0.0))
+    return v00 * f0, v01 * f1, v10 * f0, v11 * f1
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def timing_robot_mean(
     weights,
     timing_mean,
@@ -127,23 +153,7 @@ def timing_robot_mean(
         a = timing_cov[c, 0, 0]
         b = 0.5 * (timing_cov[c, 0, 1] + timing_cov[c, 1, 0])
         d = timing_cov[c, 1, 1]
-        # eigendecomposition of the symmetric 2 x 2 (the nodes' square-root factor);
-        # the tensor rule is symmetric, so eigenvector signs and order do not matter
-        if b == 0.0:
-            l0, l1 = a, d
-            v00, v10, v01, v11 = 1.0, 0.0, 0.0, 1.0
-        else:
-            mid, half = 0.5 * (a + d), 0.5 * (a - d)
-            rad = np.sqrt(half * half + b * b)
-            l0, l1 = mid - rad, mid + rad
-            if a >= d:  # the larger eigenvalue's vector, from its better-conditioned row
-                x, y = l1 - d, b
-            else:
-                x, y = b, l1 - a
-            norm = np.sqrt(x * x + y * y)
-            v01, v11 = x / norm, y / norm
-            v00, v10 = -v11, v01
-        f0, f1 = np.sqrt(max(l0, 0.0)), np.sqrt(max(l1, 0.0))
+        s00, s01, s10, s11 = sqrt_factor_2x2(a, b, d)
         # the pseudo-inverse (as phase_map.pinv_symmetric) and the gain's transpose
         trace, det = a + d, a * d - b * b
         if det > rcond * trace * trace:
@@ -158,8 +168,8 @@ def timing_robot_mean(
             gain[1, j] = p01 * x0 + p11 * x1
         for n in range(n_nodes):
             g0, g1 = grid[n, 0], grid[n, 1]
-            dz = g0 * v00 * f0 + g1 * v01 * f1
-            dr = g0 * v10 * f0 + g1 * v11 * f1
+            dz = g0 * s00 + g1 * s01
+            dr = g0 * s10 + g1 * s11
             # the conditioned robot weights, basis-major: rows n N .. (n + 1) N - 1
             base = n * N
             for r in range(R):

@@ -7,6 +7,8 @@ Module-level functions, so that numba's on-disk cache holds them and the calls b
 import numba
 import numpy as np
 
+from phasefilter._core.basis_jit import sqrt_factor_2x2
+
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def compression(order, weights, offsets, rates, alphas, labels, max_components):
@@ -350,28 +352,12 @@ def gaussian_sum_moments(weights, mean, cov, grid, grid_w, t_ref, t, duration):
         a = cov[c, 0, 0]
         b = 0.5 * (cov[c, 0, 1] + cov[c, 1, 0])
         d = cov[c, 1, 1]
-        # eigendecomposition of the symmetric 2 x 2 (as the compiled forecast's); the
-        # tensor rule is symmetric, so the eigenvectors' signs and order do not matter
-        if b == 0.0:
-            l0, l1 = a, d
-            v00, v10, v01, v11 = 1.0, 0.0, 0.0, 1.0
-        else:
-            mid, half = 0.5 * (a + d), 0.5 * (a - d)
-            rad = np.sqrt(half * half + b * b)
-            l0, l1 = mid - rad, mid + rad
-            if a >= d:
-                x, y = l1 - d, b
-            else:
-                x, y = b, l1 - a
-            norm = np.sqrt(x * x + y * y)
-            v01, v11 = x / norm, y / norm
-            v00, v10 = -v11, v01
-        f0, f1 = np.sqrt(max(l0, 0.0)), np.sqrt(max(l1, 0.0))
+        s00, s01, s10, s11 = sqrt_factor_2x2(a, b, d)
         for j in range(n):
             g0, g1 = grid[j, 0], grid[j, 1]
             i = c * n + j
-            z[i] = mean[c, 0] + g0 * f0 * v00 + g1 * f1 * v01
-            rate[i] = np.exp(mean[c, 1] + g0 * f0 * v10 + g1 * f1 * v11)
+            z[i] = mean[c, 0] + g0 * s00 + g1 * s01
+            rate[i] = np.exp(mean[c, 1] + g0 * s10 + g1 * s11)
             w[i] = weights[c] * grid_w[j]
     m = t.size
     phase_mean = np.empty(m)
