@@ -486,6 +486,7 @@ class Service:
         self._last_stamp: float | None = None
         self._last_answer: tuple[FloatArray, FloatArray] | None = None
         self._onset_stamp: float | None = None
+        self._replay: list[tuple[float, FloatArray]] = []
         self._detector = OnsetDetector(self.threshold) if self.onset == "detect" else None
         self._rest_robot = self.filter.predict_robot_mean(self.horizon)
         self._rest_table = task_table(self.filter.belief)
@@ -564,6 +565,8 @@ class Service:
                     found, status, reason = None, "rejected", str(exc)
                 if found is not None:
                     self._onset_stamp = found
+                    # the run's earlier samples, answered at rest while it was confirmed
+                    self._replay = list(self._detector.pending[:-1])
         behind = self.source.clock() - sample.stamp if self.max_lag is not None else 0.0
         if self._onset_stamp is not None and status != "rejected" and behind > self.max_lag_s:
             # an explicit max_lag: a sample this far behind is answered with the latest
@@ -576,6 +579,9 @@ class Service:
         elif self._onset_stamp is not None and status != "rejected":
             t = sample.stamp - self._onset_stamp
             try:
+                while self._replay:
+                    stamp, values = self._replay.pop(0)
+                    self.filter.update(stamp - self._onset_stamp, values)
                 self.filter.update(t, y)
                 status = "filtered"
             except (ValueError, TypeError) as exc:

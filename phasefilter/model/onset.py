@@ -13,12 +13,12 @@ online on a live stream (:class:`OnsetDetector`) and offline on demonstrations
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from phasefilter._core.validation import check_float_array, check_scalar
+from phasefilter._core.validation import check_float_array, check_int, check_scalar
 from phasefilter.model.demonstration import Demonstration
 
 #: Default displacement threshold, relative to the motion's spread (noise.human_spread).
@@ -31,6 +31,11 @@ ONSET_NOISE_FACTOR = 4.0
 REST_SPREAD_FRACTION = 0.75
 #: Seconds of samples averaged into the rest pose.
 DEFAULT_REST_WINDOW = 0.2
+#: Displaced samples that must follow the first one before it counts as the onset: a
+#: movement is continuous, a glitch (one sample 100x the range, a marker swap) is not. The
+#: onset time is the first displaced sample's either way; the decision comes this many
+#: samples later (at 100 Hz, 20 ms).
+DEFAULT_CONFIRM = 2
 
 
 def default_threshold(demos: list[Demonstration]) -> float:
@@ -70,11 +75,19 @@ class OnsetDetector:
         onset, > 0.
     rest_window : float
         Seconds of the first samples whose (NaN-ignoring) mean is the rest pose.
+    confirm : int
+        Displaced samples that must follow the first displaced one, with no sample back
+        within the threshold between them (fully occluded samples do not count), before it
+        is the onset (:data:`DEFAULT_CONFIRM`; 0: the first displaced sample at once).
 
     Attributes
     ----------
     onset : float or None
-        Time of the onset once detected (the stream's clock).
+        Time of the onset once detected (the stream's clock): the first sample of the
+        confirmed run.
+    pending : list of (float, array)
+        The samples of the run since that first one, including the latest: what a caller
+        that starts filtering at the onset has not fed yet.
 
     Warns
     -----
@@ -86,7 +99,9 @@ class OnsetDetector:
 
     threshold: float
     rest_window: float = DEFAULT_REST_WINDOW
+    confirm: int = DEFAULT_CONFIRM
     onset: float | None = None
+    pending: list = field(default_factory=list)
     _t0: float | None = None
     _rest: list | None = None
     _checked: bool = False
@@ -96,6 +111,7 @@ class OnsetDetector:
     def __post_init__(self) -> None:
         self.threshold = check_scalar(self.threshold, "threshold", 0.0, strict_min=True)
         self.rest_window = check_scalar(self.rest_window, "rest_window", minimum=0.0)
+        self.confirm = check_int(self.confirm, "confirm", minimum=0)
         self._rest = []
 
     def update(self, t: float, y: ArrayLike) -> float | None:
@@ -139,15 +155,27 @@ class OnsetDetector:
                     stacklevel=3,
                 )
         seen = ~np.isnan(y) & ~np.isnan(rest)
-        if seen.any() and np.linalg.norm(y[seen] - rest[seen]) > self.threshold:
-            self.onset = float(t)
+        if not seen.any():
+            return None  # occluded: neither counts nor breaks a run
+        if np.linalg.norm(y[seen] - rest[seen]) > self.threshold:
+            self.pending.append((float(t), y))
+            if len(self.pending) > self.confirm:
+                self.onset = self.pending[0][0]
+        else:
+            self.pending.clear()  # back at rest: what moved was a glitch
         return self.onset
 
 
 def detect_onset(
-    t: ArrayLike, y: ArrayLike, threshold: float, rest_window: float = DEFAULT_REST_WINDOW
+    t: ArrayLike,
+    y: ArrayLike,
+    threshold: float,
+    rest_window: float = DEFAULT_REST_WINDOW,
+    confirm: int = DEFAULT_CONFIRM,
 ) -> float | None:
     """Time of the first sample that moved more than ``threshold`` from rest, or None.
+
+    The first of ``confirm + 1`` such samples in a row (:class:`OnsetDetector`).
 
     Parameters
     ----------
@@ -155,14 +183,14 @@ def detect_onset(
         Seconds, increasing.
     y : array_like, shape (n_steps, n_human)
         Human DoFs (NaN = occluded).
-    threshold, rest_window :
+    threshold, rest_window, confirm :
         As in :class:`OnsetDetector`.
     """
     t = check_float_array(t, "t", ndim=1)
     y = check_float_array(y, "y", ndim=2, allow_nan=True)
     if y.shape[0] != t.shape[0]:
         raise ValueError(f"Expected y with {t.shape[0]} rows to match t, got {y.shape}")
-    detector = OnsetDetector(threshold, rest_window)
+    detector = OnsetDetector(threshold, rest_window, confirm)
     for tj, yj in zip(t, y, strict=True):
         if detector.update(tj, yj) is not None:
             return detector.onset

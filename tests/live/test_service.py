@@ -12,6 +12,7 @@ import phasefilter as pf
 from phasefilter.inference import estimator_names
 from phasefilter.live import ArraySource, CollectSink, McapSink, RecorderSink, Service
 from phasefilter.live.messages import PER_TASK
+from phasefilter.model.onset import DEFAULT_CONFIRM
 from tests.live.conftest import REST_S, stream_at_rest
 
 
@@ -26,19 +27,24 @@ def test_outputs_equal_filter_session_on_the_samples_after_the_onset(live_librar
     assert [o.stamp for o in outs] == list(t)
     started = [o for o in outs if o.started]
     rest = [o for o in outs if not o.started]
-    # the onset lies after the rest period, not long after it (trimmed-library rule)
-    onset = started[0].stamp
+    # the onset (the first displaced sample of the confirmed run) lies after the rest period,
+    # not long after it (trimmed-library rule)
+    onset = started[0].stamp - started[0].t
     assert REST_S <= onset < REST_S + 1.0
     assert all(o.status == "rest" and np.isnan(o.t) for o in rest)
     assert all(o.status == "filtered" for o in started)
+    # the run's first samples were answered at rest while it was confirmed, and then fed
+    after = t >= onset - 1e-12
+    assert int(after.sum()) == len(started) + DEFAULT_CONFIRM
     ts = np.array([o.t for o in started])
-    np.testing.assert_allclose(ts, t[t >= onset] - onset, atol=1e-12)
-    ref = pf.filter_session(live_library, pf.Session(ts, np.array([o.y for o in started])), method)
+    np.testing.assert_allclose(ts, (t[after] - onset)[DEFAULT_CONFIRM:], atol=1e-12)
+    ref = pf.filter_session(live_library, pf.Session(t[after] - onset, y[after]), method)
     got = np.array([o.table for o in started])  # (n, tasks, PER_TASK)
-    np.testing.assert_allclose(got[:, :, 0], np.exp(ref.log_probabilities), atol=1e-9)
-    np.testing.assert_allclose(got[:, :, 1], ref.phase_mean, atol=1e-9)
-    np.testing.assert_allclose(got[:, :, 3], ref.alpha_mean, atol=1e-9)
-    np.testing.assert_allclose(got[:, :, 2], ref.phase_std, atol=1e-9)
+    fed = slice(DEFAULT_CONFIRM, None)  # the reference's rows of the answered samples
+    np.testing.assert_allclose(got[:, :, 0], np.exp(ref.log_probabilities[fed]), atol=1e-9)
+    np.testing.assert_allclose(got[:, :, 1], ref.phase_mean[fed], atol=1e-9)
+    np.testing.assert_allclose(got[:, :, 3], ref.alpha_mean[fed], atol=1e-9)
+    np.testing.assert_allclose(got[:, :, 2], ref.phase_std[fed], atol=1e-9)
     assert started[-1].belief.task == name
     assert PER_TASK[:2] == ("probability", "phase")
 
@@ -50,6 +56,10 @@ def test_robot_command_is_the_prediction_over_the_horizon(live_library):
     Service(live_library, ArraySource(t, y), [sink], horizon=horizon).run()
     started = [o for o in sink.outputs if o.started]
     online = pf.OnlineFilter(live_library)
+    onset = started[0].stamp - started[0].t
+    for tj, yj in zip(t, y, strict=True):  # the run's samples before the onset was confirmed
+        if onset - 1e-12 <= tj < started[0].stamp:
+            online.update(tj - onset, yj)
     for o in started[:20]:
         online.update(o.t, o.y)
         np.testing.assert_allclose(
@@ -142,7 +152,8 @@ def test_recording_holds_every_trial_and_its_onset(live_library, tmp_path):
         np.testing.assert_allclose(session.y, yk, atol=1e-12)
         summary = json.loads(recorder.paths[k].with_suffix(".json").read_text())
         first = next(o for o in sink.outputs if o.trial == k + 1 and o.started)
-        assert summary["onset_t"] == pytest.approx(first.stamp - (tk[0] + (gap if k else 0)))
+        onset = first.stamp - first.t  # the run's first sample, in the stream's clock
+        assert summary["onset_t"] == pytest.approx(onset - (tk[0] + (gap if k else 0)))
     # a folder with a recording is never written over
     with pytest.raises(FileExistsError, match="already holds a recording"):
         RecorderSink(tmp_path / "rec")
@@ -182,3 +193,24 @@ def test_bad_arguments_are_named(live_library):
         Service(live_library, source, horizon=[0.1, 0.05])
     with pytest.raises(ValueError, match="3 human DoFs"):
         Service(live_library, ArraySource(t, y[:, :2])).run()
+
+
+def test_a_spike_in_the_rest_does_not_start_the_trial(live_library):
+    """One sample of 100x the motion's range while the person rests: rejected by neither
+    the onset rule nor the filter, it is not taken for the movement; the trial starts where
+    the clean stream's does and every answer after it is the clean stream's."""
+    t, y = stream_at_rest(live_library.names[0], seed=21)
+    spiked = y.copy()
+    k = int(np.searchsorted(t, 0.4))
+    spiked[k] += 100.0 * np.ptp(y, axis=0)
+    outs = {}
+    for label, values in (("clean", y), ("spiked", spiked)):
+        sink = CollectSink()
+        Service(live_library, ArraySource(t, values), [sink]).run()
+        outs[label] = sink.outputs
+    first = {label: next(o for o in out if o.started) for label, out in outs.items()}
+    assert first["spiked"].stamp == first["clean"].stamp > t[k]
+    assert first["spiked"].t == first["clean"].t
+    for a, b in zip(outs["clean"], outs["spiked"], strict=True):
+        if a.started:
+            np.testing.assert_allclose(b.table, a.table, atol=1e-12)

@@ -90,3 +90,40 @@ def test_a_frozen_clock_keeps_the_detector_bounded():
     for _ in range(MAX_REST_SAMPLES + 2000):
         assert detector.update(1.0, np.zeros(3)) is None
     assert len(detector._rest) == MAX_REST_SAMPLES
+
+
+@pytest.mark.parametrize("width", [1, 2])
+def test_a_glitch_in_the_rest_does_not_start_the_movement(toy_data, width):
+    """A spike of 100x the motion's range for one or two samples in the rest is not the
+    onset (the default asks two more displaced samples in a row); the real onset is found
+    where the clean stream's is. Without confirmation the glitch is taken for it."""
+    from phasefilter.model.onset import DEFAULT_CONFIRM
+
+    demos = toy_data["plate_handover"]
+    threshold = default_threshold(demos)
+    late = delay_onset(demos[0], 0.8)
+    clean = detect_onset(late.t, late.human, threshold)
+    spiked = late.human.copy()
+    k = int(np.searchsorted(late.t, 0.5))  # after the rest window, well before the movement
+    span = np.ptp(late.human, axis=0)
+    spiked[k : k + width] += 100.0 * span
+    assert width <= DEFAULT_CONFIRM
+    assert detect_onset(late.t, spiked, threshold) == clean > late.t[k + width]
+    assert detect_onset(late.t, spiked, threshold, confirm=0) == late.t[k]
+    # the onset is the first displaced sample of the run, the same time with or without it
+    assert detect_onset(late.t, late.human, threshold, confirm=0) == clean
+
+
+def test_the_detector_hands_back_the_run_it_confirmed(toy_data):
+    demo = delay_onset(toy_data["screw_handover"][0], 0.6)
+    threshold = default_threshold(toy_data["screw_handover"])
+    detector = OnsetDetector(threshold, confirm=3)
+    found, j = None, -1
+    while found is None:
+        j += 1
+        found = detector.update(demo.t[j], demo.human[j])
+    assert found == demo.t[j - 3]  # the decision comes 3 samples after the onset
+    assert [p[0] for p in detector.pending] == list(demo.t[j - 3 : j + 1])
+    np.testing.assert_array_equal(detector.pending[-1][1], demo.human[j])
+    with pytest.raises(ValueError, match="confirm"):
+        OnsetDetector(threshold, confirm=-1)
