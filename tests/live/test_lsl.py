@@ -14,6 +14,7 @@ import pytest
 import phasefilter as pf
 from phasefilter.live import LslPlayer, LslSink, LslSource, RecorderSink, Service
 from phasefilter.live.messages import HEAD, PER_TASK, belief_channels
+from phasefilter.model.onset import DEFAULT_CONFIRM
 from tests.live.conftest import stream_at_rest
 
 pylsl = pytest.importorskip("pylsl")
@@ -105,13 +106,19 @@ def test_served_beliefs_equal_filter_session_on_the_same_samples(live_library, u
     started = rows[:, HEAD.index("started")] == 1
     ts = rows[started, 0]
     pushed = np.array(player.stamps)
-    np.testing.assert_allclose(ts, pushed[started] - pushed[started][0], atol=1e-9)
-    ref = pf.filter_session(live_library, pf.Session(ts, y[started]))
+    # the onset is the run's first sample, DEFAULT_CONFIRM samples before the first answer
+    # after it (those were answered at rest while it was confirmed, then fed to the filter)
+    first = int(np.flatnonzero(started)[0])
+    onset = first - DEFAULT_CONFIRM
+    np.testing.assert_allclose(ts, pushed[started] - pushed[onset], atol=1e-9)
+    fed = pushed[onset:] - pushed[onset]
+    ref = pf.filter_session(live_library, pf.Session(fed, y[onset:]))
     table = rows[started, len(HEAD) :].reshape(ts.size, len(live_library.names), len(PER_TASK))
-    np.testing.assert_allclose(table[:, :, 0], np.exp(ref.log_probabilities), atol=1e-9)
-    np.testing.assert_allclose(table[:, :, 1], ref.phase_mean, atol=1e-9)
-    np.testing.assert_allclose(table[:, :, 2], ref.phase_std, atol=1e-9)
-    np.testing.assert_allclose(table[:, :, 3], ref.alpha_mean, atol=1e-9)
+    answered = slice(DEFAULT_CONFIRM, None)
+    np.testing.assert_allclose(table[:, :, 0], np.exp(ref.log_probabilities[answered]), atol=1e-9)
+    np.testing.assert_allclose(table[:, :, 1], ref.phase_mean[answered], atol=1e-9)
+    np.testing.assert_allclose(table[:, :, 2], ref.phase_std[answered], atol=1e-9)
+    np.testing.assert_allclose(table[:, :, 3], ref.alpha_mean[answered], atol=1e-9)
     # the robot outlet: the next command first, n_steps x n_robot per sample
     n_robot = live_library[live_library.names[0]].n_robot
     assert np.array(robot.rows).shape == (t.size, 10 * n_robot)
