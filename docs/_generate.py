@@ -25,6 +25,7 @@ PERFORMANCE = ("timing", "timing_1thread", "soak", "soak_live")
 EXPERIMENTS = {
     "calibration": "Are the online filters' stds honest? Phase coverage on five kinds of stream.",
     "calibration_defaults": "The same with a library fitted with no arguments.",
+    "calibration_forecast": "The same with a forecast-checked library (noise_time='forecast').",
     "latent_onset": "Clocks started before the movement: the estimators' latent onsets.",
     "time_warp": "Speed that changes within a movement: the grid against the Kalman filter.",
     "nuisi": "NuiSI v2, real recorded people: recognition and forecasts.",
@@ -79,7 +80,10 @@ def provenance(path: Path) -> str:
 def command_of(path: Path) -> str:
     """The command line a results file says reproduces it ('' if it names none)."""
     found = re.search(r"Command: `([^`]+)`", path.read_text())
-    return found.group(1) if found else ""
+    if not found:
+        return ""
+    # older tables name the script's path, which does not import its package: the module
+    return re.sub(r"python experiments/(\w+)\.py", r"python -m experiments.\1", found.group(1))
 
 
 def title_of(path: Path) -> str:

@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> str:
         args.out,
         "alpha_samples",
         "Number of alpha grid points",
-        f"Command: `python experiments/alpha_samples.py{' --quick' if args.quick else ''}`\n\n"
+        f"Command: `python -m experiments.alpha_samples{' --quick' if args.quick else ''}`\n\n"
         f"{table}\n\n![error and time against A](alpha_samples.png)",
     )
     return table

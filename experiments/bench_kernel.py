@@ -6,7 +6,7 @@ update), each against its target; the import time and the first update in a fres
 with the compile cache empty (cold) and filled (warm); a scaling table of the onset-free
 grid update (``onset_step=0``: K x A hypotheses) against K, A and N.
 
-Run: ``OPENBLAS_NUM_THREADS=1 python experiments/bench_kernel.py`` (and without the
+Run: ``OPENBLAS_NUM_THREADS=1 python -m experiments.bench_kernel`` (and without the
 variable). ``--quick``: fewer trials, a smaller scaling table and no cold-cache process
 (a smoke test).
 """

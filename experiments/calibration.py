@@ -47,8 +47,15 @@ def main(argv: list[str] | None = None) -> str:
         action="store_true",
         help="fit the library with no noise argument (writes calibration_defaults.md)",
     )
+    p.add_argument(
+        "--forecast",
+        action="store_true",
+        help="fit with noise_time='forecast' (writes calibration[_defaults]_forecast.md)",
+    )
     args = p.parse_args(argv)
     noise = {} if args.defaults else {"obs_noise": MOCAP_NOISE}
+    if args.forecast:
+        noise["noise_time"] = "forecast"
     library = toy_library(**noise)
     n = 3 if args.quick else args.trials
     jobs = [(library, m, c, n, args.seed + 1) for m in METHODS for c in CASES]
@@ -80,10 +87,12 @@ def main(argv: list[str] | None = None) -> str:
         rows,
     )
     flags = (" --quick" if args.quick else "") + (" --defaults" if args.defaults else "")
-    cmd = "python experiments/calibration.py" + flags
+    flags += " --forecast" if args.forecast else ""
+    cmd = "python -m experiments.calibration" + flags
+    name = "calibration_defaults" if args.defaults else "calibration"
     write_result(
         args.out,
-        "calibration_defaults" if args.defaults else "calibration",
+        name + ("_forecast" if args.forecast else ""),
         "Calibration of the online filters",
         f"Command: `{cmd}`; {n} seeded trials per case, 3 checks each; "
         f"the interval is Wilson's, the checks taken as independent.\n\n{table}",

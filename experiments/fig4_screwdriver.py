@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> str:
         args.out,
         "fig4_screwdriver",
         "Fig. 4 analogue: hold screwdriver, leave-one-out",
-        f"Command: `python experiments/fig4_screwdriver.py{' --quick' if args.quick else ''}`\n\n"
+        f"Command: `python -m experiments.fig4_screwdriver{' --quick' if args.quick else ''}`\n\n"
         f"{table}\n\n![bands](fig4_screwdriver.png)",
     )
     return table

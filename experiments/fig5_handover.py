@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> str:
         args.out,
         "fig5_handover",
         "Fig. 5 analogue: plate handover, leave-one-out",
-        f"Command: `python experiments/fig5_handover.py{' --quick' if args.quick else ''}`\n\n"
+        f"Command: `python -m experiments.fig5_handover{' --quick' if args.quick else ''}`\n\n"
         f"{table}\n\n![error vs observed fraction](fig5_handover.png)",
     )
     return table

@@ -580,7 +580,7 @@ def main(argv: list[str] | None = None) -> str:
     flags += [f" --noise-scale {args.noise_scale:g}"] if args.noise_scale != 1.0 else []
     flags += [f" --reach {args.reach:g}"] if args.reach is not None else []
     flags += [f" --noise-time {args.noise_time:g}"] if args.noise_time is not None else []
-    cmd = "python experiments/nuisi.py" + "".join(flags)
+    cmd = "python -m experiments.nuisi" + "".join(flags)
     body = (
         f"Command: `{cmd}` ({elapsed:.0f} s on 2 cores; library fits: {fits or 'none'}). Data: "
         "NuiSI v2 (public repository souljaboy764/nuisi_dataset, AGPL-3.0), read from outside "

@@ -286,7 +286,7 @@ def main(argv: list[str] | None = None) -> str:
         )
     speeds = ", ".join(f"{np.degrees(v):.0f}" for v in limits.velocity)
     accels = ", ".join(f"{a:.2f}" for a in limits.acceleration)
-    cmd = "python experiments/reaction_time.py" + (" --quick" if args.quick else "")
+    cmd = "python -m experiments.reaction_time" + (" --quick" if args.quick else "")
     body = (
         f"Command: `{cmd}` (method {args.method}); mean ± std over trials. Joint limits of "
         f"every policy: speed {speeds} deg/s, acceleration {accels} rad/s² ({limits.source}).\n\n"

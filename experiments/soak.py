@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None) -> str:
         ],
         rows,
     )
-    cmd = "python experiments/soak.py" + (" --quick" if args.quick else "")
+    cmd = "python -m experiments.soak" + (" --quick" if args.quick else "")
     write_result(args.out, "soak", "Soak of the online filter", f"Command: `{cmd}`.\n\n{table}")
     return table
 

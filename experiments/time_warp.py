@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> str:
         ],
         table_rows,
     )
-    cmd = "python experiments/time_warp.py" + (" --quick" if args.quick else "")
+    cmd = "python -m experiments.time_warp" + (" --quick" if args.quick else "")
     write_result(
         args.out,
         "time_warp",

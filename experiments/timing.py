@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> str:
         )
     table = markdown_table(["what", "samples", "time [ms]", "paper [ms]"], rows)
     body = (
-        f"Command: `python experiments/timing.py{' --quick' if args.quick else ''}`; "
+        f"Command: `python -m experiments.timing{' --quick' if args.quick else ''}`; "
         f"BLAS threads: {blas_threads()}; {repeats} repeats, medians.\n\n{table}"
     )
     write_result(
