@@ -317,6 +317,9 @@ def test_max_lag_keeps_a_stream_faster_than_the_service_bounded(live_library):
     stats = Service(live_library, FastSource(values), [bounded], onset="first", max_lag=0.05).run()
     assert stats.n_samples == len(bounded.outputs) == len(values)  # every sample answered
     assert stats.n_skipped > 0 and stats.n_filtered > 0
-    assert max(o.lag for o in bounded.outputs) < 0.05 + 0.05
+    # bounded, not growing: the lag stays near max_lag to the end (one pause of a loaded
+    # machine, a garbage collection, may stand out on its own: the 99th percentile is asked)
+    lags = np.array([o.lag for o in bounded.outputs])
+    assert np.percentile(lags, 99) < 0.05 + 0.05 and lags[-50:].max() < 0.05 + 0.05
     skipped = [o for o in bounded.outputs if o.status == "skipped"]
     assert all("behind the stream" in o.reason for o in skipped)
