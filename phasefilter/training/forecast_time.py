@@ -40,6 +40,7 @@ from phasefilter._core.types import FloatArray
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.library import TaskModels
 from phasefilter.model.promp import InteractionModel
+from phasefilter.training.task_time import refitted_folds
 
 #: Library-wide correlation times (s) tried against the tasks' own.
 CANDIDATES = (0.03, 0.1, 0.3, 1.0)
@@ -106,16 +107,8 @@ def heldout_forecast_time(
     variants = [_with_time(models, tau) for tau in labels]
     checks: list[_Check] = []
     for name in names:
-        demos = list(by_task[name])
-        if len(demos) < 3:
-            continue
-        model = models[name]
-        refit = {**fit_kwargs, "noise_time": model.noise_time}
-        if "sensor_std" in model.info:
-            refit["obs_noise"] = model.info["sensor_std"]
-        folds = np.unique(np.linspace(0, len(demos) - 1, min(MAX_FOLDS, len(demos))).round())
-        for m in folds.astype(int):
-            held = fit(demos[:m] + demos[m + 1 :], **refit)
+        demos, model = list(by_task[name]), models[name]
+        for m, held in refitted_folds(demos, model, fit_kwargs, fit, MAX_FOLDS):
             held = dataclasses.replace(held, info={**model.info, **held.info})
             per_candidate = [
                 _forecast_checks(

@@ -20,7 +20,7 @@ untempered -> at the chosen time):
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -59,6 +59,29 @@ def _marginal_scores(
         top = joint.max()
         out[k] = top + np.log(np.exp(joint - top).sum())
     return out
+
+
+def refitted_folds(
+    demos: Sequence[Demonstration],
+    model: InteractionModel,
+    fit_kwargs: Mapping[str, Any],
+    fit: Callable[..., InteractionModel],
+    max_folds: int,
+) -> Iterator[tuple[int, InteractionModel]]:
+    """Each held-out demonstration's index and the model refitted without it.
+
+    At most ``max_folds`` demonstrations, evenly spaced, are held out in turn (none with
+    fewer than 3); a refit keeps the fit's settings with ``model``'s own sensor noise and
+    correlation time, so nothing is chosen again.
+    """
+    if len(demos) < 3:
+        return
+    refit = {**fit_kwargs, "noise_time": model.noise_time}
+    if "sensor_std" in model.info:
+        refit["obs_noise"] = model.info["sensor_std"]
+    folds = np.unique(np.linspace(0, len(demos) - 1, min(max_folds, len(demos))).round())
+    for m in folds.astype(int):
+        yield int(m), fit([*demos[:m], *demos[m + 1 :]], **refit)
 
 
 def heldout_task_time(
@@ -105,15 +128,7 @@ def heldout_task_time(
     n_checks = 0
     for k, name in enumerate(names):
         demos = list(by_task[name])
-        if len(demos) < 3:
-            continue
-        model = full[k]
-        refit = {**fit_kwargs, "noise_time": model.noise_time}
-        if "sensor_std" in model.info:
-            refit["obs_noise"] = model.info["sensor_std"]
-        folds = np.unique(np.linspace(0, len(demos) - 1, min(MAX_FOLDS, len(demos))).round())
-        for m in folds.astype(int):
-            held = fit(demos[:m] + demos[m + 1 :], **refit)
+        for m, held in refitted_folds(demos, full[k], fit_kwargs, fit, MAX_FOLDS):
             fold = full[:k] + [held] + full[k + 1 :]
             grids = full_grids[:k] + grids_of([held]) + full_grids[k + 1 :]
             demo = demos[m]
