@@ -209,9 +209,12 @@ class TaskLibrary(TaskModels):
             )
         if len(demos_by_task) == 0:
             raise ValueError("Expected at least one task in demos_by_task, got an empty mapping")
-        forecast = isinstance(fit_kwargs.get("noise_time"), str) and (
-            fit_kwargs["noise_time"] == "forecast"
-        )
+        noise_time = fit_kwargs.get("noise_time", "auto")
+        if isinstance(noise_time, str) and noise_time not in ("auto", "forecast"):
+            raise ValueError(
+                f"Expected noise_time 'auto', 'forecast' or a float >= 0, got {noise_time!r}"
+            )
+        forecast = noise_time == "forecast"
         if forecast:  # each task's own first, then the held-out forecast check
             fit_kwargs = {**fit_kwargs, "noise_time": "auto"}
         threshold = None

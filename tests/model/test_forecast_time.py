@@ -87,3 +87,8 @@ def test_the_std_scale_widens_the_reported_phase_and_alpha_of_its_estimator_only
 def test_one_model_cannot_check_its_forecast_alone():
     with pytest.raises(ValueError, match="TaskLibrary.fit"):
         pf.InteractionProMP.fit(two_tasks(0.2)["a"], n_basis=5, noise_time="forecast")
+
+
+def test_a_misspelt_noise_time_names_the_library_choices():
+    with pytest.raises(ValueError, match="'auto', 'forecast' or a float"):
+        pf.TaskLibrary.fit(two_tasks(0.2), n_basis=5, noise_time="forecst")
