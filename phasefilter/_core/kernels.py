@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._core.linalg import LOG_2PI, batched_kalman_update
+from phasefilter._core.linalg import batched_kalman_update
 from phasefilter._core.types import FloatArray
 
 
@@ -213,166 +213,37 @@ def linearisation_errors(
 
 @functools.cache
 def _compiled() -> Any:
-    """The numba kernel, or None when numba is missing or switched off."""
-    numba = _numba()
-    if numba is None:
+    """The numba update (``update_jit.structured_kernel``), or None (numba off or missing)."""
+    if _numba() is None:
         return None
+    from phasefilter._core import update_jit
 
-    @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-    def kernel(
-        mean, cov, source, lead, psi, offsets, residual, r_diag, out_mean, out_cov, loglik, d2
-    ):
-        B = source.shape[0]
-        n = mean.shape[1]
-        m = offsets.shape[0]
-        L = lead.shape[2]
-        N = psi.shape[1]
-        HC = np.empty((m, n))
-        S = np.empty((m, m))
-        chol = np.zeros((m, m))
-        U = np.empty((m, n))
-        white = np.empty(m)
-        zero = np.zeros(n)
-        for b in range(B):
-            C = cov[source[b]]
-            p = psi[b]
-            # HC[r] = lead[b, r] @ C[:L] + p @ C[offset_r : offset_r + N]
-            for r in range(m):
-                row = HC[r]
-                row[:] = 0.0
-                for l in range(L):
-                    a = lead[b, r, l]
-                    if a != 0.0:
-                        src = C[l]
-                        for j in range(n):
-                            row[j] += a * src[j]
-                o = offsets[r]
-                for i in range(N):
-                    a = p[i]
-                    src = C[o + i]
-                    for j in range(n):
-                        row[j] += a * src[j]
-            # S = HC H^T + R
-            for r in range(m):
-                for s in range(m):
-                    acc = 0.0
-                    for l in range(L):
-                        acc += HC[r, l] * lead[b, s, l]
-                    o = offsets[s]
-                    for i in range(N):
-                        acc += HC[r, o + i] * p[i]
-                    S[r, s] = acc
-                S[r, r] += r_diag[b, r]
-            # Cholesky of the (m, m) innovation covariance
-            half_logdet = 0.0
-            for r in range(m):
-                for s in range(r + 1):
-                    acc = 0.5 * (S[r, s] + S[s, r])
-                    for k in range(s):
-                        acc -= chol[r, k] * chol[s, k]
-                    if r == s:
-                        if not acc > 0.0:
-                            return False
-                        chol[r, r] = np.sqrt(acc)
-                        half_logdet += np.log(chol[r, r])
-                    else:
-                        chol[r, s] = acc / chol[s, s]
-            # forward substitution: U = chol^-1 HC, white = chol^-1 residual
-            quad = 0.0
-            for r in range(m):
-                w = residual[b, r]
-                for k in range(r):
-                    w -= chol[r, k] * white[k]
-                white[r] = w / chol[r, r]
-                quad += white[r] * white[r]
-                for j in range(n):
-                    acc = HC[r, j]
-                    for k in range(r):
-                        acc -= chol[r, k] * U[k, j]
-                    U[r, j] = acc / chol[r, r]
-            src_mean = mean[source[b]]
-            for j in range(n):
-                acc = src_mean[j]
-                for r in range(m):
-                    acc += U[r, j] * white[r]
-                out_mean[b, j] = acc
-            # cov - U^T U in one pass over the rows, three rows of U at a time (more rows
-            # continue in place); (i, j) and (j, i) subtract the same products in the same
-            # order, so the result is exactly symmetric
-            D = out_cov[b]
-            for r0 in range(0, m, 3):
-                u0 = U[r0]
-                u1 = U[r0 + 1] if r0 + 1 < m else zero
-                u2 = U[r0 + 2] if r0 + 2 < m else zero
-                for i in range(n):
-                    a0, a1, a2 = u0[i], u1[i], u2[i]
-                    src = C[i] if r0 == 0 else D[i]
-                    dst = D[i]
-                    for j in range(n):
-                        dst[j] = src[j] - a0 * u0[j] - a1 * u1[j] - a2 * u2[j]
-            loglik[b] = -0.5 * quad - half_logdet - 0.5 * m * LOG_2PI
-            d2[b] = quad
-        return True
-
-    return kernel
+    return update_jit.structured_kernel
 
 
 @functools.cache
 def _compiled_temper() -> Any:
     """The numba form of :func:`phasefilter.model.correlation.temper_timing`, or None.
 
-    For a 2-D timing: closed-form 2 x 2 inverses, and the rank-2 correction written row by
-    row in a form symmetric to the bit, so the covariance stays exactly symmetric.
+    For a 2-D timing (:func:`phasefilter._core.update_jit.temper_kernel`): closed-form 2 x 2
+    inverses, and the rank-2 correction written row by row in a form symmetric to the bit,
+    so the covariance stays exactly symmetric.
     """
-    numba = _numba()
-    if numba is None:
+    if _numba() is None:
         return None
+    from phasefilter._core import update_jit
 
-    @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-    def kernel(prior_mean, prior_cov, mean, cov, weight, singular):
-        B, n = mean.shape
-        G = np.empty((2, n))  # the gain's columns, each contiguous
-        for b in range(B):
-            w = weight[b]
-            if not w < 1.0:
-                continue
-            a0, b0, c0 = prior_cov[b, 0, 0], prior_cov[b, 0, 1], prior_cov[b, 1, 1]
-            a1, b1, c1 = cov[b, 0, 0], cov[b, 0, 1], cov[b, 1, 1]
-            det0, det1 = a0 * c0 - b0 * b0, a1 * c1 - b1 * b1
-            if not (det0 > singular * a0 * c0 and det1 > singular * a1 * c1):
-                continue
-            # information of the timing marginal before (0) and after (1) the plain update
-            i0a, i0b, i0c = c0 / det0, -b0 / det0, a0 / det0
-            i1a, i1b, i1c = c1 / det1, -b1 / det1, a1 / det1
-            la = (1.0 - w) * i0a + w * i1a
-            lb = (1.0 - w) * i0b + w * i1b
-            lc = (1.0 - w) * i0c + w * i1c
-            m00, m01 = prior_mean[b, 0], prior_mean[b, 1]
-            m10, m11 = mean[b, 0], mean[b, 1]
-            e0 = (1.0 - w) * (i0a * m00 + i0b * m01) + w * (i1a * m10 + i1b * m11)
-            e1 = (1.0 - w) * (i0b * m00 + i0c * m01) + w * (i1b * m10 + i1c * m11)
-            det = la * lc - lb * lb
-            pa, pb, pc = lc / det, -lb / det, la / det
-            d0 = pa * e0 + pb * e1 - m10
-            d1 = pb * e0 + pc * e1 - m11
-            da, db, dc = pa - a1, pb - b1, pc - c1
-            C = cov[b]
-            for i in range(n):
-                G[0, i] = C[i, 0] * i1a + C[i, 1] * i1b
-                G[1, i] = C[i, 0] * i1b + C[i, 1] * i1c
-            g0, g1 = G[0], G[1]
-            for i in range(n):
-                mean[b, i] += g0[i] * d0 + g1[i] * d1
-                gi0, gi1 = g0[i], g1[i]
-                row = C[i]
-                # row by row (contiguous); each term is symmetric in (i, j) to the bit
-                # (products and sums commute exactly), so the result stays exactly symmetric
-                for j in range(n):
-                    cross = gi0 * g1[j] + gi1 * g0[j]
-                    row[j] += da * (gi0 * g0[j]) + db * cross + dc * (gi1 * g1[j])
-        return True
+    return update_jit.temper_kernel
 
-    return kernel
+
+@functools.cache
+def _compiled_step() -> Any:
+    """The fused time update, Kalman update and tempering (``update_jit.step_kernel``)."""
+    if _numba() is None:
+        return None
+    from phasefilter._core import update_jit
+
+    return update_jit.step_kernel
 
 
 def warm_up() -> None:

@@ -164,3 +164,51 @@ def test_the_compiled_timing_robot_mean_equals_the_numpy_form(outside, order):
         for got in (timing_robot_mean(*args, compiled=True), timing_robot_mean(*args)):
             assert got.shape == (n_t, R)
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("dofs", [[1], [0, 2], [0, 1, 2]])
+def test_the_fused_mixture_step_equals_its_three_steps_to_the_bit(dofs, monkeypatch):
+    """Time update, Kalman update and tempering in one pass = the three kernels in turn."""
+    from phasefilter.inference.kalman.bank import time_update
+    from phasefilter.inference.mixture import step as _step
+    from phasefilter.model.correlation import temper_timing
+
+    rng = np.random.default_rng(len(dofs))
+    B = 9
+    mean, cov, lead, psi, offsets, residual, r_diag = _problem(rng, B, 3, 6, 2, dofs)
+    mean[:, 1] = rng.normal(-1.0, 0.3, B)  # log rates
+    dt = np.where(np.arange(B) % 3 == 0, 0.0, 0.01)  # some held at rest
+    q = rng.uniform(0.0, 0.5, B)
+    cap = np.where(np.arange(B) % 4 == 1, 0.5 * cov[:, 1, 1], 10.0 * cov[:, 1, 1])  # some capped
+    weight = np.where(np.arange(B) % 2 == 0, 1.0, rng.uniform(0.05, 0.9, B))
+    predicted = _step.predicted_means(mean, dt)
+    got = _step.predict_and_update(
+        mean, predicted, cov, dt, q, cap, lead, psi, offsets, residual, r_diag, weight
+    )
+    want_mean, prior_cov = time_update(mean, cov, q, cap, dt)
+    np.testing.assert_array_equal(predicted, want_mean)
+    d2 = np.empty(B)
+    m, c, ll = _kernels.structured_update(
+        predicted, prior_cov, lead, psi, offsets, residual, r_diag, d2=d2
+    )
+    np.testing.assert_array_equal(got.plain_mean, m)
+    temper_timing(predicted, prior_cov, m, c, weight)
+    for a, b in ((got.mean, m), (got.cov, c), (got.loglik, ll), (got.d2, d2)):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(got.mean, got.plain_mean)  # the tempering did something
+    rows = np.array([4, 1])
+    np.testing.assert_array_equal(
+        _step.predicted_rows(mean, cov, q, cap, dt, rows), prior_cov[rows]
+    )
+    # the numpy path (no numba) agrees to rounding
+    monkeypatch.setattr(_step, "_compiled_step", lambda: None)
+    ref = _step.predict_and_update(
+        mean, _step.predicted_means(mean, dt), cov, dt, q, cap, lead, psi, offsets, residual,
+        r_diag, weight,
+    )  # fmt: skip
+    for a, b in zip(
+        (ref.mean, ref.cov, ref.plain_mean, ref.loglik, ref.d2),
+        (got.mean, got.cov, got.plain_mean, got.loglik, got.d2),
+        strict=True,
+    ):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-10 * max(1.0, np.abs(b).max()))

@@ -190,7 +190,11 @@ def process_noise(mean: FloatArray, q: FloatArray, dt: float) -> FloatArray:
 
 
 def time_update(
-    mean: FloatArray, cov: FloatArray, rate_noise: FloatArray, rate_cap: FloatArray, dt: float
+    mean: FloatArray,
+    cov: FloatArray,
+    rate_noise: FloatArray,
+    rate_cap: FloatArray,
+    dt: float | FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
     """EKF time update of B Gaussians over ``[z, log zdot, w_H]`` by ``dt`` seconds.
 
@@ -202,7 +206,8 @@ def time_update(
         ``q`` of each (1/s).
     rate_cap : array, shape (B,)
         The largest variance the log rate may reach (:func:`cap_rate_variance`).
-    dt : float
+    dt : float or array, shape (B,)
+        Seconds, one for all or one per Gaussian (0: left as it is).
 
     Returns
     -------
@@ -215,8 +220,9 @@ def time_update(
     kernel = _compiled_time_update()
     if kernel is None:
         return reference_time_update(mean, cov, rate_noise, rate_cap, dt)
+    dt = np.broadcast_to(np.asarray(dt, dtype=np.float64), (mean.shape[0],))
     return kernel(
-        writable(mean), writable(cov), writable(rate_noise), writable(rate_cap), float(dt)
+        writable(mean), writable(cov), writable(rate_noise), writable(rate_cap), writable(dt)
     )
 
 
@@ -237,9 +243,14 @@ def warm_up_time_update() -> None:
 
 
 def reference_time_update(
-    mean: FloatArray, cov: FloatArray, rate_noise: FloatArray, rate_cap: FloatArray, dt: float
+    mean: FloatArray,
+    cov: FloatArray,
+    rate_noise: FloatArray,
+    rate_cap: FloatArray,
+    dt: float | FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
     """The numpy form of :func:`time_update` (same arguments and results)."""
+    dt = np.asarray(dt, dtype=np.float64)  # () or (B,): broadcasts with each Gaussian's
     new_mean, F = transition(mean, dt)
     new_cov = cov.copy()
     new_cov[:, :2, :] = F @ new_cov[:, :2, :]

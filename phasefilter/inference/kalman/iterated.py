@@ -209,26 +209,66 @@ def iterated_update(
     mean, cov
         The inputs themselves when no filter needed iterating; otherwise new arrays.
     """
+    bad = failed_linearisations(basis, prior_mean, mean, y, dofs, offsets, noise, rows, log_weight)
+    if bad.size == 0:
+        return mean, cov
+    x, p_new = iterate(
+        basis, prior_mean[bad], prior_cov[bad], mean[bad], y, dofs, offsets, noise[bad], rows
+    )
+    mean, cov = mean.copy(), cov.copy()
+    mean[bad], cov[bad] = x, p_new
+    return mean, cov
+
+
+def failed_linearisations(
+    basis: GaussianBasis,
+    prior_mean: FloatArray,
+    mean: FloatArray,
+    y: FloatArray,
+    dofs: IntArray,
+    offsets: IntArray,
+    noise: FloatArray,
+    rows: tuple[FloatArray, FloatArray, FloatArray],
+    log_weight: FloatArray,
+) -> IntArray:
+    """The filters (indices) whose plain update :func:`iterated_update` iterates.
+
+    Arguments as :func:`iterated_update`'s (``mean``: the plain update's means).
+    """
     _, lead0, psi0 = rows  # h at the prior is not needed: see linearisation_error
-    n_lead = lead0.shape[2]
     error = linearisation_errors(basis, prior_mean, mean, lead0, psi0, dofs, offsets, noise)
     bad = np.flatnonzero(error > TOLERANCE * dofs.size)
     if bad.size:  # the share only where the linearisation failed (most updates: nowhere)
         share = log_weight[bad] - np.logaddexp.reduce(log_weight)
         bad = bad[share >= np.log(MIN_SHARE)]
-    if bad.size == 0:
-        return mean, cov
-    x0, p0, r = prior_mean[bad], prior_cov[bad], noise[bad]
-    x, p_new = mean[bad], cov[bad]
+    return bad
+
+
+def iterate(
+    basis: GaussianBasis,
+    x0: FloatArray,
+    p0: FloatArray,
+    x: FloatArray,
+    y: FloatArray,
+    dofs: IntArray,
+    offsets: IntArray,
+    noise: FloatArray,
+    rows: tuple[FloatArray, FloatArray, FloatArray],
+) -> tuple[FloatArray, FloatArray]:
+    """Gauss-Newton steps of some filters from their prior ``(x0, p0)`` and plain update ``x``.
+
+    Shapes (b, n), (b, n, n), (b, n); ``noise`` (b, m); ``rows`` of all filters (only the
+    lead's width is read). Returns the iterated means and covariances.
+    """
+    n_lead = rows[1].shape[2]
+    p_new = None
     for _ in range(MAX_ITERATIONS - 1):
         h, lead, psi = observation_rows(basis, x, dofs, n_lead)
         # the residual of the model linearised at x, about the prior mean
         residual = y[dofs][None, :] - linear_prediction(x, x0, h, lead, psi, dofs, basis.n_basis)
-        x_new, p_new, _ = structured_update(x0, p0, lead, psi, offsets, residual, r)
+        x_new, p_new, _ = structured_update(x0, p0, lead, psi, offsets, residual, noise)
         moved = np.abs(x_new[:, 0] - x[:, 0]).max()
         x = x_new
         if moved <= PHASE_STEP:
             break
-    mean, cov = mean.copy(), cov.copy()
-    mean[bad], cov[bad] = x, p_new
-    return mean, cov
+    return x, p_new

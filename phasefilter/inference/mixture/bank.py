@@ -45,7 +45,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._core.kernels import structured_update, warm_up
+from phasefilter._core.kernels import warm_up
 from phasefilter._core.linalg import mixture_robot_mean
 from phasefilter._core.map_kernels import compiled_gaussian_sum_moments, warm_up_maps
 from phasefilter._core.quadrature import (
@@ -68,7 +68,11 @@ from phasefilter.inference.kalman.bank import (
     time_update,
     warm_up_time_update,
 )
-from phasefilter.inference.kalman.iterated import iterated_update, observation_rows
+from phasefilter.inference.kalman.iterated import (
+    failed_linearisations,
+    iterate,
+    observation_rows,
+)
 from phasefilter.inference.mixture.onsets import (
     DEFAULT_STEP,
     SLOT_NODES,
@@ -79,6 +83,7 @@ from phasefilter.inference.mixture.onsets import (
     waiting_components,
 )
 from phasefilter.inference.mixture.state import MixtureState
+from phasefilter.inference.mixture.step import predict_and_update, predicted_means, predicted_rows
 from phasefilter.inference.protocol import DeprecatedPredict, register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gate_threshold, screen
 from phasefilter.inference.timing_forecast import MAP_ORDER, timing_robot_mean, warm_up_timing
@@ -319,59 +324,93 @@ class MixtureBank(DeprecatedPredict):
 
         Waiting components stay at rest; onsets the clock passed get their slots.
         """
-        dt = t - state.t
-        if dt == 0.0:
+        if t == state.t:
             return state
-        cap = RATE_VARIANCE_CAP * self._rate_prior[state.task, 1]
-        mean, cov = time_update(state.mean, state.cov, state.rate_noise, cap, dt)
-        waiting = state.waiting
-        if waiting is not None and waiting.any():
-            mean[waiting], cov[waiting] = state.mean[waiting], state.cov[waiting]
-        state = dataclasses.replace(state, mean=mean, cov=cov, t=t)
-        new = (
-            None
-            if waiting is None
-            else spawn(state, t, self.onset_prior, self._seeds, self.onset_std)
-        )
-        return state if new is None else state.with_slots(new)
+        return self._moved(*self._slotted(state, t), t)
+
+    def _slotted(self, state: MixtureState, t: float) -> tuple[MixtureState, FloatArray]:
+        """The slots of the onsets the clock passed up to ``t`` appended, nothing moved yet.
+
+        Returns that state and each component's time step to ``t`` (s): 0 for the waiting
+        components (held at rest) and the new slots' (made at ``t``).
+        """
+        dt = np.full(state.mean.shape[0], t - state.t)
+        if state.onset is None:
+            return state, dt
+        dt[np.isinf(state.onset)] = 0.0
+        new = spawn(state, t, self.onset_prior, self._seeds, self.onset_std)
+        if new is None:
+            return state, dt
+        return state.with_slots(new), np.concatenate([dt, np.zeros(new.task.size)])
+
+    def _rate_cap(self, state: MixtureState) -> FloatArray:
+        return RATE_VARIANCE_CAP * self._rate_prior[state.task, 1]
+
+    def _moved(self, state: MixtureState, dt: FloatArray, t: float) -> MixtureState:
+        """``state`` with every component moved on by its ``dt`` (s), at time ``t``."""
+        mean, cov = time_update(state.mean, state.cov, state.rate_noise, self._rate_cap(state), dt)
+        return dataclasses.replace(state, mean=mean, cov=cov, t=t)
 
     def update(self, state: MixtureState, t: float, y: FloatArray) -> MixtureState:
-        """Predict to ``t``, gate, update every component, reweight, prune."""
-        state = self.propagate(state, t)
+        """Predict to ``t``, gate, update every component, reweight, prune.
+
+        The time update, the Kalman update and the tempering run in one pass per component
+        (:mod:`phasefilter.inference.mixture.step`).
+        """
+        state, dt = self._slotted(state, t)
         observed = ~np.isnan(y)
         if not observed.any():
-            return state
+            return self._moved(state, dt, t) if t != state.t else state
         dofs = np.flatnonzero(observed)
-        rows = observation_rows(self.basis, state.mean, dofs)
+        prior_mean = predicted_means(state.mean, dt)
+        rows = observation_rows(self.basis, prior_mean, dofs)
         h, lead, psi = rows
         residual = y[dofs][None, :] - h
         offsets = N_PHASE_STATES + dofs * self.basis.n_basis
         noise = self.noise_var_task[state.task][:, dofs]
-        all_d2 = np.empty(state.mean.shape[0])  # filled by the update; the gate reads it
-        mean, cov, increment = structured_update(
-            state.mean, state.cov, lead, psi, offsets, residual, noise, d2=all_d2
-        )
-        outlier, ask, d2 = screen(self.gate, all_d2, state.within, state.task, dofs.size)
-        if outlier:
-            return dataclasses.replace(state, n_outliers=state.n_outliers + 1)
-        # where one linearisation was not enough, Gauss-Newton steps (see iterated.py)
-        log_weight = state.log_weight + increment
-        mean, cov = iterated_update(
-            self.basis, state.mean, state.cov, mean, cov, y, dofs, offsets, noise, rows, log_weight
-        )
         timing = state.timing_weight
+        w = None
         if timing is not None:
             w = timing_weight(t - state.t_seen, self.noise_time)[state.task]
-            timing = timing + w * increment
-            if self.temper:
-                temper_timing(state.mean, state.cov, mean, cov, w, N_PHASE_STATES)
+        temper = w if self.temper and w is not None else np.ones(dt.size)
+        cap = self._rate_cap(state)
+        step = predict_and_update(
+            state.mean, prior_mean, state.cov, dt, state.rate_noise, cap,
+            lead, psi, offsets, residual, noise, temper,
+        )  # fmt: skip
+        increment = step.loglik
+        outlier, ask, d2 = screen(self.gate, step.d2, state.within, state.task, dofs.size)
+        if outlier:
+            moved = self._moved(state, dt, t)
+            return dataclasses.replace(moved, n_outliers=state.n_outliers + 1)
+        # where one linearisation was not enough, Gauss-Newton steps (see iterated.py)
+        log_weight = state.log_weight + increment
+        mean, cov = step.mean, step.cov
+        bad = failed_linearisations(
+            self.basis, prior_mean, step.plain_mean, y, dofs, offsets, noise, rows, log_weight
+        )
         stay = ask[d2 > gate_threshold(dofs.size, self.gate)] if self.gate else ask
-        # a heavy component the sample is an outlier for keeps its state (its weight pays)
-        mean[stay], cov[stay] = state.mean[stay], state.cov[stay]
+        redo = np.union1d(bad, stay) if bad.size or stay.size else bad
+        if redo.size:  # the few components whose predicted covariance is needed again
+            prior_cov = predicted_rows(state.mean, state.cov, state.rate_noise, cap, dt, redo)
+            if bad.size:
+                at = np.searchsorted(redo, bad)
+                x, p = iterate(
+                    self.basis, prior_mean[bad], prior_cov[at], step.plain_mean[bad],
+                    y, dofs, offsets, noise[bad], rows,
+                )  # fmt: skip
+                temper_timing(prior_mean[bad], prior_cov[at], x, p, temper[bad])
+                mean[bad], cov[bad] = x, p
+            # a heavy component the sample is an outlier for keeps its state (its weight pays)
+            at = np.searchsorted(redo, stay)
+            mean[stay], cov[stay] = prior_mean[stay], prior_cov[at]
+        if timing is not None:
+            timing = timing + w * increment
         new = dataclasses.replace(
             state,
             mean=mean,
             cov=cov,
+            t=t,
             log_weight=log_weight,
             n_observed=state.n_observed + int(observed.sum()),
             timing_weight=timing,
