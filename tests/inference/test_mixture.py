@@ -321,3 +321,36 @@ def test_the_beliefs_compiled_timing_moments_are_the_phase_maps(library):
             np.testing.assert_allclose(belief.alpha[name], reference.alpha(), rtol=1e-12)
             checked += online._state.task.tolist().count(belief.names.index(name)) > 1
     assert checked > 0  # the compiled path (several components) ran
+
+
+def test_the_pruned_mixture_stays_near_the_full_one_on_realistic_streams(library):
+    """Hypothesis management (pruning and the slot cap) against every hypothesis kept.
+
+    Streams: a clock started 0.6 s early, warps up to 0.8, every 3rd sample, 10 % dropped.
+    Measured (seed 5, 6 streams): task probabilities within 0.018 and the true task's phase
+    within 0.009 at every sample, with 8-13 components left against 219-363.
+    """
+    from phasefilter.model.phase_map import log_normalize
+    from phasefilter.sim.human import random_time_warp
+    from phasefilter.sim.synthetic import delay_onset
+
+    models = tuple(library[n] for n in library.names)
+    full, pruned = MixtureBank(models, prune=np.inf), MixtureBank(models)
+    rng = np.random.default_rng(5)
+    worst_p = worst_z = 0.0
+    for k, name in enumerate(library.names):
+        for _ in range(2):
+            trial = delay_onset(toy_trial(name, rng, warp=random_time_warp(rng, 0.8)), 0.6)
+            idx = np.arange(0, trial.n_steps, 3)
+            y = trial.human[idx] + rng.normal(0.0, MOCAP_NOISE, (idx.size, 3))
+            y[rng.random(idx.size) < 0.1] = np.nan
+            a, b = full.init(), pruned.init()
+            for tj, yj in zip(trial.t[idx], y, strict=True):
+                a, b = full.update(a, tj, yj), pruned.update(b, tj, yj)
+                pairs = ((full, a), (pruned, b))
+                p = [np.exp(log_normalize(bank.task_scores(s))) for bank, s in pairs]
+                z = [bank.timing_moments(s, k, np.array([tj]))[0][0] for bank, s in pairs]
+                worst_p = max(worst_p, float(np.abs(p[0] - p[1]).max()))
+                worst_z = max(worst_z, abs(z[0] - z[1]))
+            assert b.mean.shape[0] <= 20 < a.mean.shape[0]
+    assert worst_p <= 0.025 and worst_z <= 0.015, (worst_p, worst_z)
