@@ -246,12 +246,26 @@ def _compiled_step() -> Any:
     return update_jit.step_kernel
 
 
+@functools.cache
+def compiled_keep_mask() -> Any:
+    """The mixture's compiled pruning rule (``prune_jit.keep_mask``), or None."""
+    if _numba() is None:
+        return None
+    from phasefilter._core import prune_jit
+
+    return prune_jit.keep_mask
+
+
 def warm_up() -> None:
     """Load (or compile) the kernels now, so that the first sample does not pay for it."""
     normalised_gaussians(np.zeros(1), np.zeros(2), 1.0)
     gaussians_and_derivative(np.zeros(1), np.ones(1, bool), np.array([0.0, 1.0]), 1.0, 1.0)
     row, one = np.zeros((1, 2)), np.ones((1, 1))
     linearisation_errors(row[0, :1], row, np.zeros(1, np.intp), row, one, one, row[0], 1, 1, True)
+    keep = compiled_keep_mask()
+    if keep is not None:
+        one = np.zeros(1)
+        keep(one, np.zeros(1, np.int64), 1, np.zeros((1, 2)), one, one, 10.0, one, True, 4)
     temper = _compiled_temper()
     if temper is not None:
         prior = np.eye(3)[None]

@@ -354,3 +354,31 @@ def test_the_pruned_mixture_stays_near_the_full_one_on_realistic_streams(library
                 worst_z = max(worst_z, abs(z[0] - z[1]))
             assert b.mean.shape[0] <= 20 < a.mean.shape[0]
     assert worst_p <= 0.025 and worst_z <= 0.015, (worst_p, worst_z)
+
+
+def test_the_compiled_pruning_rule_is_the_numpy_one(library):
+    """Random banks: weights with ties and -inf, onsets on a lattice (many slots), waiting
+    and implausible components; the compiled keep mask equals the reference's."""
+    pytest.importorskip("numba")
+    from phasefilter.inference.mixture.state import MixtureState
+
+    bank = MixtureBank(tuple(library[n] for n in library.names))
+    rng = np.random.default_rng(0)
+    capped = 0
+    for _ in range(300):
+        B = int(rng.integers(1, 60))
+        task = rng.integers(0, bank.n_tasks, B)
+        within = np.round(rng.normal(0.0, 8.0, B))  # ties
+        within[rng.random(B) < 0.1] = -np.inf
+        onset = 0.3 * rng.integers(0, 9, B).astype(float)
+        onset[rng.random(B) < 0.1] = np.inf
+        mean = np.zeros((B, 2))
+        mean[:, 1] = bank._rate_prior[task, 0] + rng.normal(0.0, 2.0, B)  # some implausible
+        mean[rng.random(B) < 0.05, 0] = np.nan
+        state = MixtureState(mean, np.zeros((B, 2, 2)), within, task, np.zeros(B), onset=onset)
+        want = bank._reference_keep(state)
+        np.testing.assert_array_equal(bank._keep(state), want)
+        slots = np.unique(np.c_[task, onset][np.isfinite(onset)], axis=0).shape[0]
+        kept = np.unique(np.c_[task, onset][want & np.isfinite(onset)], axis=0).shape[0]
+        capped += kept < slots
+    assert capped > 50  # the slot cap and the pruning did evict, often

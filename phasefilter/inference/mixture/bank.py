@@ -45,7 +45,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._core.kernels import warm_up
+from phasefilter._core.kernels import compiled_keep_mask, warm_up, writable
 from phasefilter._core.linalg import mixture_robot_mean
 from phasefilter._core.map_kernels import compiled_gaussian_sum_moments, warm_up_maps
 from phasefilter._core.quadrature import (
@@ -75,6 +75,7 @@ from phasefilter.inference.kalman.iterated import (
 )
 from phasefilter.inference.mixture.onsets import (
     DEFAULT_STEP,
+    MAX_SLOTS,
     SLOT_NODES,
     implied_onsets,
     seed_components,
@@ -83,7 +84,12 @@ from phasefilter.inference.mixture.onsets import (
     waiting_components,
 )
 from phasefilter.inference.mixture.state import MixtureState
-from phasefilter.inference.mixture.step import predict_and_update, predicted_means, predicted_rows
+from phasefilter.inference.mixture.step import (
+    predict_and_update,
+    predicted_means,
+    predicted_rows,
+    warm_up_step,
+)
 from phasefilter.inference.protocol import DeprecatedPredict, register, stack_human_priors
 from phasefilter.inference.robust import DEFAULT_GATE, check_gate, gate_threshold, screen
 from phasefilter.inference.timing_forecast import MAP_ORDER, timing_robot_mean, warm_up_timing
@@ -237,6 +243,7 @@ class MixtureBank(DeprecatedPredict):
         self.temper_tasks = check_bool(temper_tasks, "temper_tasks")
         warm_up()
         warm_up_time_update()
+        warm_up_step()
         warm_up_timing()
         warm_up_maps()
         self.basis = self.models[0].basis
@@ -260,6 +267,9 @@ class MixtureBank(DeprecatedPredict):
         self._rate_prior = np.array(
             [log_rate_prior(m.alpha_mean, m.alpha_std, m.duration) for m in self.models]
         )
+        # the range of plausible log rates per task (pruned beyond)
+        self._rate_centre = self._rate_prior[:, 0].copy()
+        self._rate_limit = RATE_PRUNE_STDS * np.sqrt(RATE_VARIANCE_CAP * self._rate_prior[:, 1])
         steady = check_scalar(steady, "steady", minimum=0.0)
         # a model's rate noise as a fraction of the drifting q (None: the drifting q itself)
         qs = {"both": (steady, None), "constant": (0.0,), "drift": (None,)}[self.motion]
@@ -423,24 +433,49 @@ class MixtureBank(DeprecatedPredict):
         """Drop light or implausible components, never a task's best."""
         if not np.isfinite(self.prune):
             return state
+        keep = self._keep(state)
+        if keep.all():
+            return state
+        return state.take(keep)
+
+    def _keep(self, state: MixtureState) -> NDArray[np.bool_]:
+        """The components :meth:`_pruned` keeps (compiled when numba is there)."""
+        kernel = compiled_keep_mask()
+        if kernel is not None:
+            latent = state.onset is not None
+            keep, applied = kernel(
+                writable(state.within),
+                writable(state.task, np.int64),
+                self.n_tasks,
+                writable(state.mean),
+                self._rate_centre,
+                self._rate_limit,
+                float(self.prune),
+                writable(state.onset) if latent else np.zeros(0),
+                latent,
+                MAX_SLOTS,
+            )
+            if applied:
+                return keep
+        return self._reference_keep(state)
+
+    def _reference_keep(self, state: MixtureState) -> NDArray[np.bool_]:
+        """The numpy form of :meth:`_keep`."""
         within = state.within
+        centre, limit = self._rate_centre[state.task], self._rate_limit[state.task]
+        plausible = np.abs(state.mean[:, 1] - centre) <= limit
+        finite = np.isfinite(state.mean).all(axis=1)
         best = np.full(self.n_tasks, -np.inf)
         np.maximum.at(best, state.task, within)
-        centre, var = self._rate_prior[state.task, 0], self._rate_prior[state.task, 1]
-        plausible = np.abs(state.mean[:, 1] - centre) <= RATE_PRUNE_STDS * np.sqrt(
-            RATE_VARIANCE_CAP * var
-        )
         keep = (within >= best[state.task] - self.prune) & plausible
-        keep &= np.isfinite(within) & np.isfinite(state.mean).all(axis=1)
+        keep &= np.isfinite(within) & finite
         for k in range(self.n_tasks):  # the best of each task stays, whatever
             members = np.flatnonzero(state.task == k)
             if members.size and not keep[members].any():
                 keep[members[np.argmax(within[members])]] = True
         if state.onset is not None:
             slot_cap(state.task, state.onset, within, keep)
-        if keep.all():
-            return state
-        return state.take(keep)
+        return keep
 
     # ---------------------------------------------------------------- beliefs
     def log_evidence(self, state: MixtureState) -> FloatArray:

@@ -134,3 +134,14 @@ def predict_and_update(
     plain = new_mean.copy()
     temper_timing(predicted, prior_cov, new_mean, new_cov, weight)
     return Step(new_mean, new_cov, plain, loglik, d2)
+
+
+def warm_up_step() -> None:
+    """Load (or compile) the fused step now, not at the first sample."""
+    if _compiled_step() is None:
+        return
+    mean, cov, one = np.zeros((1, 3)), np.eye(3)[None], np.ones(1)
+    predict_and_update(
+        mean, predicted_means(mean, one), cov, one, one, one, np.zeros((1, 1, 1)),
+        np.ones((1, 1)), np.array([2]), np.zeros((1, 1)), np.ones((1, 1)), 0.5 * one,
+    )  # fmt: skip
