@@ -107,6 +107,16 @@ class GaussianTiming:
         var = C[0, 0] + dt**2 * rate_var + 2.0 * dt * C[0, 1] * rate_mean
         return mean, np.maximum(var, 0.0)
 
+    def phase(self, t: FloatArray, clip: bool = True) -> tuple[FloatArray, FloatArray]:
+        """Mean and std of the phase at times ``t`` (1-D), clipped to [0, 1] (``clip``).
+
+        The clipped moments are the censored moments of the Gaussian of :meth:`moments`.
+        """
+        mean, var = self.moments(t)
+        if clip:
+            mean, var = _censored_moments(mean, np.sqrt(var))
+        return mean, np.sqrt(np.maximum(var, 0.0))
+
     def rate_moments(self) -> tuple[float, float]:
         """Mean and standard deviation of the phase rate ``exp(r)`` (1/s)."""
         m_r, v_r = float(self.mean[1]), float(self.cov[1, 1])
@@ -362,17 +372,15 @@ class PhaseMap:
         t_arr = np.asarray(t, dtype=np.float64)
         flat = np.atleast_1d(t_arr)
         if self.gaussian is not None:
-            mean, var = self.gaussian.moments(flat)
-            if clip:
-                mean, var = _censored_moments(mean, np.sqrt(var))
-        else:
-            z = self.component_phases(flat)
-            if clip:
-                z = np.clip(z, 0.0, 1.0)
-            mean = self.weights @ z
-            var = self.weights @ (z - mean) ** 2
-            if clip:  # weights summing to 1 + 1e-16 must not move the mean past an end
-                mean = np.clip(mean, 0.0, 1.0)
+            mean, std = self.gaussian.phase(flat, clip)
+            return mean.reshape(t_arr.shape), std.reshape(t_arr.shape)
+        z = self.component_phases(flat)
+        if clip:
+            z = np.clip(z, 0.0, 1.0)
+        mean = self.weights @ z
+        var = self.weights @ (z - mean) ** 2
+        if clip:  # weights summing to 1 + 1e-16 must not move the mean past an end
+            mean = np.clip(mean, 0.0, 1.0)
         std = np.sqrt(np.maximum(var, 0.0))
         return mean.reshape(t_arr.shape), std.reshape(t_arr.shape)
 

@@ -142,3 +142,41 @@ def test_the_kalman_filter_follows_people_far_faster_than_every_demo(library, mo
     monkeypatch.setattr(iterated, "TOLERANCE", np.inf)
     plain = [worst(*stream) for stream in streams]
     assert any(z > 3.0 or gated > 0 for z, gated in plain), plain  # the failure guarded against
+
+
+def test_a_two_cycle_at_the_start_pose_kink_stops_at_the_better_iterate(toy_data, monkeypatch):
+    """A trial's first sample at the start pose: the steps of the mixture's components
+    bounce between a phase at 0 and one below it, where the bases hold the start pose. The
+    iteration stops at the cycle (not after MAX_ITERATIONS full updates) and keeps, per
+    filter, an iterate at least as probable as every one it visited."""
+    calls, seen, visited = [], [], []
+
+    def counting(*args, **kwargs):
+        out = structured_update(*args, **kwargs)
+        visited.append(out[0])
+        return out
+
+    original = iterated.iterate
+
+    def recording(basis, x0, p0, x, y, dofs, offsets, noise, rows):
+        visited.clear()
+        visited.append(x)
+        out = original(basis, x0, p0, x, y, dofs, offsets, noise, rows)
+        calls.append(len(visited) - 1)
+        n_lead = rows[1].shape[2]
+        cost = iterated.neg_log_posterior(basis, x0, p0, np.stack(visited), y, dofs, noise, n_lead)
+        got = iterated.neg_log_posterior(basis, x0, p0, out[0][None], y, dofs, noise, n_lead)[0]
+        seen.append((got, cost.min(axis=0)))
+        return out
+
+    monkeypatch.setattr(iterated, "structured_update", counting)
+    from phasefilter.inference.mixture import bank as mixture_bank
+
+    monkeypatch.setattr(mixture_bank, "iterate", recording)
+    library = pf.TaskLibrary.fit(toy_data, obs_noise=MOCAP_NOISE, trim_onset=True)  # as served
+    trial = toy_trial("plate_handover", np.random.default_rng(2), rate_hz=100.0)
+    online = pf.OnlineFilter(library)
+    online.update(trial.t[0], trial.human[0])
+    assert calls and max(calls) < iterated.MAX_ITERATIONS - 1  # stopped at the cycle
+    for got, best in seen:
+        np.testing.assert_array_less(got, best + 1e-9 * np.abs(best) + 1e-9)

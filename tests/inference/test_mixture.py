@@ -308,7 +308,7 @@ def test_the_beliefs_compiled_timing_moments_are_the_phase_maps(library):
     t = np.concatenate([np.linspace(0.0, 0.8, 9), 1.0 + demo.t[::4]])
     y = np.concatenate([np.repeat(demo.human[:1], 9, axis=0), demo.human[::4]])
     online = pf.OnlineFilter(library)
-    checked = 0
+    checked = lone = 0
     for tj, yj in zip(t, y, strict=True):
         belief = online.update(tj, yj)
         query = np.array([belief.t - 0.5, belief.t, belief.t + 0.4, belief.t + 10.0])
@@ -319,8 +319,10 @@ def test_the_beliefs_compiled_timing_moments_are_the_phase_maps(library):
             np.testing.assert_allclose(got.value, mean, rtol=0, atol=1e-12)
             np.testing.assert_allclose(got.std, std, rtol=0, atol=1e-12)
             np.testing.assert_allclose(belief.alpha[name], reference.alpha(), rtol=1e-12)
-            checked += online._state.task.tolist().count(belief.names.index(name)) > 1
-    assert checked > 0  # the compiled path (several components) ran
+            members = online._state.task.tolist().count(belief.names.index(name))
+            checked += members > 1
+            lone += members == 1
+    assert checked > 0 and lone > 0  # the compiled path (several) and a lone Gaussian ran
 
 
 def test_the_pruned_mixture_stays_near_the_full_one_on_realistic_streams(library):

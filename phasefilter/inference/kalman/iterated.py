@@ -259,16 +259,55 @@ def iterate(
 
     Shapes (b, n), (b, n, n), (b, n); ``noise`` (b, m); ``rows`` of all filters (only the
     lead's width is read). Returns the iterated means and covariances.
+
+    Where the bases hold the start pose (a phase below 0) the model is flat in the phase and
+    has a kink at 0: a step from just inside lands outside, and the flat model there sends
+    the next step back (seen at a trial's first sample: 0 -> -0.05 -> 0 -> ... for 46
+    components, every step a full update). Once every phase is back within
+    :data:`PHASE_STEP` of its value two steps before, the iteration stops and each filter
+    keeps whichever of the two iterates has the higher exact posterior density
+    (:func:`neg_log_posterior`), with the covariance of the step that produced it.
     """
     n_lead = rows[1].shape[2]
-    p_new = None
+    p_new = p_prev = None
+    before = None  # the iterate before x
     for _ in range(MAX_ITERATIONS - 1):
         h, lead, psi = observation_rows(basis, x, dofs, n_lead)
         # the residual of the model linearised at x, about the prior mean
         residual = y[dofs][None, :] - linear_prediction(x, x0, h, lead, psi, dofs, basis.n_basis)
-        x_new, p_new, _ = structured_update(x0, p0, lead, psi, offsets, residual, noise)
+        x_new, p_step, _ = structured_update(x0, p0, lead, psi, offsets, residual, noise)
         moved = np.abs(x_new[:, 0] - x[:, 0]).max()
-        x = x_new
+        p_prev, p_new = p_new, p_step
         if moved <= PHASE_STEP:
-            break
+            return x_new, p_new
+        if before is not None and np.abs(x_new[:, 0] - before[:, 0]).max() <= PHASE_STEP:
+            # a two-cycle: x (made with p_prev) against x_new (made with p_new)
+            cost = neg_log_posterior(basis, x0, p0, np.stack([x, x_new]), y, dofs, noise, n_lead)
+            new = cost[1] <= cost[0]
+            return np.where(new[:, None], x_new, x), np.where(new[:, None, None], p_new, p_prev)
+        before, x = x, x_new
     return x, p_new
+
+
+def neg_log_posterior(
+    basis: GaussianBasis,
+    x0: FloatArray,
+    p0: FloatArray,
+    x: FloatArray,
+    y: FloatArray,
+    dofs: IntArray,
+    noise: FloatArray,
+    n_lead: int,
+) -> FloatArray:
+    """``-log p(x | y)`` up to a constant, with the exact ``h``, array shape (k, b).
+
+    ``x`` (k, b, n): k candidates for each of b filters with prior ``(x0, p0)`` ((b, n),
+    (b, n, n)) and noise variances ``noise`` (b, m) on the observed DoFs ``dofs``;
+    ``n_lead`` timing entries before the weights (:func:`observation_rows`).
+    """
+    k, b, n = x.shape
+    h = observation_rows(basis, x.reshape(k * b, n), dofs, n_lead)[0].reshape(k, b, -1)
+    misfit = 0.5 * (((y[dofs][None, None, :] - h) ** 2) / noise[None]).sum(axis=2)
+    d = x - x0[None]
+    solved = np.linalg.solve(np.broadcast_to(p0, (k, b, n, n)), d[..., None])[..., 0]
+    return misfit + 0.5 * np.einsum("kbn,kbn->kb", d, solved)

@@ -99,7 +99,13 @@ from phasefilter.model.correlation import (
     temper_timing,
     timing_weight,
 )
-from phasefilter.model.phase_map import PhaseMap, gaussian_components, log_normalize, unchecked_map
+from phasefilter.model.phase_map import (
+    GaussianTiming,
+    PhaseMap,
+    gaussian_components,
+    log_normalize,
+    unchecked_map,
+)
 from phasefilter.model.posterior import WeightPosterior
 from phasefilter.model.promp import InteractionModel
 
@@ -537,8 +543,15 @@ class MixtureBank(DeprecatedPredict):
         sample; the map itself is built only when asked for).
         """
         idx, w = self._members(state, k, PREDICTION_FLOOR)
+        if idx.size == 1:  # a lone Gaussian: the map's exact moments, without the map
+            c = idx[0]
+            timing = GaussianTiming(float(state.t), state.mean[c, :2], state.cov[c, :2, :2])
+            mean, std = timing.phase(np.atleast_1d(np.asarray(t, dtype=np.float64)))
+            rate, rate_std = timing.rate_moments()
+            duration = float(self.duration[k])
+            return mean, std, rate * duration, rate_std * duration
         kernel = compiled_gaussian_sum_moments()
-        if idx.size == 1 or kernel is None:
+        if kernel is None:
             pm = self.phase_map(state, k)
             mean, std = pm.phase(t)
             return (mean, std, *pm.alpha())
