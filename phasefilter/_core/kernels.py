@@ -392,6 +392,18 @@ def innovation_distance(
     residual : array, shape (B, m)
     r_diag : array, shape (B, m)
     """
+    S = innovation_covariance(cov, lead, psi, offsets, r_diag)
+    return np.einsum("br,br->b", residual, np.linalg.solve(S, residual[:, :, None])[..., 0])
+
+
+def innovation_covariance(
+    cov: FloatArray,
+    lead: FloatArray,
+    psi: FloatArray,
+    offsets: NDArray[np.intp],
+    r_diag: FloatArray,
+) -> FloatArray:
+    """``S = H P H^T + R`` of each of B Gaussians, shape (B, m, m) (arguments as above)."""
     B, m, L = lead.shape
     N = psi.shape[1]
     cols = offsets[:, None] + np.arange(N)[None, :]  # (m, N): each row's basis block
@@ -400,4 +412,4 @@ def innovation_distance(
     S = np.einsum("brl,bls->brs", lead, U[:, :L, :])
     S += np.einsum("bn,brns->brs", psi, U[:, cols, :])
     S += r_diag[:, :, None] * np.eye(m)
-    return np.einsum("br,br->b", residual, np.linalg.solve(S, residual[:, :, None])[..., 0])
+    return S

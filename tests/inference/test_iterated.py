@@ -158,15 +158,19 @@ def test_a_two_cycle_at_the_start_pose_kink_stops_at_the_better_iterate(toy_data
 
     original = iterated.iterate
 
+    def exact_cost(basis, x0, p0, x, y, dofs, noise):  # -log posterior, a dense solve each
+        h = iterated.observation_rows(basis, x, dofs)[0]
+        d = x - x0
+        prior = np.einsum("bn,bn->b", d, np.linalg.solve(p0, d[..., None])[..., 0])
+        return 0.5 * (((y[dofs] - h) ** 2 / noise).sum(axis=1) + prior)
+
     def recording(basis, x0, p0, x, y, dofs, offsets, noise, rows):
         visited.clear()
         visited.append(x)
         out = original(basis, x0, p0, x, y, dofs, offsets, noise, rows)
         calls.append(len(visited) - 1)
-        n_lead = rows[1].shape[2]
-        cost = iterated.neg_log_posterior(basis, x0, p0, np.stack(visited), y, dofs, noise, n_lead)
-        got = iterated.neg_log_posterior(basis, x0, p0, out[0][None], y, dofs, noise, n_lead)[0]
-        seen.append((got, cost.min(axis=0)))
+        cost = np.array([exact_cost(basis, x0, p0, v, y, dofs, noise) for v in visited])
+        seen.append((exact_cost(basis, x0, p0, out[0], y, dofs, noise), cost.min(axis=0)))
         return out
 
     monkeypatch.setattr(iterated, "structured_update", counting)

@@ -39,7 +39,7 @@ from __future__ import annotations
 import numpy as np
 
 from phasefilter._core import kernels as _kernels
-from phasefilter._core.kernels import structured_update
+from phasefilter._core.kernels import innovation_covariance, structured_update
 from phasefilter._core.types import FloatArray, IntArray
 from phasefilter.model.basis import GaussianBasis
 
@@ -213,7 +213,15 @@ def iterated_update(
     if bad.size == 0:
         return mean, cov
     x, p_new = iterate(
-        basis, prior_mean[bad], prior_cov[bad], mean[bad], y, dofs, offsets, noise[bad], rows
+        basis,
+        prior_mean[bad],
+        prior_cov[bad],
+        mean[bad],
+        y,
+        dofs,
+        offsets,
+        noise[bad],
+        tuple(r[bad] for r in rows),
     )
     mean, cov = mean.copy(), cov.copy()
     mean[bad], cov[bad] = x, p_new
@@ -257,8 +265,9 @@ def iterate(
 ) -> tuple[FloatArray, FloatArray]:
     """Gauss-Newton steps of some filters from their prior ``(x0, p0)`` and plain update ``x``.
 
-    Shapes (b, n), (b, n, n), (b, n); ``noise`` (b, m); ``rows`` of all filters (only the
-    lead's width is read). Returns the iterated means and covariances.
+    Shapes (b, n), (b, n, n), (b, n); ``noise`` (b, m); ``rows``: :func:`observation_rows`
+    of these b filters at ``x0`` (what made ``x``). Returns the iterated means and
+    covariances.
 
     Where the bases hold the start pose (a phase below 0) the model is flat in the phase and
     has a kink at 0: a step from just inside lands outside, and the flat model there sends
@@ -266,9 +275,10 @@ def iterate(
     components, every step a full update). Once every phase is back within
     :data:`PHASE_STEP` of its value two steps before, the iteration stops and each filter
     keeps whichever of the two iterates has the higher exact posterior density
-    (:func:`neg_log_posterior`), with the covariance of the step that produced it.
+    (:func:`neg_log_posterior`), with the covariance of the step that made it.
     """
     n_lead = rows[1].shape[2]
+    made = (rows[1], rows[2], y[dofs][None, :] - rows[0])  # the step that made x
     p_new = p_prev = None
     before = None  # the iterate before x
     for _ in range(MAX_ITERATIONS - 1):
@@ -282,32 +292,34 @@ def iterate(
             return x_new, p_new
         if before is not None and np.abs(x_new[:, 0] - before[:, 0]).max() <= PHASE_STEP:
             # a two-cycle: x (made with p_prev) against x_new (made with p_new)
-            cost = neg_log_posterior(basis, x0, p0, np.stack([x, x_new]), y, dofs, noise, n_lead)
+            h_new = observation_rows(basis, x_new, dofs, n_lead)[0]
+            cost = [
+                neg_log_posterior(p0, offsets, y[dofs] - h_at, noise, *step)
+                for h_at, step in ((h, made), (h_new, (lead, psi, residual)))
+            ]
             new = cost[1] <= cost[0]
             return np.where(new[:, None], x_new, x), np.where(new[:, None, None], p_new, p_prev)
-        before, x = x, x_new
+        before, x, made = x, x_new, (lead, psi, residual)
     return x, p_new
 
 
 def neg_log_posterior(
-    basis: GaussianBasis,
-    x0: FloatArray,
     p0: FloatArray,
-    x: FloatArray,
-    y: FloatArray,
-    dofs: IntArray,
+    offsets: IntArray,
+    misfit: FloatArray,
     noise: FloatArray,
-    n_lead: int,
+    lead: FloatArray,
+    psi: FloatArray,
+    residual: FloatArray,
 ) -> FloatArray:
-    """``-log p(x | y)`` up to a constant, with the exact ``h``, array shape (k, b).
+    """``-log p(x | y)`` up to a constant of Gauss-Newton iterates, array shape (b,).
 
-    ``x`` (k, b, n): k candidates for each of b filters with prior ``(x0, p0)`` ((b, n),
-    (b, n, n)) and noise variances ``noise`` (b, m) on the observed DoFs ``dofs``;
-    ``n_lead`` timing entries before the weights (:func:`observation_rows`).
+    An iterate ``x = x0 + P0 H^T u`` with ``u = S^-1 r`` (``S = H P0 H^T + R`` of its step's
+    rows ``lead``, ``psi`` and residual ``r``) has the prior term
+    ``(x - x0)^T P0^-1 (x - x0) = u^T (S - R) u``: no ``n x n`` solve. ``misfit`` (b, m) is
+    ``y - h(x)`` with the exact ``h``; ``noise`` (b, m) the noise variances.
     """
-    k, b, n = x.shape
-    h = observation_rows(basis, x.reshape(k * b, n), dofs, n_lead)[0].reshape(k, b, -1)
-    misfit = 0.5 * (((y[dofs][None, None, :] - h) ** 2) / noise[None]).sum(axis=2)
-    d = x - x0[None]
-    solved = np.linalg.solve(np.broadcast_to(p0, (k, b, n, n)), d[..., None])[..., 0]
-    return misfit + 0.5 * np.einsum("kbn,kbn->kb", d, solved)
+    S = innovation_covariance(p0, lead, psi, offsets, noise)
+    u = np.linalg.solve(S, residual[:, :, None])[..., 0]
+    prior = np.einsum("br,br->b", u, residual) - np.einsum("br,br->b", u * noise, u)
+    return 0.5 * ((misfit**2 / noise).sum(axis=1) + prior)

@@ -413,7 +413,7 @@ class MixtureBank(DeprecatedPredict):
                 at = np.searchsorted(redo, bad)
                 x, p = iterate(
                     self.basis, prior_mean[bad], prior_cov[at], step.plain_mean[bad],
-                    y, dofs, offsets, noise[bad], rows,
+                    y, dofs, offsets, noise[bad], tuple(r[bad] for r in rows),
                 )  # fmt: skip
                 temper_timing(prior_mean[bad], prior_cov[at], x, p, temper[bad])
                 mean[bad], cov[bad] = x, p
