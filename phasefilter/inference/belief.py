@@ -169,6 +169,16 @@ class Belief(TaskPosterior):
             object.__setattr__(self, "_alphas", alphas)
         return self._alphas
 
+    def _alpha_of(self, k: int) -> Estimate:
+        """Task ``k``'s entry of :attr:`alpha`, computed alone (the other tasks' are not)."""
+        if self._alphas is not None:
+            return self._alphas[self.names[k]]
+        if self._moments is not None or k in self._now:
+            moments = self._moments_now(k)[2:]
+        else:
+            moments = self._phase_map(k).alpha()
+        return scaled_estimate(moments, self._std_scale(k))
+
     @property
     def map_alpha(self) -> dict[str, float]:
         """Per task: the most probable alpha."""

@@ -343,7 +343,7 @@ class OnlineFilter:
             name = belief.names[k]
             recognised = belief.probabilities[name] >= SPEED_CHECK_PROBABILITY
             self._speed_warned = recognised and warn_if_beyond_speeds(
-                name, belief.alpha[name], *self._speeds[k], stacklevel=3, slow_hint=self._slow_hint
+                name, belief._alpha_of(k), *self._speeds[k], stacklevel=3, slow_hint=self._slow_hint
             )
         if self.record:
             self._records.append(self._record_row(t, y, belief))

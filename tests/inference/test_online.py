@@ -509,3 +509,15 @@ def test_too_few_alpha_nodes_warn(library, method):
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)
         pf.OnlineFilter(library, method)
+
+
+@pytest.mark.parametrize("method", estimator_names())
+def test_one_tasks_alpha_alone_is_its_entry_of_the_belief_alpha(library, toy_data, method):
+    """The speed check reads the recognised task's alpha alone; it is the same estimate."""
+    demo = toy_data["screw_handover"][0]
+    online = pf.OnlineFilter(library, method)
+    for j in range(0, demo.n_steps, 9):
+        belief = online.update(demo.t[j], demo.human[j])
+        fresh = [belief._alpha_of(k) for k in range(len(belief.names))]  # before alpha is read
+        assert fresh == [belief.alpha[name] for name in belief.names]
+        assert [belief._alpha_of(k) for k in range(len(belief.names))] == fresh  # and after
