@@ -219,3 +219,42 @@ def linearisation_errors(prior_z, mean, offsets, psi0, slope0, noise, centres, s
             total += e * e / noise[k, d]
         out[k] = total
     return out
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def observation_rows(mean, offsets, n_lead, centres, step, width, clamp, h, lead, psi):
+    """See :func:`phasefilter.inference.kalman.iterated.observation_rows`; fills the outputs.
+
+    Per filter the bases ``psi`` (N,) at its phase (clamped to [0, 1] with ``clamp``, the
+    derivative then zero outside), ``h[d] = psi^T w_d`` and ``lead[d, 0] = dpsi^T w_d`` for
+    the weight blocks at ``offsets`` (m,); ``lead`` (B, m, n_lead) beyond column 0 is zero.
+    """
+    B, m, N = mean.shape[0], offsets.shape[0], centres.shape[0]
+    shrink, root = row_ratios(step, width)
+    dpsi = np.empty(N)
+    for b in range(B):
+        z = mean[b, 0]
+        inside = True
+        if clamp:
+            inside = 0.0 <= z <= 1.0
+            z = min(max(z, 0.0), 1.0)
+        row = psi[b]
+        scale = 1.0 / basis_row(z, centres, step, width, shrink, root, row)
+        mean_centre = 0.0
+        for j in range(N):
+            row[j] *= scale
+            mean_centre += row[j] * centres[j]
+        for j in range(N):
+            dpsi[j] = row[j] * (centres[j] - mean_centre) / width if inside else 0.0
+        for d in range(m):
+            o = offsets[d]
+            value, slope = 0.0, 0.0
+            for j in range(N):
+                w = mean[b, o + j]
+                value += row[j] * w
+                slope += dpsi[j] * w
+            h[b, d] = value
+            lead[b, d, 0] = slope
+            for col in range(1, n_lead):
+                lead[b, d, col] = 0.0
+    return True

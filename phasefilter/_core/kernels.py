@@ -247,6 +247,16 @@ def _compiled_step() -> Any:
 
 
 @functools.cache
+def compiled_observation_rows() -> Any:
+    """The compiled observation rows (``basis_jit.observation_rows``), or None."""
+    if _numba() is None:
+        return None
+    from phasefilter._core import basis_jit as _basis_jit
+
+    return _basis_jit.observation_rows
+
+
+@functools.cache
 def compiled_keep_mask() -> Any:
     """The mixture's compiled pruning rule (``prune_jit.keep_mask``), or None."""
     if _numba() is None:
@@ -262,6 +272,10 @@ def warm_up() -> None:
     gaussians_and_derivative(np.zeros(1), np.ones(1, bool), np.array([0.0, 1.0]), 1.0, 1.0)
     row, one = np.zeros((1, 2)), np.ones((1, 1))
     linearisation_errors(row[0, :1], row, np.zeros(1, np.intp), row, one, one, row[0], 1, 1, True)
+    rows = compiled_observation_rows()
+    if rows is not None:
+        h, lead, psi = np.empty((1, 1)), np.empty((1, 1, 2)), np.empty((1, 2))
+        rows(np.zeros((1, 4)), np.array([2]), 2, np.array([0.0, 1.0]), 1.0, 1.0, True, h, lead, psi)
     keep = compiled_keep_mask()
     if keep is not None:
         one = np.zeros(1)

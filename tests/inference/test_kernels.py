@@ -212,3 +212,22 @@ def test_the_fused_mixture_step_equals_its_three_steps_to_the_bit(dofs, monkeypa
         strict=True,
     ):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-10 * max(1.0, np.abs(b).max()))
+
+
+@pytest.mark.parametrize("outside", ["clamp", "extend"])
+@pytest.mark.parametrize("dofs", [[0], [1, 2], [0, 1, 2]])
+def test_compiled_observation_rows_equal_the_numpy_form(outside, dofs, monkeypatch):
+    from phasefilter.inference.kalman import iterated
+    from phasefilter.model.basis import GaussianBasis
+
+    basis = GaussianBasis(12, outside=outside)
+    rng = np.random.default_rng(len(dofs))
+    mean = rng.normal(size=(40, 2 + 3 * 12))
+    mean[:, 0] = rng.uniform(-0.3, 1.3, 40)  # phases inside and outside [0, 1]
+    dofs = np.array(dofs)
+    got = iterated.observation_rows(basis, mean, dofs)
+    monkeypatch.setattr(_kernels, "compiled_observation_rows", lambda: None)
+    want = iterated.observation_rows(basis, mean, dofs)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    assert np.any(got[1][:, :, 0] == 0.0) == (outside == "clamp")  # flat outside [0, 1]

@@ -36,6 +36,8 @@ demos" 0.700 -> 0.800 phase coverage, but constant speed 0.933 -> 0.867 (30 tria
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from phasefilter._core import kernels as _kernels
@@ -87,11 +89,34 @@ def observation_rows(
         ``psi(z)``, the Jacobian on the weight block of each observed DoF.
     """
     n = mean.shape[0]
+    kernel = _kernels.compiled_observation_rows()
+    if kernel is not None and n_lead >= 1:  # one compiled pass: bases, derivative, rows
+        h, lead = np.empty((n, dofs.size)), np.empty((n, dofs.size, n_lead))
+        psi = np.empty((n, basis.n_basis))
+        kernel(
+            _kernels.writable(mean),
+            _kernels.writable(n_lead + dofs * basis.n_basis, np.int64),
+            n_lead,
+            _centres(basis),
+            basis._step,
+            float(basis.width),
+            basis.outside == "clamp",
+            h,
+            lead,
+            psi,
+        )
+        return h, lead, psi
     psi, dpsi = basis.value_and_derivative(mean[:, 0])  # (n, N)
     weights = mean[:, n_lead:].reshape(n, -1, basis.n_basis)[:, dofs, :]
     lead = np.zeros((n, dofs.size, n_lead))
     lead[:, :, 0] = np.einsum("kn,kmn->km", dpsi, weights)
     return np.einsum("kn,kmn->km", psi, weights), lead, psi
+
+
+@functools.cache
+def _centres(basis: GaussianBasis) -> FloatArray:
+    """The basis' centres as a writable copy for the kernel (the basis holds them read-only)."""
+    return np.array(basis.centres)
 
 
 def linear_prediction(
