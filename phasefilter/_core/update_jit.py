@@ -19,6 +19,7 @@ same order as the separate kernels, so the fused step equals them to the bit.
 import numba
 import numpy as np
 
+from phasefilter._core.basis_jit import basis_row, row_ratios
 from phasefilter._core.linalg import LOG_2PI
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "boundscheck": False}
@@ -228,14 +229,17 @@ def temper_kernel(prior_mean, prior_cov, mean, cov, weight, singular):
 @numba.njit(**_JIT)
 def step_kernel(
     mean, cov, dt, rate_noise, rate_cap, lead, psi, offsets, residual, r_diag, weight,
-    singular, out_mean, out_cov, plain_mean, loglik, d2,
+    singular, centres, spacing, width, clamp, out_mean, out_cov, plain_mean, loglik, d2,
+    errors,
 ):  # fmt: skip
     """Per Gaussian: :func:`predict_one` by ``dt[b]``, :func:`measure_one`, :func:`temper_one`.
 
     ``mean`` is the stack *predicted* (its phases moved on: observation rows and residuals
     are taken there), ``cov`` the covariances *before* the time update; ``weight`` the
     timing weights (>= 1: no tempering); ``plain_mean`` gets the means before the tempering
-    (what the linearisation check reads). Returns False where an innovation covariance is
+    and ``errors`` their linearisation errors (the bases' ``centres``, ``spacing``, ``width``
+    and ``clamp``; :func:`phasefilter._core.basis_jit.linearisation_errors`' arithmetic).
+    Returns False where an innovation covariance is
     not positive definite (the caller's numpy path then raises its clear error).
     """
     n = mean.shape[1]
@@ -245,6 +249,9 @@ def step_kernel(
     S, chol = np.empty((m, m)), np.zeros((m, m))
     white, zero = np.empty(m), np.zeros(n)
     G = np.empty((2, n))
+    N = centres.shape[0]
+    shrink, root = row_ratios(spacing, width)
+    row = np.empty(N)
     for b in range(mean.shape[0]):
         predict_one(cov[b], P, mean[b, 1], rate_noise[b], dt[b], rate_cap[b])
         ok, loglik[b], d2[b] = measure_one(
@@ -254,6 +261,21 @@ def step_kernel(
         if not ok:
             return False
         plain_mean[b] = out_mean[b]
+        # the plain update's linearisation error: sum_d e_d^2 / noise_d
+        x = out_mean[b]
+        z = min(max(x[0], 0.0), 1.0) if clamp else x[0]
+        scale = 1.0 / basis_row(z, centres, spacing, width, shrink, root, row)
+        for j in range(N):
+            row[j] = row[j] * scale - psi[b, j]
+        dz = x[0] - mean[b, 0]
+        total = 0.0
+        for d in range(m):
+            o = offsets[d]
+            e = -lead[b, d, 0] * dz
+            for j in range(N):
+                e += row[j] * x[o + j]
+            total += e * e / r_diag[b, d]
+        errors[b] = total
         temper_one(
             mean[b, 0], mean[b, 1], P[0, 0], P[0, 1], P[1, 1],
             out_mean[b], out_cov[b], weight[b], singular, G,

@@ -181,9 +181,13 @@ def test_the_fused_mixture_step_equals_its_three_steps_to_the_bit(dofs, monkeypa
     q = rng.uniform(0.0, 0.5, B)
     cap = np.where(np.arange(B) % 4 == 1, 0.5 * cov[:, 1, 1], 10.0 * cov[:, 1, 1])  # some capped
     weight = np.where(np.arange(B) % 2 == 0, 1.0, rng.uniform(0.05, 0.9, B))
+    from phasefilter.inference.kalman.iterated import linearisation_errors
+    from phasefilter.model.basis import GaussianBasis
+
+    basis = GaussianBasis(6)
     predicted = _step.predicted_means(mean, dt)
     got = _step.predict_and_update(
-        mean, predicted, cov, dt, q, cap, lead, psi, offsets, residual, r_diag, weight
+        basis, mean, predicted, cov, dt, q, cap, lead, psi, offsets, residual, r_diag, weight
     )
     want_mean, prior_cov = time_update(mean, cov, q, cap, dt)
     np.testing.assert_array_equal(predicted, want_mean)
@@ -192,6 +196,8 @@ def test_the_fused_mixture_step_equals_its_three_steps_to_the_bit(dofs, monkeypa
         predicted, prior_cov, lead, psi, offsets, residual, r_diag, d2=d2
     )
     np.testing.assert_array_equal(got.plain_mean, m)
+    errors = linearisation_errors(basis, predicted, m, lead, psi, np.array(dofs), offsets, r_diag)
+    np.testing.assert_array_equal(got.errors, errors)
     temper_timing(predicted, prior_cov, m, c, weight)
     for a, b in ((got.mean, m), (got.cov, c), (got.loglik, ll), (got.d2, d2)):
         np.testing.assert_array_equal(a, b)
@@ -203,12 +209,12 @@ def test_the_fused_mixture_step_equals_its_three_steps_to_the_bit(dofs, monkeypa
     # the numpy path (no numba) agrees to rounding
     monkeypatch.setattr(_step, "_compiled_step", lambda: None)
     ref = _step.predict_and_update(
-        mean, _step.predicted_means(mean, dt), cov, dt, q, cap, lead, psi, offsets, residual,
-        r_diag, weight,
+        basis, mean, _step.predicted_means(mean, dt), cov, dt, q, cap, lead, psi, offsets,
+        residual, r_diag, weight,
     )  # fmt: skip
     for a, b in zip(
-        (ref.mean, ref.cov, ref.plain_mean, ref.loglik, ref.d2),
-        (got.mean, got.cov, got.plain_mean, got.loglik, got.d2),
+        (ref.mean, ref.cov, ref.plain_mean, ref.loglik, ref.d2, ref.errors),
+        (got.mean, got.cov, got.plain_mean, got.loglik, got.d2, got.errors),
         strict=True,
     ):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-10 * max(1.0, np.abs(b).max()))

@@ -97,7 +97,7 @@ def observation_rows(
             _kernels.writable(mean),
             _kernels.writable(n_lead + dofs * basis.n_basis, np.int64),
             n_lead,
-            _centres(basis),
+            writable_centres(basis),
             basis._step,
             float(basis.width),
             basis.outside == "clamp",
@@ -114,7 +114,7 @@ def observation_rows(
 
 
 @functools.cache
-def _centres(basis: GaussianBasis) -> FloatArray:
+def writable_centres(basis: GaussianBasis) -> FloatArray:
     """The basis' centres as a writable copy for the kernel (the basis holds them read-only)."""
     return np.array(basis.centres)
 
@@ -263,13 +263,17 @@ def failed_linearisations(
     noise: FloatArray,
     rows: tuple[FloatArray, FloatArray, FloatArray],
     log_weight: FloatArray,
+    errors: FloatArray | None = None,
 ) -> IntArray:
     """The filters (indices) whose plain update :func:`iterated_update` iterates.
 
-    Arguments as :func:`iterated_update`'s (``mean``: the plain update's means).
+    Arguments as :func:`iterated_update`'s (``mean``: the plain update's means); ``errors``:
+    their :func:`linearisation_errors` when already computed (the mixture's fused step).
     """
     _, lead0, psi0 = rows  # h at the prior is not needed: see linearisation_error
-    error = linearisation_errors(basis, prior_mean, mean, lead0, psi0, dofs, offsets, noise)
+    error = errors
+    if error is None:
+        error = linearisation_errors(basis, prior_mean, mean, lead0, psi0, dofs, offsets, noise)
     bad = np.flatnonzero(error > TOLERANCE * dofs.size)
     if bad.size:  # the share only where the linearisation failed (most updates: nowhere)
         share = log_weight[bad] - np.logaddexp.reduce(log_weight)

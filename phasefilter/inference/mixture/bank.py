@@ -391,7 +391,7 @@ class MixtureBank(DeprecatedPredict):
         temper = w if self.temper and w is not None else np.ones(dt.size)
         cap = self._rate_cap(state)
         step = predict_and_update(
-            state.mean, prior_mean, state.cov, dt, state.rate_noise, cap,
+            self.basis, state.mean, prior_mean, state.cov, dt, state.rate_noise, cap,
             lead, psi, offsets, residual, noise, temper,
         )  # fmt: skip
         increment = step.loglik
@@ -403,7 +403,16 @@ class MixtureBank(DeprecatedPredict):
         log_weight = state.log_weight + increment
         mean, cov = step.mean, step.cov
         bad = failed_linearisations(
-            self.basis, prior_mean, step.plain_mean, y, dofs, offsets, noise, rows, log_weight
+            self.basis,
+            prior_mean,
+            step.plain_mean,
+            y,
+            dofs,
+            offsets,
+            noise,
+            rows,
+            log_weight,
+            step.errors,
         )
         stay = ask[d2 > gate_threshold(dofs.size, self.gate)] if self.gate else ask
         redo = np.union1d(bad, stay) if bad.size or stay.size else bad

@@ -21,7 +21,9 @@ from numpy.typing import NDArray
 
 from phasefilter._core.kernels import _compiled_step, structured_update, writable
 from phasefilter._core.types import FloatArray
-from phasefilter.inference.kalman.bank import time_update
+from phasefilter.inference.kalman.bank import N_PHASE_STATES, time_update
+from phasefilter.inference.kalman.iterated import linearisation_errors, writable_centres
+from phasefilter.model.basis import GaussianBasis
 from phasefilter.model.correlation import SINGULAR, temper_timing
 
 
@@ -37,6 +39,9 @@ class Step:
         The updated means before the tempering.
     loglik, d2 : arrays, shape (B,)
         Predictive log-likelihood and squared innovation distance of the sample.
+    errors : array, shape (B,)
+        The plain update's linearisation error
+        (:func:`phasefilter.inference.kalman.iterated.linearisation_errors`).
     """
 
     mean: FloatArray
@@ -44,6 +49,7 @@ class Step:
     plain_mean: FloatArray
     loglik: FloatArray
     d2: FloatArray
+    errors: FloatArray
 
 
 def predicted_means(mean: FloatArray, dt: FloatArray) -> FloatArray:
@@ -70,6 +76,7 @@ def predicted_rows(
 
 
 def predict_and_update(
+    basis: GaussianBasis,
     mean: FloatArray,
     predicted: FloatArray,
     cov: FloatArray,
@@ -87,6 +94,7 @@ def predict_and_update(
 
     Parameters
     ----------
+    basis : GaussianBasis
     mean, cov : arrays, shapes (B, n) and (B, n, n)
         The components before the time update.
     predicted : array, shape (B, n)
@@ -103,7 +111,7 @@ def predict_and_update(
     kernel = _compiled_step()
     B, n = mean.shape
     if kernel is not None:
-        out = Step(np.empty((B, n)), np.empty((B, n, n)), np.empty((B, n)), *np.empty((2, B)))
+        out = Step(np.empty((B, n)), np.empty((B, n, n)), np.empty((B, n)), *np.empty((3, B)))
         ok = kernel(
             writable(predicted),
             writable(cov),
@@ -117,11 +125,16 @@ def predict_and_update(
             writable(np.broadcast_to(noise, residual.shape)),
             writable(weight),
             SINGULAR,
+            writable_centres(basis),
+            basis._step,
+            float(basis.width),
+            basis.outside == "clamp",
             out.mean,
             out.cov,
             out.plain_mean,
             out.loglik,
             out.d2,
+            out.errors,
         )
         if ok:
             return out
@@ -132,16 +145,19 @@ def predict_and_update(
         predicted, prior_cov, lead, psi, offsets, residual, noise, d2=d2
     )
     plain = new_mean.copy()
+    dofs = (offsets - N_PHASE_STATES) // basis.n_basis
+    errors = linearisation_errors(basis, predicted, plain, lead, psi, dofs, offsets, noise)
     temper_timing(predicted, prior_cov, new_mean, new_cov, weight)
-    return Step(new_mean, new_cov, plain, loglik, d2)
+    return Step(new_mean, new_cov, plain, loglik, d2, errors)
 
 
 def warm_up_step() -> None:
     """Load (or compile) the fused step now, not at the first sample."""
     if _compiled_step() is None:
         return
-    mean, cov, one = np.zeros((1, 3)), np.eye(3)[None], np.ones(1)
+    basis = GaussianBasis(2)
+    mean, cov, one = np.zeros((1, 4)), np.eye(4)[None], np.ones(1)
     predict_and_update(
-        mean, predicted_means(mean, one), cov, one, one, one, np.zeros((1, 1, 1)),
-        np.ones((1, 1)), np.array([2]), np.zeros((1, 1)), np.ones((1, 1)), 0.5 * one,
+        basis, mean, predicted_means(mean, one), cov, one, one, one, np.zeros((1, 1, 2)),
+        np.ones((1, 2)), np.array([2]), np.zeros((1, 1)), np.ones((1, 1)), 0.5 * one,
     )  # fmt: skip
