@@ -166,8 +166,10 @@ def test_the_compiled_timing_robot_mean_equals_the_numpy_form(outside, order):
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
 
 
-@pytest.mark.parametrize("dofs", [[1], [0, 2], [0, 1, 2]])
-def test_the_fused_mixture_step_equals_its_three_steps_to_the_bit(dofs, monkeypatch):
+@pytest.mark.parametrize(
+    ("P", "dofs"), [(3, [1]), (3, [0, 2]), (3, [0, 1, 2]), (5, [0, 1, 2, 3, 4])]
+)
+def test_the_fused_mixture_step_equals_its_three_steps_to_the_bit(P, dofs, monkeypatch):
     """Time update, Kalman update and tempering in one pass = the three kernels in turn."""
     from phasefilter.inference.kalman.bank import time_update
     from phasefilter.inference.mixture import step as _step
@@ -175,7 +177,7 @@ def test_the_fused_mixture_step_equals_its_three_steps_to_the_bit(dofs, monkeypa
 
     rng = np.random.default_rng(len(dofs))
     B = 9
-    mean, cov, lead, psi, offsets, residual, r_diag = _problem(rng, B, 3, 6, 2, dofs)
+    mean, cov, lead, psi, offsets, residual, r_diag = _problem(rng, B, P, 6, 2, dofs)
     mean[:, 1] = rng.normal(-1.0, 0.3, B)  # log rates
     dt = np.where(np.arange(B) % 3 == 0, 0.0, 0.01)  # some held at rest
     q = rng.uniform(0.0, 0.5, B)
