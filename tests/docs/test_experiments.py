@@ -102,8 +102,16 @@ def test_nuisi_quick_recognises_above_chance(tmp_path):
     defaults = [r for r in accuracy if r[0].startswith("defaults")]
     # 4 tasks: chance is 0.25; at 50 % observed the defaults must reach 0.6 on the subset
     assert defaults and all(first_number(r[2]) >= 0.6 for r in defaults)
-    errors = table_rows(body.split("RMSE [cm]:")[1].split("## Protocol 2")[0])
+    section = body.split("RMSE [cm]:")[1].split("## Protocol 2")[0]
+    errors = table_rows(section.split("Where the error lives")[0])
     assert errors and all(np.isfinite(first_number(r[3])) for r in errors)
+    # the decomposition per action: every forecast row, every cell a number
+    where = table_rows(section.split("Where the error lives")[1])
+    assert [r[0] for r in where][:2] == [
+        "the estimator",
+        "no data: prior mean averaged over the alpha prior",
+    ]
+    assert all(np.isfinite(first_number(c)) for r in where for c in r[1:])
     # the references at the true timing: the prior (column 5), and the weights conditioned on
     # the samples seen (column 6), which have seen them: not the prior's numbers
     assert all(np.isfinite(first_number(r[6])) for r in errors)
