@@ -192,32 +192,45 @@ def timing_robot_mean(
 
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def linearisation_error_one(prior_z, x, offsets, psi0, slope0, noise, centres, step, width,
+                            clamp, shrink, root, row):  # fmt: skip
+    """One filter's ``sum_d e_d^2 / noise_d`` (see :func:`linearisation_errors`).
+
+    ``x`` (n,) is its updated mean, ``psi0`` (N,) and ``slope0``, ``noise`` (m,) its rows
+    at the prior phase ``prior_z``; ``row`` (N,) is scratch.
+    """
+    N = centres.shape[0]
+    z = min(max(x[0], 0.0), 1.0) if clamp else x[0]
+    scale = 1.0 / basis_row(z, centres, step, width, shrink, root, row)
+    for j in range(N):
+        row[j] = row[j] * scale - psi0[j]
+    dz = x[0] - prior_z
+    total = 0.0
+    for d in range(offsets.shape[0]):
+        o = offsets[d]
+        e = -slope0[d] * dz
+        for j in range(N):
+            e += row[j] * x[o + j]
+        total += e * e / noise[d]
+    return total
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
 def linearisation_errors(prior_z, mean, offsets, psi0, slope0, noise, centres, step, width, clamp):
     """See :func:`phasefilter.inference.kalman.iterated.linearisation_errors`: array (n,).
 
     Per filter ``sum_d e_d^2 / noise_d`` with ``e_d = (psi(z+) - psi0)^T w+_d - slope0_d
     (z+ - z-)``; ``w+_d`` is read in place from ``mean`` at ``offsets[d]``.
     """
-    n, m, N = mean.shape[0], offsets.shape[0], centres.shape[0]
+    n = mean.shape[0]
     shrink, root = row_ratios(step, width)
-    row = np.empty(N)
+    row = np.empty(centres.shape[0])
     out = np.empty(n)
     for k in range(n):
-        z = mean[k, 0]
-        if clamp:
-            z = min(max(z, 0.0), 1.0)
-        scale = 1.0 / basis_row(z, centres, step, width, shrink, root, row)
-        for j in range(N):
-            row[j] = row[j] * scale - psi0[k, j]
-        dz = mean[k, 0] - prior_z[k]
-        total = 0.0
-        for d in range(m):
-            o = offsets[d]
-            e = -slope0[k, d] * dz
-            for j in range(N):
-                e += row[j] * mean[k, o + j]
-            total += e * e / noise[k, d]
-        out[k] = total
+        out[k] = linearisation_error_one(
+            prior_z[k], mean[k], offsets, psi0[k], slope0[k], noise[k], centres, step, width,
+            clamp, shrink, root, row,
+        )  # fmt: skip
     return out
 
 

@@ -19,7 +19,7 @@ same order as the separate kernels, so the fused step equals them to the bit.
 import numba
 import numpy as np
 
-from phasefilter._core.basis_jit import basis_row, row_ratios
+from phasefilter._core.basis_jit import linearisation_error_one, row_ratios
 from phasefilter._core.linalg import LOG_2PI
 
 _JIT = {"cache": True, "nogil": True, "fastmath": False, "boundscheck": False}
@@ -262,20 +262,10 @@ def step_kernel(
             return False
         plain_mean[b] = out_mean[b]
         # the plain update's linearisation error: sum_d e_d^2 / noise_d
-        x = out_mean[b]
-        z = min(max(x[0], 0.0), 1.0) if clamp else x[0]
-        scale = 1.0 / basis_row(z, centres, spacing, width, shrink, root, row)
-        for j in range(N):
-            row[j] = row[j] * scale - psi[b, j]
-        dz = x[0] - mean[b, 0]
-        total = 0.0
-        for d in range(m):
-            o = offsets[d]
-            e = -lead[b, d, 0] * dz
-            for j in range(N):
-                e += row[j] * x[o + j]
-            total += e * e / r_diag[b, d]
-        errors[b] = total
+        errors[b] = linearisation_error_one(
+            mean[b, 0], plain_mean[b], offsets, psi[b], lead[b, :, 0], r_diag[b], centres,
+            spacing, width, clamp, shrink, root, row,
+        )  # fmt: skip
         temper_one(
             mean[b, 0], mean[b, 1], P[0, 0], P[0, 1], P[1, 1],
             out_mean[b], out_cov[b], weight[b], singular, G,
