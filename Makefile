@@ -84,7 +84,7 @@ docs: $(STAMP)
 
 # Every experiment whose committed table the docs' results and performance pages include,
 # in the order of those pages (hours on 2 cores; the NuiSI ones skip without the data).
-EXPERIMENTS := calibration "calibration --defaults" latent_onset time_warp nuisi \
+EXPERIMENTS := calibration "calibration --defaults" latent_onset spike time_warp nuisi \
 	"nuisi --authors-only --noise-scale 4" "nuisi --authors-only --noise-time 0" nuisi_mixture \
 	task_confidence smoothing reaction_time fig4_screwdriver fig5_handover alpha_samples \
 	timing soak soak_live

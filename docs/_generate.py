@@ -27,6 +27,7 @@ EXPERIMENTS = {
     "calibration_defaults": "The same with a library fitted with no arguments.",
     "calibration_forecast": "The same with a forecast-checked library (noise_time='forecast').",
     "latent_onset": "Clocks started before the movement: the estimators' latent onsets.",
+    "spike": "One glitch of 100x the range, in the rest or the movement: the clean twin.",
     "time_warp": "Speed that changes within a movement: the grid against the Kalman filter.",
     "nuisi": "NuiSI v2, real recorded people: recognition and forecasts.",
     "nuisi_authors-only_noise-scale4": "NuiSI, the authors' protocol, with 4x the sensor noise.",

@@ -17,7 +17,7 @@ Run: ``python -m experiments.calibration [--quick] [--n-jobs 2]``.
 from __future__ import annotations
 
 from experiments._common import markdown_table, parallel_map, parser, toy_library, write_result
-from experiments.harness.coverage import CASES, measure_coverage
+from experiments.harness.coverage import CASES, CHECK_FRACTIONS, measure_coverage
 from phasefilter.inference import estimator_names
 from phasefilter.sim.observe import MOCAP_NOISE
 
@@ -70,6 +70,7 @@ def main(argv: list[str] | None = None) -> str:
             f"{r.alpha_coverage:.3f}" if r.case in ("constant", "beyond") else "–",
             f"{r.phase_nees:.2f}" if r.phase_nees < 100 else "> 100",
             f"{r.phase_error.mean():.4f}",
+            f"{r.phase_rmse:.4f}",
         ]
         for label, r in results
     ]
@@ -83,8 +84,20 @@ def main(argv: list[str] | None = None) -> str:
             "alpha ±2σ coverage",
             "NEES",
             "mean |phase error|",
+            "phase RMSE",
         ],
         rows,
+    )
+    by_check = markdown_table(
+        ["trials", "method"]
+        + [f"coverage @{f:.0%}" for f in CHECK_FRACTIONS]
+        + [f"RMSE @{f:.0%}" for f in CHECK_FRACTIONS],
+        [
+            [r.case, label]
+            + [f"{r.at(f).phase_coverage:.3f}" for f in CHECK_FRACTIONS]
+            + [f"{r.at(f).phase_rmse:.4f}" for f in CHECK_FRACTIONS]
+            for label, r in results
+        ],
     )
     flags = (" --quick" if args.quick else "") + (" --defaults" if args.defaults else "")
     flags += " --forecast" if args.forecast else ""
@@ -95,7 +108,9 @@ def main(argv: list[str] | None = None) -> str:
         name + ("_forecast" if args.forecast else ""),
         "Calibration of the online filters",
         f"Command: `{cmd}`; {n} seeded trials per case, 3 checks each; "
-        f"the interval is Wilson's, the checks taken as independent.\n\n{table}",
+        f"the interval is Wilson's, the checks taken as independent.\n\n{table}\n\n"
+        f"## Per checkpoint\n\nThe phase's ±2σ coverage and RMSE at each fraction of the "
+        f"movement ({n} checks each).\n\n{by_check}",
     )
     return table
 

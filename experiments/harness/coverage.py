@@ -45,6 +45,9 @@ class Coverage:
         ``(estimate - truth) / std`` at every check.
     phase_error : array, shape (n_checks,)
         ``|estimate - truth|`` of the phase.
+    fraction : array, shape (n_checks,)
+        The fraction of the movement each check was taken at (one of
+        :data:`CHECK_FRACTIONS`).
     """
 
     method: str
@@ -52,6 +55,24 @@ class Coverage:
     phase_z: FloatArray
     alpha_z: FloatArray
     phase_error: FloatArray
+    fraction: FloatArray
+
+    def at(self, fraction: float) -> Coverage:
+        """The checks taken at one fraction of the movement (e.g. 0.5)."""
+        keep = np.isclose(self.fraction, fraction)
+        return Coverage(
+            self.method,
+            self.case,
+            self.phase_z[keep],
+            self.alpha_z[keep],
+            self.phase_error[keep],
+            self.fraction[keep],
+        )
+
+    @property
+    def phase_rmse(self) -> float:
+        """Root mean squared phase error over the checks."""
+        return float(np.sqrt(np.mean(self.phase_error**2)))
 
     @property
     def phase_coverage(self) -> float:
@@ -113,7 +134,7 @@ def measure_coverage(
     case = check_choice(case, "case", CASES)
     n_trials = check_int(n_trials, "n_trials", minimum=1)
     rng = np.random.default_rng(seed)
-    phase_z, alpha_z, phase_err = [], [], []
+    phase_z, alpha_z, phase_err, fractions = [], [], [], []
     streaming = case == "streaming"
     every = STREAM_EVERY if streaming else 2
     for i in range(n_trials):
@@ -135,7 +156,7 @@ def measure_coverage(
         seen = delay_onset(trial, delay) if delay else trial
         offset = seen.duration - trial.duration  # the true onset on the observation clock
         n_rest = seen.n_steps - trial.n_steps
-        checks = {n_rest + int(round(f * trial.n_steps)) for f in CHECK_FRACTIONS}
+        checks = {n_rest + int(round(f * trial.n_steps)): f for f in CHECK_FRACTIONS}
         true_alpha = library[name].duration / trial.duration
         online = OnlineFilter(library, method, **options)
         steps = np.arange(0, seen.n_steps, every)
@@ -145,7 +166,8 @@ def measure_coverage(
             ys = seen.human[steps] + rng.normal(0.0, MOCAP_NOISE, (steps.size, seen.n_human))
         for j, y in zip(steps, ys, strict=True):
             belief = online.update(seen.t[j], y)
-            if checks.intersection(range(j, j + every)):
+            due = [checks[k] for k in range(j, j + every) if k in checks]
+            if due:
                 u = np.clip((seen.t[j] - offset) / trial.duration, 0.0, 1.0)
                 z_true = float(warp(np.array(u)))
                 z = belief.phase(task=name)
@@ -153,4 +175,12 @@ def measure_coverage(
                 phase_z.append((z.value - z_true) / max(z.std, 1e-12))
                 phase_err.append(abs(z.value - z_true))
                 alpha_z.append((a.value - true_alpha) / max(a.std, 1e-12))
-    return Coverage(method, case, np.array(phase_z), np.array(alpha_z), np.array(phase_err))
+                fractions.append(due[0])
+    return Coverage(
+        method,
+        case,
+        np.array(phase_z),
+        np.array(alpha_z),
+        np.array(phase_err),
+        np.array(fractions),
+    )

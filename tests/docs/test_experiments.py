@@ -190,6 +190,20 @@ def test_sweep_on_a_dask_cluster_equals_the_local_run(tmp_path):
     assert len(table_rows(remote)) == len(CASES) * len(module.METHODS)
 
 
+def test_spike_quick(tmp_path):
+    table = load("spike").main(["--quick", "--out", str(tmp_path)])
+    rows = table_rows(table)
+    assert [r[:2] for r in rows] == [
+        [m, place] for m in estimator_names() for place in ("rest", "movement")
+    ]
+    for r in rows:
+        assert first_number(r[3]) == 1.0  # every glitch flagged
+        assert first_number(r[-1]) == 0.0  # and then exactly a dropped frame
+    assert (tmp_path / "spike.md").exists()
+    with pytest.raises(SystemExit):
+        load("spike").main(["--sessions", "0", "--out", str(tmp_path)])
+
+
 def test_soak_quick(tmp_path):
     module = load("soak")
     table = module.main(["--quick", "--out", str(tmp_path)])

@@ -556,3 +556,30 @@ def test_a_slow_person_on_an_early_clock_keeps_the_true_onset(library, seed):
                 check = next(checks, np.inf)
     assert len(z_scores) == 3 and np.abs(z_scores).max() <= 3.0, z_scores
     assert any("slower than every demonstration" in str(w.message) for w in caught)
+
+
+def test_every_slot_refined_at_once_leaves_no_main_rows_and_still_updates():
+    """A dropped frame mid-movement, then the evidence turns every surviving slot to full.
+
+    The plan then keeps no main rows (all the hypotheses are replayed slots); the update
+    must take the sample in the replayed ones alone. This seeded streaming session (library
+    defaults) reaches that plan two samples after the drop.
+    """
+    from experiments._common import toy_library
+    from experiments.harness.sessions import streaming_session
+
+    library = toy_library()
+    rng = np.random.default_rng(1004)
+    session, z_true = streaming_session(library.names[1004 % len(library)], rng, True)
+    y = session.y.copy()
+    y[23] = np.nan
+    online = pf.OnlineFilter(library, "grid")
+    emptied = False
+    for tj, yj in zip(session.t, y, strict=True):
+        plan = online.estimator._plan(online.state, tj)
+        emptied |= plan.refined != [] and plan.rows is not None and plan.rows.size == 0
+        belief = online.update(tj, yj)
+        assert np.isfinite(list(belief.probabilities.values())).all()
+    assert emptied
+    name = session.metadata["task"]
+    assert abs(belief.phase(task=name).value - z_true[-1]) < 0.05

@@ -94,3 +94,29 @@ def test_two_percent_spikes_change_nothing_that_matters(library, method):
         err_dirty = abs(dirty.phase().value - z_true)
         assert err_dirty <= 1.1 * err_clean + 0.01
         assert dirty.n_outliers == np.count_nonzero(hit < half)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the Kalman filter's gate locks it out: 3 of 40 clean streaming sessions "
+    "(experiments.spike); one Gaussian per task cannot re-acquire the phase",
+)
+def test_the_kalman_filter_keeps_the_track_on_a_clean_stream_started_early():
+    """A clean streaming session (early clock, every 3rd sample, dropouts), library defaults.
+
+    The filter's phase falls 3 stds behind as the movement starts; from then on the gate
+    rejects every true sample (d^2 > 96), and at the end the true task has lost its lead.
+    """
+    from experiments._common import toy_library
+    from experiments.harness.sessions import streaming_session
+
+    library = toy_library()
+    rng = np.random.default_rng(25)
+    name = library.names[25 % len(library)]
+    session, z_true = streaming_session(name, rng, early_clock=True)
+    online = pf.OnlineFilter(library, "kalman")
+    for tj, yj in zip(session.t, session.y, strict=True):
+        belief = online.update(tj, yj)
+    assert belief.n_outliers <= 2
+    assert abs(belief.phase(task=name).value - z_true[-1]) < 0.1
+    assert belief.probabilities[name] > 0.5

@@ -303,7 +303,7 @@ class GridBank(GridMaps, DeprecatedPredict):
             n_before = hyp.size
             nodes = (self._nodes, self._nodes_log_prior) if self._coarse else (None, None)
             # a refined slot rejoins below: a new slot must not take its id
-            first_slot = max([int(hyp.slot.max()), *(seed.slot for seed in refined)]) + 1
+            first_slot = max([int(hyp.slot.max(initial=-1)), *(seed.slot for seed in refined)]) + 1
             hyp, source, next_onset = spawn_rows(
                 hyp,
                 next_onset,

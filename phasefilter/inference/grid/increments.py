@@ -70,7 +70,7 @@ def grid_step(
         psi = basis(rate * t)  # (B, N)
     n_basis = psi.shape[1]
     picked = mean if source is None else mean[source]
-    blocks = picked.reshape(picked.shape[0], -1, n_basis)[:, dofs, :]  # (B, m, N)
+    blocks = picked.reshape(picked.shape[0], picked.shape[1] // n_basis, n_basis)[:, dofs, :]
     observed = y[..., dofs] if y.ndim == 2 else y[dofs][None, :]
     residual = observed - np.einsum("bn,bmn->bm", psi, blocks)
     no_lead = np.empty((psi.shape[0], dofs.size, 0))
