@@ -39,6 +39,7 @@ TARGETS_MS = {  # the performance issue's targets (ms)
     "robot mean, 150 steps": 2.0,  # 150 steps of the robot mean over the timing belief
     "robot mean": 0.05,
     "full predict": 0.3,
+    "grid / numpy downdate": 0.2,  # the real-time issue: the grid update against numpy
     "batch recognize m=50": 5.0,
     "import": 500.0,
     "first update, warm cache": 50.0,
@@ -143,6 +144,34 @@ def verdict(name: str, value_ms: float) -> str:
     return f"≤ {target:g}: {'met' if value_ms <= target else 'missed'}"
 
 
+def downdate_times(B: int, n_basis: int, repeats: int) -> tuple[np.ndarray, np.ndarray]:
+    """Seconds of one grid-sized downdate with its gate distance: compiled, and plain numpy.
+
+    ``B`` Gaussians over 3 human DoFs of ``n_basis`` weights each, a sample of all three
+    components: the compiled :func:`structured_update` filling ``d2`` as it goes, and the
+    numpy reference of the same step (:func:`reference_update` and
+    :func:`innovation_distance`).
+    """
+    rng = np.random.default_rng(1)
+    n, m = 3 * n_basis, 3
+    A = rng.normal(size=(B, n, n)) / np.sqrt(n)
+    cov = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(n)
+    mean = rng.normal(size=(B, n))
+    lead, psi = np.empty((B, m, 0)), rng.random((B, n_basis))
+    offsets = np.arange(m) * n_basis
+    residual, r_diag = rng.normal(size=(B, m)), np.full((B, m), 0.005**2)
+    out, d2 = (np.empty((B, n)), np.empty((B, n, n))), np.empty(B)
+
+    def compiled():
+        _kernels.structured_update(mean, cov, lead, psi, offsets, residual, r_diag, out, d2)
+
+    def reference():
+        _kernels.innovation_distance(cov, lead, psi, offsets, residual, r_diag)
+        _kernels.reference_update(mean, cov, lead, psi, offsets, residual, r_diag, out)
+
+    return time_call(compiled, repeats), time_call(reference, repeats)
+
+
 def main(argv: list[str] | None = None) -> str:
     """Run the benchmark; print and return the tables."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -172,6 +201,20 @@ def main(argv: list[str] | None = None) -> str:
     row("grid update p99", np.percentile(grid, 99) * 1e3, "grid update p99")
     row("grid update, onset_step=0 (the paper's clock)", np.median(paper) * 1e3, "grid update")
     row("grid update, onset_step=0, p99", np.percentile(paper, 99) * 1e3, "grid update p99")
+    B = len(library) * A_DEFAULT
+    kernel_s, numpy_s = downdate_times(B, 20, 50 if args.quick else 500)
+    row(f"numpy reference downdate with its gate distance, B = {B}", np.median(numpy_s) * 1e3)
+    row("compiled downdate with its gate distance", np.median(kernel_s) * 1e3)
+    row(
+        "compiled downdate / numpy reference (ratio, not ms)",
+        np.median(kernel_s) / np.median(numpy_s),
+        "grid / numpy downdate",
+    )
+    row(
+        "grid update, onset_step=0 / numpy reference downdate (ratio, not ms)",
+        np.median(paper) / np.median(numpy_s),
+        "grid / numpy downdate",
+    )
     per_task = np.median(kalman) * 1e3 / len(library)
     row(f"kalman update per task (median of {kalman.size})", per_task, "kalman update per task")
     row("kalman update p99 (3 tasks)", np.percentile(kalman, 99) * 1e3)
