@@ -6,7 +6,9 @@ this process; ``phasefilter serve`` runs in its own process on it; a receiver he
 ``belief`` outlet. Latency: the LSL clock when a belief arrives minus its stamp (the stamp of
 the input sample it answers), so it counts the transport both ways and the processing.
 Targets (the live issue): median <= 2 ms, p99 <= 5 ms with the default estimator; no lost
-samples.
+samples. The last column is the service's own account (:class:`phasefilter.live.ServiceStats`
+``stages``): waiting from the stamp to the start of processing, the filter's update, the
+answer (robot command and task table) and the sinks.
 
 Run: ``python -m experiments.bench_serve`` (60 s per estimator; ``--seconds 600`` for the
 10-minute run; ``--quick``: 5 s, default estimator only). Run it with
@@ -109,6 +111,7 @@ def run_one(library_path: Path, method: str, seconds: float, seed: int) -> list:
         f"{latency.max():.1f}",
         verdict if method == DEFAULT_METHOD else "",
         stats.split("; ")[1] if "; " in stats else stats,
+        stats.split("median / p99 ms: ")[1] if "median / p99 ms: " in stats else "",
     ]
 
 
@@ -130,6 +133,7 @@ def main(argv: list[str] | None = None) -> str:
     header = [
         "estimator", "pushed", "received", "lost", "latency median [ms]", "p99 [ms]",
         "max [ms]", "target (median ≤ 2, p99 ≤ 5 ms)", "service-side lag",
+        "where the service's time goes (median / p99 ms)",
     ]  # fmt: skip
     text = (
         f"{seconds:g} s at {RATE_HZ:g} Hz per estimator, 3 tasks; BLAS threads {blas_threads()}\n\n"

@@ -27,7 +27,7 @@ import signal
 import threading
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -132,6 +132,13 @@ def default_onset_threshold(library: TaskLibrary) -> float:
     )
 
 
+#: Where a sample's time goes, as :class:`ServiceStats` reports it: ``waiting`` from its
+#: stamp to the start of its processing (the transport, and any samples queued before it),
+#: ``filter`` the estimator's update, ``answer`` the robot command and the task table, and
+#: ``sinks`` the writes (after the lag is taken).
+STAGES = ("waiting", "filter", "answer", "sinks")
+
+
 @dataclass(frozen=True)
 class ServiceStats:
     """What a run of the service did.
@@ -152,6 +159,9 @@ class ServiceStats:
         Seconds the loop ran.
     n_clock_jumps : int
         Times the stream's clock jumped (each started a new trial).
+    stages : dict of str to (float, float)
+        Per stage of :data:`STAGES`, the median and p99 seconds a sample spent in it (the
+        filter's over the samples it filtered).
     """
 
     n_samples: int
@@ -167,16 +177,23 @@ class ServiceStats:
     duration: float
     n_clock_jumps: int = 0
     n_skipped: int = 0
+    stages: dict = field(default_factory=dict)
 
     def __str__(self) -> str:
         skipped = f", {self.n_skipped} skipped (max_lag)" if self.n_skipped else ""
         jumps = f", {self.n_clock_jumps} clock jump(s)" if self.n_clock_jumps else ""
+        timed = [
+            f"{name} {1e3 * med:.2f} / {1e3 * p99:.2f}"
+            for name, (med, p99) in self.stages.items()
+            if np.isfinite(med)
+        ]
+        stages = f"; per sample, median / p99 ms: {', '.join(timed)}" if timed else ""
         return (
             f"{self.n_samples} samples ({self.n_filtered} filtered, {self.n_rest} at rest, "
             f"{self.n_rejected} rejected{skipped}) in {self.n_trials} trial(s){jumps} over "
             f"{self.duration:.1f} s; lag median {1e3 * self.lag_median:.2f} ms, p99 "
             f"{1e3 * self.lag_p99:.2f} ms, max {1e3 * self.lag_max:.2f} ms; "
-            f"{self.n_reconnects} reconnects"
+            f"{self.n_reconnects} reconnects{stages}"
         )
 
 
@@ -290,6 +307,7 @@ class Service:
         self._trial = 0
         self._n_samples = 0
         self._lags = LagHistogram()
+        self._stages = {name: LagHistogram() for name in STAGES}
         self._counts = dict.fromkeys(
             ("filtered", "rest", "rejected", "skipped", "markers", "jumps"), 0
         )
@@ -537,6 +555,7 @@ class Service:
         self._new_trial()
 
     def _on_sample(self, sample: Sample) -> None:
+        self._stages["waiting"].add(self.source.clock() - sample.stamp)
         if self._reset_requested.is_set():
             if self._trial_samples:
                 self._new_trial()
@@ -578,6 +597,7 @@ class Service:
             )
         elif self._onset_stamp is not None and status != "rejected":
             t = sample.stamp - self._onset_stamp
+            began = time.perf_counter()
             try:
                 while self._replay:
                     stamp, values = self._replay.pop(0)
@@ -586,6 +606,7 @@ class Service:
                 status = "filtered"
             except (ValueError, TypeError) as exc:
                 status, reason = "rejected", str(exc).splitlines()[0]
+            self._stages["filter"].add(time.perf_counter() - began)
         if status == "rejected" and bad is None:
             self._log_once(
                 "filter: " + reason.split(":")[0][:60],
@@ -599,8 +620,10 @@ class Service:
         elif status == "skipped" and self._last_answer is not None:
             robot, table = self._last_answer
         else:
+            began = time.perf_counter()
             robot = self.filter.predict_robot_mean(max(t, 0.0) + self.horizon)
             table = task_table(self.filter.belief)
+            self._stages["answer"].add(time.perf_counter() - began)
         now = self.source.clock()
         lag = now - sample.stamp if np.isfinite(sample.stamp) else float("nan")
         out = Output(
@@ -618,8 +641,10 @@ class Service:
         )
         if status == "filtered":
             self._last_answer = (robot, table)
+        began = time.perf_counter()
         for sink in self.sinks:
             sink.write(out)
+        self._stages["sinks"].add(time.perf_counter() - began)
         self._n_samples += 1
         self._lags.add(lag)
         self._report_lag(lag)
@@ -651,4 +676,7 @@ class Service:
             duration=float(duration),
             n_clock_jumps=self._counts["jumps"],
             n_skipped=self._counts["skipped"],
+            stages={
+                name: (h.percentile(50.0), h.percentile(99.0)) for name, h in self._stages.items()
+            },
         )

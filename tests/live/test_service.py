@@ -214,3 +214,24 @@ def test_a_spike_in_the_rest_does_not_start_the_trial(live_library):
     for a, b in zip(outs["clean"], outs["spiked"], strict=True):
         if a.started:
             np.testing.assert_allclose(b.table, a.table, atol=1e-12)
+
+
+class _SlowSink(CollectSink):
+    """A sink that takes 5 ms a write."""
+
+    def write(self, out):
+        import time
+
+        time.sleep(0.005)
+        super().write(out)
+
+
+def test_the_stats_say_where_a_samples_time_goes(live_library):
+    t, y = stream_at_rest(live_library.names[0], seed=4)
+    stats = Service(live_library, ArraySource(t, y), [_SlowSink()]).run()
+    assert set(stats.stages) == {"waiting", "filter", "answer", "sinks"}
+    for median, p99 in stats.stages.values():
+        assert 0.0 <= median <= p99 < 1.0
+    assert stats.stages["sinks"][0] >= 0.005  # the slow sink's sleep, seen where it is
+    assert stats.stages["filter"][0] < 0.005
+    assert "per sample, median / p99 ms: waiting" in str(stats)
