@@ -4,6 +4,8 @@ Module-level functions, so that numba's on-disk cache holds them and the calls b
 (a closure's jitted helpers are compiled again in every process).
 """
 
+import math
+
 import numba
 import numpy as np
 
@@ -381,3 +383,90 @@ def gaussian_sum_moments(weights, mean, cov, grid, grid_w, t_ref, t, duration):
         e = rate[i] * duration - s
         v += w[i] * e * e
     return phase_mean, phase_std, s, np.sqrt(max(v, 0.0))
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def censored_moments_one(mean, std):
+    """Mean and variance of ``clip(x, 0, 1)``, ``x ~ N(mean, std^2)`` (as ``_censored_moments``)."""
+    if not std > 0.0:
+        return min(max(mean, 0.0), 1.0), 0.0
+    a, b = (0.0 - mean) / std, (1.0 - mean) / std
+    pa, pb = 0.5 * math.erfc(-a / np.sqrt(2.0)), 0.5 * math.erfc(-b / np.sqrt(2.0))
+    da = np.exp(-0.5 * a * a) / np.sqrt(2.0 * np.pi)
+    db = np.exp(-0.5 * b * b) / np.sqrt(2.0 * np.pi)
+    inside = pb - pa
+    m1 = mean * inside + std * (da - db)
+    m2 = (mean * mean + std * std) * inside + 2.0 * mean * std * (da - db)
+    m2 += std * std * (a * da - b * db)
+    first = m1 + (1.0 - pb)
+    second = m2 + (1.0 - pb)
+    return first, max(second - first * first, 0.0)
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def task_moments_now(within, task, n_tasks, floor, mean, cov, grid, grid_w, t_ref, durations,
+                     out, count):  # fmt: skip
+    """Every task's :func:`gaussian_sum_moments` at ``t_ref``, its members picked here.
+
+    Task ``k``'s members are the components with ``task == k`` whose weight within the task
+    (``exp(within)`` normalised) is at least ``floor`` times the heaviest's, renormalised:
+    the mixture bank's ``_members``. ``out[k]`` gets ``(phase mean, phase std, alpha mean,
+    alpha std)`` and ``count[k]`` the number of members (a lone member's moments are its
+    Gaussian's exact ones, as ``GaussianTiming`` gives them; ``out[k]`` is left alone for a
+    task of none).
+    """
+    C = within.shape[0]
+    t_now = np.array([t_ref])
+    idx = np.empty(C, np.int64)
+    w = np.empty(C)
+    for k in range(n_tasks):
+        n_k = 0
+        top = -np.inf
+        for c in range(C):
+            if task[c] == k:
+                idx[n_k] = c
+                n_k += 1
+                if within[c] > top:
+                    top = within[c]
+        if not np.isfinite(top):
+            top = 0.0
+        total = 0.0
+        for i in range(n_k):
+            total += np.exp(within[idx[i]] - top)
+        lse = np.log(total)
+        heaviest = 0.0
+        for i in range(n_k):
+            w[i] = np.exp((within[idx[i]] - top) - lse)
+            heaviest = max(heaviest, w[i])
+        kept = 0
+        mass = 0.0
+        for i in range(n_k):
+            if w[i] >= floor * heaviest:
+                idx[kept] = idx[i]
+                w[kept] = w[i]
+                mass += w[i]
+                kept += 1
+        count[k] = kept
+        if kept == 1:  # a lone Gaussian: its exact moments (GaussianTiming's)
+            c = idx[0]
+            rate = np.exp(mean[c, 1] + 0.5 * cov[c, 1, 1])
+            rate_std = np.sqrt(np.expm1(cov[c, 1, 1])) * rate
+            z, z_var = censored_moments_one(mean[c, 0], np.sqrt(max(cov[c, 0, 0], 0.0)))
+            out[k, 0], out[k, 1] = z, np.sqrt(max(z_var, 0.0))
+            out[k, 2], out[k, 3] = rate * durations[k], rate_std * durations[k]
+            continue
+        if kept == 0:
+            continue
+        wk = np.empty(kept)
+        mk = np.empty((kept, 2))
+        ck = np.empty((kept, 2, 2))
+        for i in range(kept):
+            c = idx[i]
+            wk[i] = w[i] / mass
+            mk[i, 0], mk[i, 1] = mean[c, 0], mean[c, 1]
+            ck[i, 0, 0], ck[i, 0, 1] = cov[c, 0, 0], cov[c, 0, 1]
+            ck[i, 1, 0], ck[i, 1, 1] = cov[c, 1, 0], cov[c, 1, 1]
+        pm, ps, a, a_std = gaussian_sum_moments(wk, mk, ck, grid, grid_w, t_ref, t_now,
+                                                durations[k])  # fmt: skip
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = pm[0], ps[0], a, a_std
+    return True

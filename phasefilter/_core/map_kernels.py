@@ -97,6 +97,16 @@ def compiled_gaussian_sum_moments() -> Any:
     return None if jit is None else jit.gaussian_sum_moments
 
 
+def compiled_task_moments_now() -> Any:
+    """The numba form of every task's timing moments at the state's time, or None.
+
+    ``kernel(within, task, n_tasks, floor, mean, cov, grid, grid_w, t_ref, durations, out,
+    count)``: see :func:`phasefilter._core.map_jit.task_moments_now`.
+    """
+    jit = _jit()
+    return None if jit is None else jit.task_moments_now
+
+
 def warm_up_maps() -> None:
     """Load (or compile) the map kernels now, so that the first robot command does not."""
     grid_map = compiled_grid_map()
@@ -126,4 +136,8 @@ def warm_up_maps() -> None:
     compiled_gaussian_sum_moments()(
         np.ones(1), np.zeros((1, 2)), np.eye(2)[None], np.zeros((1, 2)), np.ones(1), 0.0,
         np.zeros(1), 1.0,
+    )  # fmt: skip
+    compiled_task_moments_now()(
+        np.zeros(2), np.zeros(2, np.int64), 1, 0.0, np.zeros((2, 2)), np.stack([np.eye(2)] * 2),
+        np.zeros((1, 2)), np.ones(1), 0.0, np.ones(1), np.empty((1, 4)), np.empty(1, np.int64),
     )  # fmt: skip

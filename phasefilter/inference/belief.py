@@ -244,13 +244,21 @@ def _moments_of(estimator: Estimator, state: Any) -> Callable[..., tuple[Any, ..
     """``(k, t) -> (phase mean, phase std, alpha mean, alpha std)`` read off ``state``.
 
     Only for an estimator that computes them without its phase map (``timing_moments``);
-    None for the others.
+    None for the others. At the state's own time they come from the estimator's
+    ``timing_moments_now`` where it has one (every task in one pass, on first use).
     """
     moments = getattr(estimator, "timing_moments", None)
     if moments is None:
         return None
+    every_task = getattr(estimator, "timing_moments_now", None)
+    now: list[tuple[Any, ...] | None] = []
 
     def of(k: int, t: FloatArray) -> tuple[Any, ...]:
+        if every_task is not None and t.shape == (1,) and t[0] == state.t:
+            if not now:  # all the tasks' at once: a belief's table reads them all
+                now.extend(every_task(state))
+            if now[k] is not None:
+                return now[k]
         return moments(state, k, t)
 
     return of

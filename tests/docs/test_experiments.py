@@ -224,10 +224,12 @@ def test_bench_kernel_quick_prints_every_target():
     rows = table_rows(timings)
     assert "bank kernel: numba" in text
     targets = [r for r in rows if r[2].startswith("≤")]
-    # the grid (default and onset-free) twice each, the mixture update with and without
-    # tempered components; per estimator 4 prediction targets, the robust-filter issue's
-    # 150-step robot mean and its next robot command
-    assert len(targets) == 10 + 6 * len(estimator_names())
+    # the grid (default and onset-free) twice each, its downdate against numpy (kernel and
+    # update), the mixture update with and without tempered components; per estimator 4
+    # prediction targets, the robust-filter issue's 150-step robot mean and its next robot
+    # command
+    assert len(targets) == 12 + 6 * len(estimator_names())
+    assert sum("numpy reference" in r[0] and "ratio" in r[0] for r in targets) == 2
     assert sum(r[0].startswith("mixture update") for r in targets) == 2
     assert sum("next robot command" in r[0] for r in targets) == len(estimator_names())
     assert all(r[2].endswith(("met", "missed")) for r in targets)

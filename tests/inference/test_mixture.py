@@ -10,6 +10,7 @@ import pytest
 import phasefilter as pf
 from phasefilter.inference import GridBank, KalmanBank, MixtureBank
 from phasefilter.inference.mixture.onsets import MAX_SLOTS
+from phasefilter.inference.mixture.prune import reference_keep
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import toy_trial
 
@@ -319,10 +320,38 @@ def test_the_beliefs_compiled_timing_moments_are_the_phase_maps(library):
             np.testing.assert_allclose(got.value, mean, rtol=0, atol=1e-12)
             np.testing.assert_allclose(got.std, std, rtol=0, atol=1e-12)
             np.testing.assert_allclose(belief.alpha[name], reference.alpha(), rtol=1e-12)
+            now = belief.phase(task=name)  # every task's at once (timing_moments_now)
+            np.testing.assert_allclose([now.value, now.std], [mean[1], std[1]], atol=1e-12)
             members = online._state.task.tolist().count(belief.names.index(name))
             checked += members > 1
             lone += members == 1
     assert checked > 0 and lone > 0  # the compiled path (several) and a lone Gaussian ran
+
+
+def test_every_tasks_moments_in_one_pass_equal_each_tasks_own(library):
+    """``timing_moments_now`` (one compiled pass, members picked inside) against
+    ``timing_moments`` task by task, lone members included, over a rest and a movement."""
+    rng = np.random.default_rng(6)
+    demo = toy_trial("plate_handover", rng)
+    t = np.concatenate([np.linspace(0.0, 0.9, 10), 1.0 + demo.t[::3]])
+    y = np.concatenate([np.repeat(demo.human[:1], 10, axis=0), demo.human[::3]])
+    online = pf.OnlineFilter(library)
+    bank = online.estimator
+    sizes = set()
+    for tj, yj in zip(t, y, strict=True):
+        online.update(tj, yj)
+        state = online.state
+        every = bank.timing_moments_now(state)
+        for k in range(bank.n_tasks):
+            own = bank.timing_moments(state, k, np.array([state.t]))
+            np.testing.assert_allclose(
+                np.hstack([np.ravel(v) for v in every[k]]),
+                np.hstack([np.ravel(v) for v in own]),
+                rtol=1e-12,
+                atol=1e-14,
+            )
+            sizes.add(min(int(np.sum(state.task == k)), 2))
+    assert sizes == {1, 2}  # lone members and sums of several both ran
 
 
 def test_the_pruned_mixture_stays_near_the_full_one_on_realistic_streams(library):
@@ -378,7 +407,7 @@ def test_the_compiled_pruning_rule_is_the_numpy_one(library):
         mean[:, 1] = bank._rate_prior[task, 0] + rng.normal(0.0, 2.0, B)  # some implausible
         mean[rng.random(B) < 0.05, 0] = np.nan
         state = MixtureState(mean, np.zeros((B, 2, 2)), within, task, np.zeros(B), onset=onset)
-        want = bank._reference_keep(state)
+        want = reference_keep(state, bank.n_tasks, bank._rate_centre, bank._rate_limit, bank.prune)
         np.testing.assert_array_equal(bank._keep(state), want)
         slots = np.unique(np.c_[task, onset][np.isfinite(onset)], axis=0).shape[0]
         kept = np.unique(np.c_[task, onset][want & np.isfinite(onset)], axis=0).shape[0]

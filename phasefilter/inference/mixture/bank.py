@@ -45,9 +45,13 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._core.kernels import compiled_keep_mask, warm_up, writable
+from phasefilter._core.kernels import warm_up, writable
 from phasefilter._core.linalg import mixture_robot_mean
-from phasefilter._core.map_kernels import compiled_gaussian_sum_moments, warm_up_maps
+from phasefilter._core.map_kernels import (
+    compiled_gaussian_sum_moments,
+    compiled_task_moments_now,
+    warm_up_maps,
+)
 from phasefilter._core.quadrature import (
     condition_on_nodes,
     gauss_hermite_grid,
@@ -75,14 +79,13 @@ from phasefilter.inference.kalman.iterated import (
 )
 from phasefilter.inference.mixture.onsets import (
     DEFAULT_STEP,
-    MAX_SLOTS,
     SLOT_NODES,
     implied_onsets,
     seed_components,
-    slot_cap,
     spawn,
     waiting_components,
 )
+from phasefilter.inference.mixture.prune import keep_mask
 from phasefilter.inference.mixture.state import MixtureState
 from phasefilter.inference.mixture.step import (
     predict_and_update,
@@ -454,43 +457,8 @@ class MixtureBank(DeprecatedPredict):
         return state.take(keep)
 
     def _keep(self, state: MixtureState) -> NDArray[np.bool_]:
-        """The components :meth:`_pruned` keeps (compiled when numba is there)."""
-        kernel = compiled_keep_mask()
-        if kernel is not None:
-            latent = state.onset is not None
-            keep, applied = kernel(
-                writable(state.within),
-                writable(state.task, np.int64),
-                self.n_tasks,
-                writable(state.mean),
-                self._rate_centre,
-                self._rate_limit,
-                float(self.prune),
-                writable(state.onset) if latent else np.zeros(0),
-                latent,
-                MAX_SLOTS,
-            )
-            if applied:
-                return keep
-        return self._reference_keep(state)
-
-    def _reference_keep(self, state: MixtureState) -> NDArray[np.bool_]:
-        """The numpy form of :meth:`_keep`."""
-        within = state.within
-        centre, limit = self._rate_centre[state.task], self._rate_limit[state.task]
-        plausible = np.abs(state.mean[:, 1] - centre) <= limit
-        finite = np.isfinite(state.mean).all(axis=1)
-        best = np.full(self.n_tasks, -np.inf)
-        np.maximum.at(best, state.task, within)
-        keep = (within >= best[state.task] - self.prune) & plausible
-        keep &= np.isfinite(within) & finite
-        for k in range(self.n_tasks):  # the best of each task stays, whatever
-            members = np.flatnonzero(state.task == k)
-            if members.size and not keep[members].any():
-                keep[members[np.argmax(within[members])]] = True
-        if state.onset is not None:
-            slot_cap(state.task, state.onset, within, keep)
-        return keep
+        """The components :meth:`_pruned` keeps (:func:`~.prune.keep_mask`)."""
+        return keep_mask(state, self.n_tasks, self._rate_centre, self._rate_limit, self.prune)
 
     # ---------------------------------------------------------------- beliefs
     def log_evidence(self, state: MixtureState) -> FloatArray:
@@ -575,6 +543,36 @@ class MixtureBank(DeprecatedPredict):
             float(self.duration[k]),
         )
         return mean, std, float(alpha), float(alpha_std)
+
+    def timing_moments_now(self, state: MixtureState) -> list[tuple | None]:
+        """Every task's :meth:`timing_moments` at the state's own time, in one compiled pass.
+
+        A task's entry is None where :meth:`timing_moments` must answer (numba missing: every
+        task). Equal to :meth:`timing_moments` to rounding (tested).
+        """
+        kernel = compiled_task_moments_now()
+        if kernel is None:
+            return [None] * self.n_tasks
+        out = np.empty((self.n_tasks, 4))
+        count = np.empty(self.n_tasks, np.int64)
+        kernel(
+            writable(state.within),
+            writable(state.task, np.int64),
+            self.n_tasks,
+            PREDICTION_FLOOR,
+            np.ascontiguousarray(state.mean[:, :2]),
+            np.ascontiguousarray(state.cov[:, :2, :2]),
+            _GH_GRID,
+            _GH_W,
+            float(state.t),
+            writable(self.duration),
+            out,
+            count,
+        )
+        return [
+            (out[k, :1], out[k, 1:2], float(out[k, 2]), float(out[k, 3])) if count[k] > 0 else None
+            for k in range(self.n_tasks)
+        ]
 
     def _components(
         self,
