@@ -79,6 +79,35 @@ class ExperimentParser(argparse.ArgumentParser):
         return parsed
 
 
+def add_out_option(parser: argparse.ArgumentParser, name: str) -> None:
+    """A benchmark's ``--out [FOLDER]``: also write ``<name>.md`` there (default results/)."""
+    parser.add_argument(
+        "--out",
+        type=Path,
+        nargs="?",
+        const=RESULTS,
+        default=None,
+        help=f"also write {name}.md there (default folder: experiments/results)",
+    )
+
+
+def write_bench(args: argparse.Namespace, name: str, title: str, text: str) -> str:
+    """Print a benchmark's ``text``; with ``--out`` (and not ``--quick``) write it too.
+
+    The written file names the command that made it, with the BLAS thread variable when it
+    was set to one thread.
+    """
+    print(text)
+    if getattr(args, "out", None) is not None and not getattr(args, "quick", False):
+        one = os.environ.get("OPENBLAS_NUM_THREADS") == "1"
+        command = ("OPENBLAS_NUM_THREADS=1 " if one else "") + f"python -m experiments.{name} --out"
+        out = args.out
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / f"{name}.md"
+        path.write_text(f"# {title}\n\nCommand: `{command}`\n\n{text}\n\n{run_stamp()}\n")
+    return text
+
+
 def parser(description: str) -> argparse.ArgumentParser:
     """The arguments every experiment takes."""
     p = ExperimentParser(description=description)

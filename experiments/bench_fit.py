@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 import phasefilter as pf
-from experiments._common import blas_threads, markdown_table, time_call
+from experiments._common import add_out_option, blas_threads, markdown_table, time_call, write_bench
 from experiments.nuisi import DEFAULT_DATA, load_nuisi
 from phasefilter.sim.synthetic import make_toy_dataset
 
@@ -32,6 +32,7 @@ def main(argv: list[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    add_out_option(parser, "bench_fit")
     args = parser.parse_args(argv)
     datasets = {"toy (48 demos)": make_toy_dataset(np.random.default_rng(12345))}
     if args.data.exists():
@@ -46,8 +47,9 @@ def main(argv: list[str] | None = None) -> str:
             times = time_call(lambda d=data, k=kwargs: pf.TaskLibrary.fit(d, **k), args.repeats, 1)
             rows.append([data_name, setting, f"{np.median(times):.2f}"])
     table = markdown_table(["data", "fit", "TaskLibrary.fit median [s]"], rows)
-    print(f"BLAS threads: {blas_threads()}")
-    print(table)
+    write_bench(
+        args, "bench_fit", "Time of fitting a library", f"BLAS threads: {blas_threads()}\n\n{table}"
+    )
     return table
 
 

@@ -23,7 +23,13 @@ import textwrap
 import numpy as np
 
 import phasefilter as pf
-from experiments._common import blas_threads, markdown_table, time_call
+from experiments._common import (
+    add_out_option,
+    blas_threads,
+    markdown_table,
+    time_call,
+    write_bench,
+)
 from phasefilter._core import kernels as _kernels
 from phasefilter.inference import estimator_names
 from phasefilter.inference.grid.posterior import DEFAULT_N_ALPHA as A_DEFAULT
@@ -177,6 +183,7 @@ def main(argv: list[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=10, help="trials per method")
     parser.add_argument("--quick", action="store_true", help="smoke test: small and fast")
+    add_out_option(parser, "bench_kernel")
     args = parser.parse_args(argv)
     repeats = 2 if args.quick else args.repeats
     rng = np.random.default_rng(0)
@@ -304,8 +311,7 @@ def main(argv: list[str] | None = None) -> str:
         "Memory a `record=True` filter keeps per sample (tracemalloc, less `record=False`):"
     )
     text = f"{head}\n\n{table}\n\n{memory_head}\n\n{memory_table}\n\n{scale_head}\n\n{scale_table}"
-    print(text)
-    return text
+    return write_bench(args, "bench_kernel", "Per-sample cost of the online filters", text)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ import argparse
 import numpy as np
 
 import phasefilter as pf
-from experiments._common import blas_threads, markdown_table, time_call
+from experiments._common import add_out_option, blas_threads, markdown_table, time_call, write_bench
 from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
 
 
@@ -19,6 +19,7 @@ def main(argv: list[str] | None = None) -> str:
     """Run the benchmark and return the table."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=50)
+    add_out_option(parser, "bench_recognize")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
     library = pf.TaskLibrary.fit(make_toy_dataset(rng), obs_noise=0.005)
@@ -57,8 +58,8 @@ def main(argv: list[str] | None = None) -> str:
         ],
         rows,
     )
-    print(f"3 tasks x 25 alphas, P=3, Q=7, N=20; BLAS threads: {blas_threads()}")
-    print(table)
+    head = f"3 tasks x 25 alphas, P=3, Q=7, N=20; BLAS threads: {blas_threads()}"
+    write_bench(args, "bench_recognize", "Time of batch recognition", f"{head}\n\n{table}")
     return table
 
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 import phasefilter as pf
-from experiments._common import blas_threads, markdown_table
+from experiments._common import add_out_option, blas_threads, markdown_table, write_bench
 from phasefilter.cli.live import toy_stream
 from phasefilter.inference import DEFAULT_METHOD, estimator_names
 from phasefilter.live import LslPlayer
@@ -122,6 +122,7 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--methods", nargs="*", default=None, help="estimators (default: all)")
     parser.add_argument("--quick", action="store_true", help="smoke test: 5 s, default only")
     parser.add_argument("--seed", type=int, default=0)
+    add_out_option(parser, "bench_serve")
     args = parser.parse_args(argv)
     seconds = 5.0 if args.quick else args.seconds
     methods = [DEFAULT_METHOD] if args.quick else (args.methods or estimator_names())
@@ -139,8 +140,7 @@ def main(argv: list[str] | None = None) -> str:
         f"{seconds:g} s at {RATE_HZ:g} Hz per estimator, 3 tasks; BLAS threads {blas_threads()}\n\n"
         + markdown_table(header, rows)
     )
-    print(text)
-    return text
+    return write_bench(args, "bench_serve", "Latency of the live service", text)
 
 
 if __name__ == "__main__":

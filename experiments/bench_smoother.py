@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 import phasefilter as pf
-from experiments._common import blas_threads, markdown_table
+from experiments._common import add_out_option, blas_threads, markdown_table, write_bench
 from phasefilter.inference.smoother import FixedLagSmoother, smooth
 from phasefilter.sim.observe import MocapModel
 from phasefilter.sim.synthetic import make_toy_dataset, toy_trial
@@ -70,6 +70,7 @@ def main(argv: list[str] | None = None) -> str:
     """Run the benchmark; print and return the table."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=3, help="sessions per cell")
+    add_out_option(parser, "bench_smoother")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
     library = pf.TaskLibrary.fit(make_toy_dataset(rng), n_basis=20, obs_noise=0.005)
@@ -97,7 +98,7 @@ def main(argv: list[str] | None = None) -> str:
             "-",
         ]
     )
-    print(
+    head = (
         f"P=3, Q=7, N=20, 50 Hz sessions, medians over {args.repeats} sessions; "
         f"BLAS threads: {blas_threads()}"
     )
@@ -110,7 +111,7 @@ def main(argv: list[str] | None = None) -> str:
         ],
         rows,
     )
-    print(table)
+    write_bench(args, "bench_smoother", "Time of smoothing recorded sessions", f"{head}\n\n{table}")
     return table
 
 

@@ -16,12 +16,11 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
 
 import phasefilter as pf
-from experiments._common import RESULTS, blas_threads, markdown_table, write_result
+from experiments._common import add_out_option, blas_threads, markdown_table, write_bench
 from phasefilter.sim.observe import MOCAP_NOISE
 from phasefilter.sim.synthetic import DEFAULT_COUNTS, make_toy_dataset, toy_trial
 
@@ -77,14 +76,7 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--trials", type=int, default=5, help="trials of each task")
     parser.add_argument("--quick", action="store_true", help="one trial of each task")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument(
-        "--out",
-        type=Path,
-        nargs="?",
-        const=RESULTS,
-        default=None,
-        help="also write bench_update.md there (default folder: experiments/results)",
-    )
+    add_out_option(parser, "bench_update")
     args = parser.parse_args(argv)
     library = pf.TaskLibrary.fit(make_toy_dataset(np.random.default_rng(args.seed)))
     times = time_trials(library, 1 if args.quick else args.trials, args.seed + 1)
@@ -108,17 +100,7 @@ def main(argv: list[str] | None = None) -> str:
             rows,
         )
     )
-    if args.out is not None and not args.quick:
-        command = "`OPENBLAS_NUM_THREADS=1 python -m experiments.bench_update --out`"
-        write_result(
-            args.out,
-            "bench_update",
-            "Per-update cost of the default estimator",
-            f"Command: {command}\n\n{text}",
-        )
-    else:
-        print(text)
-    return text
+    return write_bench(args, "bench_update", "Per-update cost of the default estimator", text)
 
 
 if __name__ == "__main__":
