@@ -266,6 +266,26 @@ def compiled_keep_mask() -> Any:
     return prune_jit.keep_mask
 
 
+@functools.cache
+def compiled_heaviest_per_group() -> Any:
+    """The gate's compiled choice of Gaussians to ask (``prune_jit.heaviest_per_group``)."""
+    if _numba() is None:
+        return None
+    from phasefilter._core import prune_jit
+
+    return prune_jit.heaviest_per_group
+
+
+@functools.cache
+def compiled_group_logsumexp() -> Any:
+    """A compiled per-group ``log sum exp`` (``prune_jit.group_logsumexp``), or None."""
+    if _numba() is None:
+        return None
+    from phasefilter._core import prune_jit
+
+    return prune_jit.group_logsumexp
+
+
 def warm_up() -> None:
     """Load (or compile) the kernels now, so that the first sample does not pay for it."""
     normalised_gaussians(np.zeros(1), np.zeros(2), 1.0)
@@ -280,6 +300,8 @@ def warm_up() -> None:
     if keep is not None:
         one = np.zeros(1)
         keep(one, np.zeros(1, np.int64), 1, np.zeros((1, 2)), one, one, 10.0, one, True, 4)
+        compiled_heaviest_per_group()(one, np.zeros(1, np.int64), 1, 8)
+        compiled_group_logsumexp()(one, np.zeros(1, np.int64), 1)
     temper = _compiled_temper()
     if temper is not None:
         prior = np.eye(3)[None]

@@ -1,9 +1,12 @@
-"""The compiled pruning rule of the Gaussian-sum estimator (imported only when numba is used).
+"""Compiled hypothesis management of the banks (imported only when numba is used).
 
-:func:`keep_mask` is the rule of :meth:`phasefilter.inference.mixture.bank.MixtureBank._pruned`
-with the slot cap of :func:`phasefilter.inference.mixture.onsets.slot_cap` in one pass over the
-components (numpy takes a dozen small calls and a loop per task for it, a sixth of an update
-at the start of a trial); those two are the reference the tests hold it to.
+:func:`heaviest_per_group` picks the Gaussians the outlier gate asks
+(:func:`phasefilter.inference.robust.candidates`), :func:`group_logsumexp` sums a mixture's
+weights per task, and :func:`keep_mask` is the mixture's pruning rule
+(:mod:`phasefilter.inference.mixture.prune`) with the slot cap of
+:func:`phasefilter.inference.mixture.onsets.slot_cap` in one pass over the components (numpy
+takes a dozen small calls and a loop per task for it, a sixth of an update at the start of a
+trial); the numpy forms are the reference the tests hold them to.
 """
 
 import numba
@@ -99,3 +102,40 @@ def keep_mask(within, task, n_tasks, mean, centre, limit, prune, onset, latent, 
             if evicted[slot[i]]:
                 keep[rows[i]] = False
     return keep, True
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def heaviest_per_group(log_weight, group, n_groups, per_group):
+    """Indices (sorted) of the ``per_group`` heaviest entries of each group, ties by index.
+
+    The rule of :func:`phasefilter.inference.robust.candidates` (which Gaussians the outlier
+    gate asks) for weights without NaN: one stable sort instead of a lexsort and its
+    bookkeeping.
+    """
+    order = np.argsort(-log_weight, kind="mergesort")
+    taken = np.zeros(n_groups, np.int64)
+    keep = np.zeros(log_weight.shape[0], np.bool_)
+    for i in order:
+        g = group[i]
+        if taken[g] < per_group:
+            keep[i] = True
+            taken[g] += 1
+    return np.flatnonzero(keep)
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def group_logsumexp(log_weight, group, n_groups):
+    """``log sum exp`` of the weights of each group, array shape (n_groups,) (-inf if empty)."""
+    top = np.full(n_groups, -np.inf)
+    for i in range(log_weight.shape[0]):
+        if log_weight[i] > top[group[i]]:
+            top[group[i]] = log_weight[i]
+    total = np.zeros(n_groups)
+    for i in range(log_weight.shape[0]):
+        g = group[i]
+        if np.isfinite(top[g]):
+            total[g] += np.exp(log_weight[i] - top[g])
+    out = np.empty(n_groups)
+    for g in range(n_groups):
+        out[g] = top[g] + np.log(total[g]) if np.isfinite(top[g]) else top[g]
+    return out

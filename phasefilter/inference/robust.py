@@ -24,6 +24,7 @@ import functools
 import numpy as np
 from numpy.typing import NDArray
 
+from phasefilter._core.kernels import compiled_heaviest_per_group, writable
 from phasefilter._core.types import FloatArray
 
 #: The gate's default tail probability (0 or None switches the gate off).
@@ -56,7 +57,13 @@ def candidates(
 
     The gate measures only these: a sample that the most probable hypotheses of every task
     reject is an outlier whatever the negligible ones say, and the cost stays bounded.
+    Compiled when numba is there (:func:`phasefilter._core.prune_jit.heaviest_per_group`);
+    the lexsort below is its reference, and decides where a weight is NaN.
     """
+    kernel = compiled_heaviest_per_group()
+    if kernel is not None and log_weight.size and not np.isnan(log_weight).any():
+        group = writable(group, np.int64)
+        return kernel(writable(log_weight), group, int(group.max()) + 1, per_group)
     order = np.lexsort((-log_weight, group))  # by group, heaviest first
     sorted_groups = group[order]
     starts = np.searchsorted(sorted_groups, sorted_groups, side="left")

@@ -6,6 +6,8 @@ module cannot reach up a layer by hiding the import.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import grimp
@@ -92,11 +94,17 @@ def test_the_circle_finder_finds_a_circle():
     assert _strongly_connected(_module_edges(graph)) == [["p.a", "p.b", "p.c"]]
 
 
-def test_the_import_linter_contracts_are_kept(monkeypatch):
-    from importlinter.cli import lint_imports
-
-    monkeypatch.chdir(ROOT)
-    assert lint_imports(config_filename=str(ROOT / "pyproject.toml"), no_cache=True) == 0
+def test_the_import_linter_contracts_are_kept():
+    """In its own process: import-linter configures logging with ``dictConfig``, which
+    disables every logger that exists (the live service's too, for the tests after it)."""
+    script = (
+        "import sys; from importlinter.cli import lint_imports; "
+        f"sys.exit(lint_imports(config_filename={str(ROOT / 'pyproject.toml')!r}, no_cache=True))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
 
 
 @pytest.mark.parametrize("layer", ["_core", "model"])

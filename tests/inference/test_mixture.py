@@ -328,6 +328,18 @@ def test_the_beliefs_compiled_timing_moments_are_the_phase_maps(library):
     assert checked > 0 and lone > 0  # the compiled path (several) and a lone Gaussian ran
 
 
+def test_the_task_evidence_is_the_log_sum_of_its_components_weights(library):
+    from scipy.special import logsumexp
+
+    online = pf.OnlineFilter(library)
+    trial = toy_trial("plate_handover", np.random.default_rng(8))
+    for tj, yj in zip(trial.t[:40:2], trial.human[:40:2], strict=True):
+        online.update(tj, yj)
+        state = online.state
+        want = [logsumexp(state.log_weight[state.task == k]) for k in range(len(library))]
+        np.testing.assert_allclose(online.estimator.log_evidence(state), want, rtol=1e-13)
+
+
 def test_every_tasks_moments_in_one_pass_equal_each_tasks_own(library):
     """``timing_moments_now`` (one compiled pass, members picked inside) against
     ``timing_moments`` task by task, lone members included, over a rest and a movement."""

@@ -120,3 +120,22 @@ def test_the_kalman_filter_keeps_the_track_on_a_clean_stream_started_early():
     assert belief.n_outliers <= 2
     assert abs(belief.phase(task=name).value - z_true[-1]) < 0.1
     assert belief.probabilities[name] > 0.5
+
+
+def test_the_gate_asks_the_heaviest_of_every_task_ties_by_index():
+    """``candidates`` (compiled when numba is there) against a plain rank-within-group rule."""
+    from phasefilter.inference.robust import candidates
+
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        B = int(rng.integers(1, 80))
+        group = rng.integers(0, 4, B)
+        weight = np.round(rng.normal(0.0, 3.0, B))  # ties
+        weight[rng.random(B) < 0.1] = -np.inf
+        per = int(rng.integers(1, 10))
+        want = []
+        for g in np.unique(group):
+            members = np.flatnonzero(group == g)
+            ranked = sorted(members, key=lambda i: (-weight[i], i))
+            want += ranked[:per]
+        np.testing.assert_array_equal(candidates(weight, group, per), np.sort(want))

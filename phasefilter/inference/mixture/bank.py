@@ -45,7 +45,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from phasefilter._core.kernels import warm_up, writable
+from phasefilter._core.kernels import compiled_group_logsumexp, warm_up, writable
 from phasefilter._core.linalg import mixture_robot_mean
 from phasefilter._core.map_kernels import (
     compiled_gaussian_sum_moments,
@@ -463,6 +463,9 @@ class MixtureBank(DeprecatedPredict):
     # ---------------------------------------------------------------- beliefs
     def log_evidence(self, state: MixtureState) -> FloatArray:
         """``log sum_c pi_c p(y | c)`` of every task."""
+        kernel = compiled_group_logsumexp()
+        if kernel is not None:
+            return kernel(writable(state.log_weight), writable(state.task, np.int64), self.n_tasks)
         out = np.empty(self.n_tasks)
         for k in range(self.n_tasks):
             w = state.log_weight[state.task == k]
