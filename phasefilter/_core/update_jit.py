@@ -228,14 +228,16 @@ def temper_kernel(prior_mean, prior_cov, mean, cov, weight, singular):
 
 @numba.njit(**_JIT)
 def step_kernel(
-    mean, cov, dt, rate_noise, rate_cap, lead, psi, offsets, residual, r_diag, weight,
-    singular, centres, spacing, width, clamp, out_mean, out_cov, plain_mean, loglik, d2,
-    errors,
+    mean, cov, cov_new, dt, rate_noise, rate_cap, lead, psi, offsets, residual, r_diag,
+    weight, singular, centres, spacing, width, clamp, out_mean, out_cov, plain_mean, loglik,
+    d2, errors,
 ):  # fmt: skip
     """Per Gaussian: :func:`predict_one` by ``dt[b]``, :func:`measure_one`, :func:`temper_one`.
 
     ``mean`` is the stack *predicted* (its phases moved on: observation rows and residuals
-    are taken there), ``cov`` the covariances *before* the time update; ``weight`` the
+    are taken there), ``cov`` then ``cov_new`` the covariances *before* the time update
+    (Gaussian ``b`` reads ``cov[b]``, or ``cov_new[b - len(cov)]`` past its end: the rows a
+    spawn appended, not copied onto the others first); ``weight`` the
     timing weights (>= 1: no tempering); ``plain_mean`` gets the means before the tempering
     and ``errors`` their linearisation errors (the bases' ``centres``, ``spacing``, ``width``
     and ``clamp``; :func:`phasefilter._core.basis_jit.linearisation_errors`' arithmetic).
@@ -252,8 +254,10 @@ def step_kernel(
     N = centres.shape[0]
     shrink, root = row_ratios(spacing, width)
     row = np.empty(N)
+    n_old = cov.shape[0]
     for b in range(mean.shape[0]):
-        predict_one(cov[b], P, mean[b, 1], rate_noise[b], dt[b], rate_cap[b])
+        C = cov[b] if b < n_old else cov_new[b - n_old]
+        predict_one(C, P, mean[b, 1], rate_noise[b], dt[b], rate_cap[b])
         ok, loglik[b], d2[b] = measure_one(
             P, mean[b], lead[b], psi[b], offsets, residual[b], r_diag[b],
             out_mean[b], out_cov[b], HC, S, chol, U, white, zero,

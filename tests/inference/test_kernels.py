@@ -208,10 +208,25 @@ def test_the_fused_mixture_step_equals_its_three_steps_to_the_bit(P, dofs, monke
     np.testing.assert_array_equal(
         _step.predicted_rows(mean, cov, q, cap, dt, rows), prior_cov[rows]
     )
+    # a spawn's rows held apart (the old stack and the new rows) read as the joined stack
+    split = (cov[:6], cov[6:])
+    apart = _step.predict_and_update(
+        basis, mean, predicted, split, dt, q, cap, lead, psi, offsets, residual, r_diag, weight
+    )
+    for a, b in zip(
+        (apart.mean, apart.cov, apart.loglik, apart.d2, apart.errors),
+        (got.mean, got.cov, got.loglik, got.d2, got.errors),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(a, b)
+    rows = np.array([7, 2, 6, 5])  # both sides of the split
+    np.testing.assert_array_equal(
+        _step.predicted_rows(mean, split, q, cap, dt, rows), prior_cov[rows]
+    )
     # the numpy path (no numba) agrees to rounding
     monkeypatch.setattr(_step, "_compiled_step", lambda: None)
     ref = _step.predict_and_update(
-        basis, mean, _step.predicted_means(mean, dt), cov, dt, q, cap, lead, psi, offsets,
+        basis, mean, _step.predicted_means(mean, dt), split, dt, q, cap, lead, psi, offsets,
         residual, r_diag, weight,
     )  # fmt: skip
     for a, b in zip(

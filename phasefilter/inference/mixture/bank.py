@@ -88,6 +88,8 @@ from phasefilter.inference.mixture.onsets import (
 from phasefilter.inference.mixture.prune import keep_mask
 from phasefilter.inference.mixture.state import MixtureState
 from phasefilter.inference.mixture.step import (
+    Covariances,
+    joined,
     predict_and_update,
     predicted_means,
     predicted_rows,
@@ -345,22 +347,29 @@ class MixtureBank(DeprecatedPredict):
         """
         if t == state.t:
             return state
-        return self._moved(*self._slotted(state, t), t)
+        slotted, dt, cov = self._slotted(state, t)
+        return self._moved(dataclasses.replace(slotted, cov=joined(cov)), dt, t)
 
-    def _slotted(self, state: MixtureState, t: float) -> tuple[MixtureState, FloatArray]:
+    def _slotted(
+        self, state: MixtureState, t: float
+    ) -> tuple[MixtureState, FloatArray, Covariances]:
         """The slots of the onsets the clock passed up to ``t`` appended, nothing moved yet.
 
-        Returns that state and each component's time step to ``t`` (s): 0 for the waiting
-        components (held at rest) and the new slots' (made at ``t``).
+        Returns that state, each component's time step to ``t`` (s): 0 for the waiting
+        components (held at rest) and the new slots' (made at ``t``), and the covariances of
+        all its components. Where slots were appended those are the old stack and the new
+        rows, not copied into one (the returned state keeps the old stack as its ``cov``:
+        read the covariances from the third value).
         """
         dt = np.full(state.mean.shape[0], t - state.t)
         if state.onset is None:
-            return state, dt
+            return state, dt, state.cov
         dt[np.isinf(state.onset)] = 0.0
         new = spawn(state, t, self.onset_prior, self._seeds, self.onset_std)
         if new is None:
-            return state, dt
-        return state.with_slots(new), np.concatenate([dt, np.zeros(new.task.size)])
+            return state, dt, state.cov
+        slotted = state.with_slots(new, join_cov=False)
+        return slotted, np.concatenate([dt, np.zeros(new.task.size)]), (state.cov, new.cov)
 
     def _rate_cap(self, state: MixtureState) -> FloatArray:
         return RATE_VARIANCE_CAP * self._rate_prior[state.task, 1]
@@ -376,10 +385,11 @@ class MixtureBank(DeprecatedPredict):
         The time update, the Kalman update and the tempering run in one pass per component
         (:mod:`phasefilter.inference.mixture.step`).
         """
-        state, dt = self._slotted(state, t)
+        state, dt, covs = self._slotted(state, t)
         observed = ~np.isnan(y)
         if not observed.any():
-            return self._moved(state, dt, t) if t != state.t else state
+            full = dataclasses.replace(state, cov=joined(covs))
+            return self._moved(full, dt, t) if t != state.t else full
         dofs = np.flatnonzero(observed)
         prior_mean = predicted_means(state.mean, dt)
         rows = observation_rows(self.basis, prior_mean, dofs)
@@ -394,13 +404,13 @@ class MixtureBank(DeprecatedPredict):
         temper = w if self.temper and w is not None else np.ones(dt.size)
         cap = self._rate_cap(state)
         step = predict_and_update(
-            self.basis, state.mean, prior_mean, state.cov, dt, state.rate_noise, cap,
+            self.basis, state.mean, prior_mean, covs, dt, state.rate_noise, cap,
             lead, psi, offsets, residual, noise, temper,
         )  # fmt: skip
         increment = step.loglik
         outlier, ask, d2 = screen(self.gate, step.d2, state.within, state.task, dofs.size)
         if outlier:
-            moved = self._moved(state, dt, t)
+            moved = self._moved(dataclasses.replace(state, cov=joined(covs)), dt, t)
             return dataclasses.replace(moved, n_outliers=state.n_outliers + 1)
         # where one linearisation was not enough, Gauss-Newton steps (see iterated.py)
         log_weight = state.log_weight + increment
@@ -420,7 +430,7 @@ class MixtureBank(DeprecatedPredict):
         stay = ask[d2 > gate_threshold(dofs.size, self.gate)] if self.gate else ask
         redo = np.union1d(bad, stay) if bad.size or stay.size else bad
         if redo.size:  # the few components whose predicted covariance is needed again
-            prior_cov = predicted_rows(state.mean, state.cov, state.rate_noise, cap, dt, redo)
+            prior_cov = predicted_rows(state.mean, covs, state.rate_noise, cap, dt, redo)
             if bad.size:
                 at = np.searchsorted(redo, bad)
                 x, p = iterate(

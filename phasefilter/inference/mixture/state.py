@@ -86,14 +86,18 @@ class MixtureState:
             onset=None if onset is None else onset[keep],
         )
 
-    def with_slots(self, new: Spawned) -> MixtureState:
-        """The new slots' components appended, the waiting ones' mass reduced by theirs."""
+    def with_slots(self, new: Spawned, join_cov: bool = True) -> MixtureState:
+        """The new slots' components appended, the waiting ones' mass reduced by theirs.
+
+        ``join_cov=False`` leaves ``cov`` the old stack (the caller holds the new rows apart,
+        as the mixture's sample step reads them: a copy of the whole stack saved).
+        """
         stay = np.where(self.waiting, new.stay, 0.0)
         timing = self.timing_weight
         return dataclasses.replace(
             self,
             mean=np.concatenate([self.mean, new.mean]),
-            cov=np.concatenate([self.cov, new.cov]),
+            cov=np.concatenate([self.cov, new.cov]) if join_cov else self.cov,
             log_weight=np.concatenate([self.log_weight + stay, new.log_weight]),
             task=np.concatenate([self.task, new.task]),
             rate_noise=np.concatenate([self.rate_noise, new.rate_noise]),

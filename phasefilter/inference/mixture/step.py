@@ -63,23 +63,45 @@ def predicted_means(mean: FloatArray, dt: FloatArray) -> FloatArray:
     return out
 
 
+#: A stack of covariances, or two read as one (the rows a spawn appends, not yet copied
+#: after the others): shapes (B, n, n), or (B_old, n, n) and (B - B_old, n, n).
+Covariances = FloatArray | tuple[FloatArray, FloatArray]
+
+
+def joined(cov: Covariances) -> FloatArray:
+    """The stack ``cov`` stands for, as one array."""
+    return np.concatenate(cov) if isinstance(cov, tuple) else cov
+
+
+def covariance_rows(cov: Covariances, rows: NDArray[np.intp]) -> FloatArray:
+    """Rows ``rows`` of the stack ``cov`` stands for, shape (len(rows), n, n)."""
+    if not isinstance(cov, tuple):
+        return cov[rows]
+    old, new = cov
+    out = np.empty((rows.size, *old.shape[1:]))
+    first = rows < old.shape[0]
+    out[first], out[~first] = old[rows[first]], new[rows[~first] - old.shape[0]]
+    return out
+
+
 def predicted_rows(
     mean: FloatArray,
-    cov: FloatArray,
+    cov: Covariances,
     rate_noise: FloatArray,
     rate_cap: FloatArray,
     dt: FloatArray,
     rows: NDArray[np.intp],
 ) -> FloatArray:
     """The predicted covariances of components ``rows`` only, shape (len(rows), n, n)."""
-    return time_update(mean[rows], cov[rows], rate_noise[rows], rate_cap[rows], dt[rows])[1]
+    picked = covariance_rows(cov, rows)
+    return time_update(mean[rows], picked, rate_noise[rows], rate_cap[rows], dt[rows])[1]
 
 
 def predict_and_update(
     basis: GaussianBasis,
     mean: FloatArray,
     predicted: FloatArray,
-    cov: FloatArray,
+    cov: Covariances,
     dt: FloatArray,
     rate_noise: FloatArray,
     rate_cap: FloatArray,
@@ -95,8 +117,9 @@ def predict_and_update(
     Parameters
     ----------
     basis : GaussianBasis
-    mean, cov : arrays, shapes (B, n) and (B, n, n)
-        The components before the time update.
+    mean, cov : array (B, n), and Covariances
+        The components before the time update (``cov`` one stack, or the old rows and
+        those a spawn appended).
     predicted : array, shape (B, n)
         ``predicted_means(mean, dt)``: where the observation rows were taken.
     dt, rate_noise, rate_cap : arrays, shape (B,)
@@ -112,9 +135,11 @@ def predict_and_update(
     B, n = mean.shape
     if kernel is not None:
         out = Step(np.empty((B, n)), np.empty((B, n, n)), np.empty((B, n)), *np.empty((3, B)))
+        old, new = cov if isinstance(cov, tuple) else (cov, np.empty((0, n, n)))
         ok = kernel(
             writable(predicted),
-            writable(cov),
+            writable(old),
+            writable(new),
             writable(dt),
             writable(rate_noise),
             writable(rate_cap),
@@ -139,7 +164,7 @@ def predict_and_update(
         if ok:
             return out
     # numpy (or an innovation covariance the reference's clear error should name)
-    _, prior_cov = time_update(mean, cov, rate_noise, rate_cap, dt)
+    _, prior_cov = time_update(mean, joined(cov), rate_noise, rate_cap, dt)
     d2 = np.empty(B)
     new_mean, new_cov, loglik = structured_update(
         predicted, prior_cov, lead, psi, offsets, residual, noise, d2=d2
