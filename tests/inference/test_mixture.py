@@ -343,6 +343,13 @@ def test_the_task_evidence_is_the_log_sum_of_its_components_weights(library):
 def test_every_tasks_moments_in_one_pass_equal_each_tasks_own(library):
     """``timing_moments_now`` (one compiled pass, members picked inside) against
     ``timing_moments`` task by task, lone members included, over a rest and a movement."""
+    from phasefilter._core.map_kernels import compiled_task_moments_now
+
+    if compiled_task_moments_now() is None:  # numba switched off: every entry is None
+        online = pf.OnlineFilter(library)
+        online.update(0.0, toy_trial("plate_handover", np.random.default_rng(6)).human[0])
+        assert online.estimator.timing_moments_now(online.state) == [None] * len(library)
+        return
     rng = np.random.default_rng(6)
     demo = toy_trial("plate_handover", rng)
     t = np.concatenate([np.linspace(0.0, 0.9, 10), 1.0 + demo.t[::3]])
