@@ -10,6 +10,7 @@ import numba
 import numpy as np
 
 from phasefilter._core.basis_jit import sqrt_factor_2x2
+from phasefilter._core.prune_jit import group_logsumexp
 
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
@@ -412,32 +413,26 @@ def task_moments_now(within, task, n_tasks, floor, mean, cov, grid, grid_w, t_re
     (``exp(within)`` normalised) is at least ``floor`` times the heaviest's, renormalised:
     the mixture bank's ``_members``. ``out[k]`` gets ``(phase mean, phase std, alpha mean,
     alpha std)`` and ``count[k]`` the number of members (a lone member's moments are its
-    Gaussian's exact ones, as ``GaussianTiming`` gives them; ``out[k]`` is left alone for a
-    task of none).
+    Gaussian's exact ones, as ``GaussianTiming`` gives them; ``out[k]`` is left alone, and
+    ``count[k]`` is 0, for a task without a member of finite weight).
     """
     C = within.shape[0]
     t_now = np.array([t_ref])
     idx = np.empty(C, np.int64)
     w = np.empty(C)
+    lse = group_logsumexp(within, task, n_tasks)
     for k in range(n_tasks):
+        count[k] = 0
+        if not np.isfinite(lse[k]):  # no member of finite weight: the caller's own path
+            continue
         n_k = 0
-        top = -np.inf
+        heaviest = 0.0
         for c in range(C):
             if task[c] == k:
                 idx[n_k] = c
+                w[n_k] = np.exp(within[c] - lse[k])
+                heaviest = max(heaviest, w[n_k])
                 n_k += 1
-                if within[c] > top:
-                    top = within[c]
-        if not np.isfinite(top):
-            top = 0.0
-        total = 0.0
-        for i in range(n_k):
-            total += np.exp(within[idx[i]] - top)
-        lse = np.log(total)
-        heaviest = 0.0
-        for i in range(n_k):
-            w[i] = np.exp((within[idx[i]] - top) - lse)
-            heaviest = max(heaviest, w[i])
         kept = 0
         mass = 0.0
         for i in range(n_k):

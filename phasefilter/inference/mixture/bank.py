@@ -347,8 +347,7 @@ class MixtureBank(DeprecatedPredict):
         """
         if t == state.t:
             return state
-        slotted, dt, cov = self._slotted(state, t)
-        return self._moved(dataclasses.replace(slotted, cov=joined(cov)), dt, t)
+        return self._moved(*self._slotted(state, t), t)
 
     def _slotted(
         self, state: MixtureState, t: float
@@ -374,9 +373,12 @@ class MixtureBank(DeprecatedPredict):
     def _rate_cap(self, state: MixtureState) -> FloatArray:
         return RATE_VARIANCE_CAP * self._rate_prior[state.task, 1]
 
-    def _moved(self, state: MixtureState, dt: FloatArray, t: float) -> MixtureState:
-        """``state`` with every component moved on by its ``dt`` (s), at time ``t``."""
-        mean, cov = time_update(state.mean, state.cov, state.rate_noise, self._rate_cap(state), dt)
+    def _moved(
+        self, state: MixtureState, dt: FloatArray, cov: Covariances, t: float
+    ) -> MixtureState:
+        """``state`` with every component (covariances ``cov``) moved on by its ``dt`` (s)."""
+        cap = self._rate_cap(state)
+        mean, cov = time_update(state.mean, joined(cov), state.rate_noise, cap, dt)
         return dataclasses.replace(state, mean=mean, cov=cov, t=t)
 
     def update(self, state: MixtureState, t: float, y: FloatArray) -> MixtureState:
@@ -388,8 +390,9 @@ class MixtureBank(DeprecatedPredict):
         state, dt, covs = self._slotted(state, t)
         observed = ~np.isnan(y)
         if not observed.any():
-            full = dataclasses.replace(state, cov=joined(covs))
-            return self._moved(full, dt, t) if t != state.t else full
+            if t == state.t and covs is state.cov:  # nothing moved, no slot spawned
+                return state
+            return self._moved(state, dt, covs, t)
         dofs = np.flatnonzero(observed)
         prior_mean = predicted_means(state.mean, dt)
         rows = observation_rows(self.basis, prior_mean, dofs)
@@ -410,7 +413,7 @@ class MixtureBank(DeprecatedPredict):
         increment = step.loglik
         outlier, ask, d2 = screen(self.gate, step.d2, state.within, state.task, dofs.size)
         if outlier:
-            moved = self._moved(dataclasses.replace(state, cov=joined(covs)), dt, t)
+            moved = self._moved(state, dt, covs, t)
             return dataclasses.replace(moved, n_outliers=state.n_outliers + 1)
         # where one linearisation was not enough, Gauss-Newton steps (see iterated.py)
         log_weight = state.log_weight + increment
