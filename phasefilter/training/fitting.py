@@ -27,6 +27,7 @@ from phasefilter._core.validation import (
 from phasefilter.model import correlation, noise
 from phasefilter.model.basis import GaussianBasis
 from phasefilter.model.demonstration import Demonstration, check_demonstrations
+from phasefilter.training.coupling import coupled_cov, heldout_coupling
 
 
 def fit_arguments(
@@ -41,7 +42,11 @@ def fit_arguments(
     shrinkage, jitter, obs_noise = options["shrinkage"], options["jitter"], options["obs_noise"]
     min_alpha_std, outside, phase = options["min_alpha_std"], options["outside"], options["phase"]
     align, phases = options["align"], options["phases"]
-    noise_time = options["noise_time"]
+    noise_time, coupling = options["noise_time"], options["coupling"]
+    if isinstance(coupling, str):
+        check_choice(coupling, "coupling", ("auto",))
+    else:
+        coupling = check_scalar(coupling, "coupling", minimum=0.0, maximum=1.0)
     if noise_time == "forecast":
         raise ValueError(
             "Expected noise_time 'auto' or a float >= 0 for one model; 'forecast' checks the "
@@ -126,6 +131,13 @@ def fit_arguments(
         noise_time, report = _auto_noise_time(demos, phases, fit, args, settings)
         info.update(report)
     args["noise_time"] = noise_time
+    if coupling == "auto":
+        coupling, report = heldout_coupling(
+            demos, lambda m: _fold_model(demos, m, fit, args, settings)
+        )
+        info.update(report)
+    info["coupling"] = coupling
+    args["cov"] = coupled_cov(fit.cov, n_human * basis.n_basis, coupling)
     return args
 
 
@@ -256,7 +268,12 @@ def _auto_noise_time(
         ).astype(int)
         for d in (demos[m] for m in held)
     ]
-    folds = [_fold_model(demos, m, fit, args, settings) for m in held]
+    from phasefilter.inference.grid.posterior import alpha_grid
+
+    folds = [
+        (model, alpha_grid(model))
+        for model in (_fold_model(demos, m, fit, args, settings) for m in held)
+    ]
     increments = _heldout_increments([demos[m] for m in held], folds, streams)
 
     def timing_of(f: int, fraction: float, times: FloatArray) -> tuple[Any, Any, float]:
@@ -295,9 +312,8 @@ def _fold_model(
     fit: Regression,
     args: dict[str, Any],
     settings: dict[str, float],
-) -> tuple[Any, Any]:
-    """The model fitted without demonstration ``m`` (the full fit's noise) and its grid."""
-    from phasefilter.inference.grid.posterior import alpha_grid
+) -> Any:
+    """The model fitted without demonstration ``m``, with the full fit's noise and settings."""
     from phasefilter.model.promp import InteractionModel
 
     keep = [i for i in range(len(demos)) if i != m]
@@ -316,7 +332,7 @@ def _fold_model(
             "info": {},
         }
     )
-    return model, alpha_grid(model)
+    return model
 
 
 def _heldout_increments(

@@ -71,12 +71,16 @@ def refitted_folds(
     """Each held-out demonstration's index and the model refitted without it.
 
     At most ``max_folds`` demonstrations, evenly spaced, are held out in turn (none with
-    fewer than 3); a refit keeps the fit's settings with ``model``'s own sensor noise and
-    correlation time, so nothing is chosen again.
+    fewer than 3); a refit keeps the fit's settings with ``model``'s own sensor noise,
+    correlation time and coupling, so nothing is chosen again.
     """
     if len(demos) < 3:
         return
-    refit = {**fit_kwargs, "noise_time": model.noise_time}
+    refit = {
+        **fit_kwargs,
+        "noise_time": model.noise_time,
+        "coupling": model.info.get("coupling", 1.0),
+    }
     if "sensor_std" in model.info:
         refit["obs_noise"] = model.info["sensor_std"]
     folds = np.unique(np.linspace(0, len(demos) - 1, min(max_folds, len(demos))).round())
