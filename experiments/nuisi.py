@@ -109,6 +109,7 @@ VARIANTS = (
     Variant("defaults: Kalman", method="kalman"),
     Variant("Kalman, tempered timing (temper=True)", method="kalman", options={"temper": True}),
     Variant("defaults: mixture (online)", method="mixture"),
+    Variant("full coupling (coupling=1.0, the paper): mixture", {"coupling": 1.0}, "mixture"),
     Variant(
         "noise_time='forecast' (held-out forecast check): mixture",
         {"noise_time": "forecast"},
@@ -342,6 +343,10 @@ def protocol_ours(data: Path, variants, roles, fractions, n_jobs: int, limit: in
         results[role, "sensor_std"] = {
             key: lib[names[0]].info["sensor_std"][0] for key, lib in libraries.items()
         }
+        results[role, "coupling"] = {
+            key: {n: lib[n].info.get("coupling", 1.0) for n in names}
+            for key, lib in libraries.items()
+        }
     return results, fit_times
 
 
@@ -515,10 +520,15 @@ def main(argv: list[str] | None = None) -> str:
                     ]
                 )
         noise = ", ".join(f"{k}: {100 * s:.1f} cm" for k, s in results[role, "sensor_std"].items())
+        couplings = "; ".join(
+            f"{k}: " + ", ".join(f"{n} {g:g}" for n, g in c.items())
+            for k, c in results[role, "coupling"].items()
+        )
         decomposition = decomposition_table(results, role, variants)
         sections.append(
             f"## Protocol 1, {role} (authors' 33/11 split)\n\n"
             f"Sensor noise of each fit (`info['sensor_std']`): {noise}.\n\n"
+            f"Human-robot coupling of each fit (`info['coupling']`): {couplings}.\n\n"
             "Recognition accuracy against the observed fraction:\n\n"
             + markdown_table(["variant"] + [f"{f:.0%}" for f in fractions], acc_rows)
             + "\n\nPartner error over the not yet observed rest (right task), RMSE [cm]:\n\n"

@@ -170,6 +170,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="correlation time of the residuals (s; 0: independent samples); default auto",
     )
     tr.add_argument(
+        "--coupling",
+        type=float,
+        default=None,
+        help="how far the observed human moves the robot forecast (0: the prior's, 1: full "
+        "conditioning); default auto, chosen on held-out demos",
+    )
+    tr.add_argument(
         "--trim-onset",
         action="store_true",
         help="cut each demo to its detected onset (what phasefilter serve's onset detection needs)",

@@ -130,10 +130,15 @@ def train(args: argparse.Namespace) -> int:
         options["obs_noise"] = args.obs_noise
     if args.noise_time is not None:
         options["noise_time"] = args.noise_time
+    if args.coupling is not None:
+        options["coupling"] = args.coupling
     library = TaskLibrary.fit(data, trim_onset=args.trim_onset, **options)
     written = library.save(out)
     for name, model in library.items():
-        print(f"{name}: {len(data[name])} demos, {model!r}, noise_time {model.noise_time:.3g} s")
+        print(
+            f"{name}: {len(data[name])} demos, {model!r}, noise_time {model.noise_time:.3g} s, "
+            f"coupling {model.info.get('coupling', 1.0):g}"
+        )
     first = library[library.names[0]].info
     if "task_time" in first:  # two tasks or more (phasefilter.training.task_time)
         print(f"task evidence tempered with task_time {first['task_time']:.3g} s (0: not)")

@@ -60,10 +60,12 @@ def test_train_then_recognize(demo_csv, tmp_path, toy_data, capsys):
     assert main(["recognize", str(tmp_path / "partial.csv"), "--library", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "most probable: screw_handover" in printed
-    fixed = tmp_path / "fixed"  # --noise-time: a given correlation time instead of auto
-    assert main(["train", str(demo_csv), "-o", str(fixed), "--noise-time", "0.25"]) == 0
+    fixed = tmp_path / "fixed"  # --noise-time, --coupling: given instead of auto
+    argv = ["train", str(demo_csv), "-o", str(fixed), "--noise-time", "0.25", "--coupling", "0.5"]
+    assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert "noise_time 0.25 s" in printed
+    assert "noise_time 0.25 s, coupling 0.5" in printed
+    assert {m.info["coupling"] for _, m in pf.TaskLibrary.load(fixed).items()} == {0.5}
     time = pf.TaskLibrary.load(fixed)[library.names[0]].info["task_time"]
     assert f"tempered with task_time {time:.3g} s" in printed
     assert {m.noise_time for _, m in pf.TaskLibrary.load(fixed).items()} == {0.25}
