@@ -128,6 +128,7 @@ def timing_robot_mean(
     cross_r,
     t_ref,
     t,
+    dt,
     grid,
     grid_w,
     centres,
@@ -137,18 +138,34 @@ def timing_robot_mean(
     rcond,
     out,
 ):
-    """See :func:`phasefilter.inference.timing_forecast.timing_robot_mean`."""
+    """See :func:`phasefilter.inference.timing_forecast.timing_robot_mean`.
+
+    ``dt`` > 0 says the times are equally spaced by it (a node's bases then step in time,
+    :func:`_node_rows`); 0: any times, one basis row each.
+
+    A node's conditioned weights are ``mean_r + dz g_0 + dr g_1`` (its offset ``(dz, dr)``
+    from the component's mean, ``g`` the gain), so a component's sum over nodes is
+    ``A_0 mean_r + A_1 g_0 + A_2 g_1`` with ``A_k = sum_n mass_n {1, dz_n, dr_n} psi_n``,
+    each (n_t, N): the nodes' bases are summed into three blocks, then one product of
+    (n_t, 3 N) by (3 N, R) per component.
+    """
     C, n_w = mean_r.shape
     N = centres.shape[0]
     R = n_w // N
     shrink, root = row_ratios(step, width)
     n_nodes, n_t = grid.shape[0], t.shape[0]
-    gain = np.empty((2, n_w))
-    # per component the bases of all its nodes and times, (n_t, n_nodes N), and its
-    # conditioned weights, (n_nodes N, R): one BLAS product each (faster than fused sums
-    # from one step on: 0.058 against 0.060 ms for 1 step, 0.19 against 0.38 ms for 16)
-    psi = np.empty((n_t, n_nodes * N))
-    cond = np.empty((n_nodes * N, R))
+    blocks = np.empty((n_t, 3 * N))  # [A_0 A_1 A_2]
+    coef = np.empty((3 * N, R))  # [mean; g_0; g_1], basis-major
+    node = np.empty((n_t, N))
+    row, ratio = np.empty(N), np.empty(N)
+    # with clamp, a phase at or beyond an end has that end's row: its masses are summed per
+    # time (ends[e, i] = sum of mass {1, dz, dr}) and added once per component
+    ends = np.zeros((2, n_t, 3))
+    end_rows = np.empty((2, N))
+    for e in range(2):
+        total = basis_row(float(e), centres, step, width, shrink, root, row)
+        for j in range(N):
+            end_rows[e, j] = row[j] / total
     for c in range(C):
         a = timing_cov[c, 0, 0]
         b = 0.5 * (timing_cov[c, 0, 1] + timing_cov[c, 1, 0])
@@ -162,33 +179,124 @@ def timing_robot_mean(
             p00, p01, p11 = a / trace**2, b / trace**2, d / trace**2
         else:
             p00, p01, p11 = 0.0, 0.0, 0.0
-        for j in range(n_w):
-            x0, x1 = cross_r[c, 0, j], cross_r[c, 1, j]
-            gain[0, j] = p00 * x0 + p01 * x1
-            gain[1, j] = p01 * x0 + p11 * x1
+        for r in range(R):  # basis-major: the mean and the two gains
+            for j in range(N):
+                src = r * N + j
+                x0, x1 = cross_r[c, 0, src], cross_r[c, 1, src]
+                coef[j, r] = mean_r[c, src]
+                coef[N + j, r] = p00 * x0 + p01 * x1
+                coef[2 * N + j, r] = p01 * x0 + p11 * x1
+        blocks[:] = 0.0
+        ends[:] = 0.0
         for n in range(n_nodes):
             g0, g1 = grid[n, 0], grid[n, 1]
             dz = g0 * s00 + g1 * s01
             dr = g0 * s10 + g1 * s11
-            # the conditioned robot weights, basis-major: rows n N .. (n + 1) N - 1
-            base = n * N
-            for r in range(R):
-                for j in range(N):
-                    src = r * N + j
-                    cond[base + j, r] = mean_r[c, src] + dz * gain[0, src] + dr * gain[1, src]
             rate = np.exp(timing_mean[c, 1] + dr)
             offset = (timing_mean[c, 0] + dz) - rate * t_ref
             mass = weights[c] * grid_w[n]
-            for i in range(n_t):  # this node's normalised bases, scaled by its mass
-                z = offset + rate * t[i]
-                if clamp:
-                    z = min(max(z, 0.0), 1.0)
-                row = psi[i, base : base + N]
-                scale = mass / basis_row(z, centres, step, width, shrink, root, row)
-                for j in range(N):
-                    row[j] *= scale
-        out += psi @ cond
+            _node_rows(offset, rate, t, dt, mass, dz, dr, centres, step, width, clamp,
+                       shrink, root, row, ratio, node, ends)  # fmt: skip
+            _add_node(blocks, node, dz, dr)
+        if clamp:
+            for e in range(2):
+                for i in range(n_t):
+                    if ends[e, i, 0] != 0.0:
+                        for k in range(3):
+                            m = ends[e, i, k]
+                            for j in range(N):
+                                blocks[i, k * N + j] += m * end_rows[e, j]
+        out += blocks @ coef
     return True
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def _add_node(blocks, node, dz, dr):
+    """``blocks[:, k N:(k + 1) N] += {1, dz, dr}[k] * node`` for k = 0, 1, 2."""
+    n_t, N = node.shape
+    for i in range(n_t):
+        src = node[i]
+        dst = blocks[i]
+        for j in range(N):
+            v = src[j]
+            dst[j] += v
+            dst[N + j] += dz * v
+            dst[2 * N + j] += dr * v
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
+def _node_rows(offset, rate, t, dt, mass, dz, dr, centres, step, width, clamp, shrink, root,
+               row, ratio, node, ends):  # fmt: skip
+    """One node's bases at every time, scaled by its mass, into ``node`` (n_t, N).
+
+    At equally spaced times (``dt`` > 0) the phase steps by ``delta = rate dt``, and the
+    unnormalised basis ``b_j = exp(-(z - c_j)^2 / 2h)`` by the factor
+    ``u_j = exp(-(2 (z - c_j) delta + delta^2) / 2h)``, which itself shrinks by
+    ``exp(-delta^2 / h)`` a step and grows by ``exp(step delta / h)`` a centre: two
+    multiplications a basis instead of a row of its own. A run restarts from an exact row
+    (:func:`basis_row`) every ``5 sqrt(h) / delta`` steps (at most 64), so that a basis that
+    was negligible at the start of a run stays negligible within it, and at the clamped
+    ends, where a row is that of phase 0 or 1: its row of ``node`` is zero and its mass is
+    added to ``ends`` (2, n_t, 3) instead.
+    """
+    N = centres.shape[0]
+    n_t = t.shape[0]
+    delta = rate * dt
+    run = 1
+    if dt > 0.0:
+        run = max(1, min(64, int(5.0 * np.sqrt(width) / max(delta, 1e-300))))
+    shrink_t = np.exp(-(delta * delta) / width)
+    grow_j = np.exp(step * delta / width)
+    i = 0
+    while i < n_t:
+        z = offset + rate * t[i]
+        if clamp and (z <= 0.0 or z >= 1.0):
+            e = 0 if z <= 0.0 else 1
+            ends[e, i, 0] += mass
+            ends[e, i, 1] += mass * dz
+            ends[e, i, 2] += mass * dr
+            node[i, :] = 0.0
+            i += 1
+            continue
+        total = basis_row(z, centres, step, width, shrink, root, row)
+        scale = mass / total
+        for j in range(N):
+            node[i, j] = row[j] * scale
+        if run == 1:
+            i += 1
+            continue
+        # the first step's factors: u_0 at centre 0, then times exp(step delta / h) a centre
+        u = np.exp(-(2.0 * (z - centres[0]) * delta + delta * delta) / (2.0 * width))
+        for j in range(N):
+            ratio[j] = u
+            u *= grow_j
+        end = min(n_t, i + run)
+        k = i + 1
+        while k < end:
+            if clamp:
+                zk = offset + rate * t[k]
+                if zk <= 0.0 or zk >= 1.0:
+                    break
+            # four partial sums: the row's total without one long chain of additions
+            s0 = s1 = s2 = s3 = 0.0
+            last = N - N % 4
+            for j in range(0, last, 4):
+                for q in range(4):
+                    row[j + q] *= ratio[j + q]
+                    ratio[j + q] *= shrink_t
+                s0 += row[j]
+                s1 += row[j + 1]
+                s2 += row[j + 2]
+                s3 += row[j + 3]
+            for j in range(last, N):
+                row[j] *= ratio[j]
+                ratio[j] *= shrink_t
+                s0 += row[j]
+            scale = mass / ((s0 + s1) + (s2 + s3))
+            for j in range(N):
+                node[k, j] = row[j] * scale
+            k += 1
+        i = k
 
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)

@@ -101,6 +101,7 @@ def timing_robot_mean(
         writable(cross_r),
         float(t_ref),
         writable(t),
+        _even_step(t),
         grid,
         grid_w,
         _centres(basis),
@@ -111,6 +112,23 @@ def timing_robot_mean(
         out,
     )
     return out
+
+
+def _even_step(t: FloatArray) -> float:
+    """The spacing of equally spaced times, else 0.
+
+    Equal to rounding: within 1e-13 of the times' magnitude (what ``np.linspace`` or
+    ``t0 + dt * np.arange(n)`` give), so that stepping the bases in time agrees with a row
+    per time to 1e-12.
+    """
+    if t.shape[0] < 3:
+        return 0.0
+    steps = np.diff(t)
+    dt = float(steps.mean())
+    scale = max(abs(float(t[0])), abs(float(t[-1])), dt)
+    if dt > 0.0 and float(np.abs(steps - dt).max()) <= 1e-13 * scale:
+        return dt
+    return 0.0
 
 
 @functools.cache

@@ -24,9 +24,10 @@ timing whatever ``g`` is, so its robot mean forecast is the same interpolation
 and alpha prior without it. It then runs the default online estimator on the held-out
 human samples, as a user would, and forecasts the robot's rest after 30 % and 60 % of the
 movement at ``g = 0`` and ``g = 1``. Each coupling of :data:`COUPLINGS` is scored by the
-mean squared error of its interpolated forecast, each robot DoF in units of its spread over
-the demonstrations. The full coupling is kept unless another is better by more than
-:data:`TOLERANCE`.
+mean squared error of its interpolated forecast in the robot DoFs' own units (scaled by
+one number, their RMS spread over the demonstrations: give a robot whose DoFs mix units
+comparable ones, e.g. radians throughout). The full coupling is kept unless another is
+better by more than :data:`TOLERANCE`.
 
 On held-out training recordings the full coupling often loses; see the calibration page
 for what this costs and gains on recorded people.
@@ -105,7 +106,8 @@ def heldout_coupling(
         1.0 without robot DoFs or with fewer than 3 demonstrations.
     report : dict
         ``coupling``, ``heldout_couplings`` (:data:`COUPLINGS`), ``heldout_coupling_error``
-        (the mean held-out squared scaled error of each) and ``heldout_coupling_checks``
+        (the mean held-out squared error of each, in units of the robot DoFs' RMS
+        spread) and ``heldout_coupling_checks``
         (the forecasts scored).
     """
     report: dict[str, Any] = {"heldout_couplings": list(COUPLINGS)}
@@ -117,7 +119,7 @@ def heldout_coupling(
             "heldout_coupling_error": None,
             "heldout_coupling_checks": 0,
         }
-    spread = np.maximum(np.concatenate([d.robot for d in demos]).std(axis=0), 1e-9)
+    spread = _scale(demos)
     held = np.unique(np.linspace(0, n_demos - 1, min(n_demos, MAX_FOLDS)).round().astype(int))
     gains = np.asarray(COUPLINGS)
     total, count = np.zeros(gains.size), 0
@@ -143,6 +145,18 @@ def heldout_coupling(
         "heldout_coupling_error": error.tolist(),
         "heldout_coupling_checks": count,
     }
+
+
+def _scale(demos: Sequence[Demonstration]) -> FloatArray:
+    """The errors' unit, shape (n_robot,): the RMS over robot DoFs of their spreads.
+
+    One unit for every DoF, so the error is the robot's own (the choice is the same in
+    metres or millimetres). Each DoF in units of its own spread would let the DoFs that
+    hardly move (a collar, a base joint), whose rest is mostly noise, decide how far the
+    human may move the DoFs that do.
+    """
+    spread = np.concatenate([d.robot for d in demos]).std(axis=0)
+    return np.full(spread.size, max(float(np.sqrt(np.mean(spread**2))), 1e-12))
 
 
 def choose(error: FloatArray, tolerance: float = TOLERANCE) -> int:

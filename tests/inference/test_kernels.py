@@ -157,8 +157,11 @@ def test_the_compiled_timing_robot_mean_equals_the_numpy_form(outside, order):
     cross_r = rng.normal(size=(C, 2, R * N)) * 0.01
     weights = rng.random(C)
     weights /= weights.sum()
-    for n_t in (1, 3, 17, 150):
-        t = np.sort(rng.uniform(0.0, 6.0, n_t))
+    times = [np.sort(rng.uniform(0.0, 6.0, n_t)) for n_t in (1, 3, 17, 150)]
+    # equally spaced: the bases step in time (compiled), slow and fast, across both ends
+    times += [np.linspace(0.0, 6.0, 150), 1.3 + 0.01 * np.arange(400), np.linspace(-3, 9, 7)]
+    for t in times:
+        n_t = t.size
         args = (weights, mean, cov, mean_r, cross_r, 1.5, t, basis, order)
         want = timing_robot_mean(*args, compiled=False)
         for got in (timing_robot_mean(*args, compiled=True), timing_robot_mean(*args)):
