@@ -109,7 +109,9 @@ VARIANTS = (
     Variant("defaults: Kalman", method="kalman"),
     Variant("Kalman, tempered timing (temper=True)", method="kalman", options={"temper": True}),
     Variant("defaults: mixture (online)", method="mixture"),
-    Variant("full coupling (coupling=1.0, the paper): mixture", {"coupling": 1.0}, "mixture"),
+    Variant(
+        "coupling='auto' (held-out weight-update guard): mixture", {"coupling": "auto"}, "mixture"
+    ),
     Variant(
         "noise_time='forecast' (held-out forecast check): mixture",
         {"noise_time": "forecast"},

@@ -109,6 +109,18 @@ EXAMPLES = {
 }
 
 
+def _coupling(text: str) -> float | str:
+    """``--coupling``: "auto" or a number in [0, 1] (the fit checks the range)."""
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected 'auto' or a number in [0, 1], got {text!r}"
+        ) from None
+
+
 def _command(sub: Any, name: str, func: Any, help: str) -> argparse.ArgumentParser:
     """A subcommand with its help line, the example under its --help, and its function."""
     parser = sub.add_parser(name, help=help, epilog=EXAMPLES[name])
@@ -171,10 +183,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument(
         "--coupling",
-        type=float,
+        type=_coupling,
         default=None,
-        help="how far the observed human moves the robot forecast (0: the prior's, 1: full "
-        "conditioning); default auto, chosen on held-out demos",
+        help="how far the observed human moves the robot forecast (0: the prior's; 1, the "
+        "default: full conditioning; auto: chosen on held-out demos)",
     )
     tr.add_argument(
         "--trim-onset",

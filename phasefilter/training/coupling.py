@@ -29,8 +29,10 @@ one number, their RMS spread over the demonstrations: give a robot whose DoFs mi
 comparable ones, e.g. radians throughout). The full coupling is kept unless another is
 better by more than :data:`TOLERANCE`.
 
-On held-out training recordings the full coupling often loses; see the calibration page
-for what this costs and gains on recorded people.
+Not the default (``InteractionProMP.fit(coupling=1.0)``): one coupling for the whole
+movement trades the forecast late in a movement, where the human has shown most of what the
+robot must answer and full conditioning is best, for the one at its middle, which is what
+the held-out check scores. The calibration page gives the measured trade.
 """
 
 from __future__ import annotations

@@ -58,7 +58,7 @@ class InteractionProMP(InteractionModel):
         align: dict[str, Any] | None = None,
         phases: Sequence[ArrayLike] | None = None,
         noise_time: float | str = "auto",
-        coupling: float | str = "auto",
+        coupling: float | str = 1.0,
     ) -> InteractionProMP:
         """Learn the model from demonstrations of different durations (SPEC section 3).
 
@@ -111,14 +111,17 @@ class InteractionProMP(InteractionModel):
             (default): the one whose leave-one-out timing on the demonstrations is best
             scored (0 with fewer than 3; the choice and the held-out coverage are kept in
             ``info``); 0: every sample is independent evidence (the paper).
-        coupling : "auto" or float in [0, 1]
+        coupling : float in [0, 1] or "auto"
             Scale of the human-robot cross blocks of the weight covariance: how far the
-            observed human moves the robot's forecast away from the prior's (1: the paper's
-            full conditioning, 0: the prior mean, with its band). ``"auto"`` (default): the
-            one whose forecast of held-out demonstrations' rest, by the default online
-            estimator, has the lowest error (1.0 with fewer than 3 demonstrations or no
-            robot DoFs; :mod:`phasefilter.training.coupling`, the scores in ``info``). The
-            human block, hence phase and task recognition, does not depend on it.
+            observed human moves the robot's forecast away from the prior's. 1 (default):
+            the paper's full conditioning; 0: the prior mean, with its band. ``"auto"``:
+            the one whose forecast of held-out demonstrations' rest, by the default online
+            estimator after 30 % and 60 % of the movement, has the lowest error (1.0 with
+            fewer than 3 demonstrations or no robot DoFs;
+            :mod:`phasefilter.training.coupling`, the scores in ``info``). It is not the
+            default: it trades the forecast late in a movement, where full conditioning
+            is best, for the one at its middle. The human block, hence phase and task
+            recognition, does not depend on it.
 
         Returns
         -------

@@ -66,6 +66,9 @@ def test_train_then_recognize(demo_csv, tmp_path, toy_data, capsys):
     printed = capsys.readouterr().out
     assert "noise_time 0.25 s, coupling 0.5" in printed
     assert {m.info["coupling"] for _, m in pf.TaskLibrary.load(fixed).items()} == {0.5}
+    with pytest.raises(SystemExit):  # not a number: argparse's usage error
+        main(["train", str(demo_csv), "-o", str(tmp_path / "bad"), "--coupling", "big"])
+    assert "expected 'auto' or a number in [0, 1]" in capsys.readouterr().err
     time = pf.TaskLibrary.load(fixed)[library.names[0]].info["task_time"]
     assert f"tempered with task_time {time:.3g} s" in printed
     assert {m.noise_time for _, m in pf.TaskLibrary.load(fixed).items()} == {0.25}

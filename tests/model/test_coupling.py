@@ -94,7 +94,7 @@ def test_the_online_default_forecast_is_linear_in_the_coupling_and_its_timing_do
 def test_the_held_out_forecast_chooses_the_coupling(related):
     """A robot that follows the human keeps the full coupling; a robot that does not gets a
     weaker one, and on new demonstrations its forecast is better than the full coupling's."""
-    model = pf.InteractionProMP.fit(handovers(related), **FIT)
+    model = pf.InteractionProMP.fit(handovers(related), coupling="auto", **FIT)
     info = model.info
     error = np.array(info["heldout_coupling_error"])
     assert info["heldout_couplings"] == list(COUPLINGS)
@@ -126,12 +126,15 @@ def test_a_given_coupling_is_used_and_checked():
     for bad in (1.5, -0.1, "strong"):
         with pytest.raises(ValueError, match="coupling"):
             pf.InteractionProMP.fit(demos, coupling=bad, **FIT)
-    few = pf.InteractionProMP.fit(demos[:2], **FIT)
+    assert full.info["coupling"] == pf.InteractionProMP.fit(demos, **FIT).info["coupling"] == 1.0
+    few = pf.InteractionProMP.fit(demos[:2], coupling="auto", **FIT)
     assert few.info["coupling"] == 1.0 and few.info["heldout_coupling_checks"] == 0
 
 
 def test_the_choice_survives_save_and_load(tmp_path):
-    library = pf.TaskLibrary.fit({"a": handovers(False), "b": handovers(True, seed=6)}, **FIT)
+    demos = {"a": handovers(False), "b": handovers(True, seed=6)}
+    library = pf.TaskLibrary.fit(demos, coupling="auto", **FIT)
+    assert library["a"].info["coupling"] < 1.0 == library["b"].info["coupling"]
     loaded = pf.TaskLibrary.load(library.save(tmp_path / "lib"))
     for name in library.names:
         assert loaded[name].info["coupling"] == library[name].info["coupling"]
