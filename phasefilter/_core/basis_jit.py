@@ -146,17 +146,18 @@ def timing_robot_mean(
     A node's conditioned weights are ``mean_r + dz g_0 + dr g_1`` (its offset ``(dz, dr)``
     from the component's mean, ``g`` the gain), so a component's sum over nodes is
     ``A_0 mean_r + A_1 g_0 + A_2 g_1`` with ``A_k = sum_n mass_n {1, dz_n, dr_n} psi_n``,
-    each (n_t, N): the nodes' bases are summed into three blocks, then one product of
-    (n_t, 3 N) by (3 N, R) per component.
+    each (n_t, N): the nodes' scaled bases, one row of ``psi`` (n_nodes, n_t N) each, are
+    summed into the three blocks by one product with their weights (3, n_nodes), then three
+    products of (n_t, N) by (N, R) per component.
     """
     C, n_w = mean_r.shape
     N = centres.shape[0]
     R = n_w // N
     shrink, root = row_ratios(step, width)
     n_nodes, n_t = grid.shape[0], t.shape[0]
-    blocks = np.empty((n_t, 3 * N))  # [A_0 A_1 A_2]
-    coef = np.empty((3 * N, R))  # [mean; g_0; g_1], basis-major
-    node = np.empty((n_t, N))
+    coef = np.empty((3, N, R))  # mean, g_0, g_1, basis-major
+    psi = np.empty((n_nodes, n_t * N))  # each node's scaled rows
+    mix = np.empty((3, n_nodes))  # the nodes' weights in A_0, A_1, A_2: 1, dz, dr
     row, ratio = np.empty(N), np.empty(N)
     # with clamp, a phase at or beyond an end has that end's row: its masses are summed per
     # time (ends[e, i] = sum of mass {1, dz, dr}) and added once per component
@@ -183,10 +184,9 @@ def timing_robot_mean(
             for j in range(N):
                 src = r * N + j
                 x0, x1 = cross_r[c, 0, src], cross_r[c, 1, src]
-                coef[j, r] = mean_r[c, src]
-                coef[N + j, r] = p00 * x0 + p01 * x1
-                coef[2 * N + j, r] = p01 * x0 + p11 * x1
-        blocks[:] = 0.0
+                coef[0, j, r] = mean_r[c, src]
+                coef[1, j, r] = p00 * x0 + p01 * x1
+                coef[2, j, r] = p01 * x0 + p11 * x1
         ends[:] = 0.0
         for n in range(n_nodes):
             g0, g1 = grid[n, 0], grid[n, 1]
@@ -195,9 +195,11 @@ def timing_robot_mean(
             rate = np.exp(timing_mean[c, 1] + dr)
             offset = (timing_mean[c, 0] + dz) - rate * t_ref
             mass = weights[c] * grid_w[n]
+            node = psi[n].reshape((n_t, N))
             _node_rows(offset, rate, t, dt, mass, dz, dr, centres, step, width, clamp,
                        shrink, root, row, ratio, node, ends)  # fmt: skip
-            _add_node(blocks, node, dz, dr)
+            mix[0, n], mix[1, n], mix[2, n] = 1.0, dz, dr
+        blocks = (mix @ psi).reshape((3, n_t, N))
         if clamp:
             for e in range(2):
                 for i in range(n_t):
@@ -205,23 +207,9 @@ def timing_robot_mean(
                         for k in range(3):
                             m = ends[e, i, k]
                             for j in range(N):
-                                blocks[i, k * N + j] += m * end_rows[e, j]
-        out += blocks @ coef
+                                blocks[k, i, j] += m * end_rows[e, j]
+        out += blocks[0] @ coef[0] + blocks[1] @ coef[1] + blocks[2] @ coef[2]
     return True
-
-
-@numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-def _add_node(blocks, node, dz, dr):
-    """``blocks[:, k N:(k + 1) N] += {1, dz, dr}[k] * node`` for k = 0, 1, 2."""
-    n_t, N = node.shape
-    for i in range(n_t):
-        src = node[i]
-        dst = blocks[i]
-        for j in range(N):
-            v = src[j]
-            dst[j] += v
-            dst[N + j] += dz * v
-            dst[2 * N + j] += dr * v
 
 
 @numba.njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
