@@ -22,17 +22,19 @@ timing whatever ``g`` is, so its robot mean forecast is the same interpolation
 
 :func:`heldout_coupling` holds out each demonstration in turn and refits the weight Gaussian
 and alpha prior without it. It then runs the default online estimator on the held-out
-human samples, as a user would, and forecasts the robot's rest after 30 % and 60 % of the
-movement at ``g = 0`` and ``g = 1``. Each coupling of :data:`COUPLINGS` is scored by the
+human samples, as a user would, and forecasts the robot's rest after 30 %, 60 % and 90 % of
+the movement at ``g = 0`` and ``g = 1``. Each coupling of :data:`COUPLINGS` is scored by the
 mean squared error of its interpolated forecast in the robot DoFs' own units (scaled by
 one number, their RMS spread over the demonstrations: give a robot whose DoFs mix units
 comparable ones, e.g. radians throughout). The full coupling is kept unless another is
 better by more than :data:`TOLERANCE`.
 
-Not the default (``InteractionProMP.fit(coupling=1.0)``): one coupling for the whole
-movement trades the forecast late in a movement, where the human has shown most of what the
-robot must answer and full conditioning is best, for the one at its middle, which is what
-the held-out check scores. The calibration page gives the measured trade.
+Not the default (``InteractionProMP.fit(coupling=1.0)``): one coupling holds for the whole
+movement, and late in it, where the human has shown most of what the robot must answer,
+full conditioning is best. Scored at 30 % and 60 % only, the check chose weaker couplings
+that made those late forecasts worse; with 90 % scored too it keeps the full coupling on
+the simulated tasks and is about neutral on recorded people (the calibration page), so
+nothing measured here shows a gain over the paper's default.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ from phasefilter.model.promp import InteractionModel
 #: The couplings tried, from the prior's forecast (0) to the paper's full conditioning (1).
 COUPLINGS = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: Fractions of each held-out demonstration after which its rest is forecast.
-FRACTIONS = (0.3, 0.6)
+FRACTIONS = (0.3, 0.6, 0.9)
 #: Demonstrations held out in turn (evenly spaced when there are more).
 MAX_FOLDS = 8
 #: Human samples streamed up to the last fraction, and robot samples of the rest scored

@@ -116,12 +116,11 @@ class InteractionProMP(InteractionModel):
             observed human moves the robot's forecast away from the prior's. 1 (default):
             the paper's full conditioning; 0: the prior mean, with its band. ``"auto"``:
             the one whose forecast of held-out demonstrations' rest, by the default online
-            estimator after 30 % and 60 % of the movement, has the lowest error (1.0 with
+            estimator after 30, 60 and 90 % of the movement, has the lowest error (1.0 with
             fewer than 3 demonstrations or no robot DoFs;
-            :mod:`phasefilter.training.coupling`, the scores in ``info``). It is not the
-            default: it trades the forecast late in a movement, where full conditioning
-            is best, for the one at its middle. The human block, hence phase and task
-            recognition, does not depend on it.
+            :mod:`phasefilter.training.coupling`, the scores in ``info``). Not the
+            default: on the data measured it was neutral or worse (the calibration page).
+            The human block, hence phase and task recognition, does not depend on it.
 
         Returns
         -------
