@@ -44,11 +44,11 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from phasefilter._core.types import FloatArray
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.promp import InteractionModel
+from phasefilter.training.task_time import spaced
 
 #: The couplings tried, from the prior's forecast (0) to the paper's full conditioning (1).
 COUPLINGS = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -62,6 +62,10 @@ MAX_STREAM = 40
 MAX_REST = 40
 #: Relative margin of mean squared error by which a coupling must beat the full one.
 TOLERANCE = 0.01
+
+
+#: The report's entries when nothing could be held out (the full coupling is kept).
+_NOT_CHECKED = {"coupling": 1.0, "heldout_coupling_error": None, "heldout_coupling_checks": 0}
 
 
 def coupled_cov(cov: FloatArray, n_human_weights: int, coupling: float) -> FloatArray:
@@ -117,12 +121,7 @@ def heldout_coupling(
     report: dict[str, Any] = {"heldout_couplings": list(COUPLINGS)}
     n_demos = len(demos)
     if n_demos < 3 or demos[0].n_robot == 0:
-        return 1.0, {
-            **report,
-            "coupling": 1.0,
-            "heldout_coupling_error": None,
-            "heldout_coupling_checks": 0,
-        }
+        return 1.0, {**report, **_NOT_CHECKED}
     spread = _scale(demos)
     held = np.unique(np.linspace(0, n_demos - 1, min(n_demos, MAX_FOLDS)).round().astype(int))
     gains = np.asarray(COUPLINGS)
@@ -135,12 +134,7 @@ def heldout_coupling(
             total += (e**2).mean() - 2.0 * gains * (d * e).mean() + gains**2 * (d**2).mean()
             count += 1
     if count == 0:
-        return 1.0, {
-            **report,
-            "coupling": 1.0,
-            "heldout_coupling_error": None,
-            "heldout_coupling_checks": 0,
-        }
+        return 1.0, {**report, **_NOT_CHECKED}
     error = total / count
     coupling = float(gains[choose(error)])
     return coupling, {
@@ -187,7 +181,7 @@ def _forecast_pairs(
 
     last = max(FRACTIONS)
     end = max(int(round(last * demo.n_steps)), 2)
-    stream = np.unique(np.linspace(0, end - 1, min(end, MAX_STREAM)).round().astype(int))
+    stream = spaced(np.arange(end), MAX_STREAM)
     filters = [OnlineFilter(TaskModels({"task": m}), DEFAULT_METHOD) for m in (full, prior)]
     out, fed = [], 0
     for fraction in FRACTIONS:
@@ -197,15 +191,9 @@ def _forecast_pairs(
             for online in filters:
                 online.update(demo.t[j], demo.human[j])
         fed = upto.size
-        rest = _spaced(np.flatnonzero(demo.t > demo.t[upto[-1]]), MAX_REST)
+        rest = spaced(np.flatnonzero(demo.t > demo.t[upto[-1]]), MAX_REST)
         if rest.size == 0:
             continue
         f_full, f_prior = (online.predict_robot_mean(demo.t[rest]) for online in filters)
         out.append((f_full, f_prior, demo.robot[rest]))
     return out
-
-
-def _spaced(idx: NDArray[np.intp], n: int) -> NDArray[np.intp]:
-    if idx.size <= n:
-        return idx
-    return idx[np.unique(np.linspace(0, idx.size - 1, n).round().astype(int))]

@@ -43,9 +43,9 @@ def fit_arguments(
     min_alpha_std, outside, phase = options["min_alpha_std"], options["outside"], options["phase"]
     align, phases = options["align"], options["phases"]
     noise_time, coupling = options["noise_time"], options["coupling"]
-    if isinstance(coupling, str):
-        check_choice(coupling, "coupling", ("auto",))
-    else:
+    if isinstance(coupling, str) and coupling != "auto":
+        raise ValueError(f"Expected coupling 'auto' or a float in [0, 1], got {coupling!r}")
+    if not isinstance(coupling, str):
         coupling = check_scalar(coupling, "coupling", minimum=0.0, maximum=1.0)
     if noise_time == "forecast":
         raise ValueError(

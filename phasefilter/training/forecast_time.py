@@ -34,13 +34,12 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from phasefilter._core.types import FloatArray
 from phasefilter.model.demonstration import Demonstration
 from phasefilter.model.library import TaskModels
 from phasefilter.model.promp import InteractionModel
-from phasefilter.training.task_time import refitted_folds
+from phasefilter.training.task_time import refitted_folds, spaced
 
 #: Library-wide correlation times (s) tried against the tasks' own.
 CANDIDATES = (0.03, 0.1, 0.3, 1.0)
@@ -200,7 +199,7 @@ def _forecast_checks(
     """Per fraction: mean squared scaled error of the rest's forecast, and the phase ratio."""
     last = max(FRACTIONS)
     end = max(int(round(last * demo.n_steps)), 2)
-    stream = np.unique(np.linspace(0, end - 1, min(end, MAX_STREAM)).round().astype(int))
+    stream = spaced(np.arange(end), MAX_STREAM)
     cuts = [max(int(round(f * demo.n_steps)) - 1, 1) for f in FRACTIONS]
     online = make_filter(library)
     out: list[tuple[float, float]] = []
@@ -211,7 +210,7 @@ def _forecast_checks(
             belief = online.update(demo.t[j], demo.human[j])
         fed = upto.size
         t_now = demo.t[upto[-1]]
-        rest = _thinned(np.flatnonzero(demo.t > t_now))
+        rest = spaced(np.flatnonzero(demo.t > t_now), MAX_REST)
         if rest.size == 0:
             continue
         if demo.n_robot:
@@ -223,9 +222,3 @@ def _forecast_checks(
         ratio = abs(phase.value - float(demo.phase[upto[-1]])) / max(phase.std, 1e-9)
         out.append((err, ratio))
     return out
-
-
-def _thinned(idx: NDArray[np.intp]) -> NDArray[np.intp]:
-    if idx.size <= MAX_REST:
-        return idx
-    return idx[np.unique(np.linspace(0, idx.size - 1, MAX_REST).round().astype(int))]

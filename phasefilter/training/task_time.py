@@ -24,6 +24,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from phasefilter._core.types import FloatArray
 from phasefilter.model.correlation import (
@@ -59,6 +60,13 @@ def _marginal_scores(
         top = joint.max()
         out[k] = top + np.log(np.exp(joint - top).sum())
     return out
+
+
+def spaced(idx: NDArray[np.intp], n: int) -> NDArray[np.intp]:
+    """At most ``n`` of the indices ``idx``, evenly spaced, the first and last kept."""
+    if idx.size <= n:
+        return idx
+    return idx[np.unique(np.linspace(0, idx.size - 1, n).round().astype(int))]
 
 
 def refitted_folds(
@@ -138,7 +146,7 @@ def heldout_task_time(
             demo = demos[m]
             for fraction in FRACTIONS:
                 end = max(int(round(fraction * demo.n_steps)), 2)
-                idx = np.unique(np.linspace(0, end - 1, min(end, MAX_STREAM)).round().astype(int))
+                idx = spaced(np.arange(end), MAX_STREAM)
                 t, y = demo.t[idx], demo.human[idx]
                 raw = _marginal_scores(fold, grids, t, y)
                 seen = ~np.isnan(y)
